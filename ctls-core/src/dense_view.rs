@@ -1,0 +1,94 @@
+//! A separable problem seen through the general dense trait.
+
+use faer::MatMut;
+
+use crate::noise::NoiseMatrix;
+use crate::problem::{CtlsProblem, Dimensions};
+use crate::separable::{Order, RowJet, SeparableProblem};
+
+/// Presents a [`SeparableProblem`] as a general [`CtlsProblem`] with a
+/// diagonal perturbation map, so that it can be solved by the dense
+/// general path — a reference implementation (the two paths derive the
+/// Hessian independently) and the baseline the structured path is
+/// measured against.
+#[derive(Debug, Clone, Copy)]
+pub struct DenseView<'a, P: ?Sized>(pub &'a P);
+
+impl<P: SeparableProblem + ?Sized> DenseView<'_, P> {
+    fn for_each_row(&self, x: &[f64], order: Order, mut f: impl FnMut(usize, &RowJet)) {
+        let mut jet = RowJet::new(self.0.max_row_vars());
+        for i in 0..self.0.equations() {
+            jet.reset(order);
+            self.0.evaluate_row(i, x, &mut jet);
+            f(i, &jet);
+        }
+    }
+}
+
+impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
+    fn dimensions(&self) -> Dimensions {
+        let n = self.0.equations();
+        Dimensions {
+            equations: n,
+            parameters: self.0.layout().len(),
+            noise: n,
+        }
+    }
+
+    fn residual(&self, x: &[f64], r: &mut [f64]) {
+        self.for_each_row(x, Order::Value, |i, jet| r[i] = jet.residual);
+    }
+
+    fn jacobian(&self, x: &[f64], mut jac: MatMut<'_, f64>) {
+        self.for_each_row(x, Order::Gradient, |i, jet| {
+            let p = jet.parts();
+            for (k, &v) in p.vars.iter().enumerate() {
+                jac[(i, v)] += p.grad_r[k];
+            }
+        });
+    }
+
+    fn perturbation_map(&self, x: &[f64], mut b: MatMut<'_, f64>) {
+        self.for_each_row(x, Order::Value, |i, jet| b[(i, i)] = jet.perturbation);
+    }
+
+    fn perturbation_map_derivatives(
+        &self,
+        x: &[f64],
+        e: &[f64],
+        lambda: &[f64],
+        mut be_x: MatMut<'_, f64>,
+        mut btl_x: MatMut<'_, f64>,
+    ) {
+        self.for_each_row(x, Order::Gradient, |i, jet| {
+            let p = jet.parts();
+            for (k, &v) in p.vars.iter().enumerate() {
+                be_x[(i, v)] += p.grad_b[k] * e[i];
+                btl_x[(i, v)] += p.grad_b[k] * lambda[i];
+            }
+        });
+    }
+
+    fn lagrangian_hessian(&self, x: &[f64], lambda: &[f64], e: &[f64], mut hess: MatMut<'_, f64>) {
+        self.for_each_row(x, Order::Hessian, |i, jet| {
+            let p = jet.parts();
+            let n = p.vars.len();
+            for (k, &vk) in p.vars.iter().enumerate() {
+                for (j, &vj) in p.vars.iter().enumerate() {
+                    hess[(vj, vk)] += lambda[i] * (p.hess_r[j + k * n] + e[i] * p.hess_b[j + k * n]);
+                }
+            }
+        });
+    }
+
+    fn noise_covariance(&self) -> NoiseMatrix {
+        NoiseMatrix::Diagonal((0..self.0.equations()).map(|i| self.0.noise_variance(i)).collect())
+    }
+
+    fn frobenius_gram(&self) -> Option<NoiseMatrix> {
+        (0..self.0.equations())
+            .map(|i| self.0.frobenius_gram(i))
+            .collect::<Option<Vec<_>>>()
+            .map(NoiseMatrix::Diagonal)
+    }
+}

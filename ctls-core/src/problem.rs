@@ -1,0 +1,92 @@
+//! The general (dense) statement of a pseudo-linear CTLS problem.
+
+use faer::MatMut;
+
+use crate::noise::NoiseMatrix;
+
+/// Sizes of a CTLS problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dimensions {
+    /// `N`, the number of equations (rows of `H`, entries of `Z`).
+    pub equations: usize,
+    /// `L`, the number of unknowns (entries of `X`).
+    pub parameters: usize,
+    /// `K`, the number of noise components (entries of `E`).
+    pub noise: usize,
+}
+
+/// A pseudo-linear problem with errors in the data, stated for the general
+/// (dense) CTLS solver.
+///
+/// The model is the constraint of the seed paper's eq. 9,
+///
+/// ```text
+/// r(X) + B(X) E = 0,     r(X) = H(X) X − Z,     B(X) = Σⱼ xⱼ Fⱼ − F_{L+1},
+/// ```
+///
+/// where `E ~ N(0, Q)` is the noise of the measured data, `Fⱼ = ∂H̄_{·j}/∂E`
+/// and `F_{L+1} = ∂Z̄/∂E` (so the noise-free data are the measured data
+/// plus `Fⱼ E`). `H` may depend on `X`, and then so may the `Fⱼ`; the trait
+/// therefore asks for `B(X)` and its derivatives rather than for the `Fⱼ`
+/// themselves, which lets a problem keep them implicit. Eliminating `E`
+/// gives the cost (eq. 11)
+///
+/// ```text
+/// f(X) = r(X)ᵀ Σ(X)⁻¹ r(X),     Σ(X) = B(X) W B(X)ᵀ,
+/// ```
+///
+/// with `W = Q` (maximum likelihood) or `W = G⁻¹` (the paper's Frobenius
+/// weighting). The solver needs, besides `r` and `B`, the first and second
+/// derivatives of the scalar `λᵀ (r(X) + B(X) e)` for given `λ` and `e`;
+/// `docs/ctls-derivation.md` derives why these suffice for the exact
+/// Hessian.
+///
+/// Matrices are written into caller-allocated, zero-filled views of the
+/// right size. Implementations must not panic on finite input; non-finite
+/// output is detected by the solver and reported.
+///
+/// Problems whose equations each carry exactly one noise term are better
+/// stated through [`SeparableProblem`](crate::SeparableProblem), which
+/// works in `O(N)` and supports the block (Schur) path.
+pub trait CtlsProblem {
+    /// `N`, `L` and `K`.
+    fn dimensions(&self) -> Dimensions;
+
+    /// The residual `r(X) = H(X) X − Z` of the measured data (length `N`).
+    fn residual(&self, x: &[f64], r: &mut [f64]);
+
+    /// The Jacobian `J = ∂r/∂X` (`N × L`), including `(∂H/∂xᵢ) X` when `H`
+    /// depends on `X`.
+    fn jacobian(&self, x: &[f64], jac: MatMut<'_, f64>);
+
+    /// The perturbation map `B(X) = ∂r/∂E = Σⱼ xⱼ Fⱼ − F_{L+1}` (`N × K`).
+    fn perturbation_map(&self, x: &[f64], b: MatMut<'_, f64>);
+
+    /// First derivatives of the bilinear form `λᵀ B(X) e`:
+    /// `be_x = ∂(B(X) e)/∂X` (`N × L`, column `i` is `(∂B/∂xᵢ) e`) and
+    /// `btl_x = ∂(B(X)ᵀ λ)/∂X` (`K × L`, column `i` is `(∂B/∂xᵢ)ᵀ λ`).
+    /// For constant `Fⱼ`, columns `i ≤ L` are `Fᵢ e` and `Fᵢᵀ λ`.
+    fn perturbation_map_derivatives(
+        &self,
+        x: &[f64],
+        e: &[f64],
+        lambda: &[f64],
+        be_x: MatMut<'_, f64>,
+        btl_x: MatMut<'_, f64>,
+    );
+
+    /// The Hessian `∇²_X [λᵀ (r(X) + B(X) e)]` (`L × L`) for fixed `λ`, `e`:
+    /// the curvature of the residual and of the perturbation map. It is zero
+    /// for the classical problem (constant `H`, constant `Fⱼ`).
+    fn lagrangian_hessian(&self, x: &[f64], lambda: &[f64], e: &[f64], hess: MatMut<'_, f64>);
+
+    /// The covariance `Q` of the noise `E` (`K × K`).
+    fn noise_covariance(&self) -> NoiseMatrix;
+
+    /// The Frobenius Gram matrix `G = Σⱼ₌₁^{L+1} FⱼᵀFⱼ` (`K × K`) for the
+    /// paper's weighting, if the problem defines one. When the `Fⱼ` depend
+    /// on `X`, the problem decides where they are evaluated.
+    fn frobenius_gram(&self) -> Option<NoiseMatrix> {
+        None
+    }
+}

@@ -1,0 +1,424 @@
+//! The safeguarded Newton iteration (the seed paper's eq. 14).
+
+pub(crate) mod objective;
+pub(crate) mod system;
+
+use crate::covariance::{Covariance, CovarianceError};
+use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
+use crate::noise::{NoiseMatrix, WeightOp, Weighting};
+use crate::problem::CtlsProblem;
+use crate::separable::{SeparableProblem, validate_rows};
+use objective::{DenseObjective, Objective, SeparableObjective};
+use system::{DenseSystem, NormalSystem};
+
+/// Which curvature the iteration uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Curvature {
+    /// The exact Hessian of the CTLS cost: quadratic convergence near the
+    /// minimum. The default.
+    #[default]
+    Newton,
+    /// The Gauss–Newton matrix `2 AᵀΣ⁻¹A` (`A = J + ∂(B E*)/∂X`): always
+    /// positive semi-definite, needs only first derivatives, converges
+    /// linearly on problems with a non-zero residual.
+    GaussNewton,
+}
+
+/// Which linear algebra solves the Newton systems of a
+/// [`SeparableProblem`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinearSolver {
+    /// Dense Cholesky of the `L × L` system.
+    #[default]
+    Dense,
+}
+
+/// Configuration of [`CtlsSolver`], checked once by [`CtlsSolver::new`].
+///
+/// | field | default | meaning |
+/// |---|---|---|
+/// | `curvature` | `Newton` | exact Hessian or Gauss–Newton |
+/// | `weighting` | `MaximumLikelihood` | `W = Q` or the paper's `W = G⁻¹` |
+/// | `linear_solver` | `Dense` | for separable problems |
+/// | `max_iterations` | 100 | Newton iterations (accepted or not) |
+/// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` |
+/// | `step_tolerance` | 1e-10 | stop when `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
+/// | `cost_tolerance` | 1e-12 | stop when the actual and predicted decrease are `≤ tol·f` |
+/// | `initial_damping` | 1e-8 | Levenberg–Marquardt `μ` of the first iteration |
+/// | `covariance` | true | compute the first-order covariance |
+///
+/// `dⱼ = √(GNⱼⱼ)` are the column norms of the whitened Jacobian: the
+/// scaling that makes the tests (and the damping) independent of the units
+/// of the unknowns. In these units a step of 1 is about one standard
+/// deviation of the estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverOptions {
+    /// Exact Hessian or Gauss–Newton.
+    pub curvature: Curvature,
+    /// The weighting of the cost.
+    pub weighting: Weighting,
+    /// Linear algebra for separable problems.
+    pub linear_solver: LinearSolver,
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Scaled-gradient stopping tolerance.
+    pub gradient_tolerance: f64,
+    /// Relative scaled-step stopping tolerance.
+    pub step_tolerance: f64,
+    /// Relative cost-decrease stopping tolerance.
+    pub cost_tolerance: f64,
+    /// Damping of the first iteration, relative to the scaled curvature.
+    pub initial_damping: f64,
+    /// Whether to compute the covariance of the estimate.
+    pub covariance: bool,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        Self {
+            curvature: Curvature::Newton,
+            weighting: Weighting::MaximumLikelihood,
+            linear_solver: LinearSolver::Dense,
+            max_iterations: 100,
+            gradient_tolerance: 1e-10,
+            step_tolerance: 1e-10,
+            cost_tolerance: 1e-12,
+            initial_damping: 1e-8,
+            covariance: true,
+        }
+    }
+}
+
+impl SolverOptions {
+    fn validate(&self) -> Result<()> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(self.gradient_tolerance) {
+            return Err(CtlsError::InvalidOption {
+                option: "gradient_tolerance",
+                reason: "must be finite and positive",
+            });
+        }
+        if !positive(self.step_tolerance) {
+            return Err(CtlsError::InvalidOption {
+                option: "step_tolerance",
+                reason: "must be finite and positive",
+            });
+        }
+        if !positive(self.cost_tolerance) {
+            return Err(CtlsError::InvalidOption {
+                option: "cost_tolerance",
+                reason: "must be finite and positive",
+            });
+        }
+        if !(self.initial_damping.is_finite() && self.initial_damping >= 0.0) {
+            return Err(CtlsError::InvalidOption {
+                option: "initial_damping",
+                reason: "must be finite and non-negative",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why the iteration stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// The scaled gradient fell below `gradient_tolerance`.
+    GradientTolerance,
+    /// The scaled step fell below `step_tolerance`.
+    StepTolerance,
+    /// The cost decrease fell below `cost_tolerance`.
+    CostTolerance,
+    /// `max_iterations` was reached first.
+    MaxIterations,
+    /// The model could not be evaluated, or the damping overflowed; the
+    /// estimate is the last good iterate.
+    NumericalBreakdown(Breakdown),
+}
+
+impl Termination {
+    /// Whether a stopping rule was met (rather than a limit or a failure).
+    pub fn converged(&self) -> bool {
+        matches!(self, Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance)
+    }
+}
+
+/// What happened during a solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// Why it stopped.
+    pub termination: Termination,
+    /// Newton iterations (each one linear solve and one trial point).
+    pub iterations: usize,
+    /// Of these, the steps that were accepted.
+    pub accepted_steps: usize,
+    /// Cost evaluations, including the linearisations.
+    pub evaluations: usize,
+    /// The cost at the starting point.
+    pub initial_cost: f64,
+    /// The cost at the estimate.
+    pub cost: f64,
+    /// `maxⱼ |gⱼ|/dⱼ` at the estimate.
+    pub gradient_norm: f64,
+    /// The Levenberg–Marquardt damping `μ` at the end.
+    pub damping: f64,
+}
+
+/// The result of a solve: the estimate, the optimal perturbation, the
+/// report and the covariance.
+#[derive(Debug, Clone)]
+pub struct Solution {
+    /// The estimate `X̂`.
+    pub x: Vec<f64>,
+    /// The optimal perturbation `E* = −W Bᵀ Σ⁻¹ r` at `X̂`: the estimated
+    /// noise of the data (empty if it could not be evaluated).
+    pub perturbation: Vec<f64>,
+    /// `f(X̂)`.
+    pub cost: f64,
+    /// Iterations and the termination reason.
+    pub report: Report,
+    /// The first-order covariance of `X̂`.
+    pub covariance: std::result::Result<Covariance, CovarianceError>,
+}
+
+/// The CTLS solver: a configuration, applied to problems.
+///
+/// ```
+/// use ctls_core::{CtlsSolver, SolverOptions, Curvature};
+/// let solver = CtlsSolver::new(SolverOptions { curvature: Curvature::GaussNewton, ..Default::default() });
+/// assert!(solver.is_ok());
+/// ```
+#[derive(Debug, Clone)]
+pub struct CtlsSolver {
+    options: SolverOptions,
+}
+
+impl CtlsSolver {
+    /// Checks the options.
+    pub fn new(options: SolverOptions) -> Result<Self> {
+        options.validate()?;
+        Ok(Self { options })
+    }
+
+    /// The configuration.
+    pub fn options(&self) -> &SolverOptions {
+        &self.options
+    }
+
+    /// Minimises the CTLS cost of a general problem from `x0`.
+    pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
+        let mut obj = dense_objective(problem, self.options.weighting)?;
+        minimize(&mut obj, x0, &self.options)
+    }
+
+    /// Minimises the CTLS cost of a separable problem from `x0`.
+    pub fn solve_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
+        check_len("starting point", problem.layout().len(), x0.len())?;
+        check_finite("starting point", x0)?;
+        validate_rows(problem, x0)?;
+        match self.options.linear_solver {
+            LinearSolver::Dense => {
+                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+                minimize(&mut obj, x0, &self.options)
+            }
+        }
+    }
+}
+
+pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
+    problem: &P,
+    weighting: Weighting,
+) -> Result<DenseObjective<'_, P>> {
+    let d = problem.dimensions();
+    if d.equations < d.parameters {
+        return Err(CtlsError::NotIdentifiable {
+            equations: d.equations,
+            unknowns: d.parameters,
+        });
+    }
+    let q = problem.noise_covariance();
+    q.validate("noise covariance Q", d.noise)?;
+    let (w, q_op) = match weighting {
+        Weighting::MaximumLikelihood => (WeightOp::from_matrix(&q), None),
+        Weighting::Frobenius => {
+            let g = problem
+                .frobenius_gram()
+                .ok_or(CtlsError::WeightingUnavailable { weighting: weighting.name() })?;
+            g.validate("Frobenius Gram matrix G", d.noise)?;
+            (WeightOp::inverse_of(&g, "Frobenius Gram matrix G")?, Some(WeightOp::from_matrix(&q)))
+        }
+    };
+    Ok(DenseObjective::new(problem, w, q_op))
+}
+
+pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>(
+    problem: &P,
+    weighting: Weighting,
+) -> Result<SeparableObjective<'_, P, S>> {
+    let n = problem.equations();
+    let l = problem.layout().len();
+    if n < l {
+        return Err(CtlsError::NotIdentifiable {
+            equations: n,
+            unknowns: l,
+        });
+    }
+    let q: Vec<f64> = (0..n).map(|i| problem.noise_variance(i)).collect();
+    NoiseMatrix::Diagonal(q.clone()).validate("noise variances", n)?;
+    match weighting {
+        Weighting::MaximumLikelihood => Ok(SeparableObjective::new(problem, q, None)),
+        Weighting::Frobenius => {
+            let g = (0..n)
+                .map(|i| problem.frobenius_gram(i))
+                .collect::<Option<Vec<f64>>>()
+                .ok_or(CtlsError::WeightingUnavailable { weighting: weighting.name() })?;
+            NoiseMatrix::Diagonal(g.clone()).validate("Frobenius Gram diagonal", n)?;
+            Ok(SeparableObjective::new(problem, g.iter().map(|v| 1.0 / v).collect(), Some(q)))
+        }
+    }
+}
+
+/// The scaling `1/dⱼ`, `dⱼ = √(GNⱼⱼ)`; unknowns the data do not touch keep
+/// scale 1 so that the damping still bounds their step.
+fn update_scale(gn_diag: &[f64], scale: &mut [f64]) {
+    for (s, &v) in scale.iter_mut().zip(gn_diag) {
+        *s = if v > 0.0 && v.is_finite() { 1.0 / v.sqrt() } else { 1.0 };
+    }
+}
+
+fn scaled_norm(v: &[f64], scale: &[f64]) -> f64 {
+    v.iter().zip(scale).map(|(a, s)| (a / s) * (a / s)).sum::<f64>().sqrt()
+}
+
+const DAMPING_LIMIT: f64 = 1e32;
+
+/// Levenberg–Marquardt-safeguarded Newton iteration (Nielsen's damping
+/// update) on the scaled system `(S H S + μ I) z = −S g`, `s = S z`.
+pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
+    let n = obj.layout().len();
+    check_len("starting point", n, x0.len())?;
+    check_finite("starting point", x0)?;
+    let mut x = x0.to_vec();
+    let mut x_trial = vec![0.0; n];
+    let mut g = vec![0.0; n];
+    let mut gn = vec![0.0; n];
+    let mut scale = vec![1.0; n];
+    let mut step = vec![0.0; n];
+    let mut sys = O::System::for_layout(obj.layout());
+    let mut f = obj
+        .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
+        .map_err(|reason| CtlsError::BadStart { reason })?;
+    let initial_cost = f;
+    let mut mu = opts.initial_damping;
+    let mut nu = 2.0;
+    let (mut iterations, mut accepted, mut evaluations) = (0, 0, 1);
+    let mut gnorm;
+    let termination = 'outer: loop {
+        update_scale(&gn, &mut scale);
+        gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
+        let f_scale = 1.0 + f.sqrt();
+        if gnorm <= opts.gradient_tolerance * f_scale {
+            break Termination::GradientTolerance;
+        }
+        if iterations >= opts.max_iterations {
+            break Termination::MaxIterations;
+        }
+        iterations += 1;
+        while !sys.factor(&scale, mu) {
+            mu = if mu > 0.0 { mu * nu } else { 1e-12 };
+            nu *= 2.0;
+            if mu > DAMPING_LIMIT {
+                break 'outer Termination::NumericalBreakdown(Breakdown::DampingOverflow);
+            }
+        }
+        for (s, gi) in step.iter_mut().zip(&g) {
+            *s = -gi;
+        }
+        sys.solve_in_place(&scale, &mut step);
+        let gs: f64 = g.iter().zip(&step).map(|(a, b)| a * b).sum();
+        let predicted = -(gs + 0.5 * sys.quadratic_form(&step));
+        for i in 0..n {
+            x_trial[i] = x[i] + step[i];
+        }
+        evaluations += 1;
+        let f_trial = obj.cost(&x_trial).unwrap_or(f64::INFINITY);
+        let actual = f - f_trial;
+        let rho = if predicted > 0.0 { actual / predicted } else { f64::NEG_INFINITY };
+        if rho > 1e-4 && f_trial.is_finite() {
+            let small_step = scaled_norm(&step, &scale)
+                <= opts.step_tolerance * (scaled_norm(&x_trial, &scale) + opts.step_tolerance);
+            let small_cost = actual <= opts.cost_tolerance * f && predicted <= opts.cost_tolerance * f;
+            std::mem::swap(&mut x, &mut x_trial);
+            evaluations += 1;
+            match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {
+                Ok(v) => f = v,
+                Err(b) => {
+                    // Keep the last point whose derivatives were usable.
+                    std::mem::swap(&mut x, &mut x_trial);
+                    break Termination::NumericalBreakdown(b);
+                }
+            }
+            accepted += 1;
+            mu *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
+            nu = 2.0;
+            if small_step {
+                update_scale(&gn, &mut scale);
+                gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
+                break Termination::StepTolerance;
+            }
+            if small_cost {
+                update_scale(&gn, &mut scale);
+                gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
+                break Termination::CostTolerance;
+            }
+        } else {
+            // At the minimum, rounding makes every step look bad: stop when
+            // no decrease above the cost tolerance is left to find.
+            if predicted <= opts.cost_tolerance * f && gnorm <= opts.cost_tolerance.sqrt() * f_scale {
+                break Termination::CostTolerance;
+            }
+            mu = if mu > 0.0 { mu * nu } else { 1e-12 };
+            nu *= 2.0;
+            if mu > DAMPING_LIMIT {
+                break Termination::NumericalBreakdown(Breakdown::DampingOverflow);
+            }
+        }
+    };
+    let perturbation = obj.perturbation(&x).unwrap_or_default();
+    let covariance = if opts.covariance {
+        covariance_at(obj, &x, opts.weighting)
+    } else {
+        Err(CovarianceError::NotRequested)
+    };
+    Ok(Solution {
+        cost: f,
+        report: Report {
+            termination,
+            iterations,
+            accepted_steps: accepted,
+            evaluations,
+            initial_cost,
+            cost: f,
+            gradient_norm: gnorm,
+            damping: mu,
+        },
+        x,
+        perturbation,
+        covariance,
+    })
+}
+
+pub(crate) fn covariance_at<O: Objective>(
+    obj: &mut O,
+    x: &[f64],
+    weighting: Weighting,
+) -> std::result::Result<Covariance, CovarianceError> {
+    let mut info = O::System::for_layout(obj.layout());
+    let mut middle = match weighting {
+        Weighting::MaximumLikelihood => None,
+        Weighting::Frobenius => Some(O::System::for_layout(obj.layout())),
+    };
+    obj.information(x, &mut info, middle.as_mut())
+        .map_err(|_| CovarianceError::Breakdown)?;
+    info.into_covariance(middle)
+}

@@ -1,0 +1,379 @@
+//! The CTLS cost of a problem, with its gradient and Hessian.
+//!
+//! Notation (docs/ctls-derivation.md): `Σ = B W Bᵀ`, `λ = Σ⁻¹ r`,
+//! `E* = −W Bᵀ λ`, `P = ∂(B e)/∂X|_{e=E*}`, `D = ∂(Bᵀλ)/∂X`, `A = J + P`,
+//! `V = A − B W D`. Then
+//!
+//! ```text
+//! ∇f  = 2 Aᵀ λ
+//! ∇²f = 2 Vᵀ Σ⁻¹ V − 2 Dᵀ W D + 2 ∇²_X[λᵀ(r + B E*)]
+//! GN  = 2 Aᵀ Σ⁻¹ A
+//! ```
+
+use faer::linalg::solvers::{Llt, Solve};
+use faer::{Mat, Side};
+
+use crate::error::Breakdown;
+use crate::noise::WeightOp;
+use crate::problem::CtlsProblem;
+use crate::separable::{Order, ParameterLayout, RowJet, SeparableProblem};
+use crate::solver::Curvature;
+use crate::solver::system::{DenseSystem, NormalSystem};
+
+/// What the Newton iteration needs of a cost function.
+pub(crate) trait Objective {
+    type System: NormalSystem;
+
+    fn layout(&self) -> &ParameterLayout;
+
+    /// `f(x)`.
+    fn cost(&mut self, x: &[f64]) -> Result<f64, Breakdown>;
+
+    /// `f(x)`, writing `∇f` into `g`, the curvature into `sys` and
+    /// `diag(GN)` into `gn_diag`.
+    fn linearize(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut Self::System,
+        gn_diag: &mut [f64],
+    ) -> Result<f64, Breakdown>;
+
+    /// The information matrix `JᵀΣ_W⁻¹J` into `info`, and, when `middle` is
+    /// given, the sandwich middle `JᵀΣ_W⁻¹ B Q Bᵀ Σ_W⁻¹ J`.
+    fn information(
+        &mut self,
+        x: &[f64],
+        info: &mut Self::System,
+        middle: Option<&mut Self::System>,
+    ) -> Result<(), Breakdown>;
+
+    /// The optimal perturbation `E*(x)`.
+    fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown>;
+}
+
+fn finite_or(v: f64, b: Breakdown) -> Result<f64, Breakdown> {
+    if v.is_finite() { Ok(v) } else { Err(b) }
+}
+
+// ---------------------------------------------------------------------------
+// General dense problems.
+
+/// The CTLS cost of a general [`CtlsProblem`], `O(N²K + N³)` per
+/// evaluation.
+pub(crate) struct DenseObjective<'p, P: ?Sized> {
+    problem: &'p P,
+    layout: ParameterLayout,
+    w: WeightOp,
+    /// `Q`, only for the sandwich covariance of a non-ML weighting.
+    q: Option<WeightOp>,
+    n: usize,
+    k: usize,
+    r: Vec<f64>,
+    b: Mat<f64>,
+}
+
+impl<'p, P: CtlsProblem + ?Sized> DenseObjective<'p, P> {
+    pub(crate) fn new(problem: &'p P, w: WeightOp, q: Option<WeightOp>) -> Self {
+        let d = problem.dimensions();
+        Self {
+            problem,
+            layout: ParameterLayout::dense(d.parameters),
+            w,
+            q,
+            n: d.equations,
+            k: d.noise,
+            r: vec![0.0; d.equations],
+            b: Mat::zeros(d.equations, d.noise),
+        }
+    }
+
+    /// Evaluates `r`, `B`, `W Bᵀ` and the factor of `Σ` at `x`.
+    fn sigma(&mut self, x: &[f64]) -> Result<(Mat<f64>, Llt<f64>), Breakdown> {
+        self.r.fill(0.0);
+        self.problem.residual(x, &mut self.r);
+        self.b.fill(0.0);
+        self.problem.perturbation_map(x, self.b.as_mut());
+        if !self.r.iter().all(|v| v.is_finite()) || !self.b.is_all_finite() {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        let wbt = self.w.apply(self.b.transpose());
+        let sigma = &self.b * &wbt;
+        let llt = sigma
+            .llt(Side::Lower)
+            .map_err(|_| Breakdown::SingularPerturbationCovariance { equation: None })?;
+        Ok((wbt, llt))
+    }
+
+    fn lambda(&self, llt: &Llt<f64>) -> Mat<f64> {
+        let r = Mat::from_fn(self.n, 1, |i, _| self.r[i]);
+        llt.solve(&r)
+    }
+
+    fn jacobian(&self, x: &[f64]) -> Result<Mat<f64>, Breakdown> {
+        let mut jac = Mat::zeros(self.n, self.layout.len());
+        self.problem.jacobian(x, jac.as_mut());
+        if jac.is_all_finite() {
+            Ok(jac)
+        } else {
+            Err(Breakdown::NonFiniteEvaluation)
+        }
+    }
+}
+
+impl<P: CtlsProblem + ?Sized> Objective for DenseObjective<'_, P> {
+    type System = DenseSystem;
+
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    fn cost(&mut self, x: &[f64]) -> Result<f64, Breakdown> {
+        let (_, llt) = self.sigma(x)?;
+        let lam = self.lambda(&llt);
+        let f: f64 = (0..self.n).map(|i| self.r[i] * lam[(i, 0)]).sum();
+        finite_or(f, Breakdown::NonFiniteEvaluation)
+    }
+
+    fn linearize(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut DenseSystem,
+        gn_diag: &mut [f64],
+    ) -> Result<f64, Breakdown> {
+        let l = self.layout.len();
+        let (wbt, llt) = self.sigma(x)?;
+        let lam = self.lambda(&llt);
+        let f: f64 = (0..self.n).map(|i| self.r[i] * lam[(i, 0)]).sum();
+        let jac = self.jacobian(x)?;
+        let e = -(&wbt * &lam);
+        let lam_v: Vec<f64> = (0..self.n).map(|i| lam[(i, 0)]).collect();
+        let e_v: Vec<f64> = (0..self.k).map(|i| e[(i, 0)]).collect();
+        let mut p = Mat::zeros(self.n, l);
+        let mut d = Mat::zeros(self.k, l);
+        self.problem
+            .perturbation_map_derivatives(x, &e_v, &lam_v, p.as_mut(), d.as_mut());
+        let a = &jac + &p;
+        let grad = 2.0 * (a.transpose() * &lam);
+        let sinv_a = llt.solve(&a);
+        let gn = 2.0 * (a.transpose() * &sinv_a);
+        let hess = match curvature {
+            Curvature::GaussNewton => gn.clone(),
+            Curvature::Newton => {
+                let wd = self.w.apply(d.as_ref());
+                let v = &a - &self.b * &wd;
+                let sinv_v = llt.solve(&v);
+                let mut lh = Mat::zeros(l, l);
+                self.problem.lagrangian_hessian(x, &lam_v, &e_v, lh.as_mut());
+                2.0 * (v.transpose() * &sinv_v - d.transpose() * &wd + &lh)
+            }
+        };
+        if !(grad.is_all_finite() && hess.is_all_finite() && f.is_finite()) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        for i in 0..l {
+            g[i] = grad[(i, 0)];
+            gn_diag[i] = gn[(i, i)];
+        }
+        sys.clear();
+        // Symmetrise: rounding leaves the two triangles a few ulps apart.
+        let sym = Mat::from_fn(l, l, |i, j| 0.5 * (hess[(i, j)] + hess[(j, i)]));
+        sys.add_dense(&sym);
+        Ok(f)
+    }
+
+    fn information(
+        &mut self,
+        x: &[f64],
+        info: &mut DenseSystem,
+        middle: Option<&mut DenseSystem>,
+    ) -> Result<(), Breakdown> {
+        let (_, llt) = self.sigma(x)?;
+        let jac = self.jacobian(x)?;
+        let sinv_j = llt.solve(&jac);
+        info.clear();
+        info.add_dense(&(jac.transpose() * &sinv_j));
+        if let (Some(m), Some(q)) = (middle, self.q.as_ref()) {
+            // Jᵀ Σ_W⁻¹ (B Q Bᵀ) Σ_W⁻¹ J = (Bᵀ Σ_W⁻¹ J)ᵀ Q (Bᵀ Σ_W⁻¹ J).
+            let bt_sj = self.b.transpose() * &sinv_j;
+            let q_bt_sj = q.apply(bt_sj.as_ref());
+            m.clear();
+            m.add_dense(&(bt_sj.transpose() * &q_bt_sj));
+        }
+        Ok(())
+    }
+
+    fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown> {
+        let (wbt, llt) = self.sigma(x)?;
+        let lam = self.lambda(&llt);
+        let e = -(&wbt * &lam);
+        Ok((0..self.k).map(|i| e[(i, 0)]).collect())
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Separable problems: Σ diagonal, the cost a sum over rows.
+
+/// The CTLS cost of a [`SeparableProblem`], `O(N k²)` per evaluation for
+/// rows touching `k` parameters, assembled into any [`NormalSystem`].
+pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
+    problem: &'p P,
+    /// `wᵢ`: `Qᵢᵢ` (ML) or `1/Gᵢᵢ` (Frobenius).
+    w: Vec<f64>,
+    /// `Qᵢᵢ`, only for the sandwich covariance of a non-ML weighting.
+    q: Option<Vec<f64>>,
+    jet: RowJet,
+    a: Vec<f64>,
+    h: Vec<f64>,
+    _system: std::marker::PhantomData<fn() -> S>,
+}
+
+impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P, S> {
+    pub(crate) fn new(problem: &'p P, w: Vec<f64>, q: Option<Vec<f64>>) -> Self {
+        let k = problem.max_row_vars();
+        Self {
+            problem,
+            w,
+            q,
+            jet: RowJet::new(k),
+            a: vec![0.0; k],
+            h: vec![0.0; k * k],
+            _system: std::marker::PhantomData,
+        }
+    }
+
+    /// Evaluates row `i` and returns `(r, b, s = 1/(w b²))`.
+    fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64), Breakdown> {
+        self.jet.reset(order);
+        self.problem.evaluate_row(i, x, &mut self.jet);
+        let (r, b) = (self.jet.residual, self.jet.perturbation);
+        if !(r.is_finite() && b.is_finite()) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        let sb = b * b * self.w[i];
+        if !(sb > f64::MIN_POSITIVE && sb.is_finite()) {
+            return Err(Breakdown::SingularPerturbationCovariance { equation: Some(i) });
+        }
+        Ok((r, b, 1.0 / sb))
+    }
+}
+
+impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjective<'_, P, S> {
+    type System = S;
+
+    fn layout(&self) -> &ParameterLayout {
+        self.problem.layout()
+    }
+
+    fn cost(&mut self, x: &[f64]) -> Result<f64, Breakdown> {
+        let mut f = 0.0;
+        for i in 0..self.problem.equations() {
+            let (r, _, s) = self.row(i, x, Order::Value)?;
+            f += s * r * r;
+        }
+        finite_or(f, Breakdown::NonFiniteEvaluation)
+    }
+
+    fn linearize(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut S,
+        gn_diag: &mut [f64],
+    ) -> Result<f64, Breakdown> {
+        let order = match curvature {
+            Curvature::Newton => Order::Hessian,
+            Curvature::GaussNewton => Order::Gradient,
+        };
+        g.fill(0.0);
+        gn_diag.fill(0.0);
+        sys.clear();
+        let mut f = 0.0;
+        let mut check = 0.0;
+        for i in 0..self.problem.equations() {
+            let (r, b, s) = self.row(i, x, order)?;
+            let t = r / b;
+            f += s * r * r;
+            let p = self.jet.parts();
+            let n = p.vars.len();
+            let a = &mut self.a[..n];
+            for k in 0..n {
+                a[k] = p.grad_r[k] - t * p.grad_b[k];
+                g[p.vars[k]] += 2.0 * s * r * a[k];
+                gn_diag[p.vars[k]] += 2.0 * s * a[k] * a[k];
+            }
+            let h = &mut self.h[..n * n];
+            match curvature {
+                Curvature::GaussNewton => {
+                    for k in 0..n {
+                        for j in 0..n {
+                            h[j + k * n] = 2.0 * s * a[j] * a[k];
+                        }
+                    }
+                }
+                Curvature::Newton => {
+                    // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
+                    for k in 0..n {
+                        for j in 0..n {
+                            let jk = j + k * n;
+                            h[jk] = 2.0 * s * (a[j] * a[k] - t * (p.grad_b[j] * a[k] + a[j] * p.grad_b[k]))
+                                + 2.0 * s * r * (p.hess_r[jk] - t * p.hess_b[jk]);
+                        }
+                    }
+                }
+            }
+            check += h.iter().sum::<f64>();
+            sys.add_local(p.vars, h);
+        }
+        if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        Ok(f)
+    }
+
+    fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
+        info.clear();
+        if let Some(m) = middle.as_deref_mut() {
+            m.clear();
+        }
+        let mut check = 0.0;
+        for i in 0..self.problem.equations() {
+            let (_, b, s) = self.row(i, x, Order::Gradient)?;
+            let p = self.jet.parts();
+            let n = p.vars.len();
+            let h = &mut self.h[..n * n];
+            for k in 0..n {
+                for j in 0..n {
+                    h[j + k * n] = s * p.grad_r[j] * p.grad_r[k];
+                }
+            }
+            check += h.iter().sum::<f64>();
+            info.add_local(p.vars, h);
+            if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
+                // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
+                let c = q[i] * b * b * s * s;
+                for k in 0..n {
+                    for j in 0..n {
+                        h[j + k * n] = c * p.grad_r[j] * p.grad_r[k];
+                    }
+                }
+                m.add_local(p.vars, h);
+            }
+        }
+        if check.is_finite() {
+            Ok(())
+        } else {
+            Err(Breakdown::NonFiniteEvaluation)
+        }
+    }
+
+    fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown> {
+        (0..self.problem.equations())
+            .map(|i| self.row(i, x, Order::Value).map(|(r, b, _)| -r / b))
+            .collect()
+    }
+}

@@ -1,0 +1,150 @@
+//! Symmetric normal-equation systems: assembly, damped factorisation, solve.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::{Mat, MatMut, Par};
+
+use crate::covariance::{Covariance, CovarianceError};
+use crate::separable::ParameterLayout;
+
+/// The linear algebra behind one Newton iteration: a symmetric `L × L`
+/// matrix `A` (a Hessian, a Gauss–Newton matrix or an information matrix)
+/// assembled from local contributions, factored as `S A S + μ I` with a
+/// diagonal scaling `S`, and solved.
+pub(crate) trait NormalSystem: Sized {
+    /// A zero system for the given layout.
+    fn for_layout(layout: &ParameterLayout) -> Self;
+
+    /// The order `L`.
+    fn dim(&self) -> usize;
+
+    /// Sets `A = 0`.
+    fn clear(&mut self);
+
+    /// `A[vars, vars] += h` for a symmetric `n × n` column-major `h`,
+    /// `n = vars.len()`; the indices of `vars` must touch one local block
+    /// at most.
+    fn add_local(&mut self, vars: &[usize], h: &[f64]);
+
+    /// Adds a dense symmetric `L × L` matrix (general dense problems only).
+    fn add_dense(&mut self, h: &Mat<f64>);
+
+    /// Factors `S A S + μ I` with `S = diag(scale)`; `false` if it is not
+    /// positive definite.
+    fn factor(&mut self, scale: &[f64], mu: f64) -> bool;
+
+    /// `rhs ← S (S A S + μ I)⁻¹ S rhs` with the last successful factor.
+    fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]);
+
+    /// `sᵀ A s`.
+    fn quadratic_form(&self, s: &[f64]) -> f64;
+
+    /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
+    /// conditioning; `A` is an information matrix.
+    fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError>;
+}
+
+/// A dense system, `O(L²)` memory and `O(L³)` per factorisation.
+pub(crate) struct DenseSystem {
+    a: Mat<f64>,
+    factor: Mat<f64>,
+    mem: MemBuffer,
+}
+
+impl std::fmt::Debug for DenseSystem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DenseSystem").field("dim", &self.a.nrows()).finish()
+    }
+}
+
+impl DenseSystem {
+    pub(crate) fn new(n: usize) -> Self {
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
+        Self {
+            a: Mat::zeros(n, n),
+            factor: Mat::zeros(n, n),
+            mem: MemBuffer::new(req),
+        }
+    }
+
+    pub(crate) fn matrix(&self) -> &Mat<f64> {
+        &self.a
+    }
+}
+
+impl NormalSystem for DenseSystem {
+    fn for_layout(layout: &ParameterLayout) -> Self {
+        Self::new(layout.len())
+    }
+
+    fn dim(&self) -> usize {
+        self.a.nrows()
+    }
+
+    fn clear(&mut self) {
+        self.a.fill(0.0);
+    }
+
+    fn add_local(&mut self, vars: &[usize], h: &[f64]) {
+        let n = vars.len();
+        for (k, &vk) in vars.iter().enumerate() {
+            for (j, &vj) in vars.iter().enumerate() {
+                self.a[(vj, vk)] += h[j + k * n];
+            }
+        }
+    }
+
+    fn add_dense(&mut self, h: &Mat<f64>) {
+        self.a += h;
+    }
+
+    fn factor(&mut self, scale: &[f64], mu: f64) -> bool {
+        let n = self.dim();
+        for j in 0..n {
+            for i in j..n {
+                self.factor[(i, j)] = scale[i] * self.a[(i, j)] * scale[j];
+            }
+            self.factor[(j, j)] += mu;
+        }
+        let stack = MemStack::new(&mut self.mem);
+        llt::factor::cholesky_in_place(
+            self.factor.as_mut(),
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .is_ok()
+    }
+
+    fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]) {
+        let n = self.dim();
+        for (r, s) in rhs.iter_mut().zip(scale) {
+            *r *= s;
+        }
+        let stack = MemStack::new(&mut self.mem);
+        llt::solve::solve_in_place(
+            self.factor.as_ref(),
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            stack,
+        );
+        for (r, s) in rhs.iter_mut().zip(scale) {
+            *r *= s;
+        }
+    }
+
+    fn quadratic_form(&self, s: &[f64]) -> f64 {
+        let n = self.dim();
+        let mut acc = 0.0;
+        for j in 0..n {
+            let col: f64 = (0..n).map(|i| self.a[(i, j)] * s[i]).sum();
+            acc += col * s[j];
+        }
+        acc
+    }
+
+    fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {
+        Covariance::from_dense_information(&self.a, middle.as_ref().map(|m| &m.a))
+    }
+}
