@@ -15,9 +15,11 @@ use crate::solver::{Curvature, dense_objective, separable_objective};
 ///
 /// Errors are normwise relative: `‖analytic − fd‖_max / ‖fd‖_max`. The
 /// gradient is differenced from the cost, the Hessian from the analytic
-/// gradient; both use the step `hⱼ = rel · max(|xⱼ|, 1/dⱼ)`, `dⱼ` the
-/// Gauss–Newton column norm (so `1/dⱼ` is about one standard deviation of
-/// unknown `j`).
+/// gradient, by central differences at `hⱼ` and `hⱼ/2` combined by
+/// Richardson extrapolation (truncation error `O(h⁴)`), with
+/// `hⱼ = rel · max(|xⱼ|, 1/dⱼ)`, `dⱼ` the Gauss–Newton column norm (so
+/// `1/dⱼ` is about one standard deviation of unknown `j`). `rel = 1e-4`
+/// balances truncation (`~1e-16`) against rounding (`~ε/rel ≈ 1e-12`).
 #[derive(Debug, Clone)]
 pub struct DerivativeCheck {
     /// The cost at the point.
@@ -79,7 +81,9 @@ fn run<O: Objective<System = DenseSystem>>(obj: &mut O, x: &[f64], rel: f64) -> 
     let mut g = vec![0.0; n];
     let mut gn = vec![0.0; n];
     let mut sys = DenseSystem::new(n);
-    let cost = obj.linearize(x, Curvature::Newton, &mut g, &mut sys, &mut gn).map_err(bad)?;
+    let cost = obj
+        .linearize(x, Curvature::Newton, &mut g, &mut sys, &mut gn)
+        .map_err(bad)?;
     let hessian = sys.matrix().clone();
     let h: Vec<f64> = (0..n)
         .map(|j| {
@@ -88,23 +92,29 @@ fn run<O: Objective<System = DenseSystem>>(obj: &mut O, x: &[f64], rel: f64) -> 
         })
         .collect();
     let mut fd_gradient = vec![0.0; n];
-    let mut fd_hessian = Mat::zeros(n, n);
+    let mut fd_hessian = Mat::<f64>::zeros(n, n);
     let mut xp = x.to_vec();
     let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
     let mut scratch = DenseSystem::new(n);
+    let mut column = vec![0.0; n];
     for j in 0..n {
-        xp[j] = x[j] + h[j];
-        let fp = obj.cost(&xp).map_err(bad)?;
-        obj.linearize(&xp, Curvature::GaussNewton, &mut gp, &mut scratch, &mut gn)
-            .map_err(bad)?;
-        xp[j] = x[j] - h[j];
-        let fm = obj.cost(&xp).map_err(bad)?;
-        obj.linearize(&xp, Curvature::GaussNewton, &mut gm, &mut scratch, &mut gn)
-            .map_err(bad)?;
-        xp[j] = x[j];
-        fd_gradient[j] = (fp - fm) / (2.0 * h[j]);
-        for i in 0..n {
-            fd_hessian[(i, j)] = (gp[i] - gm[i]) / (2.0 * h[j]);
+        // Richardson extrapolation of central differences at h and h/2:
+        // (4 D(h/2) − D(h)) / 3 cancels the O(h²) truncation term.
+        for (weight, hj) in [(-1.0 / 3.0, h[j]), (4.0 / 3.0, 0.5 * h[j])] {
+            xp[j] = x[j] + hj;
+            let fp = obj.cost(&xp).map_err(bad)?;
+            obj.linearize(&xp, Curvature::GaussNewton, &mut gp, &mut scratch, &mut gn)
+                .map_err(bad)?;
+            xp[j] = x[j] - hj;
+            let fm = obj.cost(&xp).map_err(bad)?;
+            obj.linearize(&xp, Curvature::GaussNewton, &mut gm, &mut scratch, &mut gn)
+                .map_err(bad)?;
+            xp[j] = x[j];
+            fd_gradient[j] += weight * (fp - fm) / (2.0 * hj);
+            for i in 0..n {
+                column[i] = (gp[i] - gm[i]) / (2.0 * hj);
+                fd_hessian[(i, j)] += weight * column[i];
+            }
         }
     }
     let fd_hessian = Mat::from_fn(n, n, |i, j| 0.5 * (fd_hessian[(i, j)] + fd_hessian[(j, i)]));

@@ -35,7 +35,10 @@ pub struct Covariance {
 
 impl Covariance {
     /// From a dense information matrix `a` (and the sandwich middle `m`).
-    pub(crate) fn from_dense_information(a: &Mat<f64>, m: Option<&Mat<f64>>) -> Result<Self, CovarianceError> {
+    pub(crate) fn from_dense_information(
+        a: &Mat<f64>,
+        m: Option<&Mat<f64>>,
+    ) -> Result<Self, CovarianceError> {
         let n = a.nrows();
         let mut d = vec![0.0; n];
         for (i, di) in d.iter_mut().enumerate() {
@@ -96,7 +99,9 @@ impl Covariance {
 
     /// The covariance of the unknowns `indices`, in that order.
     pub fn marginal(&self, indices: &[usize]) -> Mat<f64> {
-        Mat::from_fn(indices.len(), indices.len(), |a, b| self.matrix[(indices[a], indices[b])])
+        Mat::from_fn(indices.len(), indices.len(), |a, b| {
+            self.matrix[(indices[a], indices[b])]
+        })
     }
 
     /// The whole matrix.

@@ -82,7 +82,11 @@ impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
     }
 
     fn noise_covariance(&self) -> NoiseMatrix {
-        NoiseMatrix::Diagonal((0..self.0.equations()).map(|i| self.0.noise_variance(i)).collect())
+        NoiseMatrix::Diagonal(
+            (0..self.0.equations())
+                .map(|i| self.0.noise_variance(i))
+                .collect(),
+        )
     }
 
     fn frobenius_gram(&self) -> Option<NoiseMatrix> {

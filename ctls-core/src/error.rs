@@ -116,11 +116,7 @@ pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Resu
     if expected == got {
         Ok(())
     } else {
-        Err(CtlsError::DimensionMismatch {
-            what,
-            expected,
-            got,
-        })
+        Err(CtlsError::DimensionMismatch { what, expected, got })
     }
 }
 

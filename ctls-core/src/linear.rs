@@ -34,7 +34,9 @@ impl StructureMatrix {
                 });
             }
             if !v.is_finite() {
-                return Err(CtlsError::NonFinite { what: "structure matrix entry" });
+                return Err(CtlsError::NonFinite {
+                    what: "structure matrix entry",
+                });
             }
         }
         Ok(Self { rows, cols, entries })

@@ -114,12 +114,13 @@ impl WeightOp {
     pub(crate) fn inverse_of(m: &NoiseMatrix, what: &'static str) -> Result<Self> {
         match m {
             NoiseMatrix::Diagonal(d) => Ok(Self::Diagonal(d.iter().map(|v| 1.0 / v).collect())),
-            NoiseMatrix::Dense(a) => a
-                .llt(Side::Lower)
-                .map(Self::InverseDense)
-                .map_err(|_| CtlsError::SingularWeighting {
-                    what: format!("{what} is not positive definite"),
-                }),
+            NoiseMatrix::Dense(a) => {
+                a.llt(Side::Lower)
+                    .map(Self::InverseDense)
+                    .map_err(|_| CtlsError::SingularWeighting {
+                        what: format!("{what} is not positive definite"),
+                    })
+            }
         }
     }
 
@@ -135,7 +136,11 @@ impl WeightOp {
 
 /// The full symmetric matrix whose lower triangle is that of `a`.
 pub(crate) fn symmetrized(a: MatRef<'_, f64>) -> Mat<f64> {
-    Mat::from_fn(a.nrows(), a.ncols(), |i, j| {
-        if i >= j { a[(i, j)] } else { a[(j, i)] }
-    })
+    Mat::from_fn(
+        a.nrows(),
+        a.ncols(),
+        |i, j| {
+            if i >= j { a[(i, j)] } else { a[(j, i)] }
+        },
+    )
 }

@@ -41,11 +41,12 @@ pub enum LinearSolver {
 /// | `weighting` | `MaximumLikelihood` | `W = Q` or the paper's `W = G⁻¹` |
 /// | `linear_solver` | `Dense` | for separable problems |
 /// | `max_iterations` | 100 | Newton iterations (accepted or not) |
-/// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` |
-/// | `step_tolerance` | 1e-10 | stop when `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
-/// | `cost_tolerance` | 1e-12 | stop when the actual and predicted decrease are `≤ tol·f` |
+/// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` and the next step `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
+/// | `step_tolerance` | 1e-10 | stop when an accepted step has `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
+/// | `cost_tolerance` | 1e-12 | stop when the actual and predicted decrease are `≤ tol·f` and `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
 /// | `initial_damping` | 1e-8 | Levenberg–Marquardt `μ` of the first iteration |
 /// | `covariance` | true | compute the first-order covariance |
+/// | `divergence_limit` | 1e10 | stop as diverged when `‖x‖∞ > limit·(1 + ‖x₀‖∞)` |
 ///
 /// `dⱼ = √(GNⱼⱼ)` are the column norms of the whitened Jacobian: the
 /// scaling that makes the tests (and the damping) independent of the units
@@ -71,6 +72,8 @@ pub struct SolverOptions {
     pub initial_damping: f64,
     /// Whether to compute the covariance of the estimate.
     pub covariance: bool,
+    /// Relative size at which the iterate is declared divergent.
+    pub divergence_limit: f64,
 }
 
 impl Default for SolverOptions {
@@ -85,6 +88,7 @@ impl Default for SolverOptions {
             cost_tolerance: 1e-12,
             initial_damping: 1e-8,
             covariance: true,
+            divergence_limit: 1e10,
         }
     }
 }
@@ -110,6 +114,12 @@ impl SolverOptions {
                 reason: "must be finite and positive",
             });
         }
+        if !(self.divergence_limit > 1.0) {
+            return Err(CtlsError::InvalidOption {
+                option: "divergence_limit",
+                reason: "must be greater than 1",
+            });
+        }
         if !(self.initial_damping.is_finite() && self.initial_damping >= 0.0) {
             return Err(CtlsError::InvalidOption {
                 option: "initial_damping",
@@ -131,6 +141,9 @@ pub enum Termination {
     CostTolerance,
     /// `max_iterations` was reached first.
     MaxIterations,
+    /// The iterate ran away (`‖x‖∞ > divergence_limit · (1 + ‖x₀‖∞)`):
+    /// the cost decreases towards an asymptote, not a minimum.
+    Diverged,
     /// The model could not be evaluated, or the damping overflowed; the
     /// estimate is the last good iterate.
     NumericalBreakdown(Breakdown),
@@ -139,7 +152,10 @@ pub enum Termination {
 impl Termination {
     /// Whether a stopping rule was met (rather than a limit or a failure).
     pub fn converged(&self) -> bool {
-        matches!(self, Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance)
+        matches!(
+            self,
+            Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance
+        )
     }
 }
 
@@ -241,11 +257,14 @@ pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
     let (w, q_op) = match weighting {
         Weighting::MaximumLikelihood => (WeightOp::from_matrix(&q), None),
         Weighting::Frobenius => {
-            let g = problem
-                .frobenius_gram()
-                .ok_or(CtlsError::WeightingUnavailable { weighting: weighting.name() })?;
+            let g = problem.frobenius_gram().ok_or(CtlsError::WeightingUnavailable {
+                weighting: weighting.name(),
+            })?;
             g.validate("Frobenius Gram matrix G", d.noise)?;
-            (WeightOp::inverse_of(&g, "Frobenius Gram matrix G")?, Some(WeightOp::from_matrix(&q)))
+            (
+                WeightOp::inverse_of(&g, "Frobenius Gram matrix G")?,
+                Some(WeightOp::from_matrix(&q)),
+            )
         }
     };
     Ok(DenseObjective::new(problem, w, q_op))
@@ -271,9 +290,15 @@ pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>
             let g = (0..n)
                 .map(|i| problem.frobenius_gram(i))
                 .collect::<Option<Vec<f64>>>()
-                .ok_or(CtlsError::WeightingUnavailable { weighting: weighting.name() })?;
+                .ok_or(CtlsError::WeightingUnavailable {
+                    weighting: weighting.name(),
+                })?;
             NoiseMatrix::Diagonal(g.clone()).validate("Frobenius Gram diagonal", n)?;
-            Ok(SeparableObjective::new(problem, g.iter().map(|v| 1.0 / v).collect(), Some(q)))
+            Ok(SeparableObjective::new(
+                problem,
+                g.iter().map(|v| 1.0 / v).collect(),
+                Some(q),
+            ))
         }
     }
 }
@@ -282,12 +307,20 @@ pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>
 /// scale 1 so that the damping still bounds their step.
 fn update_scale(gn_diag: &[f64], scale: &mut [f64]) {
     for (s, &v) in scale.iter_mut().zip(gn_diag) {
-        *s = if v > 0.0 && v.is_finite() { 1.0 / v.sqrt() } else { 1.0 };
+        *s = if v > 0.0 && v.is_finite() {
+            1.0 / v.sqrt()
+        } else {
+            1.0
+        };
     }
 }
 
 fn scaled_norm(v: &[f64], scale: &[f64]) -> f64 {
-    v.iter().zip(scale).map(|(a, s)| (a / s) * (a / s)).sum::<f64>().sqrt()
+    v.iter()
+        .zip(scale)
+        .map(|(a, s)| (a / s) * (a / s))
+        .sum::<f64>()
+        .sqrt()
 }
 
 const DAMPING_LIMIT: f64 = 1e32;
@@ -309,25 +342,26 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
         .map_err(|reason| CtlsError::BadStart { reason })?;
     let initial_cost = f;
+    let divergence_bound = opts.divergence_limit * (1.0 + x0.iter().map(|v| v.abs()).fold(0.0, f64::max));
     let mut mu = opts.initial_damping;
     let mut nu = 2.0;
     let (mut iterations, mut accepted, mut evaluations) = (0, 0, 1);
     let mut gnorm;
     let termination = 'outer: loop {
         update_scale(&gn, &mut scale);
-        gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
+        gnorm = g
+            .iter()
+            .zip(&scale)
+            .map(|(a, s)| (a * s).abs())
+            .fold(0.0, f64::max);
         let f_scale = 1.0 + f.sqrt();
-        if gnorm <= opts.gradient_tolerance * f_scale {
-            break Termination::GradientTolerance;
-        }
-        if iterations >= opts.max_iterations {
-            break Termination::MaxIterations;
-        }
-        iterations += 1;
-        while !sys.factor(&scale, mu) {
-            mu = if mu > 0.0 { mu * nu } else { 1e-12 };
-            nu *= 2.0;
-            if mu > DAMPING_LIMIT {
+        // An indefinite Hessian is shifted just enough to factor; the shift
+        // is not remembered, so Newton's quadratic convergence returns as
+        // soon as the Hessian is positive definite again.
+        let mut shift = mu;
+        while !sys.factor(&scale, shift) {
+            shift = if shift > 0.0 { shift * 10.0 } else { 1e-10 };
+            if shift > DAMPING_LIMIT {
                 break 'outer Termination::NumericalBreakdown(Breakdown::DampingOverflow);
             }
         }
@@ -335,6 +369,19 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             *s = -gi;
         }
         sys.solve_in_place(&scale, &mut step);
+        let step_norm = scaled_norm(&step, &scale);
+        let x_norm = scaled_norm(&x, &scale);
+        // Small gradient alone is not enough: far out on an asymptote both
+        // the gradient and the curvature vanish, but the next step does not.
+        if gnorm <= opts.gradient_tolerance * f_scale
+            && step_norm <= opts.gradient_tolerance.sqrt() * (1.0 + x_norm)
+        {
+            break Termination::GradientTolerance;
+        }
+        if iterations >= opts.max_iterations {
+            break Termination::MaxIterations;
+        }
+        iterations += 1;
         let gs: f64 = g.iter().zip(&step).map(|(a, b)| a * b).sum();
         let predicted = -(gs + 0.5 * sys.quadratic_form(&step));
         for i in 0..n {
@@ -343,11 +390,16 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         evaluations += 1;
         let f_trial = obj.cost(&x_trial).unwrap_or(f64::INFINITY);
         let actual = f - f_trial;
-        let rho = if predicted > 0.0 { actual / predicted } else { f64::NEG_INFINITY };
+        let rho = if predicted > 0.0 {
+            actual / predicted
+        } else {
+            f64::NEG_INFINITY
+        };
+        let small_cost = actual <= opts.cost_tolerance * f
+            && predicted <= opts.cost_tolerance * f
+            && step_norm <= opts.cost_tolerance.sqrt() * (1.0 + x_norm);
         if rho > 1e-4 && f_trial.is_finite() {
-            let small_step = scaled_norm(&step, &scale)
-                <= opts.step_tolerance * (scaled_norm(&x_trial, &scale) + opts.step_tolerance);
-            let small_cost = actual <= opts.cost_tolerance * f && predicted <= opts.cost_tolerance * f;
+            let small_step = step_norm <= opts.step_tolerance * (x_norm + opts.step_tolerance);
             std::mem::swap(&mut x, &mut x_trial);
             evaluations += 1;
             match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {
@@ -359,25 +411,33 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
                 }
             }
             accepted += 1;
-            mu *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
-            nu = 2.0;
-            if small_step {
-                update_scale(&gn, &mut scale);
-                gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
-                break Termination::StepTolerance;
+            if x.iter().map(|v| v.abs()).fold(0.0, f64::max) > divergence_bound {
+                break Termination::Diverged;
             }
-            if small_cost {
+            // Nielsen's update, allowed to shrink tenfold after a near-perfect
+            // model prediction so that Newton's local rate is reached quickly.
+            mu *= 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3));
+            nu = 2.0;
+            if small_step || small_cost {
                 update_scale(&gn, &mut scale);
-                gnorm = g.iter().zip(&scale).map(|(a, s)| (a * s).abs()).fold(0.0, f64::max);
-                break Termination::CostTolerance;
+                gnorm = g
+                    .iter()
+                    .zip(&scale)
+                    .map(|(a, s)| (a * s).abs())
+                    .fold(0.0, f64::max);
+                break if small_step {
+                    Termination::StepTolerance
+                } else {
+                    Termination::CostTolerance
+                };
             }
         } else {
             // At the minimum, rounding makes every step look bad: stop when
             // no decrease above the cost tolerance is left to find.
-            if predicted <= opts.cost_tolerance * f && gnorm <= opts.cost_tolerance.sqrt() * f_scale {
+            if small_cost {
                 break Termination::CostTolerance;
             }
-            mu = if mu > 0.0 { mu * nu } else { 1e-12 };
+            mu = shift.max(1e-10) * nu;
             nu *= 2.0;
             if mu > DAMPING_LIMIT {
                 break Termination::NumericalBreakdown(Breakdown::DampingOverflow);

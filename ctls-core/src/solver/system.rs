@@ -53,7 +53,9 @@ pub(crate) struct DenseSystem {
 
 impl std::fmt::Debug for DenseSystem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DenseSystem").field("dim", &self.a.nrows()).finish()
+        f.debug_struct("DenseSystem")
+            .field("dim", &self.a.nrows())
+            .finish()
     }
 }
 
