@@ -104,6 +104,16 @@ impl Covariance {
         })
     }
 
+    /// The covariance of the unknowns `indices` (a marginal), as a
+    /// covariance of its own; the conditioning reported stays that of the
+    /// whole information matrix.
+    pub fn restrict(&self, indices: &[usize]) -> Self {
+        Self {
+            matrix: self.marginal(indices),
+            reciprocal_condition: self.reciprocal_condition,
+        }
+    }
+
     /// The whole matrix.
     pub fn to_dense(&self) -> Mat<f64> {
         self.matrix.clone()

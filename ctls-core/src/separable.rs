@@ -168,7 +168,10 @@ impl RowJet {
         }
     }
 
-    pub(crate) fn reset(&mut self, order: Order) {
+    /// Prepares the jet for a new evaluation to `order` (the solver does
+    /// this before each call; a problem that evaluates rows itself, e.g. an
+    /// adaptor, does it too).
+    pub fn reset(&mut self, order: Order) {
         self.order = order;
         self.nvars = 0;
         self.residual = 0.0;

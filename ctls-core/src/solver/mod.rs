@@ -47,6 +47,7 @@ pub enum LinearSolver {
 /// | `initial_damping` | 1e-8 | Levenberg–Marquardt `μ` of the first iteration |
 /// | `covariance` | true | compute the first-order covariance |
 /// | `divergence_limit` | 1e10 | stop as diverged when `‖x‖∞ > limit·(1 + ‖x₀‖∞)` |
+/// | `absolute_step_tolerance` | none | stop when every `|sⱼ| ≤ tolⱼ` |
 ///
 /// `dⱼ = √(GNⱼⱼ)` are the column norms of the whitened Jacobian: the
 /// scaling that makes the tests (and the damping) independent of the units
@@ -74,6 +75,11 @@ pub struct SolverOptions {
     pub covariance: bool,
     /// Relative size at which the iterate is declared divergent.
     pub divergence_limit: f64,
+    /// Optional componentwise rule: stop when an accepted step has
+    /// `|sⱼ| ≤ tolⱼ` for every `j` (use `f64::INFINITY` for unknowns the
+    /// rule ignores). The seed paper stops its Newton loop this way on the
+    /// bias increments (its ε₁, ε₂).
+    pub absolute_step_tolerance: Option<Vec<f64>>,
 }
 
 impl Default for SolverOptions {
@@ -89,6 +95,7 @@ impl Default for SolverOptions {
             initial_damping: 1e-8,
             covariance: true,
             divergence_limit: 1e10,
+            absolute_step_tolerance: None,
         }
     }
 }
@@ -118,6 +125,14 @@ impl SolverOptions {
             return Err(CtlsError::InvalidOption {
                 option: "divergence_limit",
                 reason: "must be greater than 1",
+            });
+        }
+        if let Some(t) = &self.absolute_step_tolerance
+            && t.iter().any(|v| !(*v >= 0.0))
+        {
+            return Err(CtlsError::InvalidOption {
+                option: "absolute_step_tolerance",
+                reason: "entries must be non-negative",
             });
         }
         if !(self.initial_damping.is_finite() && self.initial_damping >= 0.0) {
@@ -241,6 +256,50 @@ impl CtlsSolver {
     }
 }
 
+impl CtlsSolver {
+    /// The first-order covariance of the estimate at `x` for a general
+    /// problem, under this solver's weighting (see [`Covariance`]).
+    pub fn covariance<P: CtlsProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x: &[f64],
+    ) -> Result<std::result::Result<Covariance, CovarianceError>> {
+        check_len("point", problem.dimensions().parameters, x.len())?;
+        check_finite("point", x)?;
+        let mut obj = dense_objective(problem, self.options.weighting)?;
+        Ok(covariance_at(&mut obj, x, self.options.weighting))
+    }
+
+    /// The first-order covariance at `x` for a separable problem. For a
+    /// problem whose perturbation coefficients are constant (an ordinary
+    /// nonlinear measurement model) and the ML weighting this is the
+    /// inverse Fisher information: at the true `x`, the Cramér–Rao bound.
+    pub fn covariance_separable<P: SeparableProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x: &[f64],
+    ) -> Result<std::result::Result<Covariance, CovarianceError>> {
+        check_len("point", problem.layout().len(), x.len())?;
+        check_finite("point", x)?;
+        validate_rows(problem, x)?;
+        match self.options.linear_solver {
+            LinearSolver::Dense => {
+                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+                Ok(covariance_at(&mut obj, x, self.options.weighting))
+            }
+        }
+    }
+
+    /// The CTLS cost `f(x)` of a separable problem under this solver's
+    /// weighting.
+    pub fn cost_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<f64> {
+        check_len("point", problem.layout().len(), x.len())?;
+        check_finite("point", x)?;
+        let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+        obj.cost(x).map_err(|reason| CtlsError::BadStart { reason })
+    }
+}
+
 pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
     problem: &P,
     weighting: Weighting,
@@ -331,6 +390,9 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let n = obj.layout().len();
     check_len("starting point", n, x0.len())?;
     check_finite("starting point", x0)?;
+    if let Some(t) = &opts.absolute_step_tolerance {
+        check_len("absolute_step_tolerance", n, t.len())?;
+    }
     let mut x = x0.to_vec();
     let mut x_trial = vec![0.0; n];
     let mut g = vec![0.0; n];
@@ -399,7 +461,11 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             && predicted <= opts.cost_tolerance * f
             && step_norm <= opts.cost_tolerance.sqrt() * (1.0 + x_norm);
         if rho > 1e-4 && f_trial.is_finite() {
-            let small_step = step_norm <= opts.step_tolerance * (x_norm + opts.step_tolerance);
+            let small_step = step_norm <= opts.step_tolerance * (x_norm + opts.step_tolerance)
+                || opts
+                    .absolute_step_tolerance
+                    .as_ref()
+                    .is_some_and(|t| step.iter().zip(t).all(|(s, t)| s.abs() <= *t));
             std::mem::swap(&mut x, &mut x_trial);
             evaluations += 1;
             match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {

@@ -1,0 +1,71 @@
+//! Typed errors of the radar layer.
+
+use ctls_core::CtlsError;
+
+/// Why a case cannot be solved, or why a stage failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RadarError {
+    /// A field is missing, has the wrong length or an invalid value.
+    #[error("{field}: {reason}")]
+    InvalidInput {
+        /// The field, named as in the JSON contract (`targets[2].azimuth`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Fewer measurements than unknowns.
+    #[error(
+        "not identifiable: {measurements} measurements for {unknowns} unknowns ({model}); \
+         add transmitters or targets, or choose a bias model with fewer biases"
+    )]
+    TooFewMeasurements {
+        /// Number of scalar measurements (or pseudo-linear equations).
+        measurements: usize,
+        /// Number of unknowns.
+        unknowns: usize,
+        /// Which model was counted.
+        model: &'static str,
+    },
+    /// The geometry leaves the answer undetermined.
+    #[error("not identifiable: {reason}")]
+    DegenerateGeometry {
+        /// The cause, in words.
+        reason: String,
+    },
+    /// The paper's tan-form DOA equation is singular for this target.
+    #[error(
+        "the tan-form DOA equation is singular for target {target} (azimuth {azimuth:.6} rad is within \
+         1e-6 of ±π/2); use the robust DOA form"
+    )]
+    TanSingularity {
+        /// The target index.
+        target: usize,
+        /// Its (corrected) azimuth.
+        azimuth: f64,
+    },
+    /// A stage could not produce an estimate (a numerical breakdown of the
+    /// solver at its start, typically a target on a transmitter or on the
+    /// receiver).
+    #[error("{stage} failed: {source}")]
+    Stage {
+        /// The stage.
+        stage: &'static str,
+        /// The solver's error.
+        #[source]
+        source: CtlsError,
+    },
+    /// An error of the core solver.
+    #[error(transparent)]
+    Core(#[from] CtlsError),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = RadarError> = std::result::Result<T, E>;
+
+pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> RadarError {
+    RadarError::InvalidInput {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}

@@ -1,0 +1,299 @@
+//! Re-imposing `R_p = ‖r_p‖` after the CTLS step: the seed paper's
+//! dependent LS (§3.2, eqs. 17–22) and this project's alternative, CTLS on
+//! the equations with `R_p` eliminated.
+
+use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem, SolverOptions, Weighting};
+
+use super::ctls::CtlsEstimate;
+use super::{Estimate, EstimateReport, Stage, StageReport, exact_cost};
+use crate::covariance::RadarCovariance;
+use crate::error::{RadarError, Result};
+use crate::geometry::{AzimuthBias, Frame, Observations, Point, wrap_angle};
+use crate::model::pseudo_linear::PseudoLinear;
+use crate::state::{RadarState, Unknowns};
+
+/// One row of the dependent LS in information form: `ρ = cᵀX'[vars] − d`
+/// with variance `1/sᵢ`.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    vars: [usize; 3],
+    coef: [f64; 3],
+    n: usize,
+    d: f64,
+    variance: f64,
+}
+
+impl Row {
+    fn add(&mut self, var: usize, c: f64) {
+        for k in 0..self.n {
+            if self.vars[k] == var {
+                self.coef[k] += c;
+                return;
+            }
+        }
+        self.vars[self.n] = var;
+        self.coef[self.n] = c;
+        self.n += 1;
+    }
+}
+
+/// The dependent LS of eq. 18 as a linear separable problem.
+///
+/// Eq. 17 is `Z' = H'X' + B ΔX_CT` with `Z' = [x̂², ŷ², R̂², Δθ̂, δ̂]`,
+/// `X' = [x², y², Δθ, δ]`, `B = diag(2x̂, 2ŷ, 2R̂, 1, …)`, and eq. 18 weights it
+/// by `W⁻¹ = (B cov(X̂_CT) B)⁻¹ = B⁻¹ A B⁻¹`, `A = Σᵢ sᵢ∇rᵢ∇rᵢᵀ` the CTLS
+/// information matrix. So the WLS cost is
+/// `Σᵢ sᵢ (∇rᵢᵀ B⁻¹(H'X' − Z'))²`: one linear row per CTLS equation,
+/// touching the same target's `x², y²` and the same biases. The structure
+/// (and linear cost) of the CTLS step carries over; `W` is never formed.
+#[derive(Debug)]
+struct DependentRows {
+    layout: ParameterLayout,
+    rows: Vec<Row>,
+}
+
+impl SeparableProblem for DependentRows {
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    fn equations(&self) -> usize {
+        self.rows.len()
+    }
+
+    fn max_row_vars(&self) -> usize {
+        3
+    }
+
+    fn noise_variance(&self, row: usize) -> f64 {
+        self.rows[row].variance
+    }
+
+    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+        let r = &self.rows[row];
+        jet.set_vars(&r.vars[..r.n]);
+        jet.residual = (0..r.n).map(|k| r.coef[k] * x[r.vars[k]]).sum::<f64>() - r.d;
+        jet.perturbation = -1.0;
+        if jet.order() >= Order::Gradient {
+            jet.grad_residual().copy_from_slice(&r.coef[..r.n]);
+        }
+    }
+}
+
+/// `|v|` kept at least `floor`, with its sign: the DLS divides by the
+/// coordinates, and a target on an axis makes eq. 22 singular.
+fn away_from_zero(v: f64, floor: f64) -> f64 {
+    if v.abs() >= floor {
+        v
+    } else {
+        floor.copysign(if v == 0.0 { 1.0 } else { v })
+    }
+}
+
+fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<DependentRows> {
+    let aux = &ctls.unknowns;
+    let model = PseudoLinear::new(frame, aux.clone(), ctls.form, &ctls.x);
+    let x = &ctls.x;
+    let mut jet = RowJet::new(model.max_row_vars());
+    let mut rows = Vec::with_capacity(model.equations());
+    // Which target owns each local unknown, and what it is.
+    let bs = aux.block_size();
+    for i in 0..model.equations() {
+        jet_eval(&model, i, x, &mut jet);
+        let (b, r) = (jet.perturbation, jet.residual);
+        let w = match ctls.weighting {
+            Weighting::MaximumLikelihood => model.noise_variance(i),
+            Weighting::Frobenius => 1.0 / model.frobenius_gram(i).unwrap_or(1.0),
+        };
+        let variance = w * b * b;
+        if !(variance.is_finite() && variance > 0.0 && r.is_finite()) {
+            return Err(RadarError::Stage {
+                stage: "the dependent LS",
+                source: ctls_core::CtlsError::BadStart {
+                    reason: ctls_core::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
+                },
+            });
+        }
+        let mut row = Row {
+            vars: [0; 3],
+            coef: [0.0; 3],
+            n: 0,
+            d: 0.0,
+            variance,
+        };
+        let vars = jet.vars().to_vec();
+        let grads = jet.grad_residual().to_vec();
+        for (&v, &g) in vars.iter().zip(&grads) {
+            if v < aux.shared_start() {
+                let p = v / bs;
+                let rr = x[aux.range(p)].abs().max(1.0);
+                let floor = 1e-9 * rr;
+                match v % bs {
+                    0 => {
+                        let xh = away_from_zero(x[v], floor);
+                        row.add(exact.x(p), g / (2.0 * xh));
+                        row.d += g * xh / 2.0;
+                    }
+                    1 => {
+                        let yh = away_from_zero(x[v], floor);
+                        row.add(exact.y(p), g / (2.0 * yh));
+                        row.d += g * yh / 2.0;
+                    }
+                    2 => {
+                        let rh = away_from_zero(x[v], floor);
+                        row.add(exact.x(p), g / (2.0 * rh));
+                        row.add(exact.y(p), g / (2.0 * rh));
+                        row.d += g * rh / 2.0;
+                    }
+                    _ => {
+                        let ia = exact.azimuth_bias(p).unwrap_or(0);
+                        row.add(ia, g);
+                        row.d += g * x[v];
+                    }
+                }
+            } else {
+                row.add(exact.shared_start() + (v - aux.shared_start()), g);
+                row.d += g * x[v];
+            }
+        }
+        rows.push(row);
+    }
+    Ok(DependentRows {
+        layout: exact.layout(),
+        rows,
+    })
+}
+
+fn jet_eval(model: &PseudoLinear<'_>, i: usize, x: &[f64], jet: &mut RowJet) {
+    jet.reset(Order::Gradient);
+    model.evaluate_row(i, x, jet);
+}
+
+/// The whitened exact-model misfit of one target at `pos` (receiver
+/// relative) with the given biases: the criterion of eq. 20, in units of
+/// the noise (the printed eq. 20 adds radians to metres unweighted, and
+/// prints `arctan(x/y)` for the azimuth `atan2(y, x)`).
+fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[f64]) -> f64 {
+    let da = wrap_angle(frame.theta[p] - azimuth_bias - pos.y.atan2(pos.x));
+    let mut f = da * da / frame.var_theta;
+    for m in 0..frame.transmitters() {
+        let h = (pos - frame.q[m]).norm() + pos.norm() + range_bias.get(m).copied().unwrap_or(0.0);
+        f += (frame.u[p][m] - h).powi(2) / frame.var_u;
+    }
+    f
+}
+
+/// The dependent LS (eqs. 17–19) followed by the four-way sign choice
+/// (eqs. 20–21) and the covariance of eq. 22.
+///
+/// A squared coordinate that comes out negative in noise is clamped to 0.
+/// Near an axis the map `x = ±√x'` is singular and the covariance of
+/// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
+/// singularity.
+pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
+    let frame = obs.frame();
+    let aux = &ctls.unknowns;
+    let exact = Unknowns {
+        auxiliary_range: false,
+        ..aux.clone()
+    };
+    let problem = build_rows(&frame, ctls, &exact)?;
+    // X'₀ = the CTLS estimate, squared where eq. 17 squares it.
+    let mut x0 = vec![0.0; exact.len()];
+    for p in 0..aux.targets {
+        x0[exact.x(p)] = ctls.x[aux.x(p)].powi(2);
+        x0[exact.y(p)] = ctls.x[aux.y(p)].powi(2);
+        if let (Some(i), Some(j)) = (exact.azimuth_bias(p), aux.azimuth_bias(p))
+            && aux.model.azimuth == AzimuthBias::PerTarget
+        {
+            x0[i] = ctls.x[j];
+        }
+    }
+    for k in 0..exact.shared() {
+        x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
+    }
+    let solver = ctls_core::CtlsSolver::new(SolverOptions::default())?;
+    let solution = solver
+        .solve_separable(&problem, &x0)
+        .map_err(|source| RadarError::Stage {
+            stage: "the dependent LS",
+            source,
+        })?;
+    let xs = &solution.x;
+    let mut state = exact.unpack(xs, &frame.receiver);
+    let mut scale = vec![1.0; exact.len()];
+    for p in 0..aux.targets {
+        let (ax, ay) = (xs[exact.x(p)].max(0.0).sqrt(), xs[exact.y(p)].max(0.0).sqrt());
+        let azb = state.azimuth_bias_of(p);
+        let best = [(ax, ay), (-ax, ay), (ax, -ay), (-ax, -ay)]
+            .into_iter()
+            .map(|(cx, cy)| Point::new(cx, cy))
+            .min_by(|a, b| {
+                misfit(&frame, p, *a, azb, &state.range_bias).total_cmp(&misfit(
+                    &frame,
+                    p,
+                    *b,
+                    azb,
+                    &state.range_bias,
+                ))
+            })
+            .unwrap_or_default();
+        state.positions[p] = best + frame.receiver;
+        let floor = 1e-9 * best.norm().max(1.0);
+        scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));
+        scale[exact.y(p)] = 1.0 / (2.0 * away_from_zero(best.y, floor));
+    }
+    let covariance = solution
+        .covariance
+        .map(|c| RadarCovariance::new(c, exact.clone(), Some(scale)));
+    let mut stages = ctls.stages.clone();
+    stages.push(StageReport {
+        stage: Stage::DependentLs,
+        pass: 0,
+        report: solution.report,
+    });
+    let cost = exact_cost(obs, &state);
+    Ok(Estimate {
+        state,
+        covariance,
+        report: EstimateReport::from_stages(stages, true, 1, cost),
+    })
+}
+
+/// CTLS on the pseudo-linear equations with `R_p = ‖r_p‖` substituted,
+/// by Newton from the CTLS estimate: the dependency imposed exactly, with
+/// the same weighting and DOA form as `ctls`, and no singularity on the
+/// axes.
+pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &SolverOptions) -> Result<Estimate> {
+    let frame = obs.frame();
+    let exact = Unknowns {
+        auxiliary_range: false,
+        ..ctls.unknowns.clone()
+    };
+    let x0 = exact.pack(&ctls.state, &frame.receiver);
+    let model = PseudoLinear::new(&frame, exact.clone(), ctls.form, &x0);
+    let solver = ctls_core::CtlsSolver::new(SolverOptions {
+        weighting: ctls.weighting,
+        ..options.clone()
+    })?;
+    let solution = solver
+        .solve_separable(&model, &x0)
+        .map_err(|source| RadarError::Stage {
+            stage: "the range-eliminated CTLS",
+            source,
+        })?;
+    let state: RadarState = exact.unpack(&solution.x, &frame.receiver);
+    let covariance = solution.covariance.map(|c| RadarCovariance::new(c, exact, None));
+    let mut stages = ctls.stages.clone();
+    stages.push(StageReport {
+        stage: Stage::EliminateRange,
+        pass: 0,
+        report: solution.report,
+    });
+    let cost = exact_cost(obs, &state);
+    Ok(Estimate {
+        state,
+        covariance,
+        report: EstimateReport::from_stages(stages, true, 1, cost),
+    })
+}

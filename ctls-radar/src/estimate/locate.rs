@@ -1,0 +1,140 @@
+//! The default estimator: the paper's pipeline, then the ML refinement,
+//! with a fallback start that does not need the pseudo-linear system.
+
+use ctls_core::CovarianceError;
+
+use super::ml::ml_refine;
+use super::pipeline::{PipelineOptions, paper_pipeline};
+use super::start::{InitialGuess, initial_guess};
+use super::{Estimate, EstimateReport};
+use crate::error::{RadarError, Result};
+use crate::geometry::Observations;
+use crate::identifiability;
+
+/// Configuration of [`locate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocateOptions {
+    /// The pipeline's options.
+    pub pipeline: PipelineOptions,
+    /// Refine the pipeline's result by exact-model ML. Default on.
+    pub ml_refinement: bool,
+    /// When the pipeline cannot run (too few equations for the
+    /// pseudo-linear system), fails, does not converge, or ends at an
+    /// implausible cost, also try the azimuth-ray start and keep the better
+    /// result by the exact-model likelihood. Default on.
+    pub fallback: bool,
+}
+
+impl Default for LocateOptions {
+    fn default() -> Self {
+        Self {
+            pipeline: PipelineOptions::default(),
+            ml_refinement: true,
+            fallback: true,
+        }
+    }
+}
+
+/// A cost this far above the χ² degrees of freedom is not a fit: the
+/// pipeline has landed in a wrong basin. (The χ² standard deviation is
+/// `√(2·dof)`; ten of them is far outside noise.)
+fn implausible(cost: f64, dof: usize) -> bool {
+    let dof = dof.max(1) as f64;
+    !(cost <= dof + 10.0 * (2.0 * dof).sqrt() + 10.0)
+}
+
+fn chain(first: &Estimate, second: Estimate) -> Estimate {
+    let mut stages = first.report.stages.clone();
+    stages.extend(second.report.stages);
+    Estimate {
+        state: second.state,
+        covariance: second.covariance,
+        report: EstimateReport::from_stages(
+            stages,
+            first.report.converged && second.report.converged,
+            first.report.passes,
+            second.report.cost,
+        ),
+    }
+}
+
+fn better(a: &Estimate, b: &Estimate) -> bool {
+    match (a.report.converged, b.report.converged) {
+        (true, false) => true,
+        (false, true) => false,
+        _ => a.report.cost <= b.report.cost,
+    }
+}
+
+/// The best estimate the library has: the paper's pipeline (robust DOA
+/// form, ML weighting, dependent LS) followed by the exact-model ML
+/// refinement, with the azimuth-ray fallback; see [`LocateOptions`].
+///
+/// Returns a typed error for cases the measurements cannot determine,
+/// including a singular Fisher information at the estimate.
+pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
+    identifiability::check(obs)?;
+    let (measurements, unknowns) = identifiability::exact_model_counts(obs);
+    let dof = measurements - unknowns;
+    let refine = |est: Estimate| -> Result<Estimate> {
+        if options.ml_refinement {
+            Ok(chain(&est, ml_refine(obs, &est.state, &options.pipeline.solver)?))
+        } else {
+            Ok(est)
+        }
+    };
+    let mut first_error = None;
+    let mut best: Option<Estimate> = None;
+    if identifiability::pseudo_linear_solvable(obs) {
+        match paper_pipeline(obs, &options.pipeline).and_then(refine) {
+            Ok(est) => best = Some(est),
+            Err(e) => first_error = Some(e),
+        }
+    }
+    let needs_fallback = best
+        .as_ref()
+        .is_none_or(|b| !b.report.converged || implausible(b.report.cost, dof) || !b.state.is_finite());
+    if options.fallback && needs_fallback {
+        let guess = initial_guess(obs, InitialGuess::AzimuthRay);
+        let alternative = if options.ml_refinement {
+            ml_refine(obs, &guess, &options.pipeline.solver)
+        } else {
+            let mut pipeline = options.pipeline.clone();
+            pipeline.initial_guess = InitialGuess::AzimuthRay;
+            paper_pipeline(obs, &pipeline)
+        };
+        match alternative {
+            Ok(alt) if best.as_ref().is_none_or(|b| better(&alt, b)) => best = Some(alt),
+            Ok(_) => {}
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    let best = match best {
+        Some(b) => b,
+        None => {
+            return Err(first_error.unwrap_or_else(|| {
+                let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+                RadarError::TooFewMeasurements {
+                    measurements,
+                    unknowns,
+                    model: "pseudo-linear system (enable the ML refinement or the fallback)",
+                }
+            }));
+        }
+    };
+    if !best.state.is_finite() {
+        return Err(RadarError::DegenerateGeometry {
+            reason: "no finite estimate was found".into(),
+        });
+    }
+    if let Err(CovarianceError::Singular) = best.covariance {
+        return Err(RadarError::DegenerateGeometry {
+            reason: "the Fisher information is singular at the estimate: the measurements do not determine \
+                     every position and bias"
+                .into(),
+        });
+    }
+    Ok(best)
+}

@@ -1,0 +1,215 @@
+//! The seed paper's whole algorithm (§3.3, steps 1–5): LS start, CTLS,
+//! dependent LS, and the posterior bias iteration.
+
+use ctls_core::{LinearWeights, SolverOptions, Weighting};
+
+use super::ctls::ctls_step;
+use super::dls::{dependent_ls, eliminate_range};
+use super::start::{InitialGuess, initial_guess, ls_start};
+use super::{Estimate, EstimateReport, StageReport, exact_cost};
+use crate::error::{RadarError, Result};
+use crate::geometry::Observations;
+use crate::identifiability;
+use crate::model::DoaForm;
+use crate::state::{RadarState, Unknowns};
+
+/// How the dependency `R_p = ‖r_p‖` is re-imposed after the CTLS step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum Refinement {
+    /// The paper's dependent LS on squared coordinates with the four-way
+    /// sign choice (eqs. 17–22).
+    #[default]
+    DependentLs,
+    /// CTLS with `R_p` eliminated (no singularity on the axes).
+    EliminateRange,
+}
+
+/// Configuration of [`paper_pipeline`].
+///
+/// | field | default | paper |
+/// |---|---|---|
+/// | `doa_form` | `Robust` | `Tan` (eq. 6) |
+/// | `weighting` | `MaximumLikelihood` | `Frobenius` (eq. 10) |
+/// | `refinement` | `DependentLs` | `DependentLs` |
+/// | `initial_guess` | `Paper` | `Paper` (step 1) |
+/// | `ls_weights` | CTLS weights at the guess | `Unit` (step 2(1)) |
+/// | `newton_bias_tolerance` | none: the solver's own rules | `(ε₁ m, ε₂ rad)` (step 2(3)) |
+/// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
+/// | `max_posterior_iterations` | 20 | — |
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineOptions {
+    /// Form of the DOA equation.
+    pub doa_form: DoaForm,
+    /// Weighting of the CTLS cost (and hence of the dependent LS).
+    pub weighting: Weighting,
+    /// How `R_p = ‖r_p‖` is re-imposed.
+    pub refinement: Refinement,
+    /// The first guess of each pass.
+    pub initial_guess: InitialGuess,
+    /// Row weights of the LS start; `None` uses the CTLS weights of
+    /// `weighting` at the first guess.
+    pub ls_weights: Option<LinearWeights>,
+    /// `(ε₁, ε₂)`: also stop Newton when every range-bias increment is
+    /// below ε₁ (m) and every azimuth-bias increment below ε₂ (rad).
+    pub newton_bias_tolerance: Option<(f64, f64)>,
+    /// `(ε₃, ε₄)`: stop the posterior iteration when every range-bias
+    /// correction is below ε₃ (m) and every azimuth-bias correction below
+    /// ε₄ (rad).
+    pub posterior_tolerance: (f64, f64),
+    /// Limit on the posterior passes.
+    pub max_posterior_iterations: usize,
+    /// The Newton solver's options (its weighting is overridden by
+    /// `weighting`).
+    pub solver: SolverOptions,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        Self {
+            doa_form: DoaForm::Robust,
+            weighting: Weighting::MaximumLikelihood,
+            refinement: Refinement::DependentLs,
+            initial_guess: InitialGuess::Paper,
+            ls_weights: None,
+            newton_bias_tolerance: None,
+            posterior_tolerance: (1e-3, 1e-7),
+            max_posterior_iterations: 20,
+            solver: SolverOptions::default(),
+        }
+    }
+}
+
+impl PipelineOptions {
+    /// The seed paper as printed: tan-form DOA, Frobenius weighting,
+    /// unweighted LS start.
+    pub fn paper() -> Self {
+        Self {
+            doa_form: DoaForm::Tan,
+            weighting: Weighting::Frobenius,
+            ls_weights: Some(LinearWeights::Unit),
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let (e3, e4) = self.posterior_tolerance;
+        if !(e3 >= 0.0 && e4 >= 0.0) {
+            return Err(crate::error::invalid(
+                "posterior_tolerance",
+                "must be non-negative",
+            ));
+        }
+        if let Some((e1, e2)) = self.newton_bias_tolerance
+            && !(e1 >= 0.0 && e2 >= 0.0)
+        {
+            return Err(crate::error::invalid(
+                "newton_bias_tolerance",
+                "must be non-negative",
+            ));
+        }
+        if self.max_posterior_iterations == 0 {
+            return Err(crate::error::invalid(
+                "max_posterior_iterations",
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, a| m.max(a.abs()))
+}
+
+/// The seed paper's algorithm, steps 1–5: on the (corrected) measurements
+/// of each pass, the LS start, CTLS by Newton and the dependent LS (or the
+/// range-eliminated CTLS); the bias estimates correct the measurements
+/// (eqs. 23–24) and accumulate (eqs. 25–26) until the corrections fall
+/// below `(ε₃, ε₄)`.
+///
+/// The covariance is that of the last pass, whose biases are the residual
+/// corrections; to first order it is the covariance of the accumulated
+/// estimate.
+pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
+    options.validate()?;
+    identifiability::check(obs)?;
+    if !identifiability::pseudo_linear_solvable(obs) {
+        let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+        return Err(RadarError::TooFewMeasurements {
+            measurements,
+            unknowns,
+            model: "pseudo-linear system of the CTLS step, (M + 1)P ≥ 3P + #biases",
+        });
+    }
+    let model = obs.bias_model();
+    let (np, nm) = (obs.target_count(), obs.transmitter_count());
+    let weights = options
+        .ls_weights
+        .unwrap_or(LinearWeights::Ctls(options.weighting));
+    let mut solver = SolverOptions {
+        weighting: options.weighting,
+        ..options.solver.clone()
+    };
+    if let Some((e1, e2)) = options.newton_bias_tolerance {
+        let aux = Unknowns::new(np, nm, model, true);
+        let mut tol = vec![f64::INFINITY; aux.len()];
+        for p in 0..np {
+            if let Some(i) = aux.azimuth_bias(p) {
+                tol[i] = e2;
+            }
+        }
+        for m in 0..nm {
+            if let Some(i) = aux.range_bias(m) {
+                tol[i] = e1;
+            }
+        }
+        solver.absolute_step_tolerance = Some(tol);
+    }
+    let mut current = obs.clone();
+    let mut range_bias = vec![0.0; model.range_bias_count(nm)];
+    let mut azimuth_bias = vec![0.0; model.azimuth_bias_count(np)];
+    let mut stages: Vec<StageReport> = Vec::new();
+    let mut converged = false;
+    let mut passes = 0;
+    let mut last = None;
+    for pass in 0..options.max_posterior_iterations {
+        passes = pass + 1;
+        let guess = initial_guess(&current, options.initial_guess);
+        let start = ls_start(&current, options.doa_form, options.weighting, weights, &guess)?;
+        let ctls = ctls_step(&current, &start, &solver)?;
+        let est = match options.refinement {
+            Refinement::DependentLs => dependent_ls(&current, &ctls)?,
+            Refinement::EliminateRange => eliminate_range(&current, &ctls, &solver)?,
+        };
+        stages.extend(est.report.stages.iter().cloned().map(|mut s| {
+            s.pass = pass;
+            s
+        }));
+        let (dr, da) = (&est.state.range_bias, &est.state.azimuth_bias);
+        for (acc, inc) in range_bias.iter_mut().zip(dr) {
+            *acc += inc;
+        }
+        for (acc, inc) in azimuth_bias.iter_mut().zip(da) {
+            *acc += inc;
+        }
+        converged =
+            max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1;
+        current = current.corrected(dr, da);
+        last = Some(est);
+        if converged {
+            break;
+        }
+    }
+    let last = last.ok_or_else(|| crate::error::invalid("max_posterior_iterations", "must be at least 1"))?;
+    let state = RadarState {
+        positions: last.state.positions,
+        azimuth_bias,
+        range_bias,
+    };
+    let cost = exact_cost(obs, &state);
+    Ok(Estimate {
+        state,
+        covariance: last.covariance,
+        report: EstimateReport::from_stages(stages, converged, passes, cost),
+    })
+}

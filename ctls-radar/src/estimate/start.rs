@@ -1,0 +1,148 @@
+//! First guesses and the plain LS start (the seed paper's steps 1 and
+//! 2(1)).
+
+use ctls_core::{LinearWeights, Linearized, SolverOptions, Weighting};
+
+use super::ctls::CtlsEstimate;
+use super::{Stage, StageReport};
+use crate::error::{RadarError, Result};
+use crate::geometry::{Observations, Point};
+use crate::model::DoaForm;
+use crate::model::pseudo_linear::PseudoLinear;
+use crate::state::{RadarState, Unknowns};
+
+/// How the first guess of positions and biases is formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum InitialGuess {
+    /// The paper's step 1: every bias zero and each target on its measured
+    /// bearing at `R̂_p = (1/2M) Σ_m u_mp`.
+    #[default]
+    Paper,
+    /// Each target on its measured bearing at the median, over
+    /// transmitters, of the range at which the bearing meets the bistatic
+    /// ellipse `‖r − q_m‖ + ‖r‖ = u_mp`; each range bias then the median
+    /// misfit over targets. It needs no pseudo-linear solve, so it stays
+    /// usable when that system is badly conditioned (transmitters nearly in
+    /// a line with the receiver).
+    AzimuthRay,
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// The first guess of positions and biases (input frame).
+pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
+    let frame = obs.frame();
+    let (np, nm) = (frame.targets(), frame.transmitters());
+    let mean_range = |p: usize| frame.u[p].iter().sum::<f64>() / (2 * nm) as f64;
+    let mut rel: Vec<Point> = Vec::with_capacity(np);
+    for p in 0..np {
+        let e = Point::new(frame.theta[p].cos(), frame.theta[p].sin());
+        let t = match kind {
+            InitialGuess::Paper => mean_range(p),
+            InitialGuess::AzimuthRay => {
+                // ‖t e − q‖ + t = u  ⇔  t = (u² − d²) / (2(u − qᵀe)).
+                let mut ts: Vec<f64> = (0..nm)
+                    .filter_map(|m| {
+                        let u = frame.u[p][m];
+                        let denom = 2.0 * (u - frame.q[m].dot(&e));
+                        let t = (u * u - frame.d2[m]) / denom;
+                        (denom > 0.0 && t > 0.0 && t.is_finite()).then_some(t)
+                    })
+                    .collect();
+                median(&mut ts).unwrap_or_else(|| mean_range(p))
+            }
+        };
+        rel.push(e * t.max(0.0));
+    }
+    let model = obs.bias_model();
+    let range_bias = match kind {
+        InitialGuess::AzimuthRay => (0..model.range_bias_count(nm))
+            .map(|m| {
+                let mut misfit: Vec<f64> = (0..np)
+                    .map(|p| frame.u[p][m] - (rel[p] - frame.q[m]).norm() - rel[p].norm())
+                    .collect();
+                median(&mut misfit).unwrap_or(0.0)
+            })
+            .collect(),
+        InitialGuess::Paper => vec![0.0; model.range_bias_count(nm)],
+    };
+    RadarState {
+        positions: rel.iter().map(|r| r + frame.receiver).collect(),
+        azimuth_bias: vec![0.0; model.azimuth_bias_count(np)],
+        range_bias,
+    }
+}
+
+/// The plain LS start: the pseudo-linear equations with their coefficients
+/// evaluated at `guess` (`R_p = ‖r_p‖` there), solved by least squares —
+/// one Gauss–Newton step from `guess`. The paper's step 2(1) solves it
+/// unweighted (`LinearWeights::Unit`), which mixes rows in m² with rows in
+/// m; the default here weights each row by its CTLS weight at `guess`.
+pub fn ls_start(
+    obs: &Observations,
+    form: DoaForm,
+    weighting: Weighting,
+    weights: LinearWeights,
+    guess: &RadarState,
+) -> Result<CtlsEstimate> {
+    let frame = obs.frame();
+    let unknowns = Unknowns::new(
+        obs.target_count(),
+        obs.transmitter_count(),
+        obs.bias_model(),
+        true,
+    );
+    check_tan(obs, form)?;
+    let x0 = unknowns.pack(&guess.restricted_to(obs.bias_model()), &frame.receiver);
+    let model = PseudoLinear::new(&frame, unknowns.clone(), form, &x0);
+    let stage = |source| RadarError::Stage {
+        stage: "the LS start",
+        source,
+    };
+    let linear = Linearized::new(&model, &x0, weights).map_err(stage)?;
+    let solver = ctls_core::CtlsSolver::new(SolverOptions {
+        covariance: false,
+        ..Default::default()
+    })?;
+    let solution = solver.solve_separable(&linear, &x0).map_err(stage)?;
+    Ok(CtlsEstimate::new(
+        obs,
+        unknowns,
+        form,
+        weighting,
+        solution.x,
+        vec![StageReport {
+            stage: Stage::LsStart,
+            pass: 0,
+            report: solution.report,
+        }],
+        Err(ctls_core::CovarianceError::NotRequested),
+    ))
+}
+
+/// The tan form cannot represent a target due north or south.
+pub(crate) fn check_tan(obs: &Observations, form: DoaForm) -> Result<()> {
+    if form == DoaForm::Tan {
+        let frame = obs.frame();
+        for (p, th) in frame.theta.iter().enumerate() {
+            if th.cos().abs() < 1e-6 {
+                return Err(RadarError::TanSingularity {
+                    target: p,
+                    azimuth: *th,
+                });
+            }
+        }
+    }
+    Ok(())
+}

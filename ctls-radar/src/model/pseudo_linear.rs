@@ -1,0 +1,298 @@
+//! The pseudo-linear DOA/TDOA equations (the seed paper's eqs. 5–7) as a
+//! separable CTLS problem.
+//!
+//! Receiver at the origin, target `p = (x, y)`, `R = ‖p‖`, transmitter
+//! `q_m`, `d_m = ‖q_m‖`, measured range sum `u` and azimuth `θ`.
+//!
+//! TDOA row (eq. 5, without its stray `l`): squaring
+//! `‖p − q_m‖ = u − R − δ_m − e` and using `‖p − q_m‖² = R² − 2q_mᵀp + d_m²`
+//! gives, at the measured data,
+//!
+//! ```text
+//! r = −2 q_mᵀp + 2uR + (2u − 2R − δ)δ − (u² − d_m²),   b = ∂r/∂e = 2(u − R − δ).
+//! ```
+//!
+//! DOA row, robust form: `r = sin(θ − Δθ) x − cos(θ − Δθ) y`,
+//! `b = −cos(θ − Δθ) x − sin(θ − Δθ) y ≈ −R`: exact in `Δθ`, bounded
+//! everywhere. Paper form (eq. 6, first order in `Δθ`):
+//! `r = (tan θ − Δθ sec²θ) x − y`, `b = −x sec²θ (1 − 2Δθ tan θ)`: singular
+//! at `θ = ±π/2`.
+//!
+//! With `auxiliary_range` the unknown `R_p` is free (the paper's CTLS
+//! step); without it `R_p = ‖p‖` is substituted (the dependency imposed
+//! exactly — the alternative to the dependent LS of §3.2).
+
+use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem};
+
+use crate::geometry::Frame;
+use crate::state::Unknowns;
+
+/// Which form of the DOA equation the pseudo-linear model uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum DoaForm {
+    /// `sin(θ − Δθ) x − cos(θ − Δθ) y = 0`: exact in the bias, no
+    /// singularity. The default.
+    #[default]
+    Robust,
+    /// The seed paper's eq. 6, `tan θ x − y − x Δθ / cos²θ = 0`: a
+    /// first-order expansion in `Δθ`, singular at azimuth `±π/2`.
+    Tan,
+}
+
+/// The pseudo-linear model of one case.
+#[derive(Debug, Clone)]
+pub(crate) struct PseudoLinear<'a> {
+    frame: &'a Frame,
+    pub unknowns: Unknowns,
+    layout: ParameterLayout,
+    form: DoaForm,
+    /// `Gᵢᵢ = Σⱼ Fⱼ(i, i)²` for the Frobenius weighting, at the reference
+    /// point the model was built with.
+    gram: Vec<f64>,
+}
+
+impl<'a> PseudoLinear<'a> {
+    /// The model for `frame`, with the Frobenius Gram diagonal evaluated at
+    /// `reference` (a parameter vector of this model).
+    pub fn new(frame: &'a Frame, unknowns: Unknowns, form: DoaForm, reference: &[f64]) -> Self {
+        let layout = unknowns.layout();
+        let mut model = Self {
+            frame,
+            unknowns,
+            layout,
+            form,
+            gram: Vec::new(),
+        };
+        model.gram = (0..model.equations())
+            .map(|i| model.gram_entry(i, reference))
+            .collect();
+        model
+    }
+
+    pub fn rows_per_target(&self) -> usize {
+        self.frame.transmitters() + 1
+    }
+
+    fn azimuth_bias(&self, x: &[f64], p: usize) -> f64 {
+        self.unknowns.azimuth_bias(p).map_or(0.0, |i| x[i])
+    }
+
+    fn range_bias(&self, x: &[f64], m: usize) -> f64 {
+        self.unknowns.range_bias(m).map_or(0.0, |i| x[i])
+    }
+
+    /// `Σⱼ Fⱼ(i, i)²` of row `i` at `x`: the squared sensitivities of the
+    /// row's coefficients (and of `Z`) to its noise term.
+    fn gram_entry(&self, row: usize, x: &[f64]) -> f64 {
+        let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
+        if j == 0 {
+            match self.form {
+                // ∂/∂ε of [sin φ, −cos φ]: unit length.
+                DoaForm::Robust => 1.0,
+                DoaForm::Tan => {
+                    let th = self.frame.theta[p];
+                    let (t, s2) = (th.tan(), 1.0 / th.cos().powi(2));
+                    let dth = self.azimuth_bias(x, p);
+                    let fx = s2 * (1.0 - 2.0 * dth * t);
+                    let fa = 2.0 * x[self.unknowns.x(p)] * s2 * t;
+                    let g = fx * fx
+                        + if self.unknowns.azimuth_bias(p).is_some() {
+                            fa * fa
+                        } else {
+                            0.0
+                        };
+                    if g.is_finite() { g } else { f64::MAX }
+                }
+            }
+        } else {
+            let u = self.frame.u[p][j - 1];
+            // F for R (−2), for δ (−2, when present) and for Z (−2u).
+            let fd = if self.unknowns.range_bias(j - 1).is_some() {
+                4.0
+            } else {
+                0.0
+            };
+            4.0 + fd + 4.0 * u * u
+        }
+    }
+
+    fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
+        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        let ia = self.unknowns.azimuth_bias(p);
+        let (px, py) = (x[ix], x[iy]);
+        let dth = self.azimuth_bias(x, p);
+        match ia {
+            Some(ia) => jet.set_vars(&[ix, iy, ia]),
+            None => jet.set_vars(&[ix, iy]),
+        }
+        let order = jet.order();
+        match self.form {
+            DoaForm::Robust => {
+                let (s, c) = (self.frame.theta[p] - dth).sin_cos();
+                let r = s * px - c * py;
+                let b = -c * px - s * py;
+                jet.residual = r;
+                jet.perturbation = b;
+                if order >= Order::Gradient {
+                    let gr = jet.grad_residual();
+                    gr[0] = s;
+                    gr[1] = -c;
+                    if ia.is_some() {
+                        gr[2] = b;
+                    }
+                    let gb = jet.grad_perturbation();
+                    gb[0] = -c;
+                    gb[1] = -s;
+                    if ia.is_some() {
+                        gb[2] = -r;
+                    }
+                }
+                if order >= Order::Hessian && ia.is_some() {
+                    jet.set_hess_residual(0, 2, -c);
+                    jet.set_hess_residual(1, 2, -s);
+                    jet.set_hess_residual(2, 2, -r);
+                    jet.set_hess_perturbation(0, 2, -s);
+                    jet.set_hess_perturbation(1, 2, c);
+                    jet.set_hess_perturbation(2, 2, -b);
+                }
+            }
+            DoaForm::Tan => {
+                let th = self.frame.theta[p];
+                let (t, s2) = (th.tan(), 1.0 / th.cos().powi(2));
+                jet.residual = (t - dth * s2) * px - py;
+                jet.perturbation = -px * s2 * (1.0 - 2.0 * dth * t);
+                if order >= Order::Gradient {
+                    let gr = jet.grad_residual();
+                    gr[0] = t - dth * s2;
+                    gr[1] = -1.0;
+                    if ia.is_some() {
+                        gr[2] = -px * s2;
+                    }
+                    let gb = jet.grad_perturbation();
+                    gb[0] = -s2 * (1.0 - 2.0 * dth * t);
+                    if ia.is_some() {
+                        gb[2] = 2.0 * px * s2 * t;
+                    }
+                }
+                if order >= Order::Hessian && ia.is_some() {
+                    jet.set_hess_residual(0, 2, -s2);
+                    jet.set_hess_perturbation(0, 2, 2.0 * s2 * t);
+                }
+            }
+        }
+    }
+
+    fn tdoa_row(&self, p: usize, m: usize, x: &[f64], jet: &mut RowJet) {
+        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        let id = self.unknowns.range_bias(m);
+        let q = self.frame.q[m];
+        let u = self.frame.u[p][m];
+        let (px, py) = (x[ix], x[iy]);
+        let dl = self.range_bias(x, m);
+        let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
+        let order = jet.order();
+        if self.unknowns.auxiliary_range {
+            let ir = self.unknowns.range(p);
+            let rr = x[ir];
+            match id {
+                Some(id) => jet.set_vars(&[ix, iy, ir, id]),
+                None => jet.set_vars(&[ix, iy, ir]),
+            }
+            jet.residual = base + 2.0 * rr * (u - dl);
+            jet.perturbation = 2.0 * (u - rr - dl);
+            if order >= Order::Gradient {
+                let gr = jet.grad_residual();
+                gr[0] = -2.0 * q.x;
+                gr[1] = -2.0 * q.y;
+                gr[2] = 2.0 * (u - dl);
+                if id.is_some() {
+                    gr[3] = 2.0 * (u - rr - dl);
+                }
+                let gb = jet.grad_perturbation();
+                gb[2] = -2.0;
+                if id.is_some() {
+                    gb[3] = -2.0;
+                }
+            }
+            if order >= Order::Hessian && id.is_some() {
+                jet.set_hess_residual(2, 3, -2.0);
+                jet.set_hess_residual(3, 3, -2.0);
+            }
+        } else {
+            // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
+            let rr = px.hypot(py);
+            let (nx, ny) = (px / rr, py / rr);
+            match id {
+                Some(id) => jet.set_vars(&[ix, iy, id]),
+                None => jet.set_vars(&[ix, iy]),
+            }
+            jet.residual = base + 2.0 * rr * (u - dl);
+            jet.perturbation = 2.0 * (u - rr - dl);
+            if order >= Order::Gradient {
+                let k = 2.0 * (u - dl);
+                let gr = jet.grad_residual();
+                gr[0] = -2.0 * q.x + k * nx;
+                gr[1] = -2.0 * q.y + k * ny;
+                if id.is_some() {
+                    gr[2] = 2.0 * (u - rr - dl);
+                }
+                let gb = jet.grad_perturbation();
+                gb[0] = -2.0 * nx;
+                gb[1] = -2.0 * ny;
+                if id.is_some() {
+                    gb[2] = -2.0;
+                }
+            }
+            if order >= Order::Hessian {
+                let (hxx, hxy, hyy) = ((1.0 - nx * nx) / rr, -nx * ny / rr, (1.0 - ny * ny) / rr);
+                let k = 2.0 * (u - dl);
+                jet.set_hess_residual(0, 0, k * hxx);
+                jet.set_hess_residual(0, 1, k * hxy);
+                jet.set_hess_residual(1, 1, k * hyy);
+                jet.set_hess_perturbation(0, 0, -2.0 * hxx);
+                jet.set_hess_perturbation(0, 1, -2.0 * hxy);
+                jet.set_hess_perturbation(1, 1, -2.0 * hyy);
+                if id.is_some() {
+                    jet.set_hess_residual(0, 2, -2.0 * nx);
+                    jet.set_hess_residual(1, 2, -2.0 * ny);
+                    jet.set_hess_residual(2, 2, -2.0);
+                }
+            }
+        }
+    }
+}
+
+impl SeparableProblem for PseudoLinear<'_> {
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    fn equations(&self) -> usize {
+        self.frame.targets() * self.rows_per_target()
+    }
+
+    fn max_row_vars(&self) -> usize {
+        4
+    }
+
+    fn noise_variance(&self, row: usize) -> f64 {
+        if row % self.rows_per_target() == 0 {
+            self.frame.var_theta
+        } else {
+            self.frame.var_u
+        }
+    }
+
+    fn frobenius_gram(&self, row: usize) -> Option<f64> {
+        Some(self.gram[row])
+    }
+
+    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+        let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
+        if j == 0 {
+            self.doa_row(p, x, jet);
+        } else {
+            self.tdoa_row(p, j - 1, x, jet);
+        }
+    }
+}
