@@ -46,7 +46,7 @@ pub fn check_derivatives<P: CtlsProblem + ?Sized>(
     relative_step: f64,
 ) -> Result<DerivativeCheck> {
     check_len("point", problem.dimensions().parameters, x.len())?;
-    let mut obj = dense_objective(problem, weighting)?;
+    let mut obj = dense_objective(problem, weighting, false)?;
     run(&mut obj, x, relative_step)
 }
 
@@ -60,7 +60,7 @@ pub fn check_separable_derivatives<P: SeparableProblem + ?Sized>(
     check_len("point", problem.layout().len(), x.len())?;
     check_finite("point", x)?;
     validate_rows(problem, x)?;
-    let mut obj = separable_objective::<P, DenseSystem>(problem, weighting)?;
+    let mut obj = separable_objective::<P, DenseSystem>(problem, weighting, false)?;
     run(&mut obj, x, relative_step)
 }
 

@@ -238,7 +238,7 @@ impl CtlsSolver {
 
     /// Minimises the CTLS cost of a general problem from `x0`.
     pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
-        let mut obj = dense_objective(problem, self.options.weighting)?;
+        let mut obj = dense_objective(problem, self.options.weighting, true)?;
         minimize(&mut obj, x0, &self.options)
     }
 
@@ -249,7 +249,7 @@ impl CtlsSolver {
         validate_rows(problem, x0)?;
         match self.options.linear_solver {
             LinearSolver::Dense => {
-                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
                 minimize(&mut obj, x0, &self.options)
             }
         }
@@ -266,7 +266,7 @@ impl CtlsSolver {
     ) -> Result<std::result::Result<Covariance, CovarianceError>> {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
-        let mut obj = dense_objective(problem, self.options.weighting)?;
+        let mut obj = dense_objective(problem, self.options.weighting, false)?;
         Ok(covariance_at(&mut obj, x, self.options.weighting))
     }
 
@@ -284,7 +284,7 @@ impl CtlsSolver {
         validate_rows(problem, x)?;
         match self.options.linear_solver {
             LinearSolver::Dense => {
-                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
                 Ok(covariance_at(&mut obj, x, self.options.weighting))
             }
         }
@@ -295,7 +295,7 @@ impl CtlsSolver {
     pub fn cost_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<f64> {
         check_len("point", problem.layout().len(), x.len())?;
         check_finite("point", x)?;
-        let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting)?;
+        let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
         obj.cost(x).map_err(|reason| CtlsError::BadStart { reason })
     }
 }
@@ -303,9 +303,10 @@ impl CtlsSolver {
 pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
     problem: &P,
     weighting: Weighting,
+    require_identifiable: bool,
 ) -> Result<DenseObjective<'_, P>> {
     let d = problem.dimensions();
-    if d.equations < d.parameters {
+    if require_identifiable && d.equations < d.parameters {
         return Err(CtlsError::NotIdentifiable {
             equations: d.equations,
             unknowns: d.parameters,
@@ -332,10 +333,11 @@ pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
 pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>(
     problem: &P,
     weighting: Weighting,
+    require_identifiable: bool,
 ) -> Result<SeparableObjective<'_, P, S>> {
     let n = problem.equations();
     let l = problem.layout().len();
-    if n < l {
+    if require_identifiable && n < l {
         return Err(CtlsError::NotIdentifiable {
             equations: n,
             unknowns: l,

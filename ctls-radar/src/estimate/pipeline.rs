@@ -207,6 +207,11 @@ pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<E
         range_bias,
     };
     let cost = exact_cost(obs, &state);
+    if !cost.is_finite() {
+        return Err(RadarError::DegenerateGeometry {
+            reason: "the estimate puts a target on the receiver or on a transmitter".into(),
+        });
+    }
     Ok(Estimate {
         state,
         covariance: last.covariance,

@@ -4,3 +4,6 @@ pub(crate) mod exact;
 pub(crate) mod pseudo_linear;
 
 pub use pseudo_linear::DoaForm;
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,97 @@
+//! The radar models' derivatives against finite differences, over random
+//! geometries, every bias model and both DOA forms.
+
+use ctls_core::{Weighting, check_separable_derivatives};
+use proptest::prelude::*;
+
+use super::DoaForm;
+use super::exact::Exact;
+use super::pseudo_linear::PseudoLinear;
+use crate::geometry::{AzimuthBias, BiasModel, RangeBias};
+use crate::simulate::{RandomScenario, Scenario};
+use crate::state::Unknowns;
+
+/// Richardson-extrapolated central differences (ctls-core's checker) are
+/// accurate to ~1e-9 relative on smooth models; 1e-6 leaves margin for the
+/// mixed scales here (metres² rows beside radian rows) while any wrong
+/// term shows at O(1e-3) or more.
+const TOL: f64 = 1e-6;
+
+fn bias_model() -> impl Strategy<Value = BiasModel> {
+    (
+        prop_oneof![
+            Just(AzimuthBias::PerTarget),
+            Just(AzimuthBias::Common),
+            Just(AzimuthBias::None)
+        ],
+        prop_oneof![Just(RangeBias::PerTransmitter), Just(RangeBias::None)],
+    )
+        .prop_map(|(azimuth, range)| BiasModel { azimuth, range })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    #[test]
+    fn model_derivatives_match_finite_differences(
+        seed in any::<u64>(), m in 3usize..7, p in 1usize..5, model in bias_model(),
+        tan in any::<bool>(), eliminated in any::<bool>(), frobenius in any::<bool>(),
+    ) {
+        let sc = Scenario::random(&RandomScenario { transmitters: m, targets: p, bias_model: model,
+                                                    ..Default::default() }, seed);
+        let obs = sc.observe(seed ^ 0x5eed).expect("valid");
+        let frame = obs.frame();
+        // Evaluate away from the truth so that residuals (and the terms
+        // they multiply) are not zero.
+        let mut state = sc.truth.clone();
+        for (i, r) in state.positions.iter_mut().enumerate() {
+            *r += crate::geometry::Point::new(300.0 * (i as f64 + 1.0), -200.0);
+        }
+        for b in state.azimuth_bias.iter_mut() { *b += 0.01; }
+        for b in state.range_bias.iter_mut() { *b -= 150.0; }
+        let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
+        let form = if tan { DoaForm::Tan } else { DoaForm::Robust };
+        let unknowns = Unknowns::new(p, m, model, !eliminated);
+        let x = unknowns.pack(&state, &frame.receiver);
+        let pl = PseudoLinear::new(&frame, unknowns, form, &x);
+        let c = check_separable_derivatives(&pl, &x, w, 1e-4).expect("evaluable");
+        prop_assert!(c.gradient_error < TOL, "pseudo-linear gradient {}", c.gradient_error);
+        prop_assert!(c.hessian_error < TOL, "pseudo-linear Hessian {}", c.hessian_error);
+        let unknowns = Unknowns::new(p, m, model, false);
+        let x = unknowns.pack(&state, &frame.receiver);
+        let ex = Exact::new(&frame, unknowns);
+        let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, 1e-4).expect("evaluable");
+        prop_assert!(c.gradient_error < TOL, "exact gradient {}", c.gradient_error);
+        prop_assert!(c.hessian_error < TOL, "exact Hessian {}", c.hessian_error);
+    }
+}
+
+/// At the truth with noise-free data every pseudo-linear and exact residual
+/// vanishes (the equations are exact, the robust DOA form in particular).
+#[test]
+fn residuals_vanish_at_the_truth() {
+    use ctls_core::{Order, RowJet, SeparableProblem};
+    let sc = Scenario::paper();
+    let obs = sc.noise_free().expect("valid");
+    let frame = obs.frame();
+    for aux in [true, false] {
+        let u = Unknowns::new(8, 10, BiasModel::PAPER, aux);
+        let x = u.pack(&sc.truth, &frame.receiver);
+        let mut jet = RowJet::new(4);
+        let pl = PseudoLinear::new(&frame, u.clone(), DoaForm::Robust, &x);
+        for i in 0..pl.equations() {
+            jet.reset(Order::Value);
+            pl.evaluate_row(i, &x, &mut jet);
+            // Rows are in m² (~1e9): relative to that scale.
+            assert!(jet.residual.abs() < 1e-12 * 1e10, "row {i}: {}", jet.residual);
+        }
+        if !aux {
+            let ex = Exact::new(&frame, u);
+            for i in 0..ex.equations() {
+                jet.reset(Order::Value);
+                ex.evaluate_row(i, &x, &mut jet);
+                assert!(jet.residual.abs() < 1e-9, "row {i}: {}", jet.residual);
+            }
+        }
+    }
+}

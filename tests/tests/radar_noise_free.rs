@@ -1,0 +1,196 @@
+//! Noise-free measurements: every estimator recovers positions and biases
+//! to near machine precision, for every bias model and both DOA forms,
+//! with targets in all four quadrants and at azimuth exactly 0, ±π/2 and π.
+
+use ctls_core::Weighting;
+use ctls_radar::{
+    AzimuthBias, BiasModel, DoaForm, Geometry, LocateOptions, NoiseLevels, PipelineOptions, Point,
+    RadarError, RadarState, RangeBias, Refinement, Scenario, locate, ml_refine, paper_pipeline,
+};
+
+fn all_models() -> Vec<BiasModel> {
+    let mut v = Vec::new();
+    for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None] {
+        for range in [RangeBias::PerTransmitter, RangeBias::None] {
+            v.push(BiasModel { azimuth, range });
+        }
+    }
+    v
+}
+
+/// Eight targets: four quadrants, and exactly on the four half-axes (the
+/// receiver sits away from the origin, so "exactly" is relative to it).
+fn scenario(with_poles: bool) -> Scenario {
+    let rx = Point::new(1500.0, -700.0);
+    let rel = [
+        (21_000.0, 14_000.0),
+        (-17_500.0, 12_500.0),
+        (-15_000.0, -19_000.0),
+        (16_000.0, -13_500.0),
+        (24_000.0, 0.0),  // azimuth 0
+        (-20_000.0, 0.0), // azimuth π
+        (0.0, 22_000.0),  // azimuth π/2
+        (0.0, -18_500.0), // azimuth −π/2
+    ];
+    let n = if with_poles { 8 } else { 6 };
+    let tx = [
+        (-18_516.9, 21_921.5),
+        (13_846.5, -18_487.3),
+        (-14_871.7, 29_207.6),
+        (-11_755.2, 734.5),
+        (9_104.4, 14_486.4),
+        (-29_145.7, -16_166.0),
+        (25_300.0, 4_100.0),
+    ];
+    Scenario {
+        name: "quadrants".into(),
+        geometry: Geometry {
+            receiver: rx,
+            transmitters: tx.iter().map(|&(x, y)| Point::new(x, y) + rx).collect(),
+        },
+        truth: RadarState {
+            positions: rel[..n].iter().map(|&(x, y)| Point::new(x, y) + rx).collect(),
+            azimuth_bias: [0.04, -0.03, 0.02, 0.025, -0.01, 0.015, 0.03, -0.02][..n].to_vec(),
+            range_bias: vec![3000.0, 1000.0, 5000.0, -2000.0, 4000.0, 500.0, 2500.0],
+        },
+        noise: NoiseLevels {
+            azimuth_std: 0.02,
+            bistatic_range_std: 0.03,
+        },
+        bias_model: BiasModel::PAPER,
+        speed_of_light: 3e8,
+        monte_carlo_runs: 1,
+    }
+}
+
+/// Largest position error relative to the target's range, and largest
+/// bias errors (range-bias error relative to the largest range sum).
+fn errors(sc: &Scenario, est: &RadarState) -> (f64, f64, f64) {
+    let rx = sc.geometry.receiver;
+    let pos = est
+        .positions
+        .iter()
+        .zip(&sc.truth.positions)
+        .map(|(e, t)| (e - t).norm() / (t - rx).norm())
+        .fold(0.0, f64::max);
+    let az = (0..sc.truth.positions.len())
+        .map(|p| (est.azimuth_bias_of(p) - sc.truth.azimuth_bias_of(p)).abs())
+        .fold(0.0, f64::max);
+    let scale = 1e5;
+    let rg = est
+        .range_bias
+        .iter()
+        .zip(&sc.truth.range_bias)
+        .map(|(a, b)| (a - b).abs() / scale)
+        .fold(0.0, f64::max);
+    (pos, az, rg)
+}
+
+/// 1e-6 of the range is the requirement; the estimators reach ~1e-11.
+const TOL: f64 = 1e-6;
+
+#[test]
+fn every_estimator_recovers_noise_free_truth() {
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut cases = 0;
+    for model in all_models() {
+        for form in [DoaForm::Robust, DoaForm::Tan] {
+            for weighting in [Weighting::MaximumLikelihood, Weighting::Frobenius] {
+                for refinement in [Refinement::DependentLs, Refinement::EliminateRange] {
+                    // The tan form cannot represent targets due north/south.
+                    let sc = scenario(form == DoaForm::Robust).with_bias_model(model);
+                    let obs = sc.noise_free().expect("valid");
+                    let options = PipelineOptions {
+                        doa_form: form,
+                        weighting,
+                        refinement,
+                        ..Default::default()
+                    };
+                    let est = paper_pipeline(&obs, &options)
+                        .unwrap_or_else(|e| panic!("{model:?} {form:?} {weighting:?} {refinement:?}: {e}"));
+                    assert!(
+                        est.report.converged,
+                        "{model:?} {form:?} {weighting:?} {refinement:?}"
+                    );
+                    let e = errors(&sc, &est.state);
+                    assert!(
+                        e.0 < TOL && e.1 < TOL && e.2 < TOL,
+                        "{model:?} {form:?} {weighting:?} {refinement:?}: {e:?}"
+                    );
+                    worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+                    cases += 1;
+                }
+            }
+        }
+        let sc = scenario(true).with_bias_model(model);
+        let obs = sc.noise_free().expect("valid");
+        for est in [
+            locate(&obs, &LocateOptions::default()).expect("solvable"),
+            ml_refine(&obs, &sc.truth, &Default::default()).expect("solvable"),
+        ] {
+            assert!(est.report.converged, "{model:?}");
+            let e = errors(&sc, &est.state);
+            assert!(e.0 < TOL && e.1 < TOL && e.2 < TOL, "{model:?}: {e:?}");
+            worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+            cases += 1;
+        }
+    }
+    eprintln!(
+        "noise-free recovery over {cases} estimator runs: worst position error {:.1e} of range, \
+         azimuth bias {:.1e} rad, range bias {:.1e} × 100 km",
+        worst.0, worst.1, worst.2
+    );
+}
+
+#[test]
+fn tan_form_refuses_targets_due_north_or_south() {
+    let options = PipelineOptions {
+        doa_form: DoaForm::Tan,
+        ..Default::default()
+    };
+    // Without azimuth bias the measured azimuths of targets 6 and 7 are
+    // exactly ±π/2: the tan form cannot even be written down.
+    let model = BiasModel {
+        azimuth: AzimuthBias::None,
+        range: RangeBias::PerTransmitter,
+    };
+    let obs = scenario(true).with_bias_model(model).noise_free().expect("valid");
+    match paper_pipeline(&obs, &options) {
+        Err(RadarError::TanSingularity { target, .. }) => assert_eq!(target, 6),
+        other => panic!("expected a tan singularity, got {other:?}"),
+    }
+    // With biases the measured azimuths are 0.03 rad off the pole, where
+    // tan's first-order expansion in the bias is worthless (sec²θ ≈ 1100):
+    // the paper's method fails there, and must say so.
+    let obs = scenario(true).noise_free().expect("valid");
+    match paper_pipeline(&obs, &options) {
+        Ok(est) => assert!(
+            !est.report.converged,
+            "a tan-form result near the pole claims convergence"
+        ),
+        Err(e) => eprintln!("tan form near the pole: {e}"),
+    }
+    // The robust form has no such trouble (the other test).
+}
+
+#[test]
+fn azimuths_on_any_branch_give_the_same_answer() {
+    let sc = scenario(true);
+    let obs = sc.noise_free().expect("valid");
+    let base = locate(&obs, &LocateOptions::default()).expect("solvable");
+    let mut shifted_targets = obs.targets().to_vec();
+    for (p, t) in shifted_targets.iter_mut().enumerate() {
+        t.azimuth += std::f64::consts::TAU * (p as f64 - 3.0);
+    }
+    let shifted = ctls_radar::Observations::new(
+        obs.geometry().clone(),
+        shifted_targets,
+        obs.noise(),
+        obs.bias_model(),
+    )
+    .expect("valid");
+    let est = locate(&shifted, &LocateOptions::default()).expect("solvable");
+    for (a, b) in est.state.positions.iter().zip(&base.state.positions) {
+        assert!((a - b).norm() < 1e-6);
+    }
+}
