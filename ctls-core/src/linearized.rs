@@ -68,7 +68,7 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
                     jet.perturbation.powi(2) / g
                 }
             };
-            if !(w.is_finite() && w > 0.0) || !jet.residual.is_finite() {
+            if !(w.is_finite() && w > 0.0 && jet.residual.is_finite()) {
                 return Err(CtlsError::BadStart {
                     reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
                 });

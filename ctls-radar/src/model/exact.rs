@@ -127,7 +127,7 @@ impl SeparableProblem for Exact<'_> {
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
-        if self.with_azimuth && row % self.rows_per_target() == 0 {
+        if self.with_azimuth && row.is_multiple_of(self.rows_per_target()) {
             self.frame.var_theta
         } else {
             self.frame.var_u

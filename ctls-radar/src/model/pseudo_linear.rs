@@ -276,7 +276,7 @@ impl SeparableProblem for PseudoLinear<'_> {
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
-        if row % self.rows_per_target() == 0 {
+        if row.is_multiple_of(self.rows_per_target()) {
             self.frame.var_theta
         } else {
             self.frame.var_u

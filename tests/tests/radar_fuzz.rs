@@ -1,0 +1,282 @@
+//! Property-based fuzzing of random and degenerate geometries and
+//! measurements: whatever the input, every estimator returns a finite
+//! result or a typed error — never a panic, never a NaN.
+
+use ctls_core::Weighting;
+use ctls_radar::{
+    AzimuthBias, BiasModel, DoaForm, Estimate, Geometry, InitialGuess, LocateOptions, NoiseLevels,
+    Observations, PipelineOptions, Point, RadarState, RangeBias, Refinement, TargetObservation,
+    cramer_rao_bound, initial_guess, locate, ml_refine, paper_pipeline,
+};
+use proptest::prelude::*;
+
+fn coordinate() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        6 => -40_000.0f64..40_000.0,
+        1 => Just(0.0),
+        1 => -1e-6f64..1e-6,
+        1 => prop_oneof![Just(1e9), Just(-1e9), Just(3.0e4)],
+    ]
+}
+
+fn point() -> impl Strategy<Value = Point> {
+    (coordinate(), coordinate()).prop_map(|(x, y)| Point::new(x, y))
+}
+
+#[derive(Debug, Clone)]
+enum Layout {
+    Random,
+    /// Every transmitter on one line through the receiver.
+    Collinear,
+    /// Transmitters stacked on one site (and one on the receiver).
+    Stacked,
+}
+
+fn bias_model() -> impl Strategy<Value = BiasModel> {
+    (
+        prop_oneof![
+            Just(AzimuthBias::PerTarget),
+            Just(AzimuthBias::Common),
+            Just(AzimuthBias::None)
+        ],
+        prop_oneof![Just(RangeBias::PerTransmitter), Just(RangeBias::None)],
+    )
+        .prop_map(|(azimuth, range)| BiasModel { azimuth, range })
+}
+
+prop_compose! {
+    fn case()(m in 1usize..6, p in 1usize..5, rx in point(), layout in prop_oneof![
+                  4 => Just(Layout::Random), 1 => Just(Layout::Collinear), 1 => Just(Layout::Stacked)],
+              tx in proptest::collection::vec(point(), 6), targets in proptest::collection::vec(point(), 5),
+              noise_exp in (-9.0f64..3.0, -4.0f64..4.0), junk in any::<bool>(), junk_values in proptest::collection::vec(
+                  prop_oneof![-1e6f64..1e6, Just(0.0), Just(-5.0), Just(1e15)], 30),
+              model in bias_model(), az_bias in -0.1f64..0.1, rg_bias in -3000.0f64..3000.0)
+        -> (Observations, RadarState)
+    {
+        let transmitters: Vec<Point> = match layout {
+            Layout::Random => tx[..m].to_vec(),
+            Layout::Collinear => (0..m).map(|i| rx + (tx[0] - rx) * (0.3 + i as f64)).collect(),
+            Layout::Stacked => (0..m).map(|i| if i == 0 { rx } else { tx[0] }).collect(),
+        };
+        let geometry = Geometry { receiver: rx, transmitters };
+        let truth = RadarState {
+            positions: targets[..p].to_vec(),
+            azimuth_bias: vec![az_bias; p],
+            range_bias: vec![rg_bias; m],
+        }
+        .restricted_to(model);
+        let noise = NoiseLevels { azimuth_std: 10f64.powf(noise_exp.0 / 3.0), bistatic_range_std: 10f64.powf(noise_exp.1) };
+        let obs: Vec<TargetObservation> = (0..p)
+            .map(|i| {
+                let r = truth.positions[i];
+                if junk {
+                    TargetObservation {
+                        azimuth: junk_values[i * 6],
+                        bistatic_range: (0..m).map(|j| junk_values[i * 6 + j + 1]).collect(),
+                    }
+                } else {
+                    TargetObservation {
+                        azimuth: geometry.azimuth(&r) + truth.azimuth_bias_of(i),
+                        bistatic_range: (0..m).map(|j| geometry.bistatic_range(&r, j) + truth.range_bias_of(j)).collect(),
+                    }
+                }
+            })
+            .collect();
+        (Observations::new(geometry, obs, noise, model).expect("finite, positive input is valid"), truth)
+    }
+}
+
+fn assert_finite(est: &Estimate) {
+    assert!(est.state.is_finite(), "non-finite state {:?}", est.state);
+    assert!(est.report.cost.is_finite(), "non-finite cost");
+    if let Ok(c) = &est.covariance {
+        for p in 0..est.state.positions.len() {
+            let m = c.position(p);
+            assert!(m.iter().all(|v| !v.is_nan()), "NaN covariance for target {p}");
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(192))]
+
+    #[test]
+    fn estimators_never_panic_or_return_nan((obs, truth) in case()) {
+        if let Ok(est) = locate(&obs, &LocateOptions::default()) {
+            assert_finite(&est);
+        }
+        for options in [
+            PipelineOptions::default(),
+            PipelineOptions::paper(),
+            PipelineOptions { refinement: Refinement::EliminateRange, weighting: Weighting::Frobenius,
+                              doa_form: DoaForm::Robust, max_posterior_iterations: 3, ..Default::default() },
+        ] {
+            if let Ok(est) = paper_pipeline(&obs, &options) {
+                assert_finite(&est);
+            }
+        }
+        let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
+        prop_assert!(guess.is_finite());
+        if let Ok(est) = ml_refine(&obs, &guess, &Default::default()) {
+            prop_assert!(est.state.is_finite());
+        }
+        if let Ok(c) = cramer_rao_bound(obs.geometry(), &truth, obs.noise(), obs.bias_model()) {
+            for p in 0..truth.positions.len() {
+                prop_assert!(c.position(p).iter().all(|v| !v.is_nan()));
+            }
+        }
+    }
+}
+
+#[test]
+fn invalid_inputs_are_typed_errors_naming_the_field() {
+    let g = Geometry {
+        receiver: Point::zeros(),
+        transmitters: vec![Point::new(1e4, 0.0); 3],
+    };
+    let t = |az: f64, u: Vec<f64>| TargetObservation {
+        azimuth: az,
+        bistatic_range: u,
+    };
+    let noise = NoiseLevels {
+        azimuth_std: 0.01,
+        bistatic_range_std: 1.0,
+    };
+    let cases: Vec<(Result<Observations, ctls_radar::RadarError>, &str)> = vec![
+        (
+            Observations::new(
+                g.clone(),
+                vec![t(f64::NAN, vec![1.0; 3])],
+                noise,
+                BiasModel::PAPER,
+            ),
+            "targets[0].azimuth",
+        ),
+        (
+            Observations::new(g.clone(), vec![t(0.1, vec![1.0; 2])], noise, BiasModel::PAPER),
+            "targets[0].bistatic_range",
+        ),
+        (
+            Observations::new(
+                g.clone(),
+                vec![t(0.1, vec![1.0, f64::INFINITY, 1.0])],
+                noise,
+                BiasModel::PAPER,
+            ),
+            "targets[0].bistatic_range[1]",
+        ),
+        (
+            Observations::new(g.clone(), vec![], noise, BiasModel::PAPER),
+            "targets",
+        ),
+        (
+            Observations::new(
+                Geometry {
+                    transmitters: vec![],
+                    ..g.clone()
+                },
+                vec![t(0.1, vec![])],
+                noise,
+                BiasModel::PAPER,
+            ),
+            "transmitters",
+        ),
+        (
+            Observations::new(
+                g.clone(),
+                vec![t(0.1, vec![1.0; 3])],
+                NoiseLevels {
+                    azimuth_std: 0.0,
+                    ..noise
+                },
+                BiasModel::PAPER,
+            ),
+            "noise.azimuth_std",
+        ),
+        (
+            Observations::new(
+                g.clone(),
+                vec![t(0.1, vec![1.0; 3])],
+                NoiseLevels {
+                    bistatic_range_std: -1.0,
+                    ..noise
+                },
+                BiasModel::PAPER,
+            ),
+            "noise.bistatic_range_std",
+        ),
+    ];
+    for (r, field) in cases {
+        let e = r.expect_err("invalid");
+        assert!(e.to_string().starts_with(field), "{e} should name {field}");
+    }
+}
+
+#[test]
+fn identifiability_is_checked_before_solving() {
+    use ctls_radar::{RadarError, Scenario};
+    let sc = Scenario::paper();
+    // Every transmitter on the x axis through the receiver: with free
+    // per-target azimuth biases, mirror images across it are
+    // indistinguishable.
+    let mut line = sc.clone();
+    for (i, q) in line.geometry.transmitters.iter_mut().enumerate() {
+        *q = Point::new(-25_000.0 + 5_000.0 * i as f64 + 100.0, 0.0);
+    }
+    let obs = line.noise_free().expect("valid");
+    assert!(matches!(
+        locate(&obs, &LocateOptions::default()),
+        Err(RadarError::DegenerateGeometry { .. })
+    ));
+    // Without azimuth bias the azimuths break the mirror symmetry: solvable.
+    let none = BiasModel {
+        azimuth: AzimuthBias::None,
+        range: RangeBias::PerTransmitter,
+    };
+    let line_none = line.with_bias_model(none);
+    let obs = line_none.noise_free().expect("valid");
+    let est = locate(&obs, &LocateOptions::default()).expect("solvable");
+    for (a, b) in est.state.positions.iter().zip(&line_none.truth.positions) {
+        assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
+    }
+    // Too few measurements: 2 transmitters, per-transmitter and per-target
+    // biases — 3P measurements for 3P + 2 unknowns.
+    let mut few = sc.clone();
+    few.geometry.transmitters.truncate(2);
+    few.truth.range_bias.truncate(2);
+    let obs = few.noise_free().expect("valid");
+    assert!(matches!(
+        locate(&obs, &LocateOptions::default()),
+        Err(RadarError::TooFewMeasurements { .. })
+    ));
+}
+
+#[test]
+fn what_the_exact_model_can_solve_is_solved() {
+    use ctls_radar::Scenario;
+    // M = 3, P = 3 under the paper's bias model: 12 measurements for 12
+    // unknowns in the exact model, but 12 equations for 15 unknowns in the
+    // pseudo-linear system: the paper's rule refuses it, the exact model
+    // does not.
+    let sc = Scenario::paper();
+    let mut small = sc.clone();
+    small.geometry.transmitters.truncate(3);
+    small.truth.range_bias.truncate(3);
+    small.truth.positions.truncate(3);
+    small.truth.azimuth_bias.truncate(3);
+    let obs = small.noise_free().expect("valid");
+    assert!(!ctls_radar::pseudo_linear_solvable(&obs));
+    let est = locate(&obs, &LocateOptions::default()).expect("solvable by the exact model");
+    for (a, b) in est.state.positions.iter().zip(&small.truth.positions) {
+        assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
+    }
+    // A transmitter next to the receiver and two illuminators at one site.
+    let mut odd = sc.clone();
+    odd.geometry.transmitters[0] = Point::new(3.0, -2.0);
+    odd.geometry.transmitters[1] = odd.geometry.transmitters[2];
+    let obs = odd.noise_free().expect("valid");
+    let est = locate(&obs, &LocateOptions::default()).expect("solvable");
+    for (a, b) in est.state.positions.iter().zip(&odd.truth.positions) {
+        assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
+    }
+}
