@@ -42,6 +42,7 @@ mod error;
 mod estimate;
 mod geometry;
 mod identifiability;
+pub mod json;
 mod model;
 mod simulate;
 mod state;

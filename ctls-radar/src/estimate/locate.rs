@@ -16,6 +16,9 @@ use crate::identifiability;
 pub struct LocateOptions {
     /// The pipeline's options.
     pub pipeline: PipelineOptions,
+    /// Run the paper's pipeline. Off: the azimuth-ray start goes straight
+    /// to the ML refinement. Default on.
+    pub use_pipeline: bool,
     /// Refine the pipeline's result by exact-model ML. Default on.
     pub ml_refinement: bool,
     /// When the pipeline cannot run (too few equations for the
@@ -29,6 +32,7 @@ impl Default for LocateOptions {
     fn default() -> Self {
         Self {
             pipeline: PipelineOptions::default(),
+            use_pipeline: true,
             ml_refinement: true,
             fallback: true,
         }
@@ -74,6 +78,12 @@ fn better(a: &Estimate, b: &Estimate) -> bool {
 /// including a singular Fisher information at the estimate.
 pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     identifiability::check(obs)?;
+    if !options.use_pipeline && !options.ml_refinement {
+        return Err(crate::error::invalid(
+            "estimator",
+            "with the pipeline off, the ML refinement must be on",
+        ));
+    }
     let (measurements, unknowns) = identifiability::exact_model_counts(obs);
     let dof = measurements - unknowns;
     let refine = |est: Estimate| -> Result<Estimate> {
@@ -85,7 +95,7 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     };
     let mut first_error = None;
     let mut best: Option<Estimate> = None;
-    if identifiability::pseudo_linear_solvable(obs) {
+    if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
         match paper_pipeline(obs, &options.pipeline).and_then(refine) {
             Ok(est) => best = Some(est),
             Err(e) => first_error = Some(e),
@@ -94,7 +104,7 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     let needs_fallback = best
         .as_ref()
         .is_none_or(|b| !b.report.converged || implausible(b.report.cost, dof) || !b.state.is_finite());
-    if options.fallback && needs_fallback {
+    if (options.fallback || !options.use_pipeline) && needs_fallback {
         let guess = initial_guess(obs, InitialGuess::AzimuthRay);
         let alternative = if options.ml_refinement {
             ml_refine(obs, &guess, &options.pipeline.solver)

@@ -1,0 +1,422 @@
+//! `ctls-radar`: passive-radar localisation with bias registration from
+//! the command line. The contract is `docs/cli.md`.
+
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use ctls_radar::ctls_core::Weighting;
+use ctls_radar::json::{self, CaseJson};
+use ctls_radar::{
+    DoaForm, LocateOptions, NoiseLevels, PipelineOptions, RadarError, RandomScenario, Refinement, Scenario,
+    locate,
+};
+use rayon::prelude::*;
+use serde::Serialize;
+
+#[derive(Parser)]
+#[command(
+    name = "ctls-radar",
+    version,
+    about = "Passive-radar DOA/TDOA localisation with bias registration (CTLS)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Estimate positions and biases: one JSON case in, one result out.
+    Locate(LocateArgs),
+    /// Write one noisy case of a scenario (a valid `locate` input).
+    Simulate(SimulateArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Estimator {
+    /// The paper's pipeline, then the exact-model ML refinement (with the
+    /// azimuth-ray fallback).
+    Default,
+    /// The paper's pipeline only (posterior CTLS + dependent LS).
+    Pipeline,
+    /// The azimuth-ray start, then the ML refinement (no pseudo-linear
+    /// stage).
+    Ml,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DoaFormArg {
+    /// sin(θ − Δθ)x − cos(θ − Δθ)y = 0: no singularity.
+    Robust,
+    /// The paper's eq. 6: singular at azimuth ±π/2.
+    Tan,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WeightingArg {
+    /// W = Q, the noise covariance (maximum likelihood).
+    Ml,
+    /// The paper's Frobenius weighting W = G⁻¹.
+    Frobenius,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum RefinementArg {
+    /// The paper's dependent LS with the sign choice.
+    DependentLs,
+    /// CTLS with R = ‖r‖ substituted.
+    EliminateRange,
+}
+
+#[derive(Args)]
+struct LocateArgs {
+    /// The case (JSON), or `-` / nothing for standard input; with
+    /// `--batch`, a JSON Lines file.
+    file: Option<PathBuf>,
+    /// Solve every line of a JSON Lines file independently.
+    #[arg(long)]
+    batch: bool,
+    /// Which estimator.
+    #[arg(long, value_enum, default_value = "default")]
+    estimator: Estimator,
+    /// Form of the DOA equation in the pipeline.
+    #[arg(long, value_enum, default_value = "robust")]
+    doa_form: DoaFormArg,
+    /// Weighting of the pipeline's CTLS cost.
+    #[arg(long, value_enum, default_value = "ml")]
+    weighting: WeightingArg,
+    /// How the pipeline re-imposes R = ‖r‖.
+    #[arg(long, value_enum, default_value = "dependent-ls")]
+    refinement: RefinementArg,
+    /// The paper as printed: tan form, Frobenius weighting, unweighted LS
+    /// start, no ML refinement (overrides the three options above).
+    #[arg(long)]
+    paper: bool,
+    /// Do not fall back to the azimuth-ray start when the pipeline fails.
+    #[arg(long)]
+    no_fallback: bool,
+    /// Worker threads for `--batch` (default: all cores; each case is
+    /// solved on one thread).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Indent the output (single case only).
+    #[arg(long)]
+    pretty: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ScenarioArg {
+    /// The paper's §4 scenario (`ctls-radar/data/paper.json`).
+    Paper,
+    /// A random scenario with the paper's settings and the given sizes.
+    Random,
+}
+
+#[derive(Args)]
+struct SimulateArgs {
+    /// Which scenario.
+    #[arg(long, value_enum)]
+    scenario: ScenarioArg,
+    /// Seed of the noise (and, for `random`, of the geometry).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Azimuth noise standard deviation (rad).
+    #[arg(long)]
+    azimuth_std: Option<f64>,
+    /// Delay noise standard deviation (s).
+    #[arg(long)]
+    tdoa_std: Option<f64>,
+    /// Transmitters of a random scenario.
+    #[arg(long, default_value_t = 10)]
+    transmitters: usize,
+    /// Targets of a random scenario.
+    #[arg(long, default_value_t = 8)]
+    targets: usize,
+    /// Write range sums (`bistatic_range`) instead of delays (`tdoa`).
+    #[arg(long)]
+    ranges: bool,
+    /// Also write the truth (an extra `truth` field `locate` ignores).
+    #[arg(long)]
+    truth: bool,
+}
+
+/// Outcome of one case, ordered by severity (the exit code).
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Outcome {
+    Converged = 0,
+    NotConverged = 1,
+    Invalid = 2,
+}
+
+fn options(args: &LocateArgs) -> LocateOptions {
+    let pipeline = if args.paper {
+        PipelineOptions::paper()
+    } else {
+        PipelineOptions {
+            doa_form: match args.doa_form {
+                DoaFormArg::Robust => DoaForm::Robust,
+                DoaFormArg::Tan => DoaForm::Tan,
+            },
+            weighting: match args.weighting {
+                WeightingArg::Ml => Weighting::MaximumLikelihood,
+                WeightingArg::Frobenius => Weighting::Frobenius,
+            },
+            refinement: match args.refinement {
+                RefinementArg::DependentLs => Refinement::DependentLs,
+                RefinementArg::EliminateRange => Refinement::EliminateRange,
+            },
+            ..Default::default()
+        }
+    };
+    let (use_pipeline, ml_refinement) = match (args.estimator, args.paper) {
+        (_, true) | (Estimator::Pipeline, _) => (true, false),
+        (Estimator::Default, false) => (true, true),
+        (Estimator::Ml, false) => (false, true),
+    };
+    LocateOptions {
+        pipeline,
+        use_pipeline,
+        ml_refinement,
+        fallback: !args.no_fallback,
+    }
+}
+
+fn estimator_name(args: &LocateArgs) -> &'static str {
+    match (args.paper, args.estimator) {
+        (true, _) => "paper",
+        (false, Estimator::Default) => "pipeline+ml",
+        (false, Estimator::Pipeline) => "pipeline",
+        (false, Estimator::Ml) => "ml",
+    }
+}
+
+/// Solves one case; the error is the one-line message.
+fn solve(text: &str, options: &LocateOptions, name: &str) -> Result<(json::ResultJson, Outcome), String> {
+    let (obs, ids) = json::parse_case(text).map_err(|e| e.to_string())?;
+    let est = locate(&obs, options).map_err(|e: RadarError| e.to_string())?;
+    let out = json::result_json(&obs, &ids, &est, name);
+    let outcome = if out.diagnostics.converged {
+        Outcome::Converged
+    } else {
+        Outcome::NotConverged
+    };
+    Ok((out, outcome))
+}
+
+fn read_input(file: Option<&PathBuf>) -> Result<String, String> {
+    let mut text = String::new();
+    match file {
+        Some(p) if p.as_os_str() != "-" => {
+            text = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+        }
+        _ => {
+            std::io::stdin()
+                .read_to_string(&mut text)
+                .map_err(|e| format!("cannot read standard input: {e}"))?;
+        }
+    }
+    Ok(text)
+}
+
+fn one_line(msg: &str) -> String {
+    msg.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn run_locate(args: &LocateArgs) -> Outcome {
+    let text = match read_input(args.file.as_ref()) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            return Outcome::Invalid;
+        }
+    };
+    let options = options(args);
+    let name = estimator_name(args);
+    if !args.batch {
+        return match solve(&text, &options, name) {
+            Ok((out, outcome)) => {
+                let written = if args.pretty {
+                    serde_json::to_string_pretty(&out)
+                } else {
+                    serde_json::to_string(&out)
+                };
+                match written.map_err(|e| e.to_string()).and_then(|s| write_stdout(&s)) {
+                    Ok(()) => outcome,
+                    Err(e) => {
+                        eprintln!("error: cannot write the result: {e}");
+                        Outcome::Invalid
+                    }
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {}", one_line(&e));
+                Outcome::Invalid
+            }
+        };
+    }
+    let lines: Vec<&str> = text.lines().collect();
+    let work = || {
+        lines
+            .par_iter()
+            .map(|line| {
+                if line.trim().is_empty() {
+                    return Err("empty line".to_string());
+                }
+                solve(line, &options, name)
+            })
+            .collect::<Vec<_>>()
+    };
+    let results = match args.jobs {
+        Some(n) => match rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build() {
+            Ok(pool) => pool.install(work),
+            Err(e) => {
+                eprintln!("error: cannot start {n} worker threads: {e}");
+                return Outcome::Invalid;
+            }
+        },
+        None => work(),
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut worst = Outcome::Converged;
+    for (i, r) in results.into_iter().enumerate() {
+        let line = match r {
+            Ok((res, outcome)) => {
+                worst = worst.max(outcome);
+                serde_json::to_string(&res)
+                    .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")))
+            }
+            Err(e) => {
+                worst = Outcome::Invalid;
+                let e = one_line(&e);
+                eprintln!("line {}: {e}", i + 1);
+                error_line(&e)
+            }
+        };
+        if let Err(e) = writeln!(out, "{line}") {
+            return write_failure(&e, worst);
+        }
+    }
+    if let Err(e) = out.flush() {
+        return write_failure(&e, worst);
+    }
+    worst
+}
+
+/// A reader that closed the pipe early is not an error of ours.
+fn write_failure(e: &std::io::Error, outcome: Outcome) -> Outcome {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        outcome
+    } else {
+        eprintln!("error: cannot write the output: {e}");
+        Outcome::Invalid
+    }
+}
+
+fn write_stdout(s: &str) -> Result<(), String> {
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{s}").and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn error_line(msg: &str) -> String {
+    #[derive(Serialize)]
+    struct ErrorLine<'a> {
+        error: &'a str,
+    }
+    serde_json::to_string(&ErrorLine { error: msg })
+        .unwrap_or_else(|_| "{\"error\":\"unprintable error\"}".into())
+}
+
+#[derive(Serialize)]
+struct TruthJson {
+    positions: Vec<[f64; 2]>,
+    azimuth_bias: Vec<f64>,
+    range_bias: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct SimulatedCase {
+    #[serde(flatten)]
+    case: CaseJson,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<TruthJson>,
+}
+
+fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
+    let positive = |name: &str, v: Option<f64>| -> Result<Option<f64>, String> {
+        match v {
+            Some(x) if !(x.is_finite() && x > 0.0) => {
+                Err(format!("--{name} must be a positive finite number"))
+            }
+            other => Ok(other),
+        }
+    };
+    let azimuth_std = positive("azimuth-std", args.azimuth_std)?;
+    let tdoa_std = positive("tdoa-std", args.tdoa_std)?;
+    let mut scenario = match args.scenario {
+        ScenarioArg::Paper => Scenario::paper(),
+        ScenarioArg::Random => {
+            if args.transmitters == 0 || args.targets == 0 {
+                return Err("--transmitters and --targets must be at least 1".into());
+            }
+            let mut s = Scenario::random(
+                &RandomScenario {
+                    transmitters: args.transmitters,
+                    targets: args.targets,
+                    ..Default::default()
+                },
+                args.seed,
+            );
+            s.speed_of_light = 3e8;
+            s
+        }
+    };
+    let c = scenario.speed_of_light;
+    scenario = scenario.with_noise(NoiseLevels {
+        azimuth_std: azimuth_std.unwrap_or(scenario.noise.azimuth_std),
+        bistatic_range_std: tdoa_std.map_or(scenario.noise.bistatic_range_std, |t| c * t),
+    });
+    let obs = scenario.observe(args.seed).map_err(|e| e.to_string())?;
+    let ids: Vec<Option<String>> = (0..obs.target_count())
+        .map(|p| Some(format!("t{}", p + 1)))
+        .collect();
+    let case = SimulatedCase {
+        case: json::case_json(&obs, &ids, !args.ranges, c),
+        truth: args.truth.then(|| TruthJson {
+            positions: scenario.truth.positions.iter().map(|r| [r.x, r.y]).collect(),
+            azimuth_bias: (0..obs.target_count())
+                .map(|p| scenario.truth.azimuth_bias_of(p))
+                .collect(),
+            range_bias: scenario.truth.range_bias.clone(),
+        }),
+    };
+    let s = serde_json::to_string(&case).map_err(|e| format!("cannot write the case: {e}"))?;
+    write_stdout(&s)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match &cli.command {
+        Command::Locate(args) => ExitCode::from(run_locate(args) as u8),
+        Command::Simulate(args) => match run_simulate(args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {}", one_line(&e));
+                ExitCode::from(2)
+            }
+        },
+    }
+}

@@ -1,0 +1,395 @@
+//! End-to-end tests of the `ctls-radar` binary against the contract
+//! (`docs/cli.md`): simulate → locate, batch against single cases, and
+//! bad inputs.
+
+use std::process::Output;
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ctls-radar"))
+}
+
+fn run(args: &[&str], stdin: &str) -> Output {
+    bin()
+        .args(args)
+        .write_stdin(stdin.to_string())
+        .output()
+        .expect("runs")
+}
+
+fn simulate(seed: u64, extra: &[&str]) -> String {
+    let seed = seed.to_string();
+    let mut args = vec!["simulate", "--scenario", "paper", "--seed", seed.as_str()];
+    args.extend_from_slice(extra);
+    let out = run(&args, "");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
+#[test]
+fn simulate_then_locate_lands_within_the_reported_covariance() {
+    let mut worst = 0.0f64;
+    for seed in 1..=10u64 {
+        let case = simulate(seed, &["--truth"]);
+        let truth: Value = serde_json::from_str(&case).expect("json");
+        let out = run(&["locate", "-"], &case);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.stderr.is_empty());
+        let res: Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(res["diagnostics"]["converged"], Value::Bool(true));
+        let targets = res["targets"].as_array().expect("targets");
+        assert_eq!(targets.len(), 8);
+        for (p, t) in targets.iter().enumerate() {
+            assert_eq!(t["id"], Value::String(format!("t{}", p + 1)));
+            let pos = &t["position"];
+            let tr = &truth["truth"]["positions"][p];
+            let e = [
+                pos[0].as_f64().expect("x") - tr[0].as_f64().expect("x"),
+                pos[1].as_f64().expect("y") - tr[1].as_f64().expect("y"),
+            ];
+            let c = &t["covariance"];
+            let (a, b, d) = (
+                c[0][0].as_f64().expect("c"),
+                c[0][1].as_f64().expect("c"),
+                c[1][1].as_f64().expect("c"),
+            );
+            let det = a * d - b * b;
+            let m = (d * e[0] * e[0] - 2.0 * b * e[0] * e[1] + a * e[1] * e[1]) / det;
+            worst = worst.max(m);
+        }
+        assert_eq!(res["range_bias"].as_array().expect("biases").len(), 10);
+    }
+    // eᵀC⁻¹e is χ²(2): over 80 target estimates the largest exceeds 25
+    // (5σ in 2-D) with probability 80·e^(−12.5) ≈ 3e-4.
+    eprintln!("largest whitened squared error over 80 targets: {worst:.2}");
+    assert!(worst < 25.0);
+}
+
+#[test]
+fn file_dash_and_stdin_agree() {
+    let case = simulate(7, &[]);
+    let path = std::env::temp_dir().join("ctls-radar-cli-case.json");
+    std::fs::write(&path, &case).expect("write");
+    let from_file = run(&["locate", path.to_str().expect("path")], "");
+    let from_dash = run(&["locate", "-"], &case);
+    let from_stdin = run(&["locate"], &case);
+    assert_eq!(from_file.status.code(), Some(0));
+    assert_eq!(from_file.stdout, from_dash.stdout);
+    assert_eq!(from_file.stdout, from_stdin.stdout);
+}
+
+#[test]
+fn batch_matches_single_cases_line_by_line() {
+    let cases: Vec<String> = (1..=6).map(|s| simulate(s, &[]).trim().to_string()).collect();
+    let mut lines = cases.clone();
+    lines.insert(3, r#"{"transmitters": [[0, 0]]"#.to_string());
+    let path = std::env::temp_dir().join("ctls-radar-cli-batch.jsonl");
+    std::fs::write(&path, lines.join("\n") + "\n").expect("write");
+    for jobs in ["1", "2"] {
+        let out = run(
+            &["locate", "--batch", path.to_str().expect("path"), "--jobs", jobs],
+            "",
+        );
+        // One bad line: the worst exit code is 2, yet every good line is solved.
+        assert_eq!(out.status.code(), Some(2));
+        let text = String::from_utf8(out.stdout).expect("utf-8");
+        let got: Vec<&str> = text.lines().collect();
+        assert_eq!(got.len(), 7);
+        for (i, line) in got.iter().enumerate() {
+            if i == 3 {
+                let v: Value = serde_json::from_str(line).expect("json");
+                assert!(
+                    v["error"]
+                        .as_str()
+                        .expect("error")
+                        .contains("JSON ends too early")
+                );
+                continue;
+            }
+            let case = &cases[if i < 3 { i } else { i - 1 }];
+            let single = run(&["locate", "-"], case);
+            assert_eq!(String::from_utf8(single.stdout).expect("utf-8").trim(), *line);
+        }
+        let stderr = String::from_utf8(out.stderr).expect("utf-8");
+        assert!(stderr.starts_with("line 4: "), "{stderr}");
+    }
+}
+
+#[test]
+fn estimators_and_options_are_selectable() {
+    let case = simulate(2, &["--ranges"]);
+    let mut positions = Vec::new();
+    for args in [
+        vec!["locate", "--estimator", "default"],
+        vec!["locate", "--estimator", "pipeline"],
+        vec!["locate", "--estimator", "ml"],
+        vec!["locate", "--doa-form", "tan", "--weighting", "frobenius"],
+        vec!["locate", "--refinement", "eliminate-range", "--no-fallback"],
+        vec!["locate", "--paper"],
+    ] {
+        let out = run(&args, &case);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+        positions.push(v["targets"][0]["position"][0].as_f64().expect("x"));
+    }
+    // All estimators agree on target 1 to well within its 2 cm bound… but the
+    // paper's weighting is less efficient: allow a few of its σ.
+    for x in &positions {
+        assert!((x - positions[0]).abs() < 0.2, "{positions:?}");
+    }
+}
+
+#[test]
+fn a_result_that_did_not_converge_exits_1() {
+    use ctls_radar::{Geometry, Point, RadarState, Scenario};
+    // A target 0.03 rad from north: the paper's tan form breaks down there.
+    let mut sc = Scenario::paper();
+    sc.truth.positions[0] = Point::new(0.0, 20_000.0);
+    sc.truth.azimuth_bias[0] = 0.03;
+    let _: &Geometry = &sc.geometry;
+    let _: &RadarState = &sc.truth;
+    let obs = sc.noise_free().expect("valid");
+    let ids = vec![None; 8];
+    let case = serde_json::to_string(&ctls_radar::json::case_json(&obs, &ids, false, 3e8)).expect("json");
+    let out = run(&["locate", "--paper", "--no-fallback"], &case);
+    match out.status.code() {
+        Some(1) => {
+            let v: Value = serde_json::from_slice(&out.stdout).expect("a result is still written");
+            assert_eq!(v["diagnostics"]["converged"], Value::Bool(false));
+        }
+        Some(2) => assert!(out.stdout.is_empty()),
+        other => panic!("unexpected exit {other:?}"),
+    }
+    // The default estimator solves the same case.
+    let out = run(&["locate"], &case);
+    assert_eq!(out.status.code(), Some(0));
+}
+
+const GOOD: &str = r#"{"receiver": [0, 0], "transmitters": [[12000, -3500], [-20000, 8000], [5000, 15000], [-8000, -12000]],
+ "targets": [{"id": "t1", "azimuth": 0.7853981633974483, "bistatic_range": [53108.7, 70045.5, 44095.7, 70804.9]}],
+ "noise": {"azimuth_std": 0.02, "bistatic_range_std": 5.0}, "bias_model": {"azimuth": "none", "range": "none"}}"#;
+
+#[test]
+fn the_reference_case_is_good() {
+    let out = run(&["locate"], GOOD);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Replaces the first occurrence of `from` in the good case.
+fn good_with(from: &str, to: &str) -> String {
+    assert!(GOOD.contains(from), "{from}");
+    GOOD.replacen(from, to, 1)
+}
+
+#[test]
+fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
+    let paper = simulate(1, &[]);
+    let collinear = {
+        let v: Value = serde_json::from_str(&paper).expect("json");
+        let mut v = v;
+        for (i, q) in v["transmitters"]
+            .as_array_mut()
+            .expect("tx")
+            .iter_mut()
+            .enumerate()
+        {
+            *q = serde_json::json!([1000.0 + 3000.0 * i as f64, 0.0]);
+        }
+        v.to_string()
+    };
+    let too_few = {
+        let mut v: Value = serde_json::from_str(&paper).expect("json");
+        v["transmitters"].as_array_mut().expect("tx").truncate(2);
+        for t in v["targets"].as_array_mut().expect("targets") {
+            t["tdoa"].as_array_mut().expect("tdoa").truncate(2);
+        }
+        v.to_string()
+    };
+    let cases: Vec<(String, &str)> = vec![
+        ("".into(), "JSON ends too early"),
+        ("not json".into(), "expected"),
+        (GOOD[..60].into(), "JSON ends too early"),
+        (
+            "[]".into(),
+            "input: invalid type: sequence, expected a JSON object",
+        ),
+        ("42".into(), "input: invalid type"),
+        (format!("{GOOD} x"), "trailing characters"),
+        (
+            good_with(
+                r#""transmitters": [[12000, -3500], [-20000, 8000], [5000, 15000], [-8000, -12000]],"#,
+                "",
+            ),
+            "missing field `transmitters`",
+        ),
+        (
+            good_with(
+                r#""noise": {"azimuth_std": 0.02, "bistatic_range_std": 5.0}, "#,
+                "",
+            ),
+            "missing field `noise`",
+        ),
+        (
+            good_with(r#""azimuth_std": 0.02, "#, ""),
+            "missing field `azimuth_std`",
+        ),
+        (
+            good_with(r#", "bistatic_range_std": 5.0"#, ""),
+            "noise: bistatic_range_std or tdoa_std is required",
+        ),
+        (
+            good_with(
+                r#""bistatic_range_std": 5.0"#,
+                r#""bistatic_range_std": 5.0, "tdoa_std": 1e-9"#,
+            ),
+            "noise: give bistatic_range_std or tdoa_std, not both",
+        ),
+        (
+            good_with("[12000, -3500]", "[12000, -3500, 7]"),
+            "transmitters[0]: expected [x, y], got 3 values",
+        ),
+        (
+            good_with(
+                "[[12000, -3500], [-20000, 8000], [5000, 15000], [-8000, -12000]]",
+                "[]",
+            ),
+            "transmitters: at least one transmitter",
+        ),
+        (
+            good_with(r#""transmitters": "#, r#""transmitters": "many", "x": "#),
+            "transmitters: invalid type",
+        ),
+        (
+            good_with(r#""azimuth": 0.7853981633974483, "#, ""),
+            "targets[0]: missing field `azimuth`",
+        ),
+        (
+            good_with(r#", "bistatic_range": [53108.7, 70045.5, 44095.7, 70804.9]"#, ""),
+            "targets[0]: bistatic_range or tdoa is required",
+        ),
+        (
+            good_with(
+                r#""bistatic_range": [53108.7"#,
+                r#""tdoa": [1e-5, 1e-5, 1e-5, 1e-5], "bistatic_range": [53108.7"#,
+            ),
+            "targets[0]: give bistatic_range or tdoa, not both",
+        ),
+        (
+            good_with(", 70804.9]", "]"),
+            "targets[0].bistatic_range: expected 4 values",
+        ),
+        (
+            good_with(
+                r#""bistatic_range": [53108.7, 70045.5, 44095.7, 70804.9]"#,
+                r#""tdoa": [1e-5, 2e-5]"#,
+            ),
+            "targets[0].tdoa: expected 4 values",
+        ),
+        (
+            good_with("0.7853981633974483", r#""0.785""#),
+            "targets[0].azimuth: invalid type",
+        ),
+        (good_with("0.7853981633974483", "NaN"), "targets[0].azimuth"),
+        (good_with("53108.7", "Infinity"), "targets[0].bistatic_range"),
+        (good_with("53108.7", "1e999"), "targets[0].bistatic_range"),
+        (
+            good_with(r#""id": "t1""#, r#""id": 17"#),
+            "targets[0].id: invalid type",
+        ),
+        (
+            good_with(r#""azimuth_std": 0.02"#, r#""azimuth_std": 0"#),
+            "noise.azimuth_std: must be a positive",
+        ),
+        (
+            good_with(r#""bistatic_range_std": 5.0"#, r#""bistatic_range_std": -5.0"#),
+            "noise.bistatic_range_std: must be a positive",
+        ),
+        (
+            good_with(r#""bistatic_range_std": 5.0"#, r#""tdoa_std": -1e-9"#),
+            "noise.tdoa_std: must be a positive",
+        ),
+        (
+            good_with(r#""azimuth": "none""#, r#""azimuth": "per-target""#),
+            "bias_model.azimuth: unknown variant",
+        ),
+        (
+            good_with(r#""range": "none""#, r#""range": "per_receiver""#),
+            "bias_model.range: unknown variant",
+        ),
+        (
+            good_with(r#""noise""#, r#""speed_of_light": 0, "noise""#),
+            "speed_of_light: must be a positive",
+        ),
+        (
+            good_with("[0, 0]", "[0]"),
+            "receiver: expected [x, y], got 1 values",
+        ),
+        (
+            good_with(r#""bias_model": {"#, r#""bias_model": ["none"], "b": {"#),
+            "bias_model: invalid type: sequence, expected a JSON object",
+        ),
+        (
+            good_with(r#""targets": [{"id""#, r#""targets": [], "z": [{"id""#),
+            "targets: at least one target",
+        ),
+        (
+            good_with(r#""noise": {"#, r#""noise": [1], "n": {"#),
+            "noise: invalid type: sequence, expected a JSON object",
+        ),
+        (too_few, "not identifiable: 24 measurements for 26 unknowns"),
+        (collinear, "not identifiable: every transmitter lies on one line"),
+    ];
+    assert!(cases.len() >= 25);
+    for (input, expected) in &cases {
+        let out = run(&["locate"], input);
+        let stderr = String::from_utf8(out.stderr.clone()).expect("utf-8");
+        assert_eq!(out.status.code(), Some(2), "input {input:?}: {stderr}");
+        assert!(out.stdout.is_empty(), "input {input:?} wrote to stdout");
+        assert_eq!(stderr.lines().count(), 1, "input {input:?}: {stderr}");
+        assert!(stderr.starts_with("error: "), "{stderr}");
+        assert!(
+            stderr.contains(expected),
+            "input {input:?}: {stderr} should contain {expected:?}"
+        );
+        eprint!("{stderr}");
+    }
+}
+
+#[test]
+fn simulate_rejects_bad_arguments() {
+    for args in [
+        vec!["simulate", "--scenario", "paper", "--azimuth-std", "-1"],
+        vec!["simulate", "--scenario", "paper", "--tdoa-std", "0"],
+        vec!["simulate", "--scenario", "nowhere"],
+        vec!["simulate", "--scenario", "random", "--targets", "0"],
+    ] {
+        let out = run(&args, "");
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(out.stdout.is_empty());
+    }
+    // Reproducible from its seed.
+    assert_eq!(simulate(5, &[]), simulate(5, &[]));
+    assert_ne!(simulate(5, &[]), simulate(6, &[]));
+}
