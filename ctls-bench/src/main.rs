@@ -1,2 +1,64 @@
-//! Placeholder.
-fn main() {}
+//! `ctls-bench`: the seed paper's experiments (`paper`) and the scaling
+//! study (`scale`).
+//!
+//! `cargo run --release -p ctls-bench -- paper [--quick] [--out DIR]`
+
+mod estimators;
+mod montecarlo;
+mod paper;
+mod plot;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "ctls-bench",
+    about = "The seed paper's experiments and the solver benchmarks"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Reproduce the paper's §4: CSV, SVG figures and summary.md.
+    Paper {
+        /// A smoke-sized run (20 runs, fewer sweep points).
+        #[arg(long)]
+        quick: bool,
+        /// Output directory.
+        #[arg(long, default_value = "out/paper")]
+        out: PathBuf,
+        /// Monte Carlo runs per point (default 200, or 20 with --quick).
+        #[arg(long)]
+        runs: Option<usize>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Paper { quick, out, runs } => {
+            let cfg = paper::PaperConfig {
+                runs: runs.unwrap_or(if quick { 20 } else { 200 }),
+                quick,
+                out: out.clone(),
+            };
+            match paper::run(&cfg) {
+                Ok(summary) => {
+                    println!("{summary}");
+                    eprintln!("wrote {}", out.join("summary.md").display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+    }
+}

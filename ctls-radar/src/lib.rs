@@ -52,8 +52,8 @@ pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use error::{RadarError, Result};
 pub use estimate::{
     CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, PipelineOptions, Refinement, Stage,
-    StageReport, ctls_step, dependent_ls, eliminate_range, exact_cost, initial_guess, locate, ls_start,
-    ml_refine, paper_pipeline,
+    StageReport, ctls_step, dependent_ls, dependent_posterior_ils, eliminate_range, exact_cost,
+    ignore_biases, initial_guess, locate, ls_start, ml_refine, paper_pipeline, two_step_wls,
 };
 pub use geometry::{
     AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,

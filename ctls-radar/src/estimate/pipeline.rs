@@ -131,6 +131,24 @@ fn max_abs(v: &[f64]) -> f64 {
 /// corrections; to first order it is the covariance of the accumulated
 /// estimate.
 pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
+    posterior_pipeline(obs, options, CoreStep::Ctls)
+}
+
+/// What solves the pseudo-linear system in each pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum CoreStep {
+    /// CTLS by Newton (the paper).
+    Ctls,
+    /// Iterated weighted LS: re-linearise, re-weight, re-solve, until the
+    /// estimate stops moving (the dependent posterior ILS baseline).
+    IteratedLs,
+}
+
+pub(crate) fn posterior_pipeline(
+    obs: &Observations,
+    options: &PipelineOptions,
+    core: CoreStep,
+) -> Result<Estimate> {
     options.validate()?;
     identifiability::check(obs)?;
     if !identifiability::pseudo_linear_solvable(obs) {
@@ -176,7 +194,10 @@ pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<E
         passes = pass + 1;
         let guess = initial_guess(&current, options.initial_guess);
         let start = ls_start(&current, options.doa_form, options.weighting, weights, &guess)?;
-        let ctls = ctls_step(&current, &start, &solver)?;
+        let ctls = match core {
+            CoreStep::Ctls => ctls_step(&current, &start, &solver)?,
+            CoreStep::IteratedLs => super::baselines::iterated_ls(&current, start, weights, &solver)?,
+        };
         let est = match options.refinement {
             Refinement::DependentLs => dependent_ls(&current, &ctls)?,
             Refinement::EliminateRange => eliminate_range(&current, &ctls, &solver)?,

@@ -45,6 +45,9 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
     let frame = obs.frame();
     let (np, nm) = (frame.targets(), frame.transmitters());
     let mean_range = |p: usize| frame.u[p].iter().sum::<f64>() / (2 * nm) as f64;
+    // A guess on the receiver makes the DOA rows (b ≈ −R) carry no noise:
+    // keep it at least a tenth of the largest baseline (or 1 m) away.
+    let floor = 0.1 * frame.d2.iter().copied().fold(0.0, f64::max).sqrt().max(10.0);
     let mut rel: Vec<Point> = Vec::with_capacity(np);
     for p in 0..np {
         let e = Point::new(frame.theta[p].cos(), frame.theta[p].sin());
@@ -63,7 +66,7 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
                 median(&mut ts).unwrap_or_else(|| mean_range(p))
             }
         };
-        rel.push(e * t.max(0.0));
+        rel.push(e * if t.is_finite() { t.max(floor) } else { floor });
     }
     let model = obs.bias_model();
     let range_bias = match kind {
@@ -96,37 +99,67 @@ pub fn ls_start(
     weights: LinearWeights,
     guess: &RadarState,
 ) -> Result<CtlsEstimate> {
-    let frame = obs.frame();
     let unknowns = Unknowns::new(
         obs.target_count(),
         obs.transmitter_count(),
         obs.bias_model(),
         true,
     );
+    let x0 = unknowns.pack(&guess.restricted_to(obs.bias_model()), &obs.geometry().receiver);
+    weighted_ls_step(
+        obs,
+        form,
+        weighting,
+        weights,
+        &CtlsEstimate::new(
+            obs,
+            unknowns,
+            form,
+            weighting,
+            x0,
+            Vec::new(),
+            Err(ctls_core::CovarianceError::NotRequested),
+        ),
+    )
+}
+
+/// One weighted LS solve of the pseudo-linear equations linearised at
+/// `at` (its auxiliary ranges included), with weights frozen there.
+pub(crate) fn weighted_ls_step(
+    obs: &Observations,
+    form: DoaForm,
+    weighting: Weighting,
+    weights: LinearWeights,
+    at: &CtlsEstimate,
+) -> Result<CtlsEstimate> {
     check_tan(obs, form)?;
-    let x0 = unknowns.pack(&guess.restricted_to(obs.bias_model()), &frame.receiver);
-    let model = PseudoLinear::new(&frame, unknowns.clone(), form, &x0);
+    let frame = obs.frame();
+    let unknowns = at.unknowns.clone();
+    let x0 = &at.x;
+    let model = PseudoLinear::new(&frame, unknowns.clone(), form, x0);
     let stage = |source| RadarError::Stage {
         stage: "the LS start",
         source,
     };
-    let linear = Linearized::new(&model, &x0, weights).map_err(stage)?;
+    let linear = Linearized::new(&model, x0, weights).map_err(stage)?;
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         covariance: false,
         ..Default::default()
     })?;
-    let solution = solver.solve_separable(&linear, &x0).map_err(stage)?;
+    let solution = solver.solve_separable(&linear, x0).map_err(stage)?;
+    let mut stages = at.stages.clone();
+    stages.push(StageReport {
+        stage: Stage::LsStart,
+        pass: 0,
+        report: solution.report,
+    });
     Ok(CtlsEstimate::new(
         obs,
         unknowns,
         form,
         weighting,
         solution.x,
-        vec![StageReport {
-            stage: Stage::LsStart,
-            pass: 0,
-            report: solution.report,
-        }],
+        stages,
         Err(ctls_core::CovarianceError::NotRequested),
     ))
 }

@@ -1,0 +1,93 @@
+//! The estimators the study compares, by name.
+
+use ctls_core::Weighting;
+use ctls_radar::{
+    DoaForm, Estimate, LocateOptions, Observations, PipelineOptions, Refinement, Result,
+    dependent_posterior_ils, ignore_biases, locate, paper_pipeline, two_step_wls,
+};
+
+/// A named estimator.
+#[derive(Debug, Clone, Copy)]
+pub struct Estimator {
+    /// Short key (CSV column, file names).
+    pub key: &'static str,
+    /// Legend label.
+    pub label: &'static str,
+    /// Runs it.
+    pub run: fn(&Observations) -> Result<Estimate>,
+}
+
+fn pipeline(form: DoaForm, weighting: Weighting) -> PipelineOptions {
+    PipelineOptions {
+        doa_form: form,
+        weighting,
+        ..Default::default()
+    }
+}
+
+/// Every estimator of the study, the proposed ones first.
+pub fn all() -> Vec<Estimator> {
+    vec![
+        Estimator {
+            key: "proposed_robust_ml",
+            label: "proposed: robust DOA, ML weighting",
+            run: |o| paper_pipeline(o, &pipeline(DoaForm::Robust, Weighting::MaximumLikelihood)),
+        },
+        Estimator {
+            key: "proposed_tan_ml",
+            label: "proposed: tan DOA, ML weighting",
+            run: |o| paper_pipeline(o, &pipeline(DoaForm::Tan, Weighting::MaximumLikelihood)),
+        },
+        Estimator {
+            key: "proposed_robust_frobenius",
+            label: "proposed: robust DOA, Frobenius weighting",
+            run: |o| paper_pipeline(o, &pipeline(DoaForm::Robust, Weighting::Frobenius)),
+        },
+        Estimator {
+            key: "paper_as_printed",
+            label: "paper as printed: tan DOA, Frobenius, unweighted LS start",
+            run: |o| paper_pipeline(o, &PipelineOptions::paper()),
+        },
+        Estimator {
+            key: "proposed_eliminate_range",
+            label: "proposed with R eliminated instead of dependent LS",
+            run: |o| {
+                paper_pipeline(
+                    o,
+                    &PipelineOptions {
+                        refinement: Refinement::EliminateRange,
+                        ..Default::default()
+                    },
+                )
+            },
+        },
+        Estimator {
+            key: "ml_refined",
+            label: "proposed + exact-model ML refinement (default)",
+            run: |o| locate(o, &LocateOptions::default()),
+        },
+        Estimator {
+            key: "ignore_biases",
+            label: "without bias correction",
+            run: |o| ignore_biases(o, &LocateOptions::default()),
+        },
+        Estimator {
+            key: "two_step_wls",
+            label: "two-step WLS (Wang & Ho style)",
+            run: |o| two_step_wls(o, 20),
+        },
+        Estimator {
+            key: "dp_ils",
+            label: "dependent posterior ILS (Yi et al. style)",
+            run: |o| dependent_posterior_ils(o, &PipelineOptions::default()),
+        },
+    ]
+}
+
+/// The subset of [`all`] with the given keys, in that order.
+pub fn by_keys(keys: &[&str]) -> Vec<Estimator> {
+    let all = all();
+    keys.iter()
+        .filter_map(|k| all.iter().find(|e| e.key == *k).copied())
+        .collect()
+}

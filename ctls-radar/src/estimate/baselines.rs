@@ -1,0 +1,150 @@
+//! Baseline estimators the paper compares against (§4), rendered for this
+//! measurement model; `docs/baselines.md` says what each one is and why it
+//! is a fair rendering.
+
+use ctls_core::{LinearWeights, Report, SolverOptions, Termination, Weighting};
+
+use super::ctls::CtlsEstimate;
+use super::dls::dependent_ls;
+use super::locate::{LocateOptions, locate};
+use super::pipeline::{CoreStep, PipelineOptions, posterior_pipeline};
+use super::start::{InitialGuess, initial_guess, ls_start, weighted_ls_step};
+use super::{Estimate, Stage, StageReport};
+use crate::error::{RadarError, Result};
+use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias};
+use crate::identifiability;
+use crate::model::DoaForm;
+
+/// Localisation that ignores the biases (the paper's "without correction"
+/// curve, after Noroozi & Sebt 2017): the default estimator run as if there
+/// were no azimuth or range biases. Its covariance is the one that model
+/// believes, not its real error.
+pub fn ignore_biases(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
+    let unbiased = obs.with_bias_model(BiasModel {
+        azimuth: AzimuthBias::None,
+        range: RangeBias::None,
+    });
+    let mut est = locate(&unbiased, options)?;
+    est.state = est.state.restricted_to(obs.bias_model());
+    Ok(est)
+}
+
+/// Two-step WLS in the manner of Wang & Ho (2013), adapted to this model.
+///
+/// Stage 1: weighted LS of the pseudo-linear equations over positions,
+/// auxiliary ranges and biases, with the weights `1/(bᵢ² σᵢ²)` of the noise
+/// propagation and the state-dependent coefficients (`2u − 2R − δ`, the
+/// azimuth-bias column) evaluated at the current estimate, re-evaluated
+/// and re-solved until the estimate stops moving (at most
+/// `max_reweights` times; Ho's practice of refreshing the weights, carried
+/// to convergence because the range biases make the first solve far off).
+/// Stage 2: impose `R_p = ‖r_p‖` by the WLS on squared coordinates
+/// (eqs. 17–22) with stage 1's covariance. No CTLS, no posterior iteration:
+/// stage 1 treats the coefficient matrix as exact, which is what CTLS
+/// corrects.
+pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate> {
+    identifiability::check(obs)?;
+    require_pseudo_linear(obs)?;
+    let weights = LinearWeights::Ctls(Weighting::MaximumLikelihood);
+    let guess = initial_guess(obs, InitialGuess::Paper);
+    let stage0 = ls_start(
+        obs,
+        DoaForm::Robust,
+        Weighting::MaximumLikelihood,
+        weights,
+        &guess,
+    )?;
+    let solver = SolverOptions {
+        max_iterations: max_reweights.max(1),
+        ..Default::default()
+    };
+    let stage1 = iterated_ls(obs, stage0, weights, &solver)?;
+    dependent_ls(obs, &stage1)
+}
+
+/// Dependent posterior iterative LS in the manner of Yi et al. (2016),
+/// adapted to DOA/TDOA: the paper's pipeline with the CTLS step replaced
+/// by iterated weighted LS (re-linearise the pseudo-linear equations,
+/// re-weight, re-solve until the estimate stops moving), followed by the
+/// same dependent LS and posterior bias correction. Its fixed point
+/// minimises the weighted residuals with the weights held constant, so it
+/// misses the part of the CTLS gradient that comes from the noise in the
+/// coefficient matrix.
+pub fn dependent_posterior_ils(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
+    require_pseudo_linear(obs)?;
+    posterior_pipeline(obs, options, CoreStep::IteratedLs)
+}
+
+fn require_pseudo_linear(obs: &Observations) -> Result<()> {
+    if identifiability::pseudo_linear_solvable(obs) {
+        Ok(())
+    } else {
+        let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+        Err(RadarError::TooFewMeasurements {
+            measurements,
+            unknowns,
+            model: "pseudo-linear system",
+        })
+    }
+}
+
+/// Iterated weighted LS from `start` until the largest change of an unknown
+/// is below 1e-10 of its magnitude (plus 1e-9) or 50 iterations.
+pub(crate) fn iterated_ls(
+    obs: &Observations,
+    start: CtlsEstimate,
+    weights: LinearWeights,
+    solver: &SolverOptions,
+) -> Result<CtlsEstimate> {
+    let max_iterations = 50.min(solver.max_iterations.max(1));
+    let initial_cost = pseudo_linear_cost(obs, &start);
+    let mut current = start;
+    let mut termination = Termination::MaxIterations;
+    let mut iterations = 0;
+    for _ in 0..max_iterations {
+        iterations += 1;
+        let next = weighted_ls_step(obs, current.form, current.weighting, weights, &current)?;
+        let moved = next
+            .x
+            .iter()
+            .zip(&current.x)
+            .map(|(a, b)| (a - b).abs() / (1e-9 + 1e-10 * b.abs()))
+            .fold(0.0, f64::max);
+        let mut next = next;
+        next.stages.truncate(current.stages.len());
+        current = next;
+        if moved <= 1.0 {
+            termination = Termination::StepTolerance;
+            break;
+        }
+    }
+    current.stages.push(StageReport {
+        stage: Stage::Baseline,
+        pass: 0,
+        report: Report {
+            termination,
+            iterations,
+            accepted_steps: iterations,
+            evaluations: iterations,
+            initial_cost,
+            cost: pseudo_linear_cost(obs, &current),
+            gradient_norm: 0.0,
+            damping: 0.0,
+        },
+    });
+    Ok(current)
+}
+
+/// The CTLS cost of the pseudo-linear equations at `est` (`∞` if it cannot
+/// be evaluated).
+fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
+    let frame = obs.frame();
+    let model =
+        crate::model::pseudo_linear::PseudoLinear::new(&frame, est.unknowns.clone(), est.form, &est.x);
+    ctls_core::CtlsSolver::new(SolverOptions {
+        weighting: est.weighting,
+        ..Default::default()
+    })
+    .and_then(|s| s.cost_separable(&model, &est.x))
+    .unwrap_or(f64::INFINITY)
+}
