@@ -1,7 +1,11 @@
 //! First-order covariance of the estimate.
 
+use std::sync::Arc;
+
 use faer::linalg::solvers::DenseSolveCore;
 use faer::{Mat, Side};
+
+use crate::solver::arrowhead::ArrowheadCovariance;
 
 /// Why no covariance is available.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -20,6 +24,28 @@ pub enum CovarianceError {
     Breakdown,
 }
 
+#[derive(Debug)]
+enum Inner {
+    Dense(Mat<f64>),
+    Arrowhead(Box<ArrowheadCovariance>),
+}
+
+impl Inner {
+    fn get(&self, i: usize, j: usize) -> f64 {
+        match self {
+            Self::Dense(m) => m[(i, j)],
+            Self::Arrowhead(a) => a.get(i, j),
+        }
+    }
+
+    fn dim(&self) -> usize {
+        match self {
+            Self::Dense(m) => m.nrows(),
+            Self::Arrowhead(a) => a.dim(),
+        }
+    }
+}
+
 /// The first-order covariance of an estimate (the seed paper's eq. 16,
 /// generalised to the chosen weighting), with its conditioning.
 ///
@@ -27,9 +53,16 @@ pub enum CovarianceError {
 /// and `Σ = B Q Bᵀ` at the estimate. With another weighting `W` it is the
 /// sandwich `A⁻¹ (JᵀΣ_W⁻¹ B Q Bᵀ Σ_W⁻¹ J) A⁻¹`, `A = JᵀΣ_W⁻¹J`,
 /// `Σ_W = B W Bᵀ`.
+///
+/// From the block (Schur) path the matrix is never formed: entries are
+/// computed from the factorisation on request (`O(s)` each for `s` shared
+/// unknowns), so a covariance of 10⁴ targets costs memory linear in the
+/// number of targets. Cloning is cheap.
 #[derive(Debug, Clone)]
 pub struct Covariance {
-    matrix: Mat<f64>,
+    inner: Arc<Inner>,
+    /// When this is a marginal of a larger covariance: its indices there.
+    map: Option<Arc<[usize]>>,
     reciprocal_condition: f64,
 }
 
@@ -54,42 +87,57 @@ impl Covariance {
             let (p, q) = if i >= j { (i, j) } else { (j, i) };
             d[i] * a[(p, q)] * d[j]
         });
-        let eig = scaled
-            .self_adjoint_eigenvalues(Side::Lower)
-            .map_err(|_| CovarianceError::Singular)?;
-        let (lo, hi) = eig
-            .iter()
-            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-        let reciprocal_condition = if hi > 0.0 { (lo / hi).max(0.0) } else { 0.0 };
+        let llt = scaled.llt(Side::Lower).map_err(|_| CovarianceError::Singular)?;
+        let inv = llt.inverse();
+        let norm1 = |m: &Mat<f64>| {
+            (0..n)
+                .map(|j| (0..n).map(|i| m[(i, j)].abs()).sum::<f64>())
+                .fold(0.0, f64::max)
+        };
+        let reciprocal_condition = 1.0 / (norm1(&scaled) * norm1(&inv));
         if !(reciprocal_condition > 64.0 * f64::EPSILON * n as f64) {
             return Err(CovarianceError::Singular);
         }
-        let llt = scaled.llt(Side::Lower).map_err(|_| CovarianceError::Singular)?;
-        let inv = llt.inverse();
         let a_inv = Mat::from_fn(n, n, |i, j| d[i] * inv[(i, j)] * d[j]);
         let matrix = match m {
             None => a_inv,
             Some(m) => &a_inv * m * &a_inv,
         };
         Ok(Self {
-            matrix,
+            inner: Arc::new(Inner::Dense(matrix)),
+            map: None,
             reciprocal_condition,
         })
     }
 
+    pub(crate) fn from_arrowhead(a: ArrowheadCovariance, reciprocal_condition: f64) -> Self {
+        Self {
+            inner: Arc::new(Inner::Arrowhead(Box::new(a))),
+            map: None,
+            reciprocal_condition,
+        }
+    }
+
+    fn index(&self, i: usize) -> usize {
+        self.map.as_ref().map_or(i, |m| m[i])
+    }
+
     /// The order `L`.
     pub fn dim(&self) -> usize {
-        self.matrix.nrows()
+        self.map.as_ref().map_or_else(|| self.inner.dim(), |m| m.len())
     }
 
     /// Entry `(i, j)`.
+    ///
+    /// # Panics
+    /// If `i` or `j` is not below [`dim`](Self::dim).
     pub fn get(&self, i: usize, j: usize) -> f64 {
-        self.matrix[(i, j)]
+        self.inner.get(self.index(i), self.index(j))
     }
 
     /// Variance of unknown `i`.
     pub fn variance(&self, i: usize) -> f64 {
-        self.matrix[(i, i)]
+        self.get(i, i)
     }
 
     /// Standard deviation of unknown `i`.
@@ -100,29 +148,33 @@ impl Covariance {
     /// The covariance of the unknowns `indices`, in that order.
     pub fn marginal(&self, indices: &[usize]) -> Mat<f64> {
         Mat::from_fn(indices.len(), indices.len(), |a, b| {
-            self.matrix[(indices[a], indices[b])]
+            self.get(indices[a], indices[b])
         })
     }
 
     /// The covariance of the unknowns `indices` (a marginal), as a
-    /// covariance of its own; the conditioning reported stays that of the
-    /// whole information matrix.
+    /// covariance of its own (a view: nothing is copied); the conditioning
+    /// reported stays that of the whole information matrix.
     pub fn restrict(&self, indices: &[usize]) -> Self {
         Self {
-            matrix: self.marginal(indices),
+            inner: Arc::clone(&self.inner),
+            map: Some(indices.iter().map(|&i| self.index(i)).collect()),
             reciprocal_condition: self.reciprocal_condition,
         }
     }
 
     /// The whole matrix.
     pub fn to_dense(&self) -> Mat<f64> {
-        self.matrix.clone()
+        let n = self.dim();
+        Mat::from_fn(n, n, |i, j| self.get(i, j))
     }
 
-    /// The reciprocal 2-norm condition number of the equilibrated
+    /// The reciprocal 1-norm condition number of the equilibrated
     /// information matrix `D A D`, `D = diag(A)^{-1/2}`: near 1 for a
     /// well-posed problem, near machine precision when some combination of
-    /// unknowns is barely determined.
+    /// unknowns is barely determined. Exact on the dense path; on the block
+    /// path a Hager–Higham estimate (as LAPACK's `dpocon`), typically
+    /// within a factor of a few.
     pub fn reciprocal_condition(&self) -> f64 {
         self.reciprocal_condition
     }

@@ -1,5 +1,6 @@
 //! The safeguarded Newton iteration (the seed paper's eq. 14).
 
+pub(crate) mod arrowhead;
 pub(crate) mod objective;
 pub(crate) mod system;
 
@@ -8,6 +9,7 @@ use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
 use crate::noise::{NoiseMatrix, WeightOp, Weighting};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
+use arrowhead::ArrowheadSystem;
 use objective::{DenseObjective, Objective, SeparableObjective};
 use system::{DenseSystem, NormalSystem};
 
@@ -28,9 +30,26 @@ pub enum Curvature {
 /// [`SeparableProblem`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LinearSolver {
-    /// Dense Cholesky of the `L × L` system.
+    /// The block path when the layout has at least two local blocks, the
+    /// dense path otherwise.
     #[default]
+    Auto,
+    /// Dense Cholesky of the `L × L` system: `O(L³)` work, `O(L²)` memory.
     Dense,
+    /// Eliminate the local blocks (Schur complement on the shared
+    /// unknowns): `O(Σ n_b³ + n_b s²) + O(s³)` work and memory linear in the
+    /// number of blocks. The covariance comes from the same factorisation.
+    Schur,
+}
+
+impl LinearSolver {
+    fn schur_for(self, layout: &crate::ParameterLayout) -> bool {
+        match self {
+            Self::Auto => layout.blocks() >= 2,
+            Self::Dense => false,
+            Self::Schur => true,
+        }
+    }
 }
 
 /// Configuration of [`CtlsSolver`], checked once by [`CtlsSolver::new`].
@@ -39,7 +58,7 @@ pub enum LinearSolver {
 /// |---|---|---|
 /// | `curvature` | `Newton` | exact Hessian or Gauss–Newton |
 /// | `weighting` | `MaximumLikelihood` | `W = Q` or the paper's `W = G⁻¹` |
-/// | `linear_solver` | `Dense` | for separable problems |
+/// | `linear_solver` | `Auto` | for separable problems: Schur when there are blocks |
 /// | `max_iterations` | 100 | Newton iterations (accepted or not) |
 /// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` and the next step `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
 /// | `step_tolerance` | 1e-10 | stop when an accepted step has `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
@@ -87,7 +106,7 @@ impl Default for SolverOptions {
         Self {
             curvature: Curvature::Newton,
             weighting: Weighting::MaximumLikelihood,
-            linear_solver: LinearSolver::Dense,
+            linear_solver: LinearSolver::Auto,
             max_iterations: 100,
             gradient_tolerance: 1e-10,
             step_tolerance: 1e-10,
@@ -247,11 +266,12 @@ impl CtlsSolver {
         check_len("starting point", problem.layout().len(), x0.len())?;
         check_finite("starting point", x0)?;
         validate_rows(problem, x0)?;
-        match self.options.linear_solver {
-            LinearSolver::Dense => {
-                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
-                minimize(&mut obj, x0, &self.options)
-            }
+        if self.options.linear_solver.schur_for(problem.layout()) {
+            let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, true)?;
+            minimize(&mut obj, x0, &self.options)
+        } else {
+            let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
+            minimize(&mut obj, x0, &self.options)
         }
     }
 }
@@ -282,11 +302,12 @@ impl CtlsSolver {
         check_len("point", problem.layout().len(), x.len())?;
         check_finite("point", x)?;
         validate_rows(problem, x)?;
-        match self.options.linear_solver {
-            LinearSolver::Dense => {
-                let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
-                Ok(covariance_at(&mut obj, x, self.options.weighting))
-            }
+        if self.options.linear_solver.schur_for(problem.layout()) {
+            let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, false)?;
+            Ok(covariance_at(&mut obj, x, self.options.weighting))
+        } else {
+            let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
+            Ok(covariance_at(&mut obj, x, self.options.weighting))
         }
     }
 
@@ -454,7 +475,13 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         evaluations += 1;
         let f_trial = obj.cost(&x_trial).unwrap_or(f64::INFINITY);
         let actual = f - f_trial;
-        let rho = if predicted > 0.0 {
+        // Below the cost's rounding level the comparison says nothing: trust
+        // the quadratic model (the step is then tiny and Newton's final,
+        // most accurate one).
+        let noise = 16.0 * f64::EPSILON * f.abs().max(f_trial.abs());
+        let rho = if predicted > 0.0 && predicted <= noise && actual.abs() <= noise {
+            1.0
+        } else if predicted > 0.0 {
             actual / predicted
         } else {
             f64::NEG_INFINITY

@@ -1,0 +1,535 @@
+//! Block-arrowhead normal equations, solved by eliminating the local blocks
+//! (a Schur complement on the shared unknowns), as bundle adjusters do.
+//!
+//! ```text
+//!     ┌ D₁          C₁ ┐
+//! A = │    D₂       C₂ │      S̃ = S − Σ_b C_bᵀ D_b⁻¹ C_b
+//!     │       ⋱     ⋮  │
+//!     └ C₁ᵀ C₂ᵀ …   S  ┘
+//! ```
+//!
+//! Memory and work are linear in the number of blocks: `O(Σ n_b² + n_b s)`
+//! storage, `O(Σ n_b³ + n_b s² ) + O(s³)` per factorisation, for blocks of
+//! size `n_b` and `s` shared unknowns.
+
+use faer::Mat;
+
+use crate::covariance::{Covariance, CovarianceError};
+use crate::separable::ParameterLayout;
+use crate::solver::system::NormalSystem;
+
+const SHARED: u32 = u32::MAX;
+
+/// In-place Cholesky `A = LLᵀ` of a small column-major `n × n` matrix
+/// (lower triangle read and written). For the many tiny blocks, a plain
+/// loop beats a general-purpose routine's setup cost.
+fn cholesky(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j + j * n];
+        for k in 0..j {
+            d -= a[j + k * n] * a[j + k * n];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j + j * n] = d;
+        for i in j + 1..n {
+            let mut v = a[i + j * n];
+            for k in 0..j {
+                v -= a[i + k * n] * a[j + k * n];
+            }
+            a[i + j * n] = v / d;
+        }
+    }
+    true
+}
+
+/// `x ← L⁻¹ x`.
+fn forward(l: &[f64], n: usize, x: &mut [f64]) {
+    for i in 0..n {
+        let mut v = x[i];
+        for k in 0..i {
+            v -= l[i + k * n] * x[k];
+        }
+        x[i] = v / l[i + i * n];
+    }
+}
+
+/// `x ← L⁻ᵀ x`.
+fn backward(l: &[f64], n: usize, x: &mut [f64]) {
+    for i in (0..n).rev() {
+        let mut v = x[i];
+        for k in i + 1..n {
+            v -= l[k + i * n] * x[k];
+        }
+        x[i] = v / l[i + i * n];
+    }
+}
+
+/// A block-arrowhead symmetric system over a [`ParameterLayout`].
+#[derive(Debug, Clone)]
+pub(crate) struct ArrowheadSystem {
+    /// Block of each unknown (`SHARED` for shared ones) and its index in
+    /// the block (or among the shared unknowns).
+    owner: Vec<u32>,
+    local: Vec<u32>,
+    /// First unknown and size of each block.
+    start: Vec<usize>,
+    size: Vec<usize>,
+    shared_start: usize,
+    s: usize,
+    /// Offsets of each block's `D` (`n²`) and `C` (`n × s`) storage.
+    d_off: Vec<usize>,
+    c_off: Vec<usize>,
+    d: Vec<f64>,
+    c: Vec<f64>,
+    ss: Vec<f64>,
+    /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b`, and the Cholesky
+    /// factor of the Schur complement.
+    fd: Vec<f64>,
+    fy: Vec<f64>,
+    fs: Vec<f64>,
+}
+
+impl ArrowheadSystem {
+    pub(crate) fn new(layout: &ParameterLayout) -> Self {
+        let n = layout.len();
+        let s = layout.shared();
+        let mut owner = vec![SHARED; n];
+        let mut local = vec![0u32; n];
+        let (mut start, mut size, mut d_off, mut c_off) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut dn, mut cn) = (0, 0);
+        for b in 0..layout.blocks() {
+            let r = layout.block(b);
+            for (k, i) in r.clone().enumerate() {
+                owner[i] = b as u32;
+                local[i] = k as u32;
+            }
+            start.push(r.start);
+            size.push(r.len());
+            d_off.push(dn);
+            c_off.push(cn);
+            dn += r.len() * r.len();
+            cn += r.len() * s;
+        }
+        let shared_start = layout.shared_start();
+        for k in 0..s {
+            local[shared_start + k] = k as u32;
+        }
+        Self {
+            owner,
+            local,
+            start,
+            size,
+            shared_start,
+            s,
+            d_off,
+            c_off,
+            d: vec![0.0; dn],
+            c: vec![0.0; cn],
+            ss: vec![0.0; s * s],
+            fd: vec![0.0; dn],
+            fy: vec![0.0; cn],
+            fs: vec![0.0; s * s],
+        }
+    }
+
+    fn blocks(&self) -> usize {
+        self.size.len()
+    }
+
+    /// `y ← A x` (original `A`).
+    fn mul(&self, x: &[f64], y: &mut [f64]) {
+        let s = self.s;
+        let xs = &x[self.shared_start..];
+        y.fill(0.0);
+        for b in 0..self.blocks() {
+            let (o, n) = (self.start[b], self.size[b]);
+            let d = &self.d[self.d_off[b]..self.d_off[b] + n * n];
+            let c = &self.c[self.c_off[b]..self.c_off[b] + n * s];
+            for j in 0..n {
+                for i in 0..n {
+                    y[o + i] += d[i + j * n] * x[o + j];
+                }
+            }
+            for k in 0..s {
+                for i in 0..n {
+                    y[o + i] += c[i + k * n] * xs[k];
+                    y[self.shared_start + k] += c[i + k * n] * x[o + i];
+                }
+            }
+        }
+        for k in 0..s {
+            for i in 0..s {
+                y[self.shared_start + i] += self.ss[i + k * s] * xs[k];
+            }
+        }
+    }
+
+    /// `rhs ← (S A S + μI)⁻¹ rhs` in scaled coordinates, with the current
+    /// factor.
+    fn solve_scaled(&mut self, rhs: &mut [f64]) {
+        let s = self.s;
+        let ss = self.shared_start;
+        for b in 0..self.blocks() {
+            let (o, n) = (self.start[b], self.size[b]);
+            forward(&self.fd[self.d_off[b]..], n, &mut rhs[o..o + n]);
+        }
+        if s > 0 {
+            for b in 0..self.blocks() {
+                let (o, n) = (self.start[b], self.size[b]);
+                let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
+                for k in 0..s {
+                    let mut v = 0.0;
+                    for i in 0..n {
+                        v += y[i + k * n] * rhs[o + i];
+                    }
+                    rhs[ss + k] -= v;
+                }
+            }
+            forward(&self.fs, s, &mut rhs[ss..ss + s]);
+            backward(&self.fs, s, &mut rhs[ss..ss + s]);
+        }
+        for b in 0..self.blocks() {
+            let (o, n) = (self.start[b], self.size[b]);
+            let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
+            for k in 0..s {
+                let xs = rhs[ss + k];
+                for i in 0..n {
+                    rhs[o + i] -= y[i + k * n] * xs;
+                }
+            }
+            backward(&self.fd[self.d_off[b]..], n, &mut rhs[o..o + n]);
+        }
+    }
+
+    /// `max_j Σ_i |Ã_ij|` of the scaled matrix `Ã = S A S`.
+    fn scaled_norm1(&self, scale: &[f64]) -> f64 {
+        let mut col = vec![0.0; self.owner.len()];
+        let s = self.s;
+        let ss = self.shared_start;
+        for b in 0..self.blocks() {
+            let (o, n) = (self.start[b], self.size[b]);
+            let d = &self.d[self.d_off[b]..];
+            let c = &self.c[self.c_off[b]..];
+            for j in 0..n {
+                for i in 0..n {
+                    col[o + j] += (scale[o + i] * d[i + j * n] * scale[o + j]).abs();
+                }
+                for k in 0..s {
+                    let v = (scale[o + j] * c[j + k * n] * scale[ss + k]).abs();
+                    col[o + j] += v;
+                    col[ss + k] += v;
+                }
+            }
+        }
+        for k in 0..s {
+            for i in 0..s {
+                col[ss + k] += (scale[ss + i] * self.ss[i + k * s] * scale[ss + k]).abs();
+            }
+        }
+        col.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Hager–Higham estimate of `‖Ã⁻¹‖₁` from solves with the factor.
+    fn inverse_norm1_estimate(&mut self) -> f64 {
+        let n = self.owner.len();
+        if n == 0 {
+            return 0.0;
+        }
+        let mut x = vec![1.0 / n as f64; n];
+        let mut y = x.clone();
+        let mut estimate = 0.0;
+        for _ in 0..5 {
+            y.copy_from_slice(&x);
+            self.solve_scaled(&mut y);
+            estimate = y.iter().map(|v| v.abs()).sum::<f64>();
+            let mut z: Vec<f64> = y.iter().map(|v| if *v >= 0.0 { 1.0 } else { -1.0 }).collect();
+            self.solve_scaled(&mut z);
+            let (j, zmax) =
+                z.iter().enumerate().fold(
+                    (0, 0.0f64),
+                    |(bj, bv), (i, v)| if v.abs() > bv { (i, v.abs()) } else { (bj, bv) },
+                );
+            let ztx: f64 = z.iter().zip(&x).map(|(a, b)| a * b).sum();
+            if zmax <= ztx {
+                break;
+            }
+            x.fill(0.0);
+            x[j] = 1.0;
+        }
+        // Higham's safeguard: an alternating vector catches what the
+        // iteration misses.
+        let mut b: Vec<f64> = (0..n)
+            .map(|i| {
+                let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+                sign * (1.0 + i as f64 / (n.max(2) - 1) as f64)
+            })
+            .collect();
+        self.solve_scaled(&mut b);
+        let alt = 2.0 * b.iter().map(|v| v.abs()).sum::<f64>() / (3.0 * n as f64);
+        estimate.max(alt)
+    }
+}
+
+impl NormalSystem for ArrowheadSystem {
+    fn for_layout(layout: &ParameterLayout) -> Self {
+        Self::new(layout)
+    }
+
+    fn dim(&self) -> usize {
+        self.owner.len()
+    }
+
+    fn clear(&mut self) {
+        self.d.fill(0.0);
+        self.c.fill(0.0);
+        self.ss.fill(0.0);
+    }
+
+    fn add_local(&mut self, vars: &[usize], h: &[f64]) {
+        let n = vars.len();
+        let s = self.s;
+        for (k, &vk) in vars.iter().enumerate() {
+            let (bk, lk) = (self.owner[vk], self.local[vk] as usize);
+            for (j, &vj) in vars.iter().enumerate() {
+                let v = h[j + k * n];
+                let (bj, lj) = (self.owner[vj], self.local[vj] as usize);
+                match (bj == SHARED, bk == SHARED) {
+                    (false, false) => {
+                        let b = bj as usize;
+                        let nb = self.size[b];
+                        self.d[self.d_off[b] + lj + lk * nb] += v;
+                    }
+                    (false, true) => {
+                        let b = bj as usize;
+                        let nb = self.size[b];
+                        self.c[self.c_off[b] + lj + lk * nb] += v;
+                    }
+                    // The transposed coupling is implied.
+                    (true, false) => {}
+                    (true, true) => self.ss[lj + lk * s] += v,
+                }
+            }
+        }
+    }
+
+    fn add_dense(&mut self, h: &Mat<f64>) {
+        let n = self.dim();
+        let vars: Vec<usize> = (0..n).collect();
+        let flat: Vec<f64> = (0..n * n).map(|jk| h[(jk % n, jk / n)]).collect();
+        self.add_local(&vars, &flat);
+    }
+
+    fn factor(&mut self, scale: &[f64], mu: f64) -> bool {
+        let s = self.s;
+        let ss0 = self.shared_start;
+        for k in 0..s {
+            for i in 0..s {
+                self.fs[i + k * s] = scale[ss0 + i] * self.ss[i + k * s] * scale[ss0 + k];
+            }
+            self.fs[k + k * s] += mu;
+        }
+        for b in 0..self.blocks() {
+            let (o, n) = (self.start[b], self.size[b]);
+            let (dof, cof) = (self.d_off[b], self.c_off[b]);
+            let l = &mut self.fd[dof..dof + n * n];
+            for j in 0..n {
+                for i in 0..n {
+                    l[i + j * n] = scale[o + i] * self.d[dof + i + j * n] * scale[o + j];
+                }
+                l[j + j * n] += mu;
+            }
+            if !cholesky(l, n) {
+                return false;
+            }
+            let y = &mut self.fy[cof..cof + n * s];
+            for k in 0..s {
+                for i in 0..n {
+                    y[i + k * n] = scale[o + i] * self.c[cof + i + k * n] * scale[ss0 + k];
+                }
+                forward(&self.fd[dof..dof + n * n], n, &mut y[k * n..(k + 1) * n]);
+            }
+            // S̃ −= YᵀY (lower triangle).
+            for k in 0..s {
+                for i in k..s {
+                    let mut v = 0.0;
+                    for r in 0..n {
+                        v += y[r + i * n] * y[r + k * n];
+                    }
+                    self.fs[i + k * s] -= v;
+                }
+            }
+        }
+        s == 0 || cholesky(&mut self.fs, s)
+    }
+
+    fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]) {
+        for (r, s) in rhs.iter_mut().zip(scale) {
+            *r *= s;
+        }
+        self.solve_scaled(rhs);
+        for (r, s) in rhs.iter_mut().zip(scale) {
+            *r *= s;
+        }
+    }
+
+    fn quadratic_form(&self, v: &[f64]) -> f64 {
+        let mut y = vec![0.0; v.len()];
+        self.mul(v, &mut y);
+        v.iter().zip(&y).map(|(a, b)| a * b).sum()
+    }
+
+    fn into_covariance(mut self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {
+        let n = self.dim();
+        let mut scale = vec![0.0; n];
+        for (i, sc) in scale.iter_mut().enumerate() {
+            let v = match (self.owner[i], self.local[i] as usize) {
+                (SHARED, k) => self.ss[k + k * self.s],
+                (b, k) => {
+                    let nb = self.size[b as usize];
+                    self.d[self.d_off[b as usize] + k + k * nb]
+                }
+            };
+            if !(v.is_finite() && v > 0.0) {
+                return Err(CovarianceError::Singular);
+            }
+            *sc = 1.0 / v.sqrt();
+        }
+        if !self.factor(&scale, 0.0) {
+            return Err(CovarianceError::Singular);
+        }
+        let norm = self.scaled_norm1(&scale);
+        let inv_norm = self.inverse_norm1_estimate();
+        let reciprocal_condition = if norm > 0.0 && inv_norm > 0.0 {
+            1.0 / (norm * inv_norm)
+        } else {
+            0.0
+        };
+        if !(reciprocal_condition > 64.0 * f64::EPSILON * n as f64) {
+            return Err(CovarianceError::Singular);
+        }
+        Ok(Covariance::from_arrowhead(
+            ArrowheadCovariance::new(self, scale, middle),
+            reciprocal_condition,
+        ))
+    }
+}
+
+/// The inverse of a factored arrowhead matrix, by blocks:
+/// `Σ_bb = D̃_b⁻¹ + W_b S̃⁻¹ W_bᵀ`, `Σ_bc = W_b S̃⁻¹ W_cᵀ`, `Σ_bs = −W_b S̃⁻¹`,
+/// `Σ_ss = S̃⁻¹`, with `W_b = D̃_b⁻¹ C̃_b = L_b⁻ᵀ Y_b` (in scaled
+/// coordinates). With a sandwich middle `M`, entries are computed from
+/// columns of `A⁻¹` instead.
+#[derive(Debug, Clone)]
+pub(crate) struct ArrowheadCovariance {
+    sys: ArrowheadSystem,
+    scale: Vec<f64>,
+    /// `D̃_b⁻¹` per block (`n_b²`), `W_b` and `V_b = W_b S̃⁻¹` (`n_b × s`).
+    dinv: Vec<f64>,
+    w: Vec<f64>,
+    v: Vec<f64>,
+    sinv: Vec<f64>,
+    middle: Option<ArrowheadSystem>,
+}
+
+impl ArrowheadCovariance {
+    fn new(sys: ArrowheadSystem, scale: Vec<f64>, middle: Option<ArrowheadSystem>) -> Self {
+        let s = sys.s;
+        let mut dinv = vec![0.0; sys.d.len()];
+        let mut w = sys.fy.clone();
+        for b in 0..sys.blocks() {
+            let (n, dof, cof) = (sys.size[b], sys.d_off[b], sys.c_off[b]);
+            let l = &sys.fd[dof..dof + n * n];
+            for j in 0..n {
+                let col = &mut dinv[dof + j * n..dof + (j + 1) * n];
+                col[j] = 1.0;
+                forward(l, n, col);
+                backward(l, n, col);
+            }
+            for k in 0..s {
+                backward(l, n, &mut w[cof + k * n..cof + (k + 1) * n]);
+            }
+        }
+        let mut sinv = vec![0.0; s * s];
+        for k in 0..s {
+            let col = &mut sinv[k * s..(k + 1) * s];
+            col[k] = 1.0;
+            forward(&sys.fs, s, col);
+            backward(&sys.fs, s, col);
+        }
+        let mut v = vec![0.0; w.len()];
+        for b in 0..sys.blocks() {
+            let (n, cof) = (sys.size[b], sys.c_off[b]);
+            for k in 0..s {
+                for i in 0..n {
+                    v[cof + i + k * n] = (0..s).map(|m| w[cof + i + m * n] * sinv[m + k * s]).sum();
+                }
+            }
+        }
+        Self {
+            sys,
+            scale,
+            dinv,
+            w,
+            v,
+            sinv,
+            middle,
+        }
+    }
+
+    pub(crate) fn dim(&self) -> usize {
+        self.scale.len()
+    }
+
+    /// `(A⁻¹)_ij` in scaled coordinates.
+    fn inverse_scaled(&self, i: usize, j: usize) -> f64 {
+        let sys = &self.sys;
+        let s = sys.s;
+        match (
+            (sys.owner[i], sys.local[i] as usize),
+            (sys.owner[j], sys.local[j] as usize),
+        ) {
+            ((SHARED, a), (SHARED, b)) => self.sinv[a + b * s],
+            ((SHARED, a), (bj, lj)) | ((bj, lj), (SHARED, a)) => {
+                let (n, cof) = (sys.size[bj as usize], sys.c_off[bj as usize]);
+                -self.v[cof + lj + a * n]
+            }
+            ((bi, li), (bj, lj)) => {
+                let (ni, ci) = (sys.size[bi as usize], sys.c_off[bi as usize]);
+                let (nj, cj) = (sys.size[bj as usize], sys.c_off[bj as usize]);
+                let mut v: f64 = (0..s)
+                    .map(|k| self.v[ci + li + k * ni] * self.w[cj + lj + k * nj])
+                    .sum();
+                if bi == bj {
+                    v += self.dinv[sys.d_off[bi as usize] + li + lj * ni];
+                }
+                v
+            }
+        }
+    }
+
+    /// Column `j` of `A⁻¹` (original coordinates).
+    fn inverse_column(&self, j: usize) -> Vec<f64> {
+        let n = self.dim();
+        let mut col: Vec<f64> = (0..n).map(|i| self.inverse_scaled(i, j)).collect();
+        for (i, c) in col.iter_mut().enumerate() {
+            *c *= self.scale[i] * self.scale[j];
+        }
+        col
+    }
+
+    pub(crate) fn get(&self, i: usize, j: usize) -> f64 {
+        match &self.middle {
+            None => self.scale[i] * self.inverse_scaled(i, j) * self.scale[j],
+            Some(m) => {
+                // (A⁻¹ M A⁻¹)_ij = colᵢᵀ M colⱼ.
+                let (ci, cj) = (self.inverse_column(i), self.inverse_column(j));
+                let mut mc = vec![0.0; cj.len()];
+                m.mul(&cj, &mut mc);
+                ci.iter().zip(&mc).map(|(a, b)| a * b).sum()
+            }
+        }
+    }
+}

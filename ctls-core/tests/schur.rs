@@ -1,0 +1,98 @@
+//! The block (Schur complement) path against the dense path on random
+//! separable problems with local blocks and shared unknowns.
+
+mod common;
+
+use common::*;
+use ctls_core::{CtlsSolver, LinearSolver, SolverOptions, Weighting};
+use proptest::prelude::*;
+
+fn solver(linear_solver: LinearSolver, weighting: Weighting) -> CtlsSolver {
+    CtlsSolver::new(SolverOptions {
+        linear_solver,
+        weighting,
+        ..Default::default()
+    })
+    .expect("valid options")
+}
+
+fn tight(linear_solver: LinearSolver, weighting: Weighting, max_iterations: usize) -> CtlsSolver {
+    CtlsSolver::new(SolverOptions {
+        linear_solver,
+        weighting,
+        max_iterations,
+        // The cost rule fires once the decrease (≈ g²) is negligible, which
+        // leaves x accurate to only ~√ε; to compare minima to 1e-9 the
+        // gradient rule must decide.
+        gradient_tolerance: 1e-14,
+        step_tolerance: 1e-15,
+        cost_tolerance: 1e-30,
+        ..Default::default()
+    })
+    .expect("valid options")
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// The two paths solve the same Newton systems: the same iterates to
+    /// rounding, the same minimum and the same covariance, to 1e-9
+    /// relative.
+    #[test]
+    fn schur_agrees_with_dense(seed in any::<u64>(), blocks in 2usize..7, bs in 1usize..4, shared in 0usize..4,
+                               frobenius in any::<bool>()) {
+        let mut r = rng(seed);
+        let p = RandomRows::random(&mut r, blocks, bs, shared, bs + shared + 3);
+        let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
+        let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
+        let rel = |a: &[f64], b: &[f64]| {
+            let scale = a.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            a.iter().zip(b).map(|(u, v)| (u - v).abs()).fold(0.0, f64::max) / scale
+        };
+        // A few iterations: identical paths up to rounding.
+        let (d3, s3) = (
+            tight(LinearSolver::Dense, w, 3).solve_separable(&p, &x0),
+            tight(LinearSolver::Schur, w, 3).solve_separable(&p, &x0),
+        );
+        prop_assert_eq!(d3.is_ok(), s3.is_ok());
+        let (Ok(d3), Ok(s3)) = (d3, s3) else { return Ok(()) };
+        prop_assert!(rel(&d3.x, &s3.x) <= 1e-9, "after 3 iterations: {:e}", rel(&d3.x, &s3.x));
+        // Converged with tight tolerances: the same minimum.
+        let dense = tight(LinearSolver::Dense, w, 200).solve_separable(&p, &x0).expect("evaluable");
+        let schur = tight(LinearSolver::Schur, w, 200).solve_separable(&p, &x0).expect("evaluable");
+        if dense.report.termination.converged() && schur.report.termination.converged() {
+            prop_assert!(rel(&dense.x, &schur.x) <= 1e-9, "minimum: {:e}", rel(&dense.x, &schur.x));
+            prop_assert!((dense.cost - schur.cost).abs() <= 1e-9 * dense.cost.max(1.0));
+        }
+        // The covariance at one point, from either factorisation.
+        let cd = tight(LinearSolver::Dense, w, 1).covariance_separable(&p, &dense.x).expect("valid");
+        let cs = tight(LinearSolver::Schur, w, 1).covariance_separable(&p, &dense.x).expect("valid");
+        prop_assert_eq!(cd.is_ok(), cs.is_ok());
+        if let (Ok(cd), Ok(cs)) = (cd, cs) {
+            let (md, ms) = (cd.to_dense(), cs.to_dense());
+            prop_assert!((&md - &ms).norm_max() <= 1e-9 * md.norm_max(), "covariance differs");
+            // Exact 1-norm condition against its estimate: an estimate of
+            // ‖A⁻¹‖₁ never exceeds it, and is rarely far below.
+            let (rd, rs) = (cd.reciprocal_condition(), cs.reciprocal_condition());
+            prop_assert!(rs >= rd * (1.0 - 1e-9) && rs <= 10.0 * rd, "rcond {rd} vs estimate {rs}");
+        }
+    }
+}
+
+#[test]
+fn schur_handles_a_layout_without_shared_unknowns_and_one_without_blocks() {
+    let mut r = rng(3);
+    for (blocks, shared) in [(5, 0), (1, 3)] {
+        let p = RandomRows::random(&mut r, blocks, 2, shared, 6);
+        let x0 = vec![0.1; p.layout.len()];
+        let d = solver(LinearSolver::Dense, Weighting::MaximumLikelihood)
+            .solve_separable(&p, &x0)
+            .expect("ok");
+        let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood)
+            .solve_separable(&p, &x0)
+            .expect("ok");
+        for (a, b) in d.x.iter().zip(&s.x) {
+            assert!((a - b).abs() < 1e-9 * a.abs().max(1.0));
+        }
+    }
+}
