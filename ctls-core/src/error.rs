@@ -24,6 +24,13 @@ pub enum Breakdown {
     /// The damping needed to make the Newton system positive definite grew
     /// beyond any meaningful value.
     DampingOverflow,
+    /// An equation of a separable problem touched a parameter outside its
+    /// layout, or the parameters of two local blocks (a bug in the
+    /// problem's statement).
+    InvalidRow {
+        /// The equation.
+        equation: usize,
+    },
 }
 
 impl fmt::Display for Breakdown {
@@ -38,6 +45,10 @@ impl fmt::Display for Breakdown {
             }
             Self::NonFiniteEvaluation => write!(f, "the model returned a non-finite value"),
             Self::DampingOverflow => write!(f, "the damping of the Newton system overflowed"),
+            Self::InvalidRow { equation } => write!(
+                f,
+                "equation {equation} touches a parameter outside the layout or the parameters of two local blocks"
+            ),
         }
     }
 }

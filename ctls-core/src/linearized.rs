@@ -3,7 +3,7 @@
 
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::Weighting;
-use crate::separable::{Order, ParameterLayout, RowJet, SeparableProblem, validate_rows};
+use crate::separable::{Order, ParameterLayout, RowJet, SeparableProblem};
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,8 +39,8 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
     pub fn new(inner: &'a P, x0: &[f64], weights: LinearWeights) -> Result<Self> {
         check_len("linearisation point", inner.layout().len(), x0.len())?;
         check_finite("linearisation point", x0)?;
-        validate_rows(inner, x0)?;
         let n = inner.equations();
+        let layout = inner.layout();
         let k = inner.max_row_vars();
         let mut jet = RowJet::new(k);
         let mut out = Self {
@@ -76,6 +76,16 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
             out.r0.push(jet.residual);
             out.variance.push(w);
             let parts = jet.parts();
+            let mut block = None;
+            for &v in parts.vars {
+                let owner = layout.block_of(v);
+                if v >= layout.len() || (owner.is_some() && block.is_some() && owner != block) {
+                    return Err(CtlsError::InvalidLayout {
+                        reason: format!("equation {i} touches parameter {v} outside its layout or block"),
+                    });
+                }
+                block = block.or(owner);
+            }
             out.counts.push(parts.vars.len());
             out.vars[i * k..i * k + parts.vars.len()].copy_from_slice(parts.vars);
             out.grads[i * k..i * k + parts.vars.len()].copy_from_slice(parts.grad_r);
@@ -105,6 +115,10 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
 
     fn noise_variance(&self, row: usize) -> f64 {
         self.variance[row]
+    }
+
+    fn is_linear(&self) -> bool {
+        true
     }
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {

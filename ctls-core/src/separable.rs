@@ -286,6 +286,13 @@ pub trait SeparableProblem {
         None
     }
 
+    /// Whether every residual is affine in `x` and every perturbation
+    /// coefficient constant (a weighted linear least-squares problem): the
+    /// solver then takes one exact Newton step.
+    fn is_linear(&self) -> bool {
+        false
+    }
+
     /// Evaluates equation `row` at `x` to the order `jet.order()` asks for:
     /// call [`RowJet::set_vars`] first, then set `residual`, `perturbation`
     /// and the derivatives.

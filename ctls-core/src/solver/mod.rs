@@ -175,6 +175,8 @@ pub enum Termination {
     CostTolerance,
     /// `max_iterations` was reached first.
     MaxIterations,
+    /// The problem is linear and one exact Newton step solved it.
+    LinearSolve,
     /// The iterate ran away (`‖x‖∞ > divergence_limit · (1 + ‖x₀‖∞)`):
     /// the cost decreases towards an asymptote, not a minimum.
     Diverged,
@@ -188,7 +190,7 @@ impl Termination {
     pub fn converged(&self) -> bool {
         matches!(
             self,
-            Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance
+            Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance | Self::LinearSolve
         )
     }
 }
@@ -265,14 +267,14 @@ impl CtlsSolver {
     pub fn solve_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
         check_len("starting point", problem.layout().len(), x0.len())?;
         check_finite("starting point", x0)?;
-        validate_rows(problem, x0)?;
-        if self.options.linear_solver.schur_for(problem.layout()) {
+        let result = if self.options.linear_solver.schur_for(problem.layout()) {
             let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, true)?;
             minimize(&mut obj, x0, &self.options)
         } else {
             let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
             minimize(&mut obj, x0, &self.options)
-        }
+        };
+        result.map_err(layout_error)
     }
 }
 
@@ -318,6 +320,21 @@ impl CtlsSolver {
         check_finite("point", x)?;
         let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
         obj.cost(x).map_err(|reason| CtlsError::BadStart { reason })
+    }
+}
+
+/// A row outside its layout is the problem's statement at fault, not the
+/// starting point.
+fn layout_error(e: CtlsError) -> CtlsError {
+    match e {
+        CtlsError::BadStart {
+            reason: Breakdown::InvalidRow { equation },
+        } => CtlsError::InvalidLayout {
+            reason: format!(
+                "equation {equation} touches a parameter outside the layout or the parameters of two local blocks"
+            ),
+        },
+        other => other,
     }
 }
 
@@ -427,8 +444,10 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
         .map_err(|reason| CtlsError::BadStart { reason })?;
     let initial_cost = f;
+    let linear = obj.is_linear();
     let divergence_bound = opts.divergence_limit * (1.0 + x0.iter().map(|v| v.abs()).fold(0.0, f64::max));
-    let mut mu = opts.initial_damping;
+    // A linear problem is solved by one undamped Newton step.
+    let mut mu = if linear { 0.0 } else { opts.initial_damping };
     let mut nu = 2.0;
     let (mut iterations, mut accepted, mut evaluations) = (0, 0, 1);
     let mut gnorm;
@@ -513,6 +532,15 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             // model prediction so that Newton's local rate is reached quickly.
             mu *= 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3));
             nu = 2.0;
+            if linear {
+                update_scale(&gn, &mut scale);
+                gnorm = g
+                    .iter()
+                    .zip(&scale)
+                    .map(|(a, s)| (a * s).abs())
+                    .fold(0.0, f64::max);
+                break Termination::LinearSolve;
+            }
             if small_step || small_cost {
                 update_scale(&gn, &mut scale);
                 gnorm = g

@@ -51,6 +51,11 @@ pub(crate) trait Objective {
 
     /// The optimal perturbation `E*(x)`.
     fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown>;
+
+    /// Whether the cost is a linear least-squares problem.
+    fn is_linear(&self) -> bool {
+        false
+    }
 }
 
 fn finite_or(v: f64, b: Breakdown) -> Result<f64, Breakdown> {
@@ -228,12 +233,22 @@ pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
     jet: RowJet,
     a: Vec<f64>,
     h: Vec<f64>,
+    /// The local block of each parameter (`u32::MAX` if shared), to check
+    /// each row's parameters as it is evaluated.
+    owner: Vec<u32>,
     _system: std::marker::PhantomData<fn() -> S>,
 }
 
 impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P, S> {
     pub(crate) fn new(problem: &'p P, w: Vec<f64>, q: Option<Vec<f64>>) -> Self {
         let k = problem.max_row_vars();
+        let layout = problem.layout();
+        let mut owner = vec![u32::MAX; layout.len()];
+        for b in 0..layout.blocks() {
+            for i in layout.block(b) {
+                owner[i] = b as u32;
+            }
+        }
         Self {
             problem,
             w,
@@ -241,6 +256,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             jet: RowJet::new(k),
             a: vec![0.0; k],
             h: vec![0.0; k * k],
+            owner,
             _system: std::marker::PhantomData,
         }
     }
@@ -249,6 +265,15 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64), Breakdown> {
         self.jet.reset(order);
         self.problem.evaluate_row(i, x, &mut self.jet);
+        let mut block = u32::MAX;
+        for &v in self.jet.vars() {
+            match self.owner.get(v) {
+                None => return Err(Breakdown::InvalidRow { equation: i }),
+                Some(&u32::MAX) => {}
+                Some(&b) if block == u32::MAX || block == b => block = b,
+                Some(_) => return Err(Breakdown::InvalidRow { equation: i }),
+            }
+        }
         let (r, b) = (self.jet.residual, self.jet.perturbation);
         if !(r.is_finite() && b.is_finite()) {
             return Err(Breakdown::NonFiniteEvaluation);
@@ -263,6 +288,10 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
 
 impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjective<'_, P, S> {
     type System = S;
+
+    fn is_linear(&self) -> bool {
+        self.problem.is_linear()
+    }
 
     fn layout(&self) -> &ParameterLayout {
         self.problem.layout()

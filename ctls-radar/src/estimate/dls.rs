@@ -69,6 +69,10 @@ impl SeparableProblem for DependentRows {
         self.rows[row].variance
     }
 
+    fn is_linear(&self) -> bool {
+        true
+    }
+
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
         let r = &self.rows[row];
         jet.set_vars(&r.vars[..r.n]);
@@ -191,6 +195,14 @@ fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[
 /// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
 /// singularity.
 pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
+    dependent_ls_with(obs, ctls, true)
+}
+
+pub(crate) fn dependent_ls_with(
+    obs: &Observations,
+    ctls: &CtlsEstimate,
+    covariance: bool,
+) -> Result<Estimate> {
     let frame = obs.frame();
     let aux = &ctls.unknowns;
     let exact = Unknowns {
@@ -212,7 +224,10 @@ pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate>
     for k in 0..exact.shared() {
         x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
     }
-    let solver = ctls_core::CtlsSolver::new(SolverOptions::default())?;
+    let solver = ctls_core::CtlsSolver::new(SolverOptions {
+        covariance,
+        ..Default::default()
+    })?;
     let solution = solver
         .solve_separable(&problem, &x0)
         .map_err(|source| RadarError::Stage {

@@ -95,8 +95,12 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     };
     let mut first_error = None;
     let mut best: Option<Estimate> = None;
+    // With the ML refinement after it, the pipeline's covariance would be
+    // thrown away: do not compute it.
+    let mut pipeline_options = options.pipeline.clone();
+    pipeline_options.solver.covariance &= !options.ml_refinement;
     if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
-        match paper_pipeline(obs, &options.pipeline).and_then(refine) {
+        match paper_pipeline(obs, &pipeline_options).and_then(refine) {
             Ok(est) => best = Some(est),
             Err(e) => first_error = Some(e),
         }
@@ -109,7 +113,7 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
         let alternative = if options.ml_refinement {
             ml_refine(obs, &guess, &options.pipeline.solver)
         } else {
-            let mut pipeline = options.pipeline.clone();
+            let mut pipeline = pipeline_options.clone();
             pipeline.initial_guess = InitialGuess::AzimuthRay;
             paper_pipeline(obs, &pipeline)
         };

@@ -3,8 +3,9 @@
 
 use ctls_core::{LinearWeights, SolverOptions, Weighting};
 
+use super::ctls::CtlsEstimate;
 use super::ctls::ctls_step;
-use super::dls::{dependent_ls, eliminate_range};
+use super::dls::{dependent_ls_with, eliminate_range};
 use super::start::{InitialGuess, initial_guess, ls_start};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
 use crate::error::{RadarError, Result};
@@ -36,6 +37,7 @@ pub enum Refinement {
 /// | `newton_bias_tolerance` | none: the solver's own rules | `(ε₁ m, ε₂ rad)` (step 2(3)) |
 /// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
 /// | `max_posterior_iterations` | 20 | — |
+/// | `warm_start` | true: passes after the first start Newton from the previous pass | false: every pass from the LS start |
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineOptions {
     /// Form of the DOA equation.
@@ -58,8 +60,12 @@ pub struct PipelineOptions {
     pub posterior_tolerance: (f64, f64),
     /// Limit on the posterior passes.
     pub max_posterior_iterations: usize,
+    /// Start each pass after the first from the previous pass's CTLS
+    /// estimate (its biases zeroed, as the data now carry the correction)
+    /// instead of a new LS start. Same fixed point, fewer iterations.
+    pub warm_start: bool,
     /// The Newton solver's options (its weighting is overridden by
-    /// `weighting`).
+    /// `weighting`). With `covariance` off no stage computes one.
     pub solver: SolverOptions,
 }
 
@@ -74,6 +80,7 @@ impl Default for PipelineOptions {
             newton_bias_tolerance: None,
             posterior_tolerance: (1e-3, 1e-7),
             max_posterior_iterations: 20,
+            warm_start: true,
             solver: SolverOptions::default(),
         }
     }
@@ -87,6 +94,7 @@ impl PipelineOptions {
             doa_form: DoaForm::Tan,
             weighting: Weighting::Frobenius,
             ls_weights: Some(LinearWeights::Unit),
+            warm_start: false,
             ..Self::default()
         }
     }
@@ -189,19 +197,57 @@ pub(crate) fn posterior_pipeline(
     let mut stages: Vec<StageReport> = Vec::new();
     let mut converged = false;
     let mut passes = 0;
+    let want_covariance = solver.covariance;
+    // The CTLS step's own covariance is never used by the pipeline.
+    solver.covariance = false;
     let mut last = None;
+    let mut previous: Option<CtlsEstimate> = None;
     for pass in 0..options.max_posterior_iterations {
         passes = pass + 1;
-        let guess = initial_guess(&current, options.initial_guess);
-        let start = ls_start(&current, options.doa_form, options.weighting, weights, &guess)?;
+        let start = match previous.take() {
+            Some(prev) if options.warm_start => {
+                let mut x = prev.x.clone();
+                for i in prev.unknowns.shared_start()..x.len() {
+                    x[i] = 0.0;
+                }
+                for p in 0..np {
+                    if let (crate::geometry::AzimuthBias::PerTarget, Some(i)) =
+                        (model.azimuth, prev.unknowns.azimuth_bias(p))
+                    {
+                        x[i] = 0.0;
+                    }
+                }
+                CtlsEstimate::new(
+                    &current,
+                    prev.unknowns.clone(),
+                    prev.form,
+                    prev.weighting,
+                    x,
+                    Vec::new(),
+                    Err(ctls_core::CovarianceError::NotRequested),
+                )
+            }
+            _ => {
+                let guess = initial_guess(&current, options.initial_guess);
+                ls_start(&current, options.doa_form, options.weighting, weights, &guess)?
+            }
+        };
         let ctls = match core {
             CoreStep::Ctls => ctls_step(&current, &start, &solver)?,
             CoreStep::IteratedLs => super::baselines::iterated_ls(&current, start, weights, &solver)?,
         };
         let est = match options.refinement {
-            Refinement::DependentLs => dependent_ls(&current, &ctls)?,
-            Refinement::EliminateRange => eliminate_range(&current, &ctls, &solver)?,
+            Refinement::DependentLs => dependent_ls_with(&current, &ctls, want_covariance)?,
+            Refinement::EliminateRange => eliminate_range(
+                &current,
+                &ctls,
+                &SolverOptions {
+                    covariance: want_covariance,
+                    ..solver.clone()
+                },
+            )?,
         };
+        previous = Some(ctls);
         stages.extend(est.report.stages.iter().cloned().map(|mut s| {
             s.pass = pass;
             s
@@ -215,9 +261,13 @@ pub(crate) fn posterior_pipeline(
         }
         converged =
             max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1;
+        // A pass whose own solves failed cannot be corrected by more passes:
+        // report it rather than iterate on garbage.
+        let pass_failed = !est.report.converged || !est.state.is_finite();
         current = current.corrected(dr, da);
         last = Some(est);
-        if converged {
+        if converged || pass_failed {
+            converged &= !pass_failed;
             break;
         }
     }
