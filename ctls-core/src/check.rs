@@ -18,8 +18,12 @@ use crate::solver::{Curvature, dense_objective, separable_objective};
 /// gradient, by central differences at `hⱼ` and `hⱼ/2` combined by
 /// Richardson extrapolation (truncation error `O(h⁴)`), with
 /// `hⱼ = rel · max(|xⱼ|, 1/dⱼ)`, `dⱼ` the Gauss–Newton column norm (so
-/// `1/dⱼ` is about one standard deviation of unknown `j`). `rel = 1e-4`
-/// balances truncation (`~1e-16`) against rounding (`~ε/rel ≈ 1e-12`).
+/// `1/dⱼ` is about one standard deviation of unknown `j`). Because the best
+/// step depends on the problem (rounding in a cost with cancelling terms
+/// favours large steps, sharp curvature small ones), the check runs at
+/// `rel`, `10·rel` and `rel/10` and reports the best agreement for the
+/// gradient and for the Hessian; `rel = 1e-4` is a good centre. A wrong
+/// term disagrees at every step.
 #[derive(Debug, Clone)]
 pub struct DerivativeCheck {
     /// The cost at the point.
@@ -85,50 +89,78 @@ fn run<O: Objective<System = DenseSystem>>(obj: &mut O, x: &[f64], rel: f64) -> 
         .linearize(x, Curvature::Newton, &mut g, &mut sys, &mut gn)
         .map_err(bad)?;
     let hessian = sys.matrix().clone();
-    let h: Vec<f64> = (0..n)
-        .map(|j| {
-            let sd = if gn[j] > 0.0 { 1.0 / gn[j].sqrt() } else { 1.0 };
-            rel * x[j].abs().max(sd)
-        })
+    let sd: Vec<f64> = gn
+        .iter()
+        .map(|&v| if v > 0.0 { 1.0 / v.sqrt() } else { 1.0 })
         .collect();
+    // Rounding favours large steps, curvature small ones: try three and
+    // keep, for the gradient and the Hessian separately, the best agreement.
+    let mut best: Option<DerivativeCheck> = None;
+    for factor in [1.0, 10.0, 0.1] {
+        let h: Vec<f64> = (0..n).map(|j| factor * rel * x[j].abs().max(sd[j])).collect();
+        let (fd_gradient, fd_hessian) = differences(obj, x, &h, &mut gn).map_err(bad)?;
+        let gradient_error = max_abs(g.iter().zip(&fd_gradient).map(|(a, b)| a - b))
+            / max_abs(fd_gradient.iter().copied()).max(f64::MIN_POSITIVE);
+        let hessian_error = max_abs((0..n * n).map(|k| hessian[(k % n, k / n)] - fd_hessian[(k % n, k / n)]))
+            / max_abs((0..n * n).map(|k| fd_hessian[(k % n, k / n)])).max(f64::MIN_POSITIVE);
+        match &mut best {
+            None => {
+                best = Some(DerivativeCheck {
+                    cost,
+                    gradient: g.clone(),
+                    fd_gradient,
+                    hessian: hessian.clone(),
+                    fd_hessian,
+                    gradient_error,
+                    hessian_error,
+                })
+            }
+            Some(b) => {
+                if gradient_error < b.gradient_error {
+                    b.gradient_error = gradient_error;
+                    b.fd_gradient = fd_gradient;
+                }
+                if hessian_error < b.hessian_error {
+                    b.hessian_error = hessian_error;
+                    b.fd_hessian = fd_hessian;
+                }
+            }
+        }
+    }
+    best.ok_or(CtlsError::NonFinite {
+        what: "derivative check",
+    })
+}
+
+/// Richardson-extrapolated central differences at steps `h` and `h/2`:
+/// `(4 D(h/2) − D(h)) / 3` cancels the `O(h²)` truncation term.
+fn differences<O: Objective<System = DenseSystem>>(
+    obj: &mut O,
+    x: &[f64],
+    h: &[f64],
+    gn: &mut [f64],
+) -> std::result::Result<(Vec<f64>, Mat<f64>), crate::Breakdown> {
+    let n = x.len();
     let mut fd_gradient = vec![0.0; n];
     let mut fd_hessian = Mat::<f64>::zeros(n, n);
     let mut xp = x.to_vec();
     let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
     let mut scratch = DenseSystem::new(n);
-    let mut column = vec![0.0; n];
     for j in 0..n {
-        // Richardson extrapolation of central differences at h and h/2:
-        // (4 D(h/2) − D(h)) / 3 cancels the O(h²) truncation term.
         for (weight, hj) in [(-1.0 / 3.0, h[j]), (4.0 / 3.0, 0.5 * h[j])] {
             xp[j] = x[j] + hj;
-            let fp = obj.cost(&xp).map_err(bad)?;
-            obj.linearize(&xp, Curvature::GaussNewton, &mut gp, &mut scratch, &mut gn)
-                .map_err(bad)?;
+            let fp = obj.cost(&xp)?;
+            obj.linearize(&xp, Curvature::GaussNewton, &mut gp, &mut scratch, gn)?;
             xp[j] = x[j] - hj;
-            let fm = obj.cost(&xp).map_err(bad)?;
-            obj.linearize(&xp, Curvature::GaussNewton, &mut gm, &mut scratch, &mut gn)
-                .map_err(bad)?;
+            let fm = obj.cost(&xp)?;
+            obj.linearize(&xp, Curvature::GaussNewton, &mut gm, &mut scratch, gn)?;
             xp[j] = x[j];
             fd_gradient[j] += weight * (fp - fm) / (2.0 * hj);
             for i in 0..n {
-                column[i] = (gp[i] - gm[i]) / (2.0 * hj);
-                fd_hessian[(i, j)] += weight * column[i];
+                fd_hessian[(i, j)] += weight * (gp[i] - gm[i]) / (2.0 * hj);
             }
         }
     }
-    let fd_hessian = Mat::from_fn(n, n, |i, j| 0.5 * (fd_hessian[(i, j)] + fd_hessian[(j, i)]));
-    let gradient_error = max_abs(g.iter().zip(&fd_gradient).map(|(a, b)| a - b))
-        / max_abs(fd_gradient.iter().copied()).max(f64::MIN_POSITIVE);
-    let hessian_error = max_abs((0..n * n).map(|k| hessian[(k % n, k / n)] - fd_hessian[(k % n, k / n)]))
-        / max_abs((0..n * n).map(|k| fd_hessian[(k % n, k / n)])).max(f64::MIN_POSITIVE);
-    Ok(DerivativeCheck {
-        cost,
-        gradient: g,
-        fd_gradient,
-        hessian,
-        fd_hessian,
-        gradient_error,
-        hessian_error,
-    })
+    let sym = Mat::from_fn(n, n, |i, j| 0.5 * (fd_hessian[(i, j)] + fd_hessian[(j, i)]));
+    Ok((fd_gradient, sym))
 }

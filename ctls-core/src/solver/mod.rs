@@ -440,6 +440,9 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let mut scale = vec![1.0; n];
     let mut step = vec![0.0; n];
     let mut sys = O::System::for_layout(obj.layout());
+    // Only for steps judged by their gradient (see below).
+    let mut spare_system: Option<O::System> = None;
+    let (mut g2, mut gn2) = (vec![0.0; n], vec![0.0; n]);
     let mut f = obj
         .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
         .map_err(|reason| CtlsError::BadStart { reason })?;
@@ -508,20 +511,48 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         let small_cost = actual <= opts.cost_tolerance * f
             && predicted <= opts.cost_tolerance * f
             && step_norm <= opts.cost_tolerance.sqrt() * (1.0 + x_norm);
-        if rho > 1e-4 && f_trial.is_finite() {
+        let mut accept = rho > 1e-4 && f_trial.is_finite();
+        let mut linearized_trial = None;
+        if !accept && f_trial.is_finite() && predicted > 0.0 && predicted <= 1e-6 * (1.0 + f) {
+            // The model promises almost nothing: when the residuals cancel
+            // (pseudo-linear rows in m² that vanish to metres), cost
+            // differences this small are rounding. Judge the step by the
+            // gradient, which Newton's method drives to zero.
+            let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
+            if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
+                evaluations += 1;
+                let trial_gnorm = g2
+                    .iter()
+                    .zip(&scale)
+                    .map(|(a, s)| (a * s).abs())
+                    .fold(0.0, f64::max);
+                if trial_gnorm < gnorm {
+                    accept = true;
+                    linearized_trial = Some(v);
+                }
+            }
+        }
+        if accept {
             let small_step = step_norm <= opts.step_tolerance * (x_norm + opts.step_tolerance)
                 || opts
                     .absolute_step_tolerance
                     .as_ref()
                     .is_some_and(|t| step.iter().zip(t).all(|(s, t)| s.abs() <= *t));
             std::mem::swap(&mut x, &mut x_trial);
-            evaluations += 1;
-            match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {
-                Ok(v) => f = v,
-                Err(b) => {
-                    // Keep the last point whose derivatives were usable.
-                    std::mem::swap(&mut x, &mut x_trial);
-                    break Termination::NumericalBreakdown(b);
+            if let (Some(v), Some(spare)) = (linearized_trial, spare_system.as_mut()) {
+                std::mem::swap(&mut g, &mut g2);
+                std::mem::swap(&mut gn, &mut gn2);
+                std::mem::swap(&mut sys, spare);
+                f = v;
+            } else {
+                evaluations += 1;
+                match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {
+                    Ok(v) => f = v,
+                    Err(b) => {
+                        // Keep the last point whose derivatives were usable.
+                        std::mem::swap(&mut x, &mut x_trial);
+                        break Termination::NumericalBreakdown(b);
+                    }
                 }
             }
             accepted += 1;

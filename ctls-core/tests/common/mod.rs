@@ -98,7 +98,9 @@ impl Quadratic {
             h0: random_mat(rng, n, l),
             c: (0..n).map(|_| sym(rng)).collect(),
             z: (0..n).map(|_| normal(rng)).collect(),
-            b0: random_mat(rng, n, k),
+            // A dominant [3I 0] keeps Σ = BWBᵀ away from singular, where the
+            // cost is so sharply curved that no finite difference is accurate.
+            b0: random_mat(rng, n, k) + Mat::from_fn(n, k, |i, j| if i == j { 3.0 } else { 0.0 }),
             b1: (0..l).map(|_| random_mat(rng, n, k) * 0.3).collect(),
             b2: (0..l).map(|_| random_mat(rng, n, k) * 0.2).collect(),
             q: NoiseMatrix::Dense(random_spd(rng, k)),

@@ -201,20 +201,23 @@ pub(crate) fn posterior_pipeline(
     // The CTLS step's own covariance is never used by the pipeline.
     solver.covariance = false;
     let mut last = None;
-    let mut previous: Option<CtlsEstimate> = None;
+    let mut previous: Option<(CtlsEstimate, Vec<f64>, Vec<f64>)> = None;
     for pass in 0..options.max_posterior_iterations {
         passes = pass + 1;
         let start = match previous.take() {
-            Some(prev) if options.warm_start => {
+            Some((prev, dr, da)) if options.warm_start => {
+                // The previous CTLS minimum, seen from the corrected data:
+                // its biases less the correction just applied.
                 let mut x = prev.x.clone();
-                for i in prev.unknowns.shared_start()..x.len() {
-                    x[i] = 0.0;
+                for m in 0..nm {
+                    if let Some(i) = prev.unknowns.range_bias(m) {
+                        x[i] -= dr[m];
+                    }
                 }
-                for p in 0..np {
-                    if let (crate::geometry::AzimuthBias::PerTarget, Some(i)) =
-                        (model.azimuth, prev.unknowns.azimuth_bias(p))
-                    {
-                        x[i] = 0.0;
+                // One entry per target, or one common entry: each once.
+                for (k, inc) in da.iter().enumerate() {
+                    if let Some(i) = prev.unknowns.azimuth_bias(k) {
+                        x[i] -= inc;
                     }
                 }
                 CtlsEstimate::new(
@@ -247,7 +250,7 @@ pub(crate) fn posterior_pipeline(
                 },
             )?,
         };
-        previous = Some(ctls);
+        previous = Some((ctls, est.state.range_bias.clone(), est.state.azimuth_bias.clone()));
         stages.extend(est.report.stages.iter().cloned().map(|mut s| {
             s.pass = pass;
             s

@@ -16,6 +16,12 @@ use crate::state::Unknowns;
 /// mixed scales here (metres² rows beside radian rows) while any wrong
 /// term shows at O(1e-3) or more.
 const TOL: f64 = 1e-6;
+/// The checker tries this relative step and ten times either side and
+/// keeps the best: the pseudo-linear rows are differences of terms in m²
+/// (~1e9) that cancel to ~1e3, so the cost carries a relative rounding
+/// error near 1e-10 and needs a larger step, while a target near a
+/// transmitter makes the cost sharply curved and needs a smaller one.
+const STEP: f64 = 1e-4;
 
 fn bias_model() -> impl Strategy<Value = BiasModel> {
     (
@@ -54,13 +60,13 @@ proptest! {
         let unknowns = Unknowns::new(p, m, model, !eliminated);
         let x = unknowns.pack(&state, &frame.receiver);
         let pl = PseudoLinear::new(&frame, unknowns, form, &x);
-        let c = check_separable_derivatives(&pl, &x, w, 1e-4).expect("evaluable");
+        let c = check_separable_derivatives(&pl, &x, w, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "pseudo-linear gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "pseudo-linear Hessian {}", c.hessian_error);
         let unknowns = Unknowns::new(p, m, model, false);
         let x = unknowns.pack(&state, &frame.receiver);
         let ex = Exact::new(&frame, unknowns);
-        let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, 1e-4).expect("evaluable");
+        let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "exact gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "exact Hessian {}", c.hessian_error);
     }
