@@ -90,6 +90,10 @@ pub(crate) struct ArrowheadSystem {
     fd: Vec<f64>,
     fy: Vec<f64>,
     fs: Vec<f64>,
+    /// Scratch: where each parameter of the row being added goes.
+    slot: Vec<(bool, usize)>,
+    /// Scratch for `A x`.
+    tmp: Vec<f64>,
 }
 
 impl ArrowheadSystem {
@@ -132,6 +136,8 @@ impl ArrowheadSystem {
             fd: vec![0.0; dn],
             fy: vec![0.0; cn],
             fs: vec![0.0; s * s],
+            slot: Vec::new(),
+            tmp: vec![0.0; n],
         }
     }
 
@@ -291,25 +297,45 @@ impl NormalSystem for ArrowheadSystem {
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
         let n = vars.len();
         let s = self.s;
-        for (k, &vk) in vars.iter().enumerate() {
-            let (bk, lk) = (self.owner[vk], self.local[vk] as usize);
-            for (j, &vj) in vars.iter().enumerate() {
+        // Resolve each parameter's place once: (block-local index, or
+        // shared index with the flag).
+        if self.slot.len() < n {
+            self.slot.resize(n, (false, 0));
+        }
+        let mut block = SHARED;
+        for (k, &v) in vars.iter().enumerate() {
+            let o = self.owner[v];
+            self.slot[k] = (o == SHARED, self.local[v] as usize);
+            if o != SHARED {
+                block = o;
+            }
+        }
+        let (dbase, cbase, nb) = if block == SHARED {
+            (0, 0, 0)
+        } else {
+            let b = block as usize;
+            (self.d_off[b], self.c_off[b], self.size[b])
+        };
+        for k in 0..n {
+            let (kshared, lk) = self.slot[k];
+            for j in k..n {
                 let v = h[j + k * n];
-                let (bj, lj) = (self.owner[vj], self.local[vj] as usize);
-                match (bj == SHARED, bk == SHARED) {
+                let (jshared, lj) = self.slot[j];
+                match (jshared, kshared) {
                     (false, false) => {
-                        let b = bj as usize;
-                        let nb = self.size[b];
-                        self.d[self.d_off[b] + lj + lk * nb] += v;
+                        self.d[dbase + lj + lk * nb] += v;
+                        if j != k {
+                            self.d[dbase + lk + lj * nb] += v;
+                        }
                     }
-                    (false, true) => {
-                        let b = bj as usize;
-                        let nb = self.size[b];
-                        self.c[self.c_off[b] + lj + lk * nb] += v;
+                    (false, true) => self.c[cbase + lj + lk * nb] += v,
+                    (true, false) => self.c[cbase + lk + lj * nb] += v,
+                    (true, true) => {
+                        self.ss[lj + lk * s] += v;
+                        if j != k {
+                            self.ss[lk + lj * s] += v;
+                        }
                     }
-                    // The transposed coupling is implied.
-                    (true, false) => {}
-                    (true, true) => self.ss[lj + lk * s] += v,
                 }
             }
         }
@@ -325,40 +351,50 @@ impl NormalSystem for ArrowheadSystem {
     fn factor(&mut self, scale: &[f64], mu: f64) -> bool {
         let s = self.s;
         let ss0 = self.shared_start;
+        let sc_s = &scale[ss0..ss0 + s];
         for k in 0..s {
-            for i in 0..s {
-                self.fs[i + k * s] = scale[ss0 + i] * self.ss[i + k * s] * scale[ss0 + k];
+            let (col, src) = (&mut self.fs[k * s..(k + 1) * s], &self.ss[k * s..(k + 1) * s]);
+            for ((f, a), si) in col.iter_mut().zip(src).zip(sc_s) {
+                *f = si * a * sc_s[k];
             }
-            self.fs[k + k * s] += mu;
+            col[k] += mu;
         }
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
             let (dof, cof) = (self.d_off[b], self.c_off[b]);
+            let sc_b = &scale[o..o + n];
             let l = &mut self.fd[dof..dof + n * n];
+            let d = &self.d[dof..dof + n * n];
             for j in 0..n {
-                for i in 0..n {
-                    l[i + j * n] = scale[o + i] * self.d[dof + i + j * n] * scale[o + j];
+                for ((li, di), si) in l[j * n..(j + 1) * n]
+                    .iter_mut()
+                    .zip(&d[j * n..(j + 1) * n])
+                    .zip(sc_b)
+                {
+                    *li = si * di * sc_b[j];
                 }
                 l[j + j * n] += mu;
             }
             if !cholesky(l, n) {
                 return false;
             }
+            let l = &self.fd[dof..dof + n * n];
             let y = &mut self.fy[cof..cof + n * s];
+            let c = &self.c[cof..cof + n * s];
             for k in 0..s {
-                for i in 0..n {
-                    y[i + k * n] = scale[o + i] * self.c[cof + i + k * n] * scale[ss0 + k];
+                let yk = &mut y[k * n..(k + 1) * n];
+                for ((yi, ci), si) in yk.iter_mut().zip(&c[k * n..(k + 1) * n]).zip(sc_b) {
+                    *yi = si * ci * sc_s[k];
                 }
-                forward(&self.fd[dof..dof + n * n], n, &mut y[k * n..(k + 1) * n]);
+                forward(l, n, yk);
             }
             // S̃ −= YᵀY (lower triangle).
             for k in 0..s {
+                let yk = &y[k * n..(k + 1) * n];
                 for i in k..s {
-                    let mut v = 0.0;
-                    for r in 0..n {
-                        v += y[r + i * n] * y[r + k * n];
-                    }
-                    self.fs[i + k * s] -= v;
+                    let yi = &y[i * n..(i + 1) * n];
+                    let dot: f64 = yi.iter().zip(yk).map(|(a, b)| a * b).sum();
+                    self.fs[i + k * s] -= dot;
                 }
             }
         }
@@ -375,10 +411,12 @@ impl NormalSystem for ArrowheadSystem {
         }
     }
 
-    fn quadratic_form(&self, v: &[f64]) -> f64 {
-        let mut y = vec![0.0; v.len()];
+    fn quadratic_form(&mut self, v: &[f64]) -> f64 {
+        let mut y = std::mem::take(&mut self.tmp);
         self.mul(v, &mut y);
-        v.iter().zip(&y).map(|(a, b)| a * b).sum()
+        let q = v.iter().zip(&y).map(|(a, b)| a * b).sum();
+        self.tmp = y;
+        q
     }
 
     fn into_covariance(mut self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {

@@ -335,27 +335,32 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
                 g[p.vars[k]] += 2.0 * s * r * a[k];
                 gn_diag[p.vars[k]] += 2.0 * s * a[k] * a[k];
             }
+            // Lower triangle only (j ≥ k): the systems mirror it.
             let h = &mut self.h[..n * n];
+            let (s2, s2r) = (2.0 * s, 2.0 * s * r);
             match curvature {
                 Curvature::GaussNewton => {
                     for k in 0..n {
-                        for j in 0..n {
-                            h[j + k * n] = 2.0 * s * a[j] * a[k];
+                        for j in k..n {
+                            h[j + k * n] = s2 * a[j] * a[k];
                         }
                     }
                 }
                 Curvature::Newton => {
                     // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
+                    let (gb, hr, hb) = (p.grad_b, p.hess_r, p.hess_b);
                     for k in 0..n {
-                        for j in 0..n {
+                        for j in k..n {
                             let jk = j + k * n;
-                            h[jk] = 2.0 * s * (a[j] * a[k] - t * (p.grad_b[j] * a[k] + a[j] * p.grad_b[k]))
-                                + 2.0 * s * r * (p.hess_r[jk] - t * p.hess_b[jk]);
+                            h[jk] = s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k]))
+                                + s2r * (hr[jk] - t * hb[jk]);
                         }
                     }
                 }
             }
-            check += h.iter().sum::<f64>();
+            for k in 0..n {
+                check += h[k + k * n];
+            }
             sys.add_local(p.vars, h);
         }
         if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
@@ -376,17 +381,17 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
             for k in 0..n {
-                for j in 0..n {
+                for j in k..n {
                     h[j + k * n] = s * p.grad_r[j] * p.grad_r[k];
                 }
+                check += h[k + k * n];
             }
-            check += h.iter().sum::<f64>();
             info.add_local(p.vars, h);
             if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
                 // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
                 let c = q[i] * b * b * s * s;
                 for k in 0..n {
-                    for j in 0..n {
+                    for j in k..n {
                         h[j + k * n] = c * p.grad_r[j] * p.grad_r[k];
                     }
                 }

@@ -22,8 +22,8 @@ pub(crate) trait NormalSystem: Sized {
     fn clear(&mut self);
 
     /// `A[vars, vars] += h` for a symmetric `n × n` column-major `h`,
-    /// `n = vars.len()`; the indices of `vars` must touch one local block
-    /// at most.
+    /// `n = vars.len()`, of which only the lower triangle (`j ≥ k`) is
+    /// read; the indices of `vars` must touch one local block at most.
     fn add_local(&mut self, vars: &[usize], h: &[f64]);
 
     /// Adds a dense symmetric `L × L` matrix (general dense problems only).
@@ -37,7 +37,7 @@ pub(crate) trait NormalSystem: Sized {
     fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]);
 
     /// `sᵀ A s`.
-    fn quadratic_form(&self, s: &[f64]) -> f64;
+    fn quadratic_form(&mut self, s: &[f64]) -> f64;
 
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
     /// conditioning; `A` is an information matrix.
@@ -90,8 +90,11 @@ impl NormalSystem for DenseSystem {
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
         let n = vars.len();
         for (k, &vk) in vars.iter().enumerate() {
-            for (j, &vj) in vars.iter().enumerate() {
-                self.a[(vj, vk)] += h[j + k * n];
+            self.a[(vk, vk)] += h[k + k * n];
+            for j in k + 1..n {
+                let (vj, v) = (vars[j], h[j + k * n]);
+                self.a[(vj, vk)] += v;
+                self.a[(vk, vj)] += v;
             }
         }
     }
@@ -136,7 +139,7 @@ impl NormalSystem for DenseSystem {
         }
     }
 
-    fn quadratic_form(&self, s: &[f64]) -> f64 {
+    fn quadratic_form(&mut self, s: &[f64]) -> f64 {
         let n = self.dim();
         let mut acc = 0.0;
         for j in 0..n {
