@@ -7,6 +7,7 @@ mod estimators;
 mod montecarlo;
 mod paper;
 mod plot;
+mod scale;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -37,6 +38,24 @@ enum Command {
         #[arg(long)]
         runs: Option<usize>,
     },
+    /// Time and peak memory against P and M, dense against structured.
+    Scale {
+        /// Fewer sizes (P up to 1000).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// One configuration of `scale` (run in a child process).
+    #[command(hide = true)]
+    ScaleOne {
+        #[arg(long)]
+        targets: usize,
+        #[arg(long)]
+        transmitters: usize,
+        #[arg(long)]
+        solver: String,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -60,5 +79,36 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Scale { quick } => match scale::run(quick) {
+            Ok(table) => {
+                println!("{table}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::ScaleOne {
+            targets,
+            transmitters,
+            solver,
+            json,
+        } => match scale::measure_one(targets, transmitters, solver == "dense", json) {
+            Ok(m) => match serde_json::to_string(&m) {
+                Ok(s) => {
+                    println!("{s}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            },
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
     }
 }

@@ -46,7 +46,7 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
     identifiability::check(obs)?;
     require_pseudo_linear(obs)?;
     let weights = LinearWeights::Ctls(Weighting::MaximumLikelihood);
-    let guess = initial_guess(obs, InitialGuess::Paper);
+    let guess = initial_guess(obs, InitialGuess::default());
     let stage0 = ls_start(
         obs,
         DoaForm::Robust,
@@ -103,7 +103,14 @@ pub(crate) fn iterated_ls(
     let mut iterations = 0;
     for _ in 0..max_iterations {
         iterations += 1;
-        let next = weighted_ls_step(obs, current.form, current.weighting, weights, &current)?;
+        let next = weighted_ls_step(
+            obs,
+            current.form,
+            current.weighting,
+            weights,
+            solver.linear_solver,
+            &current,
+        )?;
         let moved = next
             .x
             .iter()

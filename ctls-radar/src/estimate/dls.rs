@@ -195,13 +195,14 @@ fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[
 /// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
 /// singularity.
 pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
-    dependent_ls_with(obs, ctls, true)
+    dependent_ls_with(obs, ctls, true, ctls_core::LinearSolver::Auto)
 }
 
 pub(crate) fn dependent_ls_with(
     obs: &Observations,
     ctls: &CtlsEstimate,
     covariance: bool,
+    linear_solver: ctls_core::LinearSolver,
 ) -> Result<Estimate> {
     let frame = obs.frame();
     let aux = &ctls.unknowns;
@@ -226,6 +227,7 @@ pub(crate) fn dependent_ls_with(
     }
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         covariance,
+        linear_solver,
         ..Default::default()
     })?;
     let solution = solver

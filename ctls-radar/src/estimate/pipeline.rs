@@ -6,7 +6,7 @@ use ctls_core::{LinearWeights, SolverOptions, Weighting};
 use super::ctls::CtlsEstimate;
 use super::ctls::ctls_step;
 use super::dls::{dependent_ls_with, eliminate_range};
-use super::start::{InitialGuess, initial_guess, ls_start};
+use super::start::{InitialGuess, initial_guess, ls_start_with};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
 use crate::error::{RadarError, Result};
 use crate::geometry::Observations;
@@ -32,7 +32,7 @@ pub enum Refinement {
 /// | `doa_form` | `Robust` | `Tan` (eq. 6) |
 /// | `weighting` | `MaximumLikelihood` | `Frobenius` (eq. 10) |
 /// | `refinement` | `DependentLs` | `DependentLs` |
-/// | `initial_guess` | `Paper` | `Paper` (step 1) |
+/// | `initial_guess` | `AzimuthRay` | `Paper` (step 1) |
 /// | `ls_weights` | CTLS weights at the guess | `Unit` (step 2(1)) |
 /// | `newton_bias_tolerance` | none: the solver's own rules | `(ε₁ m, ε₂ rad)` (step 2(3)) |
 /// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
@@ -75,7 +75,7 @@ impl Default for PipelineOptions {
             doa_form: DoaForm::Robust,
             weighting: Weighting::MaximumLikelihood,
             refinement: Refinement::DependentLs,
-            initial_guess: InitialGuess::Paper,
+            initial_guess: InitialGuess::AzimuthRay,
             ls_weights: None,
             newton_bias_tolerance: None,
             posterior_tolerance: (1e-3, 1e-7),
@@ -93,6 +93,7 @@ impl PipelineOptions {
         Self {
             doa_form: DoaForm::Tan,
             weighting: Weighting::Frobenius,
+            initial_guess: InitialGuess::Paper,
             ls_weights: Some(LinearWeights::Unit),
             warm_start: false,
             ..Self::default()
@@ -232,7 +233,14 @@ pub(crate) fn posterior_pipeline(
             }
             _ => {
                 let guess = initial_guess(&current, options.initial_guess);
-                ls_start(&current, options.doa_form, options.weighting, weights, &guess)?
+                ls_start_with(
+                    &current,
+                    options.doa_form,
+                    options.weighting,
+                    weights,
+                    &guess,
+                    solver.linear_solver,
+                )?
             }
         };
         let ctls = match core {
@@ -240,7 +248,9 @@ pub(crate) fn posterior_pipeline(
             CoreStep::IteratedLs => super::baselines::iterated_ls(&current, start, weights, &solver)?,
         };
         let est = match options.refinement {
-            Refinement::DependentLs => dependent_ls_with(&current, &ctls, want_covariance)?,
+            Refinement::DependentLs => {
+                dependent_ls_with(&current, &ctls, want_covariance, solver.linear_solver)?
+            }
             Refinement::EliminateRange => eliminate_range(
                 &current,
                 &ctls,

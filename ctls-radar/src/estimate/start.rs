@@ -1,7 +1,7 @@
 //! First guesses and the plain LS start (the seed paper's steps 1 and
 //! 2(1)).
 
-use ctls_core::{LinearWeights, Linearized, SolverOptions, Weighting};
+use ctls_core::{LinearSolver, LinearWeights, Linearized, SolverOptions, Weighting};
 
 use super::ctls::CtlsEstimate;
 use super::{Stage, StageReport};
@@ -16,14 +16,17 @@ use crate::state::{RadarState, Unknowns};
 pub enum InitialGuess {
     /// The paper's step 1: every bias zero and each target on its measured
     /// bearing at `R̂_p = (1/2M) Σ_m u_mp`.
-    #[default]
     Paper,
     /// Each target on its measured bearing at the median, over
     /// transmitters, of the range at which the bearing meets the bistatic
     /// ellipse `‖r − q_m‖ + ‖r‖ = u_mp`; each range bias then the median
     /// misfit over targets. It needs no pseudo-linear solve, so it stays
     /// usable when that system is badly conditioned (transmitters nearly in
-    /// a line with the receiver).
+    /// a line with the receiver). The default: from it the CTLS step
+    /// needs 4–7 Newton iterations whatever the number of targets, against
+    /// 7–57 from the paper's guess (measured on random scenarios of 8 to
+    /// 5000 targets).
+    #[default]
     AzimuthRay,
 }
 
@@ -99,6 +102,17 @@ pub fn ls_start(
     weights: LinearWeights,
     guess: &RadarState,
 ) -> Result<CtlsEstimate> {
+    ls_start_with(obs, form, weighting, weights, guess, LinearSolver::Auto)
+}
+
+pub(crate) fn ls_start_with(
+    obs: &Observations,
+    form: DoaForm,
+    weighting: Weighting,
+    weights: LinearWeights,
+    guess: &RadarState,
+    linear_solver: LinearSolver,
+) -> Result<CtlsEstimate> {
     let unknowns = Unknowns::new(
         obs.target_count(),
         obs.transmitter_count(),
@@ -111,6 +125,7 @@ pub fn ls_start(
         form,
         weighting,
         weights,
+        linear_solver,
         &CtlsEstimate::new(
             obs,
             unknowns,
@@ -130,6 +145,7 @@ pub(crate) fn weighted_ls_step(
     form: DoaForm,
     weighting: Weighting,
     weights: LinearWeights,
+    linear_solver: LinearSolver,
     at: &CtlsEstimate,
 ) -> Result<CtlsEstimate> {
     check_tan(obs, form)?;
@@ -144,6 +160,7 @@ pub(crate) fn weighted_ls_step(
     let linear = Linearized::new(&model, x0, weights).map_err(stage)?;
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         covariance: false,
+        linear_solver,
         ..Default::default()
     })?;
     let solution = solver.solve_separable(&linear, x0).map_err(stage)?;

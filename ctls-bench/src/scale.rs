@@ -1,0 +1,210 @@
+//! Time and memory of the default estimator against the number of targets
+//! and transmitters, dense against structured linear algebra.
+//!
+//! Each configuration runs in a child process (`ctls-bench scale-one`), so
+//! that its peak resident memory (`VmHWM`) is its own.
+
+use std::fmt::Write as _;
+use std::process::Command;
+use std::time::Instant;
+
+use ctls_core::LinearSolver;
+use ctls_radar::{LocateOptions, RandomScenario, Scenario, json, locate};
+use serde::{Deserialize, Serialize};
+
+type BoxResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// One measured configuration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Targets.
+    pub targets: usize,
+    /// Transmitters.
+    pub transmitters: usize,
+    /// `dense` or `schur`.
+    pub solver: String,
+    /// Whether JSON parsing and writing were included.
+    pub json: bool,
+    /// Mean wall time per solve (s).
+    pub seconds: f64,
+    /// Solves timed.
+    pub repetitions: usize,
+    /// Solver iterations of one solve.
+    pub iterations: usize,
+    /// Whether the solve converged.
+    pub converged: bool,
+    /// Peak resident memory of the process (kB).
+    pub peak_kb: u64,
+    /// Resident memory before the first solve (kB).
+    pub baseline_kb: u64,
+}
+
+fn status_kb(field: &str) -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with(field))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse().ok()))
+        })
+        .unwrap_or(0)
+}
+
+/// Measures one configuration in this process (the `scale-one` command).
+pub fn measure_one(
+    targets: usize,
+    transmitters: usize,
+    dense: bool,
+    with_json: bool,
+) -> BoxResult<Measurement> {
+    let scenario = Scenario::random(
+        &RandomScenario {
+            transmitters,
+            targets,
+            ..Default::default()
+        },
+        1,
+    );
+    let obs = scenario.observe(1)?;
+    let mut options = LocateOptions::default();
+    options.pipeline.solver.linear_solver = if dense {
+        LinearSolver::Dense
+    } else {
+        LinearSolver::Schur
+    };
+    let ids: Vec<Option<String>> = (0..targets).map(|p| Some(format!("t{p}"))).collect();
+    let text = serde_json::to_string(&json::case_json(&obs, &ids, false, scenario.speed_of_light))?;
+    let baseline_kb = status_kb("VmRSS:");
+    let solve = || -> BoxResult<(usize, bool, usize)> {
+        if with_json {
+            let (o, ids) = json::parse_case(&text)?;
+            let est = locate(&o, &options)?;
+            let out = serde_json::to_string(&json::result_json(&o, &ids, &est, "pipeline+ml"))?;
+            Ok((est.report.iterations, est.report.converged, out.len()))
+        } else {
+            let est = locate(&obs, &options)?;
+            Ok((
+                est.report.iterations,
+                est.report.converged,
+                est.state.positions.len(),
+            ))
+        }
+    };
+    let (iterations, converged, _) = solve()?;
+    let (mut reps, t0) = (0usize, Instant::now());
+    while reps < 3 || (t0.elapsed().as_secs_f64() < 0.5 && reps < 2000) {
+        std::hint::black_box(solve()?);
+        reps += 1;
+    }
+    Ok(Measurement {
+        targets,
+        transmitters,
+        solver: if dense { "dense" } else { "schur" }.into(),
+        json: with_json,
+        seconds: t0.elapsed().as_secs_f64() / reps as f64,
+        repetitions: reps,
+        iterations,
+        converged,
+        peak_kb: status_kb("VmHWM:"),
+        baseline_kb,
+    })
+}
+
+fn child(targets: usize, transmitters: usize, dense: bool, with_json: bool) -> BoxResult<Measurement> {
+    let exe = std::env::current_exe()?;
+    let mut cmd = Command::new(exe);
+    cmd.args([
+        "scale-one",
+        "--targets",
+        &targets.to_string(),
+        "--transmitters",
+        &transmitters.to_string(),
+        "--solver",
+        if dense { "dense" } else { "schur" },
+    ]);
+    if with_json {
+        cmd.arg("--json");
+    }
+    let out = cmd.output()?;
+    if !out.status.success() {
+        return Err(format!("scale-one failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+    }
+    Ok(serde_json::from_slice(&out.stdout)?)
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Runs the study and returns its markdown table.
+pub fn run(quick: bool) -> BoxResult<String> {
+    let targets: &[usize] = if quick {
+        &[10, 100, 1000]
+    } else {
+        &[10, 100, 1000, 10_000]
+    };
+    let transmitters: &[usize] = &[10, 50];
+    // A dense L × L system at P = 1000 (L ≈ 4000) takes seconds per
+    // factorisation; at P = 10 000 it would need 12.8 GB.
+    let dense_max = if quick { 100 } else { 1000 };
+    let mut rows = Vec::new();
+    for &m in transmitters {
+        for &p in targets {
+            for dense in [false, true] {
+                if dense && p > dense_max {
+                    continue;
+                }
+                eprintln!(
+                    "measuring P = {p}, M = {m}, {}",
+                    if dense { "dense" } else { "schur" }
+                );
+                rows.push(child(p, m, dense, false)?);
+            }
+        }
+    }
+    let json_rows = [child(5000, 10, false, true)?, child(8, 10, false, true)?];
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "Default estimator (pipeline + ML refinement) on random scenarios with the paper's settings, one \
+         thread, {} ({} cores).\n",
+        cpu_model(),
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    md.push_str(
+        "| P | M | linear algebra | time per solve | per target | iterations | converged | peak memory (MB) |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.3} ms | {:.2} µs | {} | {} | {:.1} |",
+            r.targets,
+            r.transmitters,
+            r.solver,
+            1e3 * r.seconds,
+            1e6 * r.seconds / r.targets as f64,
+            r.iterations,
+            r.converged,
+            r.peak_kb as f64 / 1024.0
+        );
+    }
+    md.push_str("\nIncluding JSON parsing and writing (the `locate` path):\n\n| P | M | time per case |\n|---|---|---|\n");
+    for r in &json_rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.3} ms |",
+            r.targets,
+            r.transmitters,
+            1e3 * r.seconds
+        );
+    }
+    Ok(md)
+}
