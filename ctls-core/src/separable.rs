@@ -171,6 +171,7 @@ impl RowJet {
     /// Prepares the jet for a new evaluation to `order` (the solver does
     /// this before each call; a problem that evaluates rows itself, e.g. an
     /// adaptor, does it too).
+    #[inline]
     pub fn reset(&mut self, order: Order) {
         self.order = order;
         self.nvars = 0;
@@ -179,6 +180,7 @@ impl RowJet {
     }
 
     /// What the solver asks for; a problem may skip the rest.
+    #[inline]
     pub fn order(&self) -> Order {
         self.order
     }
@@ -190,6 +192,7 @@ impl RowJet {
     /// If more indices are given than [`SeparableProblem::max_row_vars`]
     /// declared: a programming error in the problem.
     #[track_caller]
+    #[inline]
     pub fn set_vars(&mut self, vars: &[usize]) {
         let n = vars.len();
         assert!(
@@ -210,21 +213,25 @@ impl RowJet {
     }
 
     /// The parameters this row touches.
+    #[inline]
     pub fn vars(&self) -> &[usize] {
         &self.vars[..self.nvars]
     }
 
     /// `∂rᵢ/∂x_{vars[k]}`, indexed by `k`.
+    #[inline]
     pub fn grad_residual(&mut self) -> &mut [f64] {
         &mut self.grad_r[..self.nvars]
     }
 
     /// `∂bᵢ/∂x_{vars[k]}`, indexed by `k`.
+    #[inline]
     pub fn grad_perturbation(&mut self) -> &mut [f64] {
         &mut self.grad_b[..self.nvars]
     }
 
     /// Sets `∂²rᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    #[inline]
     pub fn set_hess_residual(&mut self, j: usize, k: usize, v: f64) {
         let n = self.nvars;
         self.hess_r[j + k * n] = v;
@@ -232,12 +239,14 @@ impl RowJet {
     }
 
     /// Sets `∂²bᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    #[inline]
     pub fn set_hess_perturbation(&mut self, j: usize, k: usize, v: f64) {
         let n = self.nvars;
         self.hess_b[j + k * n] = v;
         self.hess_b[k + j * n] = v;
     }
 
+    #[inline]
     pub(crate) fn parts(&self) -> JetParts<'_> {
         let n = self.nvars;
         JetParts {

@@ -132,6 +132,8 @@ pub struct Observations {
     targets: Vec<TargetObservation>,
     noise: NoiseLevels,
     bias_model: BiasModel,
+    /// The receiver-centred view every model reads, built once.
+    frame: Frame,
 }
 
 fn finite(field: impl Into<String>, v: f64) -> Result<f64> {
@@ -191,11 +193,13 @@ impl Observations {
         };
         positive("noise.azimuth_std", noise.azimuth_std)?;
         positive("noise.bistatic_range_std", noise.bistatic_range_std)?;
+        let frame = Frame::new(&geometry, &targets, noise);
         Ok(Self {
             geometry,
             targets,
             noise,
             bias_model,
+            frame,
         })
     }
 
@@ -290,27 +294,17 @@ impl Observations {
                 *u -= d;
             }
         }
+        c.frame = Frame::new(&c.geometry, &c.targets, c.noise);
         c
     }
 
-    pub(crate) fn frame(&self) -> Frame {
-        let rx = self.geometry.receiver;
-        let q: Vec<Point> = self.geometry.transmitters.iter().map(|t| t - rx).collect();
-        let d2 = q.iter().map(|v| v.norm_squared()).collect();
-        Frame {
-            receiver: rx,
-            q,
-            d2,
-            theta: self.targets.iter().map(|t| wrap_angle(t.azimuth)).collect(),
-            u: self.targets.iter().map(|t| t.bistatic_range.clone()).collect(),
-            var_theta: self.noise.azimuth_std * self.noise.azimuth_std,
-            var_u: self.noise.bistatic_range_std * self.noise.bistatic_range_std,
-        }
+    pub(crate) fn frame(&self) -> &Frame {
+        &self.frame
     }
 }
 
 /// The measurements in the receiver-centred frame used by the models.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Frame {
     pub receiver: Point,
     /// Transmitters relative to the receiver.
@@ -326,6 +320,21 @@ pub(crate) struct Frame {
 }
 
 impl Frame {
+    fn new(geometry: &Geometry, targets: &[TargetObservation], noise: NoiseLevels) -> Self {
+        let rx = geometry.receiver;
+        let q: Vec<Point> = geometry.transmitters.iter().map(|t| t - rx).collect();
+        let d2 = q.iter().map(|v| v.norm_squared()).collect();
+        Self {
+            receiver: rx,
+            q,
+            d2,
+            theta: targets.iter().map(|t| wrap_angle(t.azimuth)).collect(),
+            u: targets.iter().map(|t| t.bistatic_range.clone()).collect(),
+            var_theta: noise.azimuth_std * noise.azimuth_std,
+            var_u: noise.bistatic_range_std * noise.bistatic_range_std,
+        }
+    }
+
     pub fn targets(&self) -> usize {
         self.theta.len()
     }

@@ -90,8 +90,6 @@ pub(crate) struct ArrowheadSystem {
     fd: Vec<f64>,
     fy: Vec<f64>,
     fs: Vec<f64>,
-    /// Scratch: where each parameter of the row being added goes.
-    slot: Vec<(bool, usize)>,
     /// Scratch for `A x`.
     tmp: Vec<f64>,
 }
@@ -136,7 +134,6 @@ impl ArrowheadSystem {
             fd: vec![0.0; dn],
             fy: vec![0.0; cn],
             fs: vec![0.0; s * s],
-            slot: Vec::new(),
             tmp: vec![0.0; n],
         }
     }
@@ -279,6 +276,95 @@ impl ArrowheadSystem {
     }
 }
 
+impl ArrowheadSystem {
+    /// Where parameter `v` goes: `(shared, index in its block or among the
+    /// shared)`, and its block.
+    #[inline(always)]
+    fn slot_of(&self, v: usize) -> (bool, usize, u32) {
+        let o = self.owner[v];
+        (o == SHARED, self.local[v] as usize, o)
+    }
+
+    #[inline(always)]
+    fn add_pair(
+        &mut self,
+        dbase: usize,
+        cbase: usize,
+        nb: usize,
+        (js, lj): (bool, usize),
+        (ks, lk): (bool, usize),
+        v: f64,
+        diag: bool,
+    ) {
+        let s = self.s;
+        match (js, ks) {
+            (false, false) => {
+                self.d[dbase + lj + lk * nb] += v;
+                if !diag {
+                    self.d[dbase + lk + lj * nb] += v;
+                }
+            }
+            (false, true) => self.c[cbase + lj + lk * nb] += v,
+            (true, false) => self.c[cbase + lk + lj * nb] += v,
+            (true, true) => {
+                self.ss[lj + lk * s] += v;
+                if !diag {
+                    self.ss[lk + lj * s] += v;
+                }
+            }
+        }
+    }
+
+    fn bases(&self, block: u32) -> (usize, usize, usize) {
+        if block == SHARED {
+            (0, 0, 0)
+        } else {
+            let b = block as usize;
+            (self.d_off[b], self.c_off[b], self.size[b])
+        }
+    }
+
+    /// `add_local` for rows of `N` parameters (unrolled).
+    #[inline(always)]
+    fn add_local_n<const N: usize>(&mut self, vars: &[usize], h: &[f64]) {
+        let h = &h[..N * N];
+        let mut slot = [(false, 0usize); N];
+        let mut block = SHARED;
+        for k in 0..N {
+            let (sh, l, o) = self.slot_of(vars[k]);
+            slot[k] = (sh, l);
+            if !sh {
+                block = o;
+            }
+        }
+        let (dbase, cbase, nb) = self.bases(block);
+        for k in 0..N {
+            for j in k..N {
+                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N], j == k);
+            }
+        }
+    }
+
+    fn add_local_any(&mut self, vars: &[usize], h: &[f64]) {
+        let n = vars.len();
+        let mut slot = Vec::with_capacity(n);
+        let mut block = SHARED;
+        for &v in vars {
+            let (sh, l, o) = self.slot_of(v);
+            slot.push((sh, l));
+            if !sh {
+                block = o;
+            }
+        }
+        let (dbase, cbase, nb) = self.bases(block);
+        for k in 0..n {
+            for j in k..n {
+                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * n], j == k);
+            }
+        }
+    }
+}
+
 impl NormalSystem for ArrowheadSystem {
     fn for_layout(layout: &ParameterLayout) -> Self {
         Self::new(layout)
@@ -295,49 +381,14 @@ impl NormalSystem for ArrowheadSystem {
     }
 
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
-        let n = vars.len();
-        let s = self.s;
-        // Resolve each parameter's place once: (block-local index, or
-        // shared index with the flag).
-        if self.slot.len() < n {
-            self.slot.resize(n, (false, 0));
-        }
-        let mut block = SHARED;
-        for (k, &v) in vars.iter().enumerate() {
-            let o = self.owner[v];
-            self.slot[k] = (o == SHARED, self.local[v] as usize);
-            if o != SHARED {
-                block = o;
-            }
-        }
-        let (dbase, cbase, nb) = if block == SHARED {
-            (0, 0, 0)
-        } else {
-            let b = block as usize;
-            (self.d_off[b], self.c_off[b], self.size[b])
-        };
-        for k in 0..n {
-            let (kshared, lk) = self.slot[k];
-            for j in k..n {
-                let v = h[j + k * n];
-                let (jshared, lj) = self.slot[j];
-                match (jshared, kshared) {
-                    (false, false) => {
-                        self.d[dbase + lj + lk * nb] += v;
-                        if j != k {
-                            self.d[dbase + lk + lj * nb] += v;
-                        }
-                    }
-                    (false, true) => self.c[cbase + lj + lk * nb] += v,
-                    (true, false) => self.c[cbase + lk + lj * nb] += v,
-                    (true, true) => {
-                        self.ss[lj + lk * s] += v;
-                        if j != k {
-                            self.ss[lk + lj * s] += v;
-                        }
-                    }
-                }
-            }
+        match vars.len() {
+            1 => self.add_local_n::<1>(vars, h),
+            2 => self.add_local_n::<2>(vars, h),
+            3 => self.add_local_n::<3>(vars, h),
+            4 => self.add_local_n::<4>(vars, h),
+            5 => self.add_local_n::<5>(vars, h),
+            6 => self.add_local_n::<6>(vars, h),
+            _ => self.add_local_any(vars, h),
         }
     }
 

@@ -125,9 +125,12 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
             d: 0.0,
             variance,
         };
-        let vars = jet.vars().to_vec();
-        let grads = jet.grad_residual().to_vec();
-        for (&v, &g) in vars.iter().zip(&grads) {
+        // A pseudo-linear row touches at most four unknowns.
+        let (mut vars, mut grads) = ([0usize; 4], [0.0f64; 4]);
+        let nv = jet.vars().len();
+        vars[..nv].copy_from_slice(jet.vars());
+        grads[..nv].copy_from_slice(jet.grad_residual());
+        for (&v, &g) in vars[..nv].iter().zip(&grads[..nv]) {
             if v < aux.shared_start() {
                 let p = v / bs;
                 let rr = x[aux.range(p)].abs().max(1.0);
