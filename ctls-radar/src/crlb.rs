@@ -36,9 +36,9 @@ fn bound(obs: &Observations, truth: &RadarState, tdoa_only: bool) -> Result<Rada
     let unknowns = Unknowns::new(obs.target_count(), obs.transmitter_count(), model, false);
     let x = unknowns.pack(&truth.restricted_to(model), &frame.receiver);
     let problem = if tdoa_only {
-        Exact::tdoa_only(&frame, unknowns.clone())
+        Exact::tdoa_only(frame, unknowns.clone())
     } else {
-        Exact::new(&frame, unknowns.clone())
+        Exact::new(frame, unknowns.clone())
     };
     let solver = ctls_core::CtlsSolver::new(SolverOptions::default())?;
     match solver.covariance_separable(&problem, &x)? {

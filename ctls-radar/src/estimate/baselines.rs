@@ -146,8 +146,7 @@ pub(crate) fn iterated_ls(
 /// be evaluated).
 fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
     let frame = obs.frame();
-    let model =
-        crate::model::pseudo_linear::PseudoLinear::new(&frame, est.unknowns.clone(), est.form, &est.x);
+    let model = crate::model::pseudo_linear::PseudoLinear::new(frame, est.unknowns.clone(), est.form, &est.x);
     ctls_core::CtlsSolver::new(SolverOptions {
         weighting: est.weighting,
         ..Default::default()

@@ -88,7 +88,7 @@ pub fn ctls_step(obs: &Observations, start: &CtlsEstimate, options: &SolverOptio
     check_tan(obs, start.form)?;
     let frame = obs.frame();
     let unknowns = start.unknowns.clone();
-    let model = PseudoLinear::new(&frame, unknowns.clone(), start.form, &start.x);
+    let model = PseudoLinear::new(frame, unknowns.clone(), start.form, &start.x);
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: start.weighting,
         ..options.clone()

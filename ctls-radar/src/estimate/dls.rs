@@ -213,7 +213,7 @@ pub(crate) fn dependent_ls_with(
         auxiliary_range: false,
         ..aux.clone()
     };
-    let problem = build_rows(&frame, ctls, &exact)?;
+    let problem = build_rows(frame, ctls, &exact)?;
     // X'₀ = the CTLS estimate, squared where eq. 17 squares it.
     let mut x0 = vec![0.0; exact.len()];
     for p in 0..aux.targets {
@@ -249,8 +249,8 @@ pub(crate) fn dependent_ls_with(
             .into_iter()
             .map(|(cx, cy)| Point::new(cx, cy))
             .min_by(|a, b| {
-                misfit(&frame, p, *a, azb, &state.range_bias).total_cmp(&misfit(
-                    &frame,
+                misfit(frame, p, *a, azb, &state.range_bias).total_cmp(&misfit(
+                    frame,
                     p,
                     *b,
                     azb,
@@ -291,7 +291,7 @@ pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &Solver
         ..ctls.unknowns.clone()
     };
     let x0 = exact.pack(&ctls.state, &frame.receiver);
-    let model = PseudoLinear::new(&frame, exact.clone(), ctls.form, &x0);
+    let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: ctls.weighting,
         ..options.clone()

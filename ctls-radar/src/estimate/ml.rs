@@ -22,7 +22,7 @@ pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions
         false,
     );
     let x0 = unknowns.pack(&start.restricted_to(obs.bias_model()), &frame.receiver);
-    let model = Exact::new(&frame, unknowns.clone());
+    let model = Exact::new(frame, unknowns.clone());
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: Weighting::MaximumLikelihood,
         ..options.clone()

@@ -109,7 +109,7 @@ pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
         false,
     );
     let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &frame.receiver);
-    let model = Exact::new(&frame, unknowns);
+    let model = Exact::new(frame, unknowns);
     ctls_core::CtlsSolver::new(ctls_core::SolverOptions::default())
         .and_then(|s| s.cost_separable(&model, &x))
         .unwrap_or(f64::INFINITY)

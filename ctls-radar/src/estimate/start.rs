@@ -152,7 +152,7 @@ pub(crate) fn weighted_ls_step(
     let frame = obs.frame();
     let unknowns = at.unknowns.clone();
     let x0 = &at.x;
-    let model = PseudoLinear::new(&frame, unknowns.clone(), form, x0);
+    let model = PseudoLinear::new(frame, unknowns.clone(), form, x0);
     let stage = |source| RadarError::Stage {
         stage: "the LS start",
         source,

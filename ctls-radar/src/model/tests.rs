@@ -59,13 +59,13 @@ proptest! {
         let form = if tan { DoaForm::Tan } else { DoaForm::Robust };
         let unknowns = Unknowns::new(p, m, model, !eliminated);
         let x = unknowns.pack(&state, &frame.receiver);
-        let pl = PseudoLinear::new(&frame, unknowns, form, &x);
+        let pl = PseudoLinear::new(frame, unknowns, form, &x);
         let c = check_separable_derivatives(&pl, &x, w, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "pseudo-linear gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "pseudo-linear Hessian {}", c.hessian_error);
         let unknowns = Unknowns::new(p, m, model, false);
         let x = unknowns.pack(&state, &frame.receiver);
-        let ex = Exact::new(&frame, unknowns);
+        let ex = Exact::new(frame, unknowns);
         let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "exact gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "exact Hessian {}", c.hessian_error);
@@ -84,7 +84,7 @@ fn residuals_vanish_at_the_truth() {
         let u = Unknowns::new(8, 10, BiasModel::PAPER, aux);
         let x = u.pack(&sc.truth, &frame.receiver);
         let mut jet = RowJet::new(4);
-        let pl = PseudoLinear::new(&frame, u.clone(), DoaForm::Robust, &x);
+        let pl = PseudoLinear::new(frame, u.clone(), DoaForm::Robust, &x);
         for i in 0..pl.equations() {
             jet.reset(Order::Value);
             pl.evaluate_row(i, &x, &mut jet);
@@ -92,7 +92,7 @@ fn residuals_vanish_at_the_truth() {
             assert!(jet.residual.abs() < 1e-12 * 1e10, "row {i}: {}", jet.residual);
         }
         if !aux {
-            let ex = Exact::new(&frame, u);
+            let ex = Exact::new(frame, u);
             for i in 0..ex.equations() {
                 jet.reset(Order::Value);
                 ex.evaluate_row(i, &x, &mut jet);
