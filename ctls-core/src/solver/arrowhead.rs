@@ -470,6 +470,15 @@ impl NormalSystem for ArrowheadSystem {
         q
     }
 
+    fn apply(&mut self, x: &[f64], y: &mut [f64]) {
+        let mut t = std::mem::take(&mut self.tmp);
+        self.mul(x, &mut t);
+        for (a, b) in y.iter_mut().zip(&t) {
+            *a += b;
+        }
+        self.tmp = t;
+    }
+
     fn into_covariance(mut self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {
         let n = self.dim();
         let mut scale = vec![0.0; n];

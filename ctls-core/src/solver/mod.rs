@@ -67,6 +67,7 @@ impl LinearSolver {
 /// | `covariance` | true | compute the first-order covariance |
 /// | `divergence_limit` | 1e10 | stop as diverged when `‖x‖∞ > limit·(1 + ‖x₀‖∞)` |
 /// | `absolute_step_tolerance` | none | stop when every `|sⱼ| ≤ tolⱼ` |
+/// | `perturbation` | true | compute `E*` of the solution |
 ///
 /// `dⱼ = √(GNⱼⱼ)` are the column norms of the whitened Jacobian: the
 /// scaling that makes the tests (and the damping) independent of the units
@@ -94,6 +95,9 @@ pub struct SolverOptions {
     pub covariance: bool,
     /// Relative size at which the iterate is declared divergent.
     pub divergence_limit: f64,
+    /// Whether to compute the optimal perturbation `E*` of the solution (one
+    /// more pass over the equations).
+    pub perturbation: bool,
     /// Optional componentwise rule: stop when an accepted step has
     /// `|sⱼ| ≤ tolⱼ` for every `j` (use `f64::INFINITY` for unknowns the
     /// rule ignores). The seed paper stops its Newton loop this way on the
@@ -115,6 +119,7 @@ impl Default for SolverOptions {
             covariance: true,
             divergence_limit: 1e10,
             absolute_step_tolerance: None,
+            perturbation: true,
         }
     }
 }
@@ -223,7 +228,8 @@ pub struct Solution {
     /// The estimate `X̂`.
     pub x: Vec<f64>,
     /// The optimal perturbation `E* = −W Bᵀ Σ⁻¹ r` at `X̂`: the estimated
-    /// noise of the data (empty if it could not be evaluated).
+    /// noise of the data (empty if it could not be evaluated or was not
+    /// requested).
     pub perturbation: Vec<f64>,
     /// `f(X̂)`.
     pub cost: f64,
@@ -491,6 +497,25 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         iterations += 1;
         let gs: f64 = g.iter().zip(&step).map(|(a, b)| a * b).sum();
         let predicted = -(gs + 0.5 * sys.quadratic_form(&step));
+        if linear && shift == 0.0 {
+            // One undamped Newton step solves a linear least-squares problem
+            // exactly: its cost is the quadratic model's, and its gradient
+            // g + Hs vanishes to rounding.
+            for i in 0..n {
+                x[i] += step[i];
+                g2[i] = 0.0;
+            }
+            sys.apply(&step, &mut g2);
+            gnorm = g
+                .iter()
+                .zip(&g2)
+                .zip(&scale)
+                .map(|((a, b), s)| ((a + b) * s).abs())
+                .fold(0.0, f64::max);
+            f = (f - predicted).max(0.0);
+            accepted += 1;
+            break Termination::LinearSolve;
+        }
         for i in 0..n {
             x_trial[i] = x[i] + step[i];
         }
@@ -598,7 +623,11 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             }
         }
     };
-    let perturbation = obj.perturbation(&x).unwrap_or_default();
+    let perturbation = if opts.perturbation {
+        obj.perturbation(&x).unwrap_or_default()
+    } else {
+        Vec::new()
+    };
     let covariance = if opts.covariance {
         covariance_at(obj, &x, opts.weighting)
     } else {

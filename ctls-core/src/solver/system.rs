@@ -39,6 +39,9 @@ pub(crate) trait NormalSystem: Sized {
     /// `sᵀ A s`.
     fn quadratic_form(&mut self, s: &[f64]) -> f64;
 
+    /// `y += A x`.
+    fn apply(&mut self, x: &[f64], y: &mut [f64]);
+
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
     /// conditioning; `A` is an information matrix.
     fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError>;
@@ -147,6 +150,15 @@ impl NormalSystem for DenseSystem {
             acc += col * s[j];
         }
         acc
+    }
+
+    fn apply(&mut self, x: &[f64], y: &mut [f64]) {
+        let n = self.dim();
+        for j in 0..n {
+            for i in 0..n {
+                y[i] += self.a[(i, j)] * x[j];
+            }
+        }
     }
 
     fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {

@@ -91,6 +91,8 @@ pub fn ctls_step(obs: &Observations, start: &CtlsEstimate, options: &SolverOptio
     let model = PseudoLinear::new(frame, unknowns.clone(), start.form, &start.x);
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: start.weighting,
+        // The estimated noise is not part of a radar estimate.
+        perturbation: false,
         ..options.clone()
     })?;
     let solution = solver

@@ -198,7 +198,7 @@ fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[
 /// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
 /// singularity.
 pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
-    dependent_ls_with(obs, ctls, true, ctls_core::LinearSolver::Auto)
+    dependent_ls_with(obs, ctls, true, ctls_core::LinearSolver::Auto, true)
 }
 
 pub(crate) fn dependent_ls_with(
@@ -206,6 +206,8 @@ pub(crate) fn dependent_ls_with(
     ctls: &CtlsEstimate,
     covariance: bool,
     linear_solver: ctls_core::LinearSolver,
+    // Inside the pipeline the exact-model cost is computed once, at the end.
+    with_cost: bool,
 ) -> Result<Estimate> {
     let frame = obs.frame();
     let aux = &ctls.unknowns;
@@ -231,6 +233,7 @@ pub(crate) fn dependent_ls_with(
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         covariance,
         linear_solver,
+        perturbation: false,
         ..Default::default()
     })?;
     let solution = solver
@@ -272,7 +275,7 @@ pub(crate) fn dependent_ls_with(
         pass: 0,
         report: solution.report,
     });
-    let cost = exact_cost(obs, &state);
+    let cost = if with_cost { exact_cost(obs, &state) } else { 0.0 };
     Ok(Estimate {
         state,
         covariance,
@@ -294,6 +297,7 @@ pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &Solver
     let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: ctls.weighting,
+        perturbation: false,
         ..options.clone()
     })?;
     let solution = solver

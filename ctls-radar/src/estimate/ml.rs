@@ -25,6 +25,7 @@ pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions
     let model = Exact::new(frame, unknowns.clone());
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: Weighting::MaximumLikelihood,
+        perturbation: false,
         ..options.clone()
     })?;
     let solution = solver

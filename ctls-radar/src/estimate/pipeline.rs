@@ -249,7 +249,7 @@ pub(crate) fn posterior_pipeline(
         };
         let est = match options.refinement {
             Refinement::DependentLs => {
-                dependent_ls_with(&current, &ctls, want_covariance, solver.linear_solver)?
+                dependent_ls_with(&current, &ctls, want_covariance, solver.linear_solver, false)?
             }
             Refinement::EliminateRange => eliminate_range(
                 &current,

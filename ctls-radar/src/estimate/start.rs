@@ -161,6 +161,7 @@ pub(crate) fn weighted_ls_step(
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         covariance: false,
         linear_solver,
+        perturbation: false,
         ..Default::default()
     })?;
     let solution = solver.solve_separable(&linear, x0).map_err(stage)?;
