@@ -38,6 +38,7 @@ pub enum Refinement {
 /// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
 /// | `max_posterior_iterations` | 20 | — |
 /// | `warm_start` | true: passes after the first start Newton from the previous pass | false: every pass from the LS start |
+/// | `solver` | core defaults with `gradient_tolerance = 1e-8` | — |
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineOptions {
     /// Form of the DOA equation.
@@ -81,7 +82,15 @@ impl Default for PipelineOptions {
             posterior_tolerance: (1e-3, 1e-7),
             max_posterior_iterations: 20,
             warm_start: true,
-            solver: SolverOptions::default(),
+            // 1e-8 instead of the core's 1e-10: the last Newton step then
+            // moves an estimate by ~1e-8 of its standard deviation, and one
+            // verification iteration per solve is saved (mean iterations of
+            // the default estimator on the paper case 9.5 → 8.0, positions
+            // unchanged to 1e-11 m).
+            solver: SolverOptions {
+                gradient_tolerance: 1e-8,
+                ..SolverOptions::default()
+            },
         }
     }
 }
