@@ -145,10 +145,9 @@ pub struct RowJet {
     pub residual: f64,
     /// The perturbation coefficient `bᵢ(X) = ∂rᵢ/∂eᵢ`.
     pub perturbation: f64,
-    grad_r: Vec<f64>,
-    grad_b: Vec<f64>,
-    hess_r: Vec<f64>,
-    hess_b: Vec<f64>,
+    /// `[∇r (n), ∇b (n), ∇²r (n²), ∇²b (n²)]` for the current `n`: one
+    /// block, zeroed by one fill per row.
+    buf: Vec<f64>,
 }
 
 impl RowJet {
@@ -161,10 +160,7 @@ impl RowJet {
             vars: vec![0; capacity],
             residual: 0.0,
             perturbation: 0.0,
-            grad_r: vec![0.0; capacity],
-            grad_b: vec![0.0; capacity],
-            hess_r: vec![0.0; capacity * capacity],
-            hess_b: vec![0.0; capacity * capacity],
+            buf: vec![0.0; 2 * capacity + 2 * capacity * capacity],
         }
     }
 
@@ -202,14 +198,12 @@ impl RowJet {
         );
         self.nvars = n;
         self.vars[..n].copy_from_slice(vars);
-        if self.order >= Order::Gradient {
-            self.grad_r[..n].fill(0.0);
-            self.grad_b[..n].fill(0.0);
-        }
-        if self.order >= Order::Hessian {
-            self.hess_r[..n * n].fill(0.0);
-            self.hess_b[..n * n].fill(0.0);
-        }
+        let used = match self.order {
+            Order::Value => 0,
+            Order::Gradient => 2 * n,
+            Order::Hessian => 2 * n + 2 * n * n,
+        };
+        self.buf[..used].fill(0.0);
     }
 
     /// The parameters this row touches.
@@ -221,40 +215,45 @@ impl RowJet {
     /// `∂rᵢ/∂x_{vars[k]}`, indexed by `k`.
     #[inline]
     pub fn grad_residual(&mut self) -> &mut [f64] {
-        &mut self.grad_r[..self.nvars]
+        let n = self.nvars;
+        &mut self.buf[..n]
     }
 
     /// `∂bᵢ/∂x_{vars[k]}`, indexed by `k`.
     #[inline]
     pub fn grad_perturbation(&mut self) -> &mut [f64] {
-        &mut self.grad_b[..self.nvars]
+        let n = self.nvars;
+        &mut self.buf[n..2 * n]
     }
 
     /// Sets `∂²rᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
     #[inline]
     pub fn set_hess_residual(&mut self, j: usize, k: usize, v: f64) {
         let n = self.nvars;
-        self.hess_r[j + k * n] = v;
-        self.hess_r[k + j * n] = v;
+        self.buf[2 * n + j + k * n] = v;
+        self.buf[2 * n + k + j * n] = v;
     }
 
     /// Sets `∂²bᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
     #[inline]
     pub fn set_hess_perturbation(&mut self, j: usize, k: usize, v: f64) {
         let n = self.nvars;
-        self.hess_b[j + k * n] = v;
-        self.hess_b[k + j * n] = v;
+        let o = 2 * n + n * n;
+        self.buf[o + j + k * n] = v;
+        self.buf[o + k + j * n] = v;
     }
 
     #[inline]
     pub(crate) fn parts(&self) -> JetParts<'_> {
         let n = self.nvars;
+        let (g, h) = self.buf.split_at(2 * n);
+        let (hr, hb) = h.split_at(n * n);
         JetParts {
             vars: &self.vars[..n],
-            grad_r: &self.grad_r[..n],
-            grad_b: &self.grad_b[..n],
-            hess_r: &self.hess_r[..n * n],
-            hess_b: &self.hess_b[..n * n],
+            grad_r: &g[..n],
+            grad_b: &g[n..],
+            hess_r: hr,
+            hess_b: &hb[..n * n],
         }
     }
 }
