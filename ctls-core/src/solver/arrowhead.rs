@@ -67,6 +67,93 @@ fn backward(l: &[f64], n: usize, x: &mut [f64]) {
     }
 }
 
+/// One local block's share of a factorisation: scale and factor `D̃_b`,
+/// form `Y_b = L_b⁻¹ C̃_b`, and subtract `Y_bᵀY_b` from the Schur complement.
+struct Block<'a> {
+    l: &'a mut [f64],
+    d: &'a [f64],
+    c: &'a [f64],
+    y: &'a mut [f64],
+    sc_b: &'a [f64],
+    sc_s: &'a [f64],
+    fs: &'a mut [f64],
+    mu: f64,
+}
+
+impl Block<'_> {
+    /// For blocks of `N` unknowns: the small loops unroll.
+    #[inline(always)]
+    fn eliminate<const N: usize>(self) -> bool {
+        let s = self.sc_s.len();
+        let (l, d, sc_b) = (&mut self.l[..N * N], &self.d[..N * N], &self.sc_b[..N]);
+        for j in 0..N {
+            for i in j..N {
+                l[i + j * N] = sc_b[i] * d[i + j * N] * sc_b[j];
+            }
+            l[j + j * N] += self.mu;
+        }
+        if !cholesky(l, N) {
+            return false;
+        }
+        let (c, y) = (&self.c[..N * s], &mut self.y[..N * s]);
+        for k in 0..s {
+            let yk = &mut y[k * N..(k + 1) * N];
+            let ck = &c[k * N..(k + 1) * N];
+            for i in 0..N {
+                yk[i] = sc_b[i] * ck[i] * self.sc_s[k];
+            }
+            // Forward substitution with L (unrolled for N).
+            for i in 0..N {
+                let mut v = yk[i];
+                for m in 0..i {
+                    v -= l[i + m * N] * yk[m];
+                }
+                yk[i] = v / l[i + i * N];
+            }
+        }
+        // S̃ −= YᵀY (lower triangle).
+        for k in 0..s {
+            let yk: &[f64; N] = y[k * N..(k + 1) * N].try_into().unwrap_or(&[0.0; N]);
+            for i in k..s {
+                let yi: &[f64; N] = y[i * N..(i + 1) * N].try_into().unwrap_or(&[0.0; N]);
+                let mut dot = 0.0;
+                for r in 0..N {
+                    dot += yi[r] * yk[r];
+                }
+                self.fs[i + k * s] -= dot;
+            }
+        }
+        true
+    }
+
+    fn eliminate_any(self, n: usize) -> bool {
+        let s = self.sc_s.len();
+        for j in 0..n {
+            for i in j..n {
+                self.l[i + j * n] = self.sc_b[i] * self.d[i + j * n] * self.sc_b[j];
+            }
+            self.l[j + j * n] += self.mu;
+        }
+        if !cholesky(self.l, n) {
+            return false;
+        }
+        for k in 0..s {
+            let yk = &mut self.y[k * n..(k + 1) * n];
+            for i in 0..n {
+                yk[i] = self.sc_b[i] * self.c[i + k * n] * self.sc_s[k];
+            }
+            forward(self.l, n, yk);
+        }
+        for k in 0..s {
+            for i in k..s {
+                let dot: f64 = (0..n).map(|r| self.y[r + i * n] * self.y[r + k * n]).sum();
+                self.fs[i + k * s] -= dot;
+            }
+        }
+        true
+    }
+}
+
 /// A block-arrowhead symmetric system over a [`ParameterLayout`].
 #[derive(Debug, Clone)]
 pub(crate) struct ArrowheadSystem {
@@ -413,40 +500,27 @@ impl NormalSystem for ArrowheadSystem {
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
             let (dof, cof) = (self.d_off[b], self.c_off[b]);
-            let sc_b = &scale[o..o + n];
-            let l = &mut self.fd[dof..dof + n * n];
-            let d = &self.d[dof..dof + n * n];
-            for j in 0..n {
-                for ((li, di), si) in l[j * n..(j + 1) * n]
-                    .iter_mut()
-                    .zip(&d[j * n..(j + 1) * n])
-                    .zip(sc_b)
-                {
-                    *li = si * di * sc_b[j];
-                }
-                l[j + j * n] += mu;
-            }
-            if !cholesky(l, n) {
+            let block = Block {
+                l: &mut self.fd[dof..dof + n * n],
+                d: &self.d[dof..dof + n * n],
+                c: &self.c[cof..cof + n * s],
+                y: &mut self.fy[cof..cof + n * s],
+                sc_b: &scale[o..o + n],
+                sc_s,
+                fs: &mut self.fs,
+                mu,
+            };
+            let ok = match n {
+                1 => block.eliminate::<1>(),
+                2 => block.eliminate::<2>(),
+                3 => block.eliminate::<3>(),
+                4 => block.eliminate::<4>(),
+                5 => block.eliminate::<5>(),
+                6 => block.eliminate::<6>(),
+                _ => block.eliminate_any(n),
+            };
+            if !ok {
                 return false;
-            }
-            let l = &self.fd[dof..dof + n * n];
-            let y = &mut self.fy[cof..cof + n * s];
-            let c = &self.c[cof..cof + n * s];
-            for k in 0..s {
-                let yk = &mut y[k * n..(k + 1) * n];
-                for ((yi, ci), si) in yk.iter_mut().zip(&c[k * n..(k + 1) * n]).zip(sc_b) {
-                    *yi = si * ci * sc_s[k];
-                }
-                forward(l, n, yk);
-            }
-            // S̃ −= YᵀY (lower triangle).
-            for k in 0..s {
-                let yk = &y[k * n..(k + 1) * n];
-                for i in k..s {
-                    let yi = &y[i * n..(i + 1) * n];
-                    let dot: f64 = yi.iter().zip(yk).map(|(a, b)| a * b).sum();
-                    self.fs[i + k * s] -= dot;
-                }
             }
         }
         s == 0 || cholesky(&mut self.fs, s)
