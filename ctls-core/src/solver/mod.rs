@@ -420,6 +420,14 @@ fn update_scale(gn_diag: &[f64], scale: &mut [f64]) {
     }
 }
 
+/// `maxⱼ |vⱼ| sⱼ`: the gradient in standard-deviation units.
+fn scaled_max(v: &[f64], scale: &[f64]) -> f64 {
+    v.iter()
+        .zip(scale)
+        .map(|(a, s)| (a * s).abs())
+        .fold(0.0, f64::max)
+}
+
 fn scaled_norm(v: &[f64], scale: &[f64]) -> f64 {
     v.iter()
         .zip(scale)
@@ -462,11 +470,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let mut gnorm;
     let termination = 'outer: loop {
         update_scale(&gn, &mut scale);
-        gnorm = g
-            .iter()
-            .zip(&scale)
-            .map(|(a, s)| (a * s).abs())
-            .fold(0.0, f64::max);
+        gnorm = scaled_max(&g, &scale);
         let f_scale = 1.0 + f.sqrt();
         // An indefinite Hessian is shifted just enough to factor; the shift
         // is not remembered, so Newton's quadratic convergence returns as
@@ -546,11 +550,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
             if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
                 evaluations += 1;
-                let trial_gnorm = g2
-                    .iter()
-                    .zip(&scale)
-                    .map(|(a, s)| (a * s).abs())
-                    .fold(0.0, f64::max);
+                let trial_gnorm = scaled_max(&g2, &scale);
                 if trial_gnorm < gnorm {
                     accept = true;
                     linearized_trial = Some(v);
@@ -590,20 +590,12 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             nu = 2.0;
             if linear {
                 update_scale(&gn, &mut scale);
-                gnorm = g
-                    .iter()
-                    .zip(&scale)
-                    .map(|(a, s)| (a * s).abs())
-                    .fold(0.0, f64::max);
+                gnorm = scaled_max(&g, &scale);
                 break Termination::LinearSolve;
             }
             if small_step || small_cost {
                 update_scale(&gn, &mut scale);
-                gnorm = g
-                    .iter()
-                    .zip(&scale)
-                    .map(|(a, s)| (a * s).abs())
-                    .fold(0.0, f64::max);
+                gnorm = scaled_max(&g, &scale);
                 break if small_step {
                     Termination::StepTolerance
                 } else {
