@@ -280,3 +280,29 @@ fn what_the_exact_model_can_solve_is_solved() {
         assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
     }
 }
+
+#[test]
+fn nearly_collinear_transmitters_are_still_solved() {
+    use ctls_radar::Scenario;
+    // All transmitters within ±150 m of a line through the receiver: the
+    // pseudo-linear system is badly conditioned, the mirror ambiguity
+    // almost exact. The azimuth-ray start and the exact model still find
+    // the truth from noise-free data.
+    let mut sc = Scenario::paper();
+    for (i, q) in sc.geometry.transmitters.iter_mut().enumerate() {
+        let t = -25_000.0 + 5_300.0 * i as f64;
+        *q = Point::new(t, 0.3 * t + if i % 2 == 0 { 150.0 } else { -120.0 });
+    }
+    let obs = sc.noise_free().expect("valid");
+    assert!(!ctls_radar::transmitters_collinear_with_receiver(&obs));
+    let est = locate(&obs, &LocateOptions::default()).expect("solvable");
+    for (a, b) in est.state.positions.iter().zip(&sc.truth.positions) {
+        assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
+    }
+    let crlb = sc.crlb().expect("identifiable");
+    eprintln!(
+        "nearly collinear: reciprocal condition of the Fisher information {:.1e}, worst √CRLB {:.1} m",
+        crlb.reciprocal_condition(),
+        (0..8).map(|p| crlb.position_rms(p)).fold(0.0, f64::max)
+    );
+}
