@@ -303,7 +303,9 @@ pub trait SeparableProblem {
 
     /// Evaluates equation `row` at `x` to the order `jet.order()` asks for:
     /// call [`RowJet::set_vars`] first, then set `residual`, `perturbation`
-    /// and the derivatives.
+    /// and the derivatives. A row touches the same parameters at every
+    /// evaluation: the solver checks them against the layout on its first
+    /// pass only.
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet);
 }
 

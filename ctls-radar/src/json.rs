@@ -192,6 +192,16 @@ fn pair(field: String, v: &[f64]) -> Result<[f64; 2]> {
 /// Parses and validates one case; returns the observations and the
 /// targets' ids. Errors name the field (`targets[1].azimuth: …`).
 pub fn parse_case(text: &str) -> Result<(Observations, Vec<Option<String>>)> {
+    // Valid input takes the plain parser; only a failure is parsed again
+    // with path tracking, to name the field.
+    let raw = match serde_json::from_str::<ObjectOnly<RawCase>>(text) {
+        Ok(raw) => raw,
+        Err(_) => parse_with_path(text)?,
+    };
+    finish_case(raw)
+}
+
+fn parse_with_path(text: &str) -> Result<ObjectOnly<RawCase>> {
     let mut de = serde_json::Deserializer::from_str(text);
     let raw: ObjectOnly<RawCase> = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
@@ -210,6 +220,10 @@ pub fn parse_case(text: &str) -> Result<(Observations, Vec<Option<String>>)> {
     })?;
     de.end()
         .map_err(|e| invalid("input", format!("trailing characters after the case ({e})")))?;
+    Ok(raw)
+}
+
+fn finish_case(raw: ObjectOnly<RawCase>) -> Result<(Observations, Vec<Option<String>>)> {
     let raw = raw.0;
     let case = CaseJson {
         receiver: raw.receiver.map(|r| pair("receiver".into(), &r)).transpose()?,

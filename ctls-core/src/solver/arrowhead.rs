@@ -331,6 +331,7 @@ impl ArrowheadSystem {
         let mut x = vec![1.0 / n as f64; n];
         let mut y = x.clone();
         let mut estimate = 0.0;
+        // Two or three rounds are the norm (Higham 1988); five bound it.
         for _ in 0..5 {
             y.copy_from_slice(&x);
             self.solve_scaled(&mut y);

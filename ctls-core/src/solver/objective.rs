@@ -236,6 +236,9 @@ pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
     /// The local block of each parameter (`u32::MAX` if shared), to check
     /// each row's parameters as it is evaluated.
     owner: Vec<u32>,
+    /// Set after a full pass found every row's parameters valid: a
+    /// problem's rows keep their parameters from one evaluation to the next.
+    validated: bool,
     _system: std::marker::PhantomData<fn() -> S>,
 }
 
@@ -257,6 +260,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             a: vec![0.0; k],
             h: vec![0.0; k * k],
             owner,
+            validated: false,
             _system: std::marker::PhantomData,
         }
     }
@@ -265,14 +269,8 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64), Breakdown> {
         self.jet.reset(order);
         self.problem.evaluate_row(i, x, &mut self.jet);
-        let mut block = u32::MAX;
-        for &v in self.jet.vars() {
-            match self.owner.get(v) {
-                None => return Err(Breakdown::InvalidRow { equation: i }),
-                Some(&u32::MAX) => {}
-                Some(&b) if block == u32::MAX || block == b => block = b,
-                Some(_) => return Err(Breakdown::InvalidRow { equation: i }),
-            }
+        if !self.validated {
+            self.check_row(i)?;
         }
         let (r, b) = (self.jet.residual, self.jet.perturbation);
         if !(r.is_finite() && b.is_finite()) {
@@ -283,6 +281,20 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             return Err(Breakdown::SingularPerturbationCovariance { equation: Some(i) });
         }
         Ok((r, b, 1.0 / sb))
+    }
+
+    /// Row `i`'s parameters exist and touch one local block at most.
+    fn check_row(&self, i: usize) -> Result<(), Breakdown> {
+        let mut block = u32::MAX;
+        for &v in self.jet.vars() {
+            match self.owner.get(v) {
+                None => return Err(Breakdown::InvalidRow { equation: i }),
+                Some(&u32::MAX) => {}
+                Some(&b) if block == u32::MAX || block == b => block = b,
+                Some(_) => return Err(Breakdown::InvalidRow { equation: i }),
+            }
+        }
+        Ok(())
     }
 }
 
@@ -344,6 +356,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
+        self.validated = true;
         Ok(f)
     }
 
