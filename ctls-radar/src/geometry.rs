@@ -136,11 +136,12 @@ pub struct Observations {
     frame: Frame,
 }
 
-fn finite(field: impl Into<String>, v: f64) -> Result<f64> {
+/// `v` if finite; the field's name is only formatted for the error.
+fn finite<F: Into<String>>(field: impl FnOnce() -> F, v: f64) -> Result<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(invalid(field, format!("must be a finite number, got {v}")))
+        Err(invalid(field(), format!("must be a finite number, got {v}")))
     }
 }
 
@@ -153,21 +154,21 @@ impl Observations {
         noise: NoiseLevels,
         bias_model: BiasModel,
     ) -> Result<Self> {
-        finite("receiver[0]", geometry.receiver.x)?;
-        finite("receiver[1]", geometry.receiver.y)?;
+        finite(|| "receiver[0]", geometry.receiver.x)?;
+        finite(|| "receiver[1]", geometry.receiver.y)?;
         if geometry.transmitters.is_empty() {
             return Err(invalid("transmitters", "at least one transmitter is required"));
         }
         for (m, q) in geometry.transmitters.iter().enumerate() {
-            finite(format!("transmitters[{m}][0]"), q.x)?;
-            finite(format!("transmitters[{m}][1]"), q.y)?;
+            finite(|| format!("transmitters[{m}][0]"), q.x)?;
+            finite(|| format!("transmitters[{m}][1]"), q.y)?;
         }
         if targets.is_empty() {
             return Err(invalid("targets", "at least one target is required"));
         }
         let m = geometry.transmitters.len();
         for (p, t) in targets.iter().enumerate() {
-            finite(format!("targets[{p}].azimuth"), t.azimuth)?;
+            finite(|| format!("targets[{p}].azimuth"), t.azimuth)?;
             if t.bistatic_range.len() != m {
                 return Err(invalid(
                     format!("targets[{p}].bistatic_range"),
@@ -178,7 +179,7 @@ impl Observations {
                 ));
             }
             for (j, u) in t.bistatic_range.iter().enumerate() {
-                finite(format!("targets[{p}].bistatic_range[{j}]"), *u)?;
+                finite(|| format!("targets[{p}].bistatic_range[{j}]"), *u)?;
             }
         }
         let positive = |field: &str, v: f64| -> Result<()> {
@@ -213,7 +214,7 @@ impl Observations {
         speed_of_light: f64,
         bias_model: BiasModel,
     ) -> Result<Self> {
-        let c = finite("speed_of_light", speed_of_light)?;
+        let c = finite(|| "speed_of_light", speed_of_light)?;
         if c <= 0.0 {
             return Err(invalid("speed_of_light", "must be positive"));
         }
