@@ -101,6 +101,10 @@ impl Scenario {
     /// The seed paper's simulation (§4) on the project's canonical
     /// geometry: 10 transmitters, 8 targets, the paper's biases, σ_θ =
     /// 0.02 rad, σ_τ = 0.1 ns, c = 3·10⁸ m/s, 200 runs.
+    ///
+    /// # Panics
+    /// Never in practice: the data are embedded at compile time and parsed
+    /// by every test that uses them.
     pub fn paper() -> Self {
         Self::from_json(PAPER_SCENARIO_JSON).expect("the embedded paper scenario is valid")
     }
