@@ -87,6 +87,9 @@ fn paper_scenario_monte_carlo() {
     let crlb = sc.crlb().expect("identifiable");
     let mut pipeline = Tally::new(np);
     let mut ml = Tally::new(np);
+    // The paper as printed (tan form, Frobenius weighting): less efficient,
+    // but its reported covariance must still be its own.
+    let mut paper = Tally::new(np);
     let mut ctls_costs = Vec::new();
     for seed in 0..RUNS {
         let obs = sc.observe(seed).expect("valid");
@@ -95,6 +98,8 @@ fn paper_scenario_monte_carlo() {
         pipeline.add(&sc, &est, est.report.cost);
         let est = locate(&obs, &LocateOptions::default()).expect("solvable");
         ml.add(&sc, &est, cost_of(&est, Stage::MaximumLikelihood));
+        let est = paper_pipeline(&obs, &PipelineOptions::paper()).expect("solvable");
+        paper.add(&sc, &est, est.report.cost);
     }
     let (rp, sp) = pipeline.ratio(&crlb, np);
     let (rm, sm) = ml.ratio(&crlb, np);
@@ -106,7 +111,16 @@ fn paper_scenario_monte_carlo() {
         pipeline.iterations as f64 / RUNS as f64,
         ml.iterations as f64 / RUNS as f64
     );
+    let (rpp, spp) = paper.ratio(&crlb, np);
+    eprintln!(
+        "paper as printed: RMSE/√CRLB {rpp:.4} (± {spp:.4}), {} not converged",
+        paper.failures
+    );
     assert_eq!(pipeline.failures + ml.failures, 0);
+    // The Frobenius weighting is not efficient: the bound is not reached,
+    // but the runs must not be worse than the 11 % seen in the study by
+    // more than a few standard errors.
+    assert!(rpp > 1.0 && rpp < 1.25, "paper ratio {rpp}");
     assert!((rp - 1.0).abs() < 0.10, "pipeline ratio {rp}");
     assert!((rm - 1.0).abs() < 0.05, "ML ratio {rm}");
 
@@ -129,7 +143,7 @@ fn paper_scenario_monte_carlo() {
     // eᵀC⁻¹e has mean 2; pooled over 500 runs its mean has standard
     // deviation 0.063 per target, 0.3 allows for the correlation between
     // targets.
-    for (name, t) in [("pipeline", &pipeline), ("ML", &ml)] {
+    for (name, t) in [("pipeline", &pipeline), ("ML", &ml), ("paper as printed", &paper)] {
         let mut whitened = 0.0;
         for p in 0..np {
             let mc: f64 = t.err[p].iter().map(|e| e[0] * e[0] + e[1] * e[1]).sum::<f64>() / RUNS as f64;

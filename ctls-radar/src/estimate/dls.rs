@@ -12,8 +12,9 @@ use crate::geometry::{AzimuthBias, Frame, Observations, Point, wrap_angle};
 use crate::model::pseudo_linear::PseudoLinear;
 use crate::state::{RadarState, Unknowns};
 
-/// One row of the dependent LS in information form: `ρ = cᵀX'[vars] − d`
-/// with variance `1/sᵢ`.
+/// One row of the dependent LS in information form: `ρ = cᵀX'[vars] − d`,
+/// weighted by the CTLS step's `sᵢ = 1/(wᵢbᵢ²)`; its noise has variance
+/// `Qᵢbᵢ²` whatever the weighting.
 #[derive(Debug, Clone, Copy)]
 struct Row {
     vars: [usize; 3],
@@ -21,6 +22,7 @@ struct Row {
     n: usize,
     d: f64,
     variance: f64,
+    weight: f64,
 }
 
 impl Row {
@@ -69,6 +71,14 @@ impl SeparableProblem for DependentRows {
         self.rows[row].variance
     }
 
+    /// The weights of the paper's Frobenius weighting, carried into the
+    /// dependent LS: with them the solver returns the paper's estimate
+    /// (eq. 18) and, because the row noise is `Qᵢbᵢ²`, its honest sandwich
+    /// covariance instead of eq. 19, which treats `G⁻¹` as a covariance.
+    fn frobenius_gram(&self, row: usize) -> Option<f64> {
+        Some(self.rows[row].weight)
+    }
+
     fn is_linear(&self) -> bool {
         true
     }
@@ -109,8 +119,9 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
             Weighting::MaximumLikelihood => model.noise_variance(i),
             Weighting::Frobenius => 1.0 / model.frobenius_gram(i).unwrap_or(1.0),
         };
-        let variance = w * b * b;
-        if !(variance.is_finite() && variance > 0.0 && r.is_finite()) {
+        let variance = model.noise_variance(i) * b * b;
+        let weight = 1.0 / (w * b * b);
+        if !(variance.is_finite() && variance > 0.0 && weight.is_finite() && weight > 0.0 && r.is_finite()) {
             return Err(RadarError::Stage {
                 stage: "the dependent LS",
                 source: ctls_core::CtlsError::BadStart {
@@ -124,6 +135,7 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
             n: 0,
             d: 0.0,
             variance,
+            weight,
         };
         // A pseudo-linear row touches at most four unknowns.
         let (mut vars, mut grads) = ([0usize; 4], [0.0f64; 4]);
@@ -231,6 +243,7 @@ pub(crate) fn dependent_ls_with(
         x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
     }
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
+        weighting: ctls.weighting,
         covariance,
         linear_solver,
         perturbation: false,
