@@ -117,10 +117,11 @@ fn paper_scenario_monte_carlo() {
         paper.failures
     );
     assert_eq!(pipeline.failures + ml.failures, 0);
-    // The Frobenius weighting is not efficient: the bound is not reached,
-    // but the runs must not be worse than the 11 % seen in the study by
-    // more than a few standard errors.
-    assert!(rpp > 1.0 && rpp < 1.25, "paper ratio {rpp}");
+    // The Frobenius weighting is not efficient. The paper study measured
+    // 1.115 on its 200 runs; these 500 runs have a standard error of about
+    // 0.013, so 1.115 ± 4 of them: measurably above the bound, and not
+    // worse than the study.
+    assert!((rpp - 1.115).abs() < 4.0 * 0.013, "paper ratio {rpp}");
     assert!((rp - 1.0).abs() < 0.10, "pipeline ratio {rp}");
     assert!((rm - 1.0).abs() < 0.05, "ML ratio {rm}");
 
