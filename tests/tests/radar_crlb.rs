@@ -119,9 +119,10 @@ fn crlb_matches_a_finite_difference_fisher_matrix() {
     }
     eprintln!("CRLB vs finite-difference Fisher: worst relative difference {worst:.2e}");
     // Central differences with h = 1e-6 relative: truncation ~1e-12 and
-    // rounding ~1e-10 in the Jacobian; the inverse of an information matrix
-    // with condition ~1e6 amplifies that to ~1e-5 at worst.
-    assert!(worst < 1e-4);
+    // rounding ~1e-10 in the Jacobian, amplified by the inverse of the
+    // information matrix; measured 1.1e-9. 1e-6 keeps three orders of
+    // margin, while a wrong term in the analytic Jacobian shows at O(1).
+    assert!(worst < 1e-6);
 }
 
 #[test]
