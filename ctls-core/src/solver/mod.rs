@@ -457,6 +457,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     // Only for steps judged by their gradient (see below).
     let mut spare_system: Option<O::System> = None;
     let (mut g2, mut gn2) = (vec![0.0; n], vec![0.0; n]);
+    let mut last_rho = 0.0f64;
     let mut f = obj
         .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
         .map_err(|reason| CtlsError::BadStart { reason })?;
@@ -524,7 +525,22 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             x_trial[i] = x[i] + step[i];
         }
         evaluations += 1;
-        let f_trial = obj.cost(&x_trial).unwrap_or(f64::INFINITY);
+        // After a step the model predicted well, the next one is very likely
+        // accepted too: linearise the trial point straight away instead of
+        // evaluating its cost and then linearising it again.
+        let mut linearized_trial = None;
+        let f_trial = if last_rho > 0.75 {
+            let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
+            match obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
+                Ok(v) => {
+                    linearized_trial = Some(v);
+                    v
+                }
+                Err(_) => f64::INFINITY,
+            }
+        } else {
+            obj.cost(&x_trial).unwrap_or(f64::INFINITY)
+        };
         let actual = f - f_trial;
         // Below the cost's rounding level the comparison says nothing: trust
         // the quadratic model (the step is then tiny and Newton's final,
@@ -541,22 +557,26 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             && predicted <= opts.cost_tolerance * f
             && step_norm <= opts.cost_tolerance.sqrt() * (1.0 + x_norm);
         let mut accept = rho > 1e-4 && f_trial.is_finite();
-        let mut linearized_trial = None;
         if !accept && f_trial.is_finite() && predicted > 0.0 && predicted <= 1e-6 * (1.0 + f) {
             // The model promises almost nothing: when the residuals cancel
             // (pseudo-linear rows in m² that vanish to metres), cost
             // differences this small are rounding. Judge the step by the
             // gradient, which Newton's method drives to zero.
-            let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
-            if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
-                evaluations += 1;
-                let trial_gnorm = scaled_max(&g2, &scale);
-                if trial_gnorm < gnorm {
-                    accept = true;
+            if linearized_trial.is_none() {
+                let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
+                if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
+                    evaluations += 1;
                     linearized_trial = Some(v);
                 }
             }
+            if linearized_trial.is_some() && scaled_max(&g2, &scale) < gnorm {
+                accept = true;
+            }
         }
+        if !accept {
+            linearized_trial = None;
+        }
+        last_rho = if accept { rho.min(1.0) } else { 0.0 };
         if accept {
             let small_step = step_norm <= opts.step_tolerance * (x_norm + opts.step_tolerance)
                 || opts
