@@ -6,23 +6,16 @@ use super::{Estimate, EstimateReport, Stage, StageReport};
 use crate::covariance::RadarCovariance;
 use crate::error::{RadarError, Result};
 use crate::geometry::Observations;
-use crate::model::exact::Exact;
-use crate::state::{RadarState, Unknowns};
+use crate::state::RadarState;
 
 /// Refines `start` by safeguarded Newton (exact Hessian, or Gauss–Newton
 /// if `options` asks for it) on the exact model's negative log-likelihood
 /// `Σ (z − h(X))²/σ²`, over positions and biases. The covariance is the
 /// inverse Fisher information at the estimate.
 pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions) -> Result<Estimate> {
-    let frame = obs.frame();
-    let unknowns = Unknowns::new(
-        obs.target_count(),
-        obs.transmitter_count(),
-        obs.bias_model(),
-        false,
-    );
-    let x0 = unknowns.pack(&start.restricted_to(obs.bias_model()), &frame.receiver);
-    let model = Exact::new(frame, unknowns.clone());
+    let (model, x0) = super::exact_problem(obs, start);
+    let unknowns = model.unknowns.clone();
+    let receiver = obs.geometry().receiver;
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: Weighting::MaximumLikelihood,
         perturbation: false,
@@ -34,7 +27,7 @@ pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions
             stage: "the ML refinement",
             source,
         })?;
-    let state = unknowns.unpack(&solution.x, &frame.receiver);
+    let state = unknowns.unpack(&solution.x, &receiver);
     let stages = vec![StageReport {
         stage: Stage::MaximumLikelihood,
         pass: 0,

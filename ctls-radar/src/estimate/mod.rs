@@ -98,9 +98,9 @@ pub struct Estimate {
     pub report: EstimateReport,
 }
 
-/// The exact-model cost of `state`, `Σ (z − h)²/σ²` (`∞` if it cannot be
-/// evaluated, e.g. a target on the receiver).
-pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
+/// The exact measurement model of `obs` and the parameter vector of
+/// `state` in it.
+pub(crate) fn exact_problem<'a>(obs: &'a Observations, state: &RadarState) -> (Exact<'a>, Vec<f64>) {
     let frame = obs.frame();
     let unknowns = Unknowns::new(
         obs.target_count(),
@@ -109,7 +109,13 @@ pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
         false,
     );
     let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &frame.receiver);
-    let model = Exact::new(frame, unknowns);
+    (Exact::new(frame, unknowns), x)
+}
+
+/// The exact-model cost of `state`, `Σ (z − h)²/σ²` (`∞` if it cannot be
+/// evaluated, e.g. a target on the receiver).
+pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
+    let (model, x) = exact_problem(obs, state);
     ctls_core::CtlsSolver::new(ctls_core::SolverOptions::default())
         .and_then(|s| s.cost_separable(&model, &x))
         .unwrap_or(f64::INFINITY)
