@@ -45,6 +45,72 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
     true
 }
 
+/// [`cholesky`] for an `N × N` block: the loops unroll.
+#[inline(always)]
+fn cholesky_n<const N: usize>(a: &mut [f64]) -> bool {
+    let a = &mut a[..N * N];
+    for j in 0..N {
+        let mut d = a[j + j * N];
+        for k in 0..j {
+            d -= a[j + k * N] * a[j + k * N];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j + j * N] = d;
+        for i in j + 1..N {
+            let mut v = a[i + j * N];
+            for k in 0..j {
+                v -= a[i + k * N] * a[j + k * N];
+            }
+            a[i + j * N] = v / d;
+        }
+    }
+    true
+}
+
+/// One block's part of a solve with the factor, `N` unknowns: `z = L⁻¹r`
+/// and the shared right-hand side update `r_s −= Yᵀz` (forward), or
+/// `x = L⁻ᵀ(z − Y x_s)` (backward).
+#[inline(always)]
+fn block_forward<const N: usize>(l: &[f64], y: &[f64], r: &mut [f64], rs: &mut [f64]) {
+    let (l, r) = (&l[..N * N], &mut r[..N]);
+    for i in 0..N {
+        let mut v = r[i];
+        for k in 0..i {
+            v -= l[i + k * N] * r[k];
+        }
+        r[i] = v / l[i + i * N];
+    }
+    for (k, rk) in rs.iter_mut().enumerate() {
+        let yk = &y[k * N..(k + 1) * N];
+        let mut v = 0.0;
+        for i in 0..N {
+            v += yk[i] * r[i];
+        }
+        *rk -= v;
+    }
+}
+
+#[inline(always)]
+fn block_backward<const N: usize>(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64]) {
+    let (l, r) = (&l[..N * N], &mut r[..N]);
+    for (k, x) in xs.iter().enumerate() {
+        let yk = &y[k * N..(k + 1) * N];
+        for i in 0..N {
+            r[i] -= yk[i] * x;
+        }
+    }
+    for i in (0..N).rev() {
+        let mut v = r[i];
+        for k in i + 1..N {
+            v -= l[k + i * N] * r[k];
+        }
+        r[i] = v / l[i + i * N];
+    }
+}
+
 /// `x ← L⁻¹ x`.
 fn forward(l: &[f64], n: usize, x: &mut [f64]) {
     for i in 0..n {
@@ -92,7 +158,7 @@ impl Block<'_> {
             }
             l[j + j * N] += self.mu;
         }
-        if !cholesky(l, N) {
+        if !cholesky_n::<N>(l) {
             return false;
         }
         let (c, y) = (&self.c[..N * s], &mut self.y[..N * s]);
@@ -262,35 +328,53 @@ impl ArrowheadSystem {
     fn solve_scaled(&mut self, rhs: &mut [f64]) {
         let s = self.s;
         let ss = self.shared_start;
+        let (head, rs) = rhs.split_at_mut(ss);
+        let rs = &mut rs[..s];
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
-            forward(&self.fd[self.d_off[b]..], n, &mut rhs[o..o + n]);
+            let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
+            let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
+            let r = &mut head[o..o + n];
+            match n {
+                1 => block_forward::<1>(l, y, r, rs),
+                2 => block_forward::<2>(l, y, r, rs),
+                3 => block_forward::<3>(l, y, r, rs),
+                4 => block_forward::<4>(l, y, r, rs),
+                5 => block_forward::<5>(l, y, r, rs),
+                6 => block_forward::<6>(l, y, r, rs),
+                _ => {
+                    forward(l, n, r);
+                    for (k, rk) in rs.iter_mut().enumerate() {
+                        *rk -= (0..n).map(|i| y[i + k * n] * r[i]).sum::<f64>();
+                    }
+                }
+            }
         }
         if s > 0 {
-            for b in 0..self.blocks() {
-                let (o, n) = (self.start[b], self.size[b]);
-                let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
-                for k in 0..s {
-                    let mut v = 0.0;
-                    for i in 0..n {
-                        v += y[i + k * n] * rhs[o + i];
-                    }
-                    rhs[ss + k] -= v;
-                }
-            }
-            forward(&self.fs, s, &mut rhs[ss..ss + s]);
-            backward(&self.fs, s, &mut rhs[ss..ss + s]);
+            forward(&self.fs, s, rs);
+            backward(&self.fs, s, rs);
         }
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
+            let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
             let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
-            for k in 0..s {
-                let xs = rhs[ss + k];
-                for i in 0..n {
-                    rhs[o + i] -= y[i + k * n] * xs;
+            let r = &mut head[o..o + n];
+            match n {
+                1 => block_backward::<1>(l, y, r, rs),
+                2 => block_backward::<2>(l, y, r, rs),
+                3 => block_backward::<3>(l, y, r, rs),
+                4 => block_backward::<4>(l, y, r, rs),
+                5 => block_backward::<5>(l, y, r, rs),
+                6 => block_backward::<6>(l, y, r, rs),
+                _ => {
+                    for (k, x) in rs.iter().enumerate() {
+                        for i in 0..n {
+                            r[i] -= y[i + k * n] * x;
+                        }
+                    }
+                    backward(l, n, r);
                 }
             }
-            backward(&self.fd[self.d_off[b]..], n, &mut rhs[o..o + n]);
         }
     }
 
