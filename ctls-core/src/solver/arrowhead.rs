@@ -22,8 +22,12 @@ const SHARED: u32 = u32::MAX;
 
 /// In-place Cholesky `A = LLᵀ` of a small column-major `n × n` matrix
 /// (lower triangle read and written). For the many tiny blocks, a plain
-/// loop beats a general-purpose routine's setup cost.
+/// loop beats a general-purpose routine's setup cost; callers pass a
+/// constant `n` for the common block sizes, and inlining then unrolls the
+/// loops.
+#[inline(always)]
 fn cholesky(a: &mut [f64], n: usize) -> bool {
+    let a = &mut a[..n * n];
     for j in 0..n {
         let mut d = a[j + j * n];
         for k in 0..j {
@@ -45,74 +49,10 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
     true
 }
 
-/// [`cholesky`] for an `N × N` block: the loops unroll.
-#[inline(always)]
-fn cholesky_n<const N: usize>(a: &mut [f64]) -> bool {
-    let a = &mut a[..N * N];
-    for j in 0..N {
-        let mut d = a[j + j * N];
-        for k in 0..j {
-            d -= a[j + k * N] * a[j + k * N];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j + j * N] = d;
-        for i in j + 1..N {
-            let mut v = a[i + j * N];
-            for k in 0..j {
-                v -= a[i + k * N] * a[j + k * N];
-            }
-            a[i + j * N] = v / d;
-        }
-    }
-    true
-}
-
-/// One block's part of a solve with the factor, `N` unknowns: `z = L⁻¹r`
-/// and the shared right-hand side update `r_s −= Yᵀz` (forward), or
-/// `x = L⁻ᵀ(z − Y x_s)` (backward).
-#[inline(always)]
-fn block_forward<const N: usize>(l: &[f64], y: &[f64], r: &mut [f64], rs: &mut [f64]) {
-    let (l, r) = (&l[..N * N], &mut r[..N]);
-    for i in 0..N {
-        let mut v = r[i];
-        for k in 0..i {
-            v -= l[i + k * N] * r[k];
-        }
-        r[i] = v / l[i + i * N];
-    }
-    for (k, rk) in rs.iter_mut().enumerate() {
-        let yk = &y[k * N..(k + 1) * N];
-        let mut v = 0.0;
-        for i in 0..N {
-            v += yk[i] * r[i];
-        }
-        *rk -= v;
-    }
-}
-
-#[inline(always)]
-fn block_backward<const N: usize>(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64]) {
-    let (l, r) = (&l[..N * N], &mut r[..N]);
-    for (k, x) in xs.iter().enumerate() {
-        let yk = &y[k * N..(k + 1) * N];
-        for i in 0..N {
-            r[i] -= yk[i] * x;
-        }
-    }
-    for i in (0..N).rev() {
-        let mut v = r[i];
-        for k in i + 1..N {
-            v -= l[k + i * N] * r[k];
-        }
-        r[i] = v / l[i + i * N];
-    }
-}
-
 /// `x ← L⁻¹ x`.
+#[inline(always)]
 fn forward(l: &[f64], n: usize, x: &mut [f64]) {
+    let (l, x) = (&l[..n * n], &mut x[..n]);
     for i in 0..n {
         let mut v = x[i];
         for k in 0..i {
@@ -123,7 +63,9 @@ fn forward(l: &[f64], n: usize, x: &mut [f64]) {
 }
 
 /// `x ← L⁻ᵀ x`.
+#[inline(always)]
 fn backward(l: &[f64], n: usize, x: &mut [f64]) {
+    let (l, x) = (&l[..n * n], &mut x[..n]);
     for i in (0..n).rev() {
         let mut v = x[i];
         for k in i + 1..n {
@@ -131,6 +73,66 @@ fn backward(l: &[f64], n: usize, x: &mut [f64]) {
         }
         x[i] = v / l[i + i * n];
     }
+}
+
+/// One block's part of a solve with the factor: `z = L⁻¹r` and the shared
+/// right-hand side update `r_s −= Yᵀz`.
+#[inline(always)]
+fn block_forward(l: &[f64], y: &[f64], r: &mut [f64], rs: &mut [f64], n: usize) {
+    forward(l, n, r);
+    for (k, rk) in rs.iter_mut().enumerate() {
+        let yk = &y[k * n..(k + 1) * n];
+        *rk -= yk.iter().zip(&r[..n]).map(|(a, b)| a * b).sum::<f64>();
+    }
+}
+
+/// One block's part of the back substitution: `x = L⁻ᵀ(z − Y x_s)`.
+#[inline(always)]
+fn block_backward(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64], n: usize) {
+    for (k, x) in xs.iter().enumerate() {
+        let yk = &y[k * n..(k + 1) * n];
+        for (ri, yi) in r[..n].iter_mut().zip(yk) {
+            *ri -= yi * x;
+        }
+    }
+    backward(l, n, r);
+}
+
+/// Calls `f` with `n` as a literal for the common small sizes, so that the
+/// inlined kernels are unrolled for them.
+macro_rules! with_size {
+    ($n:expr, |$m:ident| $body:expr) => {
+        match $n {
+            1 => {
+                let $m = 1;
+                $body
+            }
+            2 => {
+                let $m = 2;
+                $body
+            }
+            3 => {
+                let $m = 3;
+                $body
+            }
+            4 => {
+                let $m = 4;
+                $body
+            }
+            5 => {
+                let $m = 5;
+                $body
+            }
+            6 => {
+                let $m = 6;
+                $body
+            }
+            other => {
+                let $m = other;
+                $body
+            }
+        }
+    };
 }
 
 /// One local block's share of a factorisation: scale and factor `D̃_b`,
@@ -147,73 +149,33 @@ struct Block<'a> {
 }
 
 impl Block<'_> {
-    /// For blocks of `N` unknowns: the small loops unroll.
     #[inline(always)]
-    fn eliminate<const N: usize>(self) -> bool {
+    fn eliminate(self, n: usize) -> bool {
         let s = self.sc_s.len();
-        let (l, d, sc_b) = (&mut self.l[..N * N], &self.d[..N * N], &self.sc_b[..N]);
-        for j in 0..N {
-            for i in j..N {
-                l[i + j * N] = sc_b[i] * d[i + j * N] * sc_b[j];
+        let (l, d, sc_b) = (&mut self.l[..n * n], &self.d[..n * n], &self.sc_b[..n]);
+        for j in 0..n {
+            for i in j..n {
+                l[i + j * n] = sc_b[i] * d[i + j * n] * sc_b[j];
             }
-            l[j + j * N] += self.mu;
+            l[j + j * n] += self.mu;
         }
-        if !cholesky_n::<N>(l) {
+        if !cholesky(l, n) {
             return false;
         }
-        let (c, y) = (&self.c[..N * s], &mut self.y[..N * s]);
+        let (c, y) = (&self.c[..n * s], &mut self.y[..n * s]);
         for k in 0..s {
-            let yk = &mut y[k * N..(k + 1) * N];
-            let ck = &c[k * N..(k + 1) * N];
-            for i in 0..N {
-                yk[i] = sc_b[i] * ck[i] * self.sc_s[k];
+            let yk = &mut y[k * n..(k + 1) * n];
+            for ((yi, ci), si) in yk.iter_mut().zip(&c[k * n..(k + 1) * n]).zip(sc_b) {
+                *yi = si * ci * self.sc_s[k];
             }
-            // Forward substitution with L (unrolled for N).
-            for i in 0..N {
-                let mut v = yk[i];
-                for m in 0..i {
-                    v -= l[i + m * N] * yk[m];
-                }
-                yk[i] = v / l[i + i * N];
-            }
+            forward(l, n, yk);
         }
         // S̃ −= YᵀY (lower triangle).
         for k in 0..s {
-            let yk: &[f64; N] = y[k * N..(k + 1) * N].try_into().unwrap_or(&[0.0; N]);
+            let yk = &y[k * n..(k + 1) * n];
             for i in k..s {
-                let yi: &[f64; N] = y[i * N..(i + 1) * N].try_into().unwrap_or(&[0.0; N]);
-                let mut dot = 0.0;
-                for r in 0..N {
-                    dot += yi[r] * yk[r];
-                }
-                self.fs[i + k * s] -= dot;
-            }
-        }
-        true
-    }
-
-    fn eliminate_any(self, n: usize) -> bool {
-        let s = self.sc_s.len();
-        for j in 0..n {
-            for i in j..n {
-                self.l[i + j * n] = self.sc_b[i] * self.d[i + j * n] * self.sc_b[j];
-            }
-            self.l[j + j * n] += self.mu;
-        }
-        if !cholesky(self.l, n) {
-            return false;
-        }
-        for k in 0..s {
-            let yk = &mut self.y[k * n..(k + 1) * n];
-            for i in 0..n {
-                yk[i] = self.sc_b[i] * self.c[i + k * n] * self.sc_s[k];
-            }
-            forward(self.l, n, yk);
-        }
-        for k in 0..s {
-            for i in k..s {
-                let dot: f64 = (0..n).map(|r| self.y[r + i * n] * self.y[r + k * n]).sum();
-                self.fs[i + k * s] -= dot;
+                let yi = &y[i * n..(i + 1) * n];
+                self.fs[i + k * s] -= yi.iter().zip(yk).map(|(a, b)| a * b).sum::<f64>();
             }
         }
         true
@@ -335,20 +297,7 @@ impl ArrowheadSystem {
             let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
             let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
             let r = &mut head[o..o + n];
-            match n {
-                1 => block_forward::<1>(l, y, r, rs),
-                2 => block_forward::<2>(l, y, r, rs),
-                3 => block_forward::<3>(l, y, r, rs),
-                4 => block_forward::<4>(l, y, r, rs),
-                5 => block_forward::<5>(l, y, r, rs),
-                6 => block_forward::<6>(l, y, r, rs),
-                _ => {
-                    forward(l, n, r);
-                    for (k, rk) in rs.iter_mut().enumerate() {
-                        *rk -= (0..n).map(|i| y[i + k * n] * r[i]).sum::<f64>();
-                    }
-                }
-            }
+            with_size!(n, |m| block_forward(l, y, r, rs, m));
         }
         if s > 0 {
             forward(&self.fs, s, rs);
@@ -359,22 +308,7 @@ impl ArrowheadSystem {
             let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
             let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
             let r = &mut head[o..o + n];
-            match n {
-                1 => block_backward::<1>(l, y, r, rs),
-                2 => block_backward::<2>(l, y, r, rs),
-                3 => block_backward::<3>(l, y, r, rs),
-                4 => block_backward::<4>(l, y, r, rs),
-                5 => block_backward::<5>(l, y, r, rs),
-                6 => block_backward::<6>(l, y, r, rs),
-                _ => {
-                    for (k, x) in rs.iter().enumerate() {
-                        for i in 0..n {
-                            r[i] -= y[i + k * n] * x;
-                        }
-                    }
-                    backward(l, n, r);
-                }
-            }
+            with_size!(n, |m| block_backward(l, y, r, rs, m));
         }
     }
 
@@ -595,15 +529,7 @@ impl NormalSystem for ArrowheadSystem {
                 fs: &mut self.fs,
                 mu,
             };
-            let ok = match n {
-                1 => block.eliminate::<1>(),
-                2 => block.eliminate::<2>(),
-                3 => block.eliminate::<3>(),
-                4 => block.eliminate::<4>(),
-                5 => block.eliminate::<5>(),
-                6 => block.eliminate::<6>(),
-                _ => block.eliminate_any(n),
-            };
+            let ok = with_size!(n, |m| block.eliminate(m));
             if !ok {
                 return false;
             }

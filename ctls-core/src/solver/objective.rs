@@ -343,13 +343,13 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
             check += match n {
-                1 => row_terms::<1>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                2 => row_terms::<2>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                3 => row_terms::<3>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                4 => row_terms::<4>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                5 => row_terms::<5>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                6 => row_terms::<6>(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
-                _ => row_terms_dyn(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h),
+                1 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 1),
+                2 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 2),
+                3 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 3),
+                4 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 4),
+                5 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 5),
+                6 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 6),
+                _ => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, n),
             };
             sys.add_local(p.vars, h);
         }
@@ -404,11 +404,11 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
 }
 
 /// One row's gradient, Gauss–Newton diagonal and (lower-triangle) local
-/// curvature, for rows touching `N` parameters: with `N` a constant the
-/// loops unroll and the bounds checks vanish. Returns the trace of the
-/// local curvature (for the finiteness check).
+/// curvature, for rows touching `n` parameters; callers pass a literal `n`
+/// for the common sizes, so that inlining unrolls the loops. Returns the
+/// trace of the local curvature (for the finiteness check).
 #[inline(always)]
-fn row_terms<const N: usize>(
+fn row_terms(
     p: &JetParts<'_>,
     s: f64,
     r: f64,
@@ -418,13 +418,13 @@ fn row_terms<const N: usize>(
     gn_diag: &mut [f64],
     a: &mut [f64],
     h: &mut [f64],
+    n: usize,
 ) -> f64 {
-    let (vars, gr, gb) = (&p.vars[..N], &p.grad_r[..N], &p.grad_b[..N]);
-    let (hr, hb) = (&p.hess_r[..N * N], &p.hess_b[..N * N]);
-    let a = &mut a[..N];
-    let h = &mut h[..N * N];
+    let (vars, gr, gb) = (&p.vars[..n], &p.grad_r[..n], &p.grad_b[..n]);
+    let a = &mut a[..n];
+    let h = &mut h[..n * n];
     let (s2, s2r) = (2.0 * s, 2.0 * s * r);
-    for k in 0..N {
+    for k in 0..n {
         a[k] = gr[k] - t * gb[k];
         g[vars[k]] += s2r * a[k];
         gn_diag[vars[k]] += s2 * a[k] * a[k];
@@ -432,55 +432,22 @@ fn row_terms<const N: usize>(
     // Lower triangle only (j ≥ k): the systems mirror it.
     match curvature {
         Curvature::GaussNewton => {
-            for k in 0..N {
-                for j in k..N {
-                    h[j + k * N] = s2 * a[j] * a[k];
+            for k in 0..n {
+                for j in k..n {
+                    h[j + k * n] = s2 * a[j] * a[k];
                 }
             }
         }
         Curvature::Newton => {
             // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
-            for k in 0..N {
-                for j in k..N {
-                    let jk = j + k * N;
+            let (hr, hb) = (&p.hess_r[..n * n], &p.hess_b[..n * n]);
+            for k in 0..n {
+                for j in k..n {
+                    let jk = j + k * n;
                     h[jk] =
                         s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k])) + s2r * (hr[jk] - t * hb[jk]);
                 }
             }
-        }
-    }
-    (0..N).map(|k| h[k + k * N]).sum()
-}
-
-/// [`row_terms`] for rows of any size.
-fn row_terms_dyn(
-    p: &JetParts<'_>,
-    s: f64,
-    r: f64,
-    t: f64,
-    curvature: Curvature,
-    g: &mut [f64],
-    gn_diag: &mut [f64],
-    a: &mut [f64],
-    h: &mut [f64],
-) -> f64 {
-    let n = p.vars.len();
-    let (s2, s2r) = (2.0 * s, 2.0 * s * r);
-    for k in 0..n {
-        a[k] = p.grad_r[k] - t * p.grad_b[k];
-        g[p.vars[k]] += s2r * a[k];
-        gn_diag[p.vars[k]] += s2 * a[k] * a[k];
-    }
-    for k in 0..n {
-        for j in k..n {
-            let jk = j + k * n;
-            h[jk] = match curvature {
-                Curvature::GaussNewton => s2 * a[j] * a[k],
-                Curvature::Newton => {
-                    s2 * (a[j] * a[k] - t * (p.grad_b[j] * a[k] + a[j] * p.grad_b[k]))
-                        + s2r * (p.hess_r[jk] - t * p.hess_b[jk])
-                }
-            };
         }
     }
     (0..n).map(|k| h[k + k * n]).sum()
