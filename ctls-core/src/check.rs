@@ -88,7 +88,7 @@ fn run<O: Objective<System = DenseSystem>>(obj: &mut O, x: &[f64], rel: f64) -> 
     let cost = obj
         .linearize(x, Curvature::Newton, &mut g, &mut sys, &mut gn)
         .map_err(bad)?;
-    let hessian = sys.matrix().clone();
+    let hessian = sys.matrix();
     let sd: Vec<f64> = gn
         .iter()
         .map(|&v| if v > 0.0 { 1.0 / v.sqrt() } else { 1.0 })

@@ -194,12 +194,16 @@ pub(crate) struct ArrowheadSystem {
     size: Vec<usize>,
     shared_start: usize,
     s: usize,
-    /// Offsets of each block's `D` (`n²`) and `C` (`n × s`) storage.
+    /// Offsets of each block's `D` (`n²`, lower triangle used) and `C`
+    /// (`n × s`) storage within their regions.
     d_off: Vec<usize>,
     c_off: Vec<usize>,
-    d: Vec<f64>,
-    c: Vec<f64>,
-    ss: Vec<f64>,
+    /// The matrix: every `D_b`, then every `C_b`, then `S` (lower
+    /// triangle), in one vector so that assembly scatters into one slice.
+    a: Vec<f64>,
+    /// Start of the `C` and `S` regions in `a`.
+    c0: usize,
+    s0: usize,
     /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b`, and the Cholesky
     /// factor of the Schur complement.
     fd: Vec<f64>,
@@ -243,9 +247,9 @@ impl ArrowheadSystem {
             s,
             d_off,
             c_off,
-            d: vec![0.0; dn],
-            c: vec![0.0; cn],
-            ss: vec![0.0; s * s],
+            a: vec![0.0; dn + cn + s * s],
+            c0: dn,
+            s0: dn + cn,
             fd: vec![0.0; dn],
             fy: vec![0.0; cn],
             fs: vec![0.0; s * s],
@@ -257,6 +261,18 @@ impl ArrowheadSystem {
         self.size.len()
     }
 
+    fn d(&self) -> &[f64] {
+        &self.a[..self.c0]
+    }
+
+    fn c(&self) -> &[f64] {
+        &self.a[self.c0..self.s0]
+    }
+
+    fn ss(&self) -> &[f64] {
+        &self.a[self.s0..]
+    }
+
     /// `y ← A x` (original `A`).
     fn mul(&self, x: &[f64], y: &mut [f64]) {
         let s = self.s;
@@ -264,11 +280,14 @@ impl ArrowheadSystem {
         y.fill(0.0);
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
-            let d = &self.d[self.d_off[b]..self.d_off[b] + n * n];
-            let c = &self.c[self.c_off[b]..self.c_off[b] + n * s];
+            let d = &self.d()[self.d_off[b]..self.d_off[b] + n * n];
+            let c = &self.c()[self.c_off[b]..self.c_off[b] + n * s];
             for j in 0..n {
-                for i in 0..n {
-                    y[o + i] += d[i + j * n] * x[o + j];
+                y[o + j] += d[j + j * n] * x[o + j];
+                for i in j + 1..n {
+                    let v = d[i + j * n];
+                    y[o + i] += v * x[o + j];
+                    y[o + j] += v * x[o + i];
                 }
             }
             for k in 0..s {
@@ -278,9 +297,13 @@ impl ArrowheadSystem {
                 }
             }
         }
+        let (ss, y_s) = (&self.a[self.s0..], &mut y[self.shared_start..]);
         for k in 0..s {
-            for i in 0..s {
-                y[self.shared_start + i] += self.ss[i + k * s] * xs[k];
+            y_s[k] += ss[k + k * s] * xs[k];
+            for i in k + 1..s {
+                let v = ss[i + k * s];
+                y_s[i] += v * xs[k];
+                y_s[k] += v * xs[i];
             }
         }
     }
@@ -319,11 +342,12 @@ impl ArrowheadSystem {
         let ss = self.shared_start;
         for b in 0..self.blocks() {
             let (o, n) = (self.start[b], self.size[b]);
-            let d = &self.d[self.d_off[b]..];
-            let c = &self.c[self.c_off[b]..];
+            let d = &self.d()[self.d_off[b]..];
+            let c = &self.c()[self.c_off[b]..];
             for j in 0..n {
                 for i in 0..n {
-                    col[o + j] += (scale[o + i] * d[i + j * n] * scale[o + j]).abs();
+                    let (lo, hi) = (i.min(j), i.max(j));
+                    col[o + j] += (scale[o + i] * d[hi + lo * n] * scale[o + j]).abs();
                 }
                 for k in 0..s {
                     let v = (scale[o + j] * c[j + k * n] * scale[ss + k]).abs();
@@ -332,9 +356,11 @@ impl ArrowheadSystem {
                 }
             }
         }
+        let sm = self.ss();
         for k in 0..s {
             for i in 0..s {
-                col[ss + k] += (scale[ss + i] * self.ss[i + k * s] * scale[ss + k]).abs();
+                let (lo, hi) = (i.min(k), i.max(k));
+                col[ss + k] += (scale[ss + i] * sm[hi + lo * s] * scale[ss + k]).abs();
             }
         }
         col.iter().copied().fold(0.0, f64::max)
@@ -400,24 +426,14 @@ impl ArrowheadSystem {
         (js, lj): (bool, usize),
         (ks, lk): (bool, usize),
         v: f64,
-        diag: bool,
     ) {
         let s = self.s;
+        let (lo, hi) = (lj.min(lk), lj.max(lk));
         match (js, ks) {
-            (false, false) => {
-                self.d[dbase + lj + lk * nb] += v;
-                if !diag {
-                    self.d[dbase + lk + lj * nb] += v;
-                }
-            }
-            (false, true) => self.c[cbase + lj + lk * nb] += v,
-            (true, false) => self.c[cbase + lk + lj * nb] += v,
-            (true, true) => {
-                self.ss[lj + lk * s] += v;
-                if !diag {
-                    self.ss[lk + lj * s] += v;
-                }
-            }
+            (false, false) => self.a[dbase + hi + lo * nb] += v,
+            (false, true) => self.a[self.c0 + cbase + lj + lk * nb] += v,
+            (true, false) => self.a[self.c0 + cbase + lk + lj * nb] += v,
+            (true, true) => self.a[self.s0 + hi + lo * s] += v,
         }
     }
 
@@ -446,7 +462,7 @@ impl ArrowheadSystem {
         let (dbase, cbase, nb) = self.bases(block);
         for k in 0..N {
             for j in k..N {
-                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N], j == k);
+                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N]);
             }
         }
     }
@@ -465,7 +481,7 @@ impl ArrowheadSystem {
         let (dbase, cbase, nb) = self.bases(block);
         for k in 0..n {
             for j in k..n {
-                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * n], j == k);
+                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * n]);
             }
         }
     }
@@ -481,9 +497,7 @@ impl NormalSystem for ArrowheadSystem {
     }
 
     fn clear(&mut self) {
-        self.d.fill(0.0);
-        self.c.fill(0.0);
-        self.ss.fill(0.0);
+        self.a.fill(0.0);
     }
 
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
@@ -510,9 +524,13 @@ impl NormalSystem for ArrowheadSystem {
         let ss0 = self.shared_start;
         let sc_s = &scale[ss0..ss0 + s];
         for k in 0..s {
-            let (col, src) = (&mut self.fs[k * s..(k + 1) * s], &self.ss[k * s..(k + 1) * s]);
-            for ((f, a), si) in col.iter_mut().zip(src).zip(sc_s) {
-                *f = si * a * sc_s[k];
+            // Lower triangle only: the factorisation reads no more.
+            let (col, src) = (
+                &mut self.fs[k * s..(k + 1) * s],
+                &self.a[self.s0 + k * s..self.s0 + (k + 1) * s],
+            );
+            for i in k..s {
+                col[i] = sc_s[i] * src[i] * sc_s[k];
             }
             col[k] += mu;
         }
@@ -521,8 +539,8 @@ impl NormalSystem for ArrowheadSystem {
             let (dof, cof) = (self.d_off[b], self.c_off[b]);
             let block = Block {
                 l: &mut self.fd[dof..dof + n * n],
-                d: &self.d[dof..dof + n * n],
-                c: &self.c[cof..cof + n * s],
+                d: &self.a[dof..dof + n * n],
+                c: &self.a[self.c0 + cof..self.c0 + cof + n * s],
                 y: &mut self.fy[cof..cof + n * s],
                 sc_b: &scale[o..o + n],
                 sc_s,
@@ -569,10 +587,10 @@ impl NormalSystem for ArrowheadSystem {
         let mut scale = vec![0.0; n];
         for (i, sc) in scale.iter_mut().enumerate() {
             let v = match (self.owner[i], self.local[i] as usize) {
-                (SHARED, k) => self.ss[k + k * self.s],
+                (SHARED, k) => self.ss()[k + k * self.s],
                 (b, k) => {
                     let nb = self.size[b as usize];
-                    self.d[self.d_off[b as usize] + k + k * nb]
+                    self.d()[self.d_off[b as usize] + k + k * nb]
                 }
             };
             if !(v.is_finite() && v > 0.0) {
@@ -620,7 +638,7 @@ pub(crate) struct ArrowheadCovariance {
 impl ArrowheadCovariance {
     fn new(sys: ArrowheadSystem, scale: Vec<f64>, middle: Option<ArrowheadSystem>) -> Self {
         let s = sys.s;
-        let mut dinv = vec![0.0; sys.d.len()];
+        let mut dinv = vec![0.0; sys.c0];
         let mut w = sys.fy.clone();
         for b in 0..sys.blocks() {
             let (n, dof, cof) = (sys.size[b], sys.d_off[b], sys.c_off[b]);

@@ -49,16 +49,16 @@ pub(crate) trait NormalSystem: Sized {
 
 /// A dense system, `O(L²)` memory and `O(L³)` per factorisation.
 pub(crate) struct DenseSystem {
-    a: Mat<f64>,
+    n: usize,
+    /// `A`, column-major; only the lower triangle is kept.
+    a: Vec<f64>,
     factor: Mat<f64>,
     mem: MemBuffer,
 }
 
 impl std::fmt::Debug for DenseSystem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DenseSystem")
-            .field("dim", &self.a.nrows())
-            .finish()
+        f.debug_struct("DenseSystem").field("dim", &self.n).finish()
     }
 }
 
@@ -66,14 +66,22 @@ impl DenseSystem {
     pub(crate) fn new(n: usize) -> Self {
         let req = llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
         Self {
-            a: Mat::zeros(n, n),
+            n,
+            a: vec![0.0; n * n],
             factor: Mat::zeros(n, n),
             mem: MemBuffer::new(req),
         }
     }
 
-    pub(crate) fn matrix(&self) -> &Mat<f64> {
-        &self.a
+    /// `A_ij` from the lower triangle.
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.a[i.max(j) + i.min(j) * self.n]
+    }
+
+    /// `A`, both triangles.
+    pub(crate) fn matrix(&self) -> Mat<f64> {
+        Mat::from_fn(self.n, self.n, |i, j| self.at(i, j))
     }
 }
 
@@ -83,7 +91,7 @@ impl NormalSystem for DenseSystem {
     }
 
     fn dim(&self) -> usize {
-        self.a.nrows()
+        self.n
     }
 
     fn clear(&mut self) {
@@ -91,26 +99,29 @@ impl NormalSystem for DenseSystem {
     }
 
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
-        let n = vars.len();
+        let (n, l) = (vars.len(), self.n);
         for (k, &vk) in vars.iter().enumerate() {
-            self.a[(vk, vk)] += h[k + k * n];
-            for j in k + 1..n {
-                let (vj, v) = (vars[j], h[j + k * n]);
-                self.a[(vj, vk)] += v;
-                self.a[(vk, vj)] += v;
+            for j in k..n {
+                let vj = vars[j];
+                self.a[vj.max(vk) + vj.min(vk) * l] += h[j + k * n];
             }
         }
     }
 
     fn add_dense(&mut self, h: &Mat<f64>) {
-        self.a += h;
+        let n = self.n;
+        for j in 0..n {
+            for i in j..n {
+                self.a[i + j * n] += h[(i, j)];
+            }
+        }
     }
 
     fn factor(&mut self, scale: &[f64], mu: f64) -> bool {
         let n = self.dim();
         for j in 0..n {
             for i in j..n {
-                self.factor[(i, j)] = scale[i] * self.a[(i, j)] * scale[j];
+                self.factor[(i, j)] = scale[i] * self.a[i + j * n] * scale[j];
             }
             self.factor[(j, j)] += mu;
         }
@@ -146,8 +157,9 @@ impl NormalSystem for DenseSystem {
         let n = self.dim();
         let mut acc = 0.0;
         for j in 0..n {
-            let col: f64 = (0..n).map(|i| self.a[(i, j)] * s[i]).sum();
-            acc += col * s[j];
+            let a = &self.a[j * n..(j + 1) * n];
+            let below: f64 = (j + 1..n).map(|i| a[i] * s[i]).sum();
+            acc += (a[j] * s[j] + 2.0 * below) * s[j];
         }
         acc
     }
@@ -155,13 +167,16 @@ impl NormalSystem for DenseSystem {
     fn apply(&mut self, x: &[f64], y: &mut [f64]) {
         let n = self.dim();
         for j in 0..n {
-            for i in 0..n {
-                y[i] += self.a[(i, j)] * x[j];
+            y[j] += self.a[j + j * n] * x[j];
+            for i in j + 1..n {
+                let v = self.a[i + j * n];
+                y[i] += v * x[j];
+                y[j] += v * x[i];
             }
         }
     }
 
     fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {
-        Covariance::from_dense_information(&self.a, middle.as_ref().map(|m| &m.a))
+        Covariance::from_dense_information(&self.matrix(), middle.map(|m| m.matrix()).as_ref())
     }
 }
