@@ -7,6 +7,19 @@ use crate::error::{Result, invalid};
 /// A position in the plane, metres.
 pub type Point = Vector2<f64>;
 
+/// `√(x² + y²)`. `hypot` guards against overflow and underflow of the
+/// squares at several times the cost; ranges in metres are nowhere near
+/// either limit, and outside them `hypot` takes over.
+#[inline]
+pub(crate) fn norm2(x: f64, y: f64) -> f64 {
+    let r2 = x * x + y * y;
+    if r2 > 1e-290 && r2 < 1e290 {
+        r2.sqrt()
+    } else {
+        x.hypot(y)
+    }
+}
+
 /// Wraps an angle to `(−π, π]`.
 pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
@@ -314,8 +327,8 @@ pub(crate) struct Frame {
     pub d2: Vec<f64>,
     /// Azimuths wrapped to `(−π, π]`.
     pub theta: Vec<f64>,
-    /// `u[p][m]`.
-    pub u: Vec<Vec<f64>>,
+    /// `u[p][m]`, by targets (read through [`Frame::u`]).
+    ranges: Vec<f64>,
     pub var_theta: f64,
     pub var_u: f64,
 }
@@ -330,7 +343,10 @@ impl Frame {
             q,
             d2,
             theta: targets.iter().map(|t| wrap_angle(t.azimuth)).collect(),
-            u: targets.iter().map(|t| t.bistatic_range.clone()).collect(),
+            ranges: targets
+                .iter()
+                .flat_map(|t| t.bistatic_range.iter().copied())
+                .collect(),
             var_theta: noise.azimuth_std * noise.azimuth_std,
             var_u: noise.bistatic_range_std * noise.bistatic_range_std,
         }
@@ -338,6 +354,13 @@ impl Frame {
 
     pub fn targets(&self) -> usize {
         self.theta.len()
+    }
+
+    /// Target `p`'s range sums `u[p][·]`.
+    #[inline]
+    pub fn u(&self, p: usize) -> &[f64] {
+        let m = self.q.len();
+        &self.ranges[p * m..(p + 1) * m]
     }
 
     pub fn transmitters(&self) -> usize {

@@ -6,7 +6,7 @@ pub(crate) mod system;
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
-use crate::noise::{NoiseMatrix, WeightOp, Weighting};
+use crate::noise::{WeightOp, Weighting};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
@@ -388,7 +388,7 @@ pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>
         });
     }
     let q: Vec<f64> = (0..n).map(|i| problem.noise_variance(i)).collect();
-    NoiseMatrix::Diagonal(q.clone()).validate("noise variances", n)?;
+    check_positive_diagonal("noise variances", &q)?;
     match weighting {
         Weighting::MaximumLikelihood => Ok(SeparableObjective::new(problem, q, None)),
         Weighting::Frobenius => {
@@ -398,13 +398,23 @@ pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>
                 .ok_or(CtlsError::WeightingUnavailable {
                     weighting: weighting.name(),
                 })?;
-            NoiseMatrix::Diagonal(g.clone()).validate("Frobenius Gram diagonal", n)?;
+            check_positive_diagonal("Frobenius Gram diagonal", &g)?;
             Ok(SeparableObjective::new(
                 problem,
                 g.iter().map(|v| 1.0 / v).collect(),
                 Some(q),
             ))
         }
+    }
+}
+
+/// Every entry finite and positive, as a diagonal weighting needs.
+fn check_positive_diagonal(what: &str, d: &[f64]) -> Result<()> {
+    match d.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+        None => Ok(()),
+        Some(i) => Err(CtlsError::SingularWeighting {
+            what: format!("{what}: diagonal entry {i} is {}", d[i]),
+        }),
     }
 }
 

@@ -15,6 +15,11 @@ use ctls_radar::{
 use rayon::prelude::*;
 use serde::Serialize;
 
+// The estimators allocate many small, short-lived vectors; mimalloc serves
+// them faster than the system allocator (about 4 % of a paper case).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "ctls-radar",

@@ -195,9 +195,10 @@ fn jet_eval(model: &PseudoLinear<'_>, i: usize, x: &[f64], jet: &mut RowJet) {
 fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[f64]) -> f64 {
     let da = wrap_angle(frame.theta[p] - azimuth_bias - pos.y.atan2(pos.x));
     let mut f = da * da / frame.var_theta;
+    let r = pos.norm();
     for m in 0..frame.transmitters() {
-        let h = (pos - frame.q[m]).norm() + pos.norm() + range_bias.get(m).copied().unwrap_or(0.0);
-        f += (frame.u[p][m] - h).powi(2) / frame.var_u;
+        let h = (pos - frame.q[m]).norm() + r + range_bias.get(m).copied().unwrap_or(0.0);
+        f += (frame.u(p)[m] - h).powi(2) / frame.var_u;
     }
     f
 }
@@ -263,16 +264,12 @@ pub(crate) fn dependent_ls_with(
         let azb = state.azimuth_bias_of(p);
         let best = [(ax, ay), (-ax, ay), (ax, -ay), (-ax, -ay)]
             .into_iter()
-            .map(|(cx, cy)| Point::new(cx, cy))
-            .min_by(|a, b| {
-                misfit(frame, p, *a, azb, &state.range_bias).total_cmp(&misfit(
-                    frame,
-                    p,
-                    *b,
-                    azb,
-                    &state.range_bias,
-                ))
+            .map(|(cx, cy)| {
+                let c = Point::new(cx, cy);
+                (misfit(frame, p, c, azb, &state.range_bias), c)
             })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, c)| c)
             .unwrap_or_default();
         state.positions[p] = best + frame.receiver;
         let floor = 1e-9 * best.norm().max(1.0);

@@ -47,7 +47,7 @@ fn median(v: &mut [f64]) -> Option<f64> {
 pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
     let frame = obs.frame();
     let (np, nm) = (frame.targets(), frame.transmitters());
-    let mean_range = |p: usize| frame.u[p].iter().sum::<f64>() / (2 * nm) as f64;
+    let mean_range = |p: usize| frame.u(p).iter().sum::<f64>() / (2 * nm) as f64;
     // A guess on the receiver makes the DOA rows (b ≈ −R) carry no noise:
     // keep it at least a tenth of the largest baseline (or 1 m) away.
     let floor = 0.1 * frame.d2.iter().copied().fold(0.0, f64::max).sqrt().max(10.0);
@@ -60,7 +60,7 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
                 // ‖t e − q‖ + t = u  ⇔  t = (u² − d²) / (2(u − qᵀe)).
                 let mut ts: Vec<f64> = (0..nm)
                     .filter_map(|m| {
-                        let u = frame.u[p][m];
+                        let u = frame.u(p)[m];
                         let denom = 2.0 * (u - frame.q[m].dot(&e));
                         let t = (u * u - frame.d2[m]) / denom;
                         (denom > 0.0 && t > 0.0 && t.is_finite()).then_some(t)
@@ -76,7 +76,7 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
         InitialGuess::AzimuthRay => (0..model.range_bias_count(nm))
             .map(|m| {
                 let mut misfit: Vec<f64> = (0..np)
-                    .map(|p| frame.u[p][m] - (rel[p] - frame.q[m]).norm() - rel[p].norm())
+                    .map(|p| frame.u(p)[m] - (rel[p] - frame.q[m]).norm() - rel[p].norm())
                     .collect();
                 median(&mut misfit).unwrap_or(0.0)
             })

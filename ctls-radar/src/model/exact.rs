@@ -13,7 +13,7 @@
 
 use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem};
 
-use crate::geometry::{Frame, wrap_angle};
+use crate::geometry::{Frame, norm2, wrap_angle};
 use crate::state::Unknowns;
 
 /// The exact measurement model of one case.
@@ -92,9 +92,9 @@ impl<'a> Exact<'a> {
             None => jet.set_vars(&[ix, iy]),
         }
         let (ax, ay) = (px - q.x, py - q.y);
-        let rho = ax.hypot(ay);
-        let rr = px.hypot(py);
-        jet.residual = self.frame.u[p][m] - rho - rr - dl;
+        let rho = norm2(ax, ay);
+        let rr = norm2(px, py);
+        jet.residual = self.frame.u(p)[m] - rho - rr - dl;
         jet.perturbation = -1.0;
         if jet.order() >= Order::Gradient {
             let g = jet.grad_residual();

@@ -24,7 +24,7 @@
 
 use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem};
 
-use crate::geometry::Frame;
+use crate::geometry::{Frame, norm2};
 use crate::state::Unknowns;
 
 /// Which form of the DOA equation the pseudo-linear model uses.
@@ -46,9 +46,10 @@ pub(crate) struct PseudoLinear<'a> {
     pub unknowns: Unknowns,
     layout: ParameterLayout,
     form: DoaForm,
-    /// `Gᵢᵢ = Σⱼ Fⱼ(i, i)²` for the Frobenius weighting, at the reference
-    /// point the model was built with.
-    gram: Vec<f64>,
+    /// `Gᵢᵢ` of each target's tan-form DOA row at the reference point the
+    /// model was built with (the only entries that depend on the unknowns;
+    /// empty for the robust form).
+    tan_gram: Vec<f64>,
 }
 
 impl<'a> PseudoLinear<'a> {
@@ -61,11 +62,13 @@ impl<'a> PseudoLinear<'a> {
             unknowns,
             layout,
             form,
-            gram: Vec::new(),
+            tan_gram: Vec::new(),
         };
-        model.gram = (0..model.equations())
-            .map(|i| model.gram_entry(i, reference))
-            .collect();
+        if form == DoaForm::Tan {
+            model.tan_gram = (0..frame.targets())
+                .map(|p| model.gram_entry(p * model.rows_per_target(), reference))
+                .collect();
+        }
         model
     }
 
@@ -105,7 +108,7 @@ impl<'a> PseudoLinear<'a> {
                 }
             }
         } else {
-            let u = self.frame.u[p][j - 1];
+            let u = self.frame.u(p)[j - 1];
             // F for R (−2), for δ (−2, when present) and for Z (−2u).
             let fd = if self.unknowns.range_bias(j - 1).is_some() {
                 4.0
@@ -186,7 +189,7 @@ impl<'a> PseudoLinear<'a> {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let id = self.unknowns.range_bias(m);
         let q = self.frame.q[m];
-        let u = self.frame.u[p][m];
+        let u = self.frame.u(p)[m];
         let (px, py) = (x[ix], x[iy]);
         let dl = self.range_bias(x, m);
         let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
@@ -220,7 +223,7 @@ impl<'a> PseudoLinear<'a> {
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
-            let rr = px.hypot(py);
+            let rr = norm2(px, py);
             let (nx, ny) = (px / rr, py / rr);
             match id {
                 Some(id) => jet.set_vars(&[ix, iy, id]),
@@ -284,7 +287,12 @@ impl SeparableProblem for PseudoLinear<'_> {
     }
 
     fn frobenius_gram(&self, row: usize) -> Option<f64> {
-        Some(self.gram[row])
+        let rows = self.rows_per_target();
+        match (self.form, row % rows) {
+            (DoaForm::Tan, 0) => Some(self.tan_gram[row / rows]),
+            // Independent of the unknowns: no reference point needed.
+            _ => Some(self.gram_entry(row, &[])),
+        }
     }
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
