@@ -76,15 +76,11 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
             out.r0.push(jet.residual);
             out.variance.push(w);
             let parts = jet.parts();
-            let mut block = None;
-            for &v in parts.vars {
-                let owner = layout.block_of(v);
-                if v >= layout.len() || (owner.is_some() && block.is_some() && owner != block) {
-                    return Err(CtlsError::InvalidLayout {
-                        reason: format!("equation {i} touches parameter {v} outside its layout or block"),
-                    });
-                }
-                block = block.or(owner);
+            // (The solver checks the blocks on its first pass.)
+            if let Some(&v) = parts.vars.iter().find(|&&v| v >= layout.len()) {
+                return Err(CtlsError::InvalidLayout {
+                    reason: format!("equation {i} touches parameter {v} outside its layout"),
+                });
             }
             out.counts.push(parts.vars.len());
             out.vars[i * k..i * k + parts.vars.len()].copy_from_slice(parts.vars);

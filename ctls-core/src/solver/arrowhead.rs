@@ -12,6 +12,8 @@
 //! storage, `O(Σ n_b³ + n_b s² ) + O(s³)` per factorisation, for blocks of
 //! size `n_b` and `s` shared unknowns.
 
+use std::sync::Arc;
+
 use faer::Mat;
 
 use crate::covariance::{Covariance, CovarianceError};
@@ -182,9 +184,10 @@ impl Block<'_> {
     }
 }
 
-/// A block-arrowhead symmetric system over a [`ParameterLayout`].
-#[derive(Debug, Clone)]
-pub(crate) struct ArrowheadSystem {
+/// Where everything lives in an [`ArrowheadSystem`]: fixed by the layout
+/// and shared by every system of one solve.
+#[derive(Debug)]
+pub(crate) struct Structure {
     /// Block of each unknown (`SHARED` for shared ones) and its index in
     /// the block (or among the shared unknowns).
     owner: Vec<u32>,
@@ -198,30 +201,24 @@ pub(crate) struct ArrowheadSystem {
     /// (`n × s`) storage within their regions.
     d_off: Vec<usize>,
     c_off: Vec<usize>,
-    /// The matrix: every `D_b`, then every `C_b`, then `S` (lower
-    /// triangle), in one vector so that assembly scatters into one slice.
-    a: Vec<f64>,
-    /// Start of the `C` and `S` regions in `a`.
+    /// Start of the `C` and `S` regions in the matrix storage, and its
+    /// length.
     c0: usize,
     s0: usize,
-    /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b`, and the Cholesky
-    /// factor of the Schur complement.
-    fd: Vec<f64>,
-    fy: Vec<f64>,
-    fs: Vec<f64>,
-    /// Scratch for `A x`.
-    tmp: Vec<f64>,
+    len: usize,
 }
 
-impl ArrowheadSystem {
-    pub(crate) fn new(layout: &ParameterLayout) -> Self {
+impl Structure {
+    fn new(layout: &ParameterLayout) -> Self {
         let n = layout.len();
         let s = layout.shared();
         let mut owner = vec![SHARED; n];
         let mut local = vec![0u32; n];
-        let (mut start, mut size, mut d_off, mut c_off) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let blocks = layout.blocks();
+        let (mut start, mut size) = (Vec::with_capacity(blocks), Vec::with_capacity(blocks));
+        let (mut d_off, mut c_off) = (Vec::with_capacity(blocks), Vec::with_capacity(blocks));
         let (mut dn, mut cn) = (0, 0);
-        for b in 0..layout.blocks() {
+        for b in 0..blocks {
             let r = layout.block(b);
             for (k, i) in r.clone().enumerate() {
                 owner[i] = b as u32;
@@ -247,41 +244,71 @@ impl ArrowheadSystem {
             s,
             d_off,
             c_off,
-            a: vec![0.0; dn + cn + s * s],
             c0: dn,
             s0: dn + cn,
+            len: dn + cn + s * s,
+        }
+    }
+}
+
+/// A block-arrowhead symmetric system over a [`ParameterLayout`].
+#[derive(Debug, Clone)]
+pub(crate) struct ArrowheadSystem {
+    st: Arc<Structure>,
+    /// The matrix: every `D_b`, then every `C_b`, then `S` (lower
+    /// triangle), in one vector so that assembly scatters into one slice.
+    a: Vec<f64>,
+    /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b`, and the Cholesky
+    /// factor of the Schur complement.
+    fd: Vec<f64>,
+    fy: Vec<f64>,
+    fs: Vec<f64>,
+    /// Scratch for `A x`.
+    tmp: Vec<f64>,
+}
+
+impl ArrowheadSystem {
+    fn with_structure(st: Arc<Structure>) -> Self {
+        let (dn, cn, s) = (st.c0, st.s0 - st.c0, st.s);
+        Self {
+            a: vec![0.0; st.len],
             fd: vec![0.0; dn],
             fy: vec![0.0; cn],
             fs: vec![0.0; s * s],
-            tmp: vec![0.0; n],
+            tmp: vec![0.0; st.owner.len()],
+            st,
         }
     }
 
+    pub(crate) fn new(layout: &ParameterLayout) -> Self {
+        Self::with_structure(Arc::new(Structure::new(layout)))
+    }
+
     fn blocks(&self) -> usize {
-        self.size.len()
+        self.st.size.len()
     }
 
     fn d(&self) -> &[f64] {
-        &self.a[..self.c0]
+        &self.a[..self.st.c0]
     }
 
     fn c(&self) -> &[f64] {
-        &self.a[self.c0..self.s0]
+        &self.a[self.st.c0..self.st.s0]
     }
 
     fn ss(&self) -> &[f64] {
-        &self.a[self.s0..]
+        &self.a[self.st.s0..]
     }
 
     /// `y ← A x` (original `A`).
     fn mul(&self, x: &[f64], y: &mut [f64]) {
-        let s = self.s;
-        let xs = &x[self.shared_start..];
+        let s = self.st.s;
+        let xs = &x[self.st.shared_start..];
         y.fill(0.0);
         for b in 0..self.blocks() {
-            let (o, n) = (self.start[b], self.size[b]);
-            let d = &self.d()[self.d_off[b]..self.d_off[b] + n * n];
-            let c = &self.c()[self.c_off[b]..self.c_off[b] + n * s];
+            let (o, n) = (self.st.start[b], self.st.size[b]);
+            let d = &self.d()[self.st.d_off[b]..self.st.d_off[b] + n * n];
+            let c = &self.c()[self.st.c_off[b]..self.st.c_off[b] + n * s];
             for j in 0..n {
                 y[o + j] += d[j + j * n] * x[o + j];
                 for i in j + 1..n {
@@ -293,11 +320,11 @@ impl ArrowheadSystem {
             for k in 0..s {
                 for i in 0..n {
                     y[o + i] += c[i + k * n] * xs[k];
-                    y[self.shared_start + k] += c[i + k * n] * x[o + i];
+                    y[self.st.shared_start + k] += c[i + k * n] * x[o + i];
                 }
             }
         }
-        let (ss, y_s) = (&self.a[self.s0..], &mut y[self.shared_start..]);
+        let (ss, y_s) = (&self.a[self.st.s0..], &mut y[self.st.shared_start..]);
         for k in 0..s {
             y_s[k] += ss[k + k * s] * xs[k];
             for i in k + 1..s {
@@ -311,14 +338,14 @@ impl ArrowheadSystem {
     /// `rhs ← (S A S + μI)⁻¹ rhs` in scaled coordinates, with the current
     /// factor.
     fn solve_scaled(&mut self, rhs: &mut [f64]) {
-        let s = self.s;
-        let ss = self.shared_start;
+        let s = self.st.s;
+        let ss = self.st.shared_start;
         let (head, rs) = rhs.split_at_mut(ss);
         let rs = &mut rs[..s];
         for b in 0..self.blocks() {
-            let (o, n) = (self.start[b], self.size[b]);
-            let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
-            let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
+            let (o, n) = (self.st.start[b], self.st.size[b]);
+            let l = &self.fd[self.st.d_off[b]..self.st.d_off[b] + n * n];
+            let y = &self.fy[self.st.c_off[b]..self.st.c_off[b] + n * s];
             let r = &mut head[o..o + n];
             with_size!(n, |m| block_forward(l, y, r, rs, m));
         }
@@ -327,9 +354,9 @@ impl ArrowheadSystem {
             backward(&self.fs, s, rs);
         }
         for b in 0..self.blocks() {
-            let (o, n) = (self.start[b], self.size[b]);
-            let l = &self.fd[self.d_off[b]..self.d_off[b] + n * n];
-            let y = &self.fy[self.c_off[b]..self.c_off[b] + n * s];
+            let (o, n) = (self.st.start[b], self.st.size[b]);
+            let l = &self.fd[self.st.d_off[b]..self.st.d_off[b] + n * n];
+            let y = &self.fy[self.st.c_off[b]..self.st.c_off[b] + n * s];
             let r = &mut head[o..o + n];
             with_size!(n, |m| block_backward(l, y, r, rs, m));
         }
@@ -337,13 +364,13 @@ impl ArrowheadSystem {
 
     /// `max_j Σ_i |Ã_ij|` of the scaled matrix `Ã = S A S`.
     fn scaled_norm1(&self, scale: &[f64]) -> f64 {
-        let mut col = vec![0.0; self.owner.len()];
-        let s = self.s;
-        let ss = self.shared_start;
+        let mut col = vec![0.0; self.st.owner.len()];
+        let s = self.st.s;
+        let ss = self.st.shared_start;
         for b in 0..self.blocks() {
-            let (o, n) = (self.start[b], self.size[b]);
-            let d = &self.d()[self.d_off[b]..];
-            let c = &self.c()[self.c_off[b]..];
+            let (o, n) = (self.st.start[b], self.st.size[b]);
+            let d = &self.d()[self.st.d_off[b]..];
+            let c = &self.c()[self.st.c_off[b]..];
             for j in 0..n {
                 for i in 0..n {
                     let (lo, hi) = (i.min(j), i.max(j));
@@ -368,7 +395,7 @@ impl ArrowheadSystem {
 
     /// Hager–Higham estimate of `‖Ã⁻¹‖₁` from solves with the factor.
     fn inverse_norm1_estimate(&mut self) -> f64 {
-        let n = self.owner.len();
+        let n = self.st.owner.len();
         if n == 0 {
             return 0.0;
         }
@@ -413,8 +440,8 @@ impl ArrowheadSystem {
     /// shared)`, and its block.
     #[inline(always)]
     fn slot_of(&self, v: usize) -> (bool, usize, u32) {
-        let o = self.owner[v];
-        (o == SHARED, self.local[v] as usize, o)
+        let o = self.st.owner[v];
+        (o == SHARED, self.st.local[v] as usize, o)
     }
 
     #[inline(always)]
@@ -427,13 +454,13 @@ impl ArrowheadSystem {
         (ks, lk): (bool, usize),
         v: f64,
     ) {
-        let s = self.s;
+        let s = self.st.s;
         let (lo, hi) = (lj.min(lk), lj.max(lk));
         match (js, ks) {
             (false, false) => self.a[dbase + hi + lo * nb] += v,
-            (false, true) => self.a[self.c0 + cbase + lj + lk * nb] += v,
-            (true, false) => self.a[self.c0 + cbase + lk + lj * nb] += v,
-            (true, true) => self.a[self.s0 + hi + lo * s] += v,
+            (false, true) => self.a[self.st.c0 + cbase + lj + lk * nb] += v,
+            (true, false) => self.a[self.st.c0 + cbase + lk + lj * nb] += v,
+            (true, true) => self.a[self.st.s0 + hi + lo * s] += v,
         }
     }
 
@@ -442,7 +469,7 @@ impl ArrowheadSystem {
             (0, 0, 0)
         } else {
             let b = block as usize;
-            (self.d_off[b], self.c_off[b], self.size[b])
+            (self.st.d_off[b], self.st.c_off[b], self.st.size[b])
         }
     }
 
@@ -492,8 +519,12 @@ impl NormalSystem for ArrowheadSystem {
         Self::new(layout)
     }
 
+    fn like(&self) -> Self {
+        Self::with_structure(Arc::clone(&self.st))
+    }
+
     fn dim(&self) -> usize {
-        self.owner.len()
+        self.st.owner.len()
     }
 
     fn clear(&mut self) {
@@ -520,14 +551,14 @@ impl NormalSystem for ArrowheadSystem {
     }
 
     fn factor(&mut self, scale: &[f64], mu: f64) -> bool {
-        let s = self.s;
-        let ss0 = self.shared_start;
+        let s = self.st.s;
+        let ss0 = self.st.shared_start;
         let sc_s = &scale[ss0..ss0 + s];
         for k in 0..s {
             // Lower triangle only: the factorisation reads no more.
             let (col, src) = (
                 &mut self.fs[k * s..(k + 1) * s],
-                &self.a[self.s0 + k * s..self.s0 + (k + 1) * s],
+                &self.a[self.st.s0 + k * s..self.st.s0 + (k + 1) * s],
             );
             for i in k..s {
                 col[i] = sc_s[i] * src[i] * sc_s[k];
@@ -535,12 +566,12 @@ impl NormalSystem for ArrowheadSystem {
             col[k] += mu;
         }
         for b in 0..self.blocks() {
-            let (o, n) = (self.start[b], self.size[b]);
-            let (dof, cof) = (self.d_off[b], self.c_off[b]);
+            let (o, n) = (self.st.start[b], self.st.size[b]);
+            let (dof, cof) = (self.st.d_off[b], self.st.c_off[b]);
             let block = Block {
                 l: &mut self.fd[dof..dof + n * n],
                 d: &self.a[dof..dof + n * n],
-                c: &self.a[self.c0 + cof..self.c0 + cof + n * s],
+                c: &self.a[self.st.c0 + cof..self.st.c0 + cof + n * s],
                 y: &mut self.fy[cof..cof + n * s],
                 sc_b: &scale[o..o + n],
                 sc_s,
@@ -586,11 +617,11 @@ impl NormalSystem for ArrowheadSystem {
         let n = self.dim();
         let mut scale = vec![0.0; n];
         for (i, sc) in scale.iter_mut().enumerate() {
-            let v = match (self.owner[i], self.local[i] as usize) {
-                (SHARED, k) => self.ss()[k + k * self.s],
+            let v = match (self.st.owner[i], self.st.local[i] as usize) {
+                (SHARED, k) => self.ss()[k + k * self.st.s],
                 (b, k) => {
-                    let nb = self.size[b as usize];
-                    self.d()[self.d_off[b as usize] + k + k * nb]
+                    let nb = self.st.size[b as usize];
+                    self.d()[self.st.d_off[b as usize] + k + k * nb]
                 }
             };
             if !(v.is_finite() && v > 0.0) {
@@ -637,11 +668,11 @@ pub(crate) struct ArrowheadCovariance {
 
 impl ArrowheadCovariance {
     fn new(sys: ArrowheadSystem, scale: Vec<f64>, middle: Option<ArrowheadSystem>) -> Self {
-        let s = sys.s;
-        let mut dinv = vec![0.0; sys.c0];
+        let s = sys.st.s;
+        let mut dinv = vec![0.0; sys.st.c0];
         let mut w = sys.fy.clone();
         for b in 0..sys.blocks() {
-            let (n, dof, cof) = (sys.size[b], sys.d_off[b], sys.c_off[b]);
+            let (n, dof, cof) = (sys.st.size[b], sys.st.d_off[b], sys.st.c_off[b]);
             let l = &sys.fd[dof..dof + n * n];
             for j in 0..n {
                 let col = &mut dinv[dof + j * n..dof + (j + 1) * n];
@@ -662,7 +693,7 @@ impl ArrowheadCovariance {
         }
         let mut v = vec![0.0; w.len()];
         for b in 0..sys.blocks() {
-            let (n, cof) = (sys.size[b], sys.c_off[b]);
+            let (n, cof) = (sys.st.size[b], sys.st.c_off[b]);
             for k in 0..s {
                 for i in 0..n {
                     v[cof + i + k * n] = (0..s).map(|m| w[cof + i + m * n] * sinv[m + k * s]).sum();
@@ -687,24 +718,24 @@ impl ArrowheadCovariance {
     /// `(A⁻¹)_ij` in scaled coordinates.
     fn inverse_scaled(&self, i: usize, j: usize) -> f64 {
         let sys = &self.sys;
-        let s = sys.s;
+        let s = sys.st.s;
         match (
-            (sys.owner[i], sys.local[i] as usize),
-            (sys.owner[j], sys.local[j] as usize),
+            (sys.st.owner[i], sys.st.local[i] as usize),
+            (sys.st.owner[j], sys.st.local[j] as usize),
         ) {
             ((SHARED, a), (SHARED, b)) => self.sinv[a + b * s],
             ((SHARED, a), (bj, lj)) | ((bj, lj), (SHARED, a)) => {
-                let (n, cof) = (sys.size[bj as usize], sys.c_off[bj as usize]);
+                let (n, cof) = (sys.st.size[bj as usize], sys.st.c_off[bj as usize]);
                 -self.v[cof + lj + a * n]
             }
             ((bi, li), (bj, lj)) => {
-                let (ni, ci) = (sys.size[bi as usize], sys.c_off[bi as usize]);
-                let (nj, cj) = (sys.size[bj as usize], sys.c_off[bj as usize]);
+                let (ni, ci) = (sys.st.size[bi as usize], sys.st.c_off[bi as usize]);
+                let (nj, cj) = (sys.st.size[bj as usize], sys.st.c_off[bj as usize]);
                 let mut v: f64 = (0..s)
                     .map(|k| self.v[ci + li + k * ni] * self.w[cj + lj + k * nj])
                     .sum();
                 if bi == bj {
-                    v += self.dinv[sys.d_off[bi as usize] + li + lj * ni];
+                    v += self.dinv[sys.st.d_off[bi as usize] + li + lj * ni];
                 }
                 v
             }

@@ -295,7 +295,7 @@ impl CtlsSolver {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
         let mut obj = dense_objective(problem, self.options.weighting, false)?;
-        Ok(covariance_at(&mut obj, x, self.options.weighting))
+        Ok(covariance_at(&mut obj, x, self.options.weighting, None))
     }
 
     /// The first-order covariance at `x` for a separable problem. For a
@@ -312,10 +312,10 @@ impl CtlsSolver {
         validate_rows(problem, x)?;
         if self.options.linear_solver.schur_for(problem.layout()) {
             let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting))
+            Ok(covariance_at(&mut obj, x, self.options.weighting, None))
         } else {
             let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting))
+            Ok(covariance_at(&mut obj, x, self.options.weighting, None))
         }
     }
 
@@ -540,7 +540,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         // evaluating its cost and then linearising it again.
         let mut linearized_trial = None;
         let f_trial = if last_rho > 0.75 {
-            let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
+            let spare = spare_system.get_or_insert_with(|| sys.like());
             match obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
                 Ok(v) => {
                     linearized_trial = Some(v);
@@ -573,7 +573,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             // differences this small are rounding. Judge the step by the
             // gradient, which Newton's method drives to zero.
             if linearized_trial.is_none() {
-                let spare = spare_system.get_or_insert_with(|| O::System::for_layout(obj.layout()));
+                let spare = spare_system.get_or_insert_with(|| sys.like());
                 if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
                     evaluations += 1;
                     linearized_trial = Some(v);
@@ -651,7 +651,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         Vec::new()
     };
     let covariance = if opts.covariance {
-        covariance_at(obj, &x, opts.weighting)
+        covariance_at(obj, &x, opts.weighting, Some(spare_system.unwrap_or(sys)))
     } else {
         Err(CovarianceError::NotRequested)
     };
@@ -673,15 +673,18 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     })
 }
 
+/// The covariance at `x`; `spare`, a system of the objective's structure
+/// that is no longer needed, is reused for the information matrix.
 pub(crate) fn covariance_at<O: Objective>(
     obj: &mut O,
     x: &[f64],
     weighting: Weighting,
+    spare: Option<O::System>,
 ) -> std::result::Result<Covariance, CovarianceError> {
-    let mut info = O::System::for_layout(obj.layout());
+    let mut info = spare.unwrap_or_else(|| O::System::for_layout(obj.layout()));
     let mut middle = match weighting {
         Weighting::MaximumLikelihood => None,
-        Weighting::Frobenius => Some(O::System::for_layout(obj.layout())),
+        Weighting::Frobenius => Some(info.like()),
     };
     obj.information(x, &mut info, middle.as_mut())
         .map_err(|_| CovarianceError::Breakdown)?;

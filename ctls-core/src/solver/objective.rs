@@ -326,6 +326,13 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         sys: &mut S,
         gn_diag: &mut [f64],
     ) -> Result<f64, Breakdown> {
+        // A linear problem's Hessian is its Gauss–Newton matrix (no second
+        // derivatives, constant bᵢ): skip asking for the zeros.
+        let curvature = if self.problem.is_linear() {
+            Curvature::GaussNewton
+        } else {
+            curvature
+        };
         let order = match curvature {
             Curvature::Newton => Order::Hessian,
             Curvature::GaussNewton => Order::Gradient,

@@ -15,6 +15,9 @@ pub(crate) trait NormalSystem: Sized {
     /// A zero system for the given layout.
     fn for_layout(layout: &ParameterLayout) -> Self;
 
+    /// A zero system of the same structure (sharing what it can).
+    fn like(&self) -> Self;
+
     /// The order `L`.
     fn dim(&self) -> usize;
 
@@ -88,6 +91,10 @@ impl DenseSystem {
 impl NormalSystem for DenseSystem {
     fn for_layout(layout: &ParameterLayout) -> Self {
         Self::new(layout.len())
+    }
+
+    fn like(&self) -> Self {
+        Self::new(self.n)
     }
 
     fn dim(&self) -> usize {
