@@ -100,6 +100,32 @@ fn block_backward(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64], n: usize) {
     backward(l, n, r);
 }
 
+/// One block's rows and columns of `y = A x`: `y_b = D x_b + C x_s`, and
+/// `y_s += Cᵀ x_b` (`D` lower triangle, `C` by columns).
+#[inline(always)]
+fn block_mul(d: &[f64], c: &[f64], xb: &[f64], xs: &[f64], yb: &mut [f64], ys: &mut [f64], n: usize) {
+    let (d, xb, yb) = (&d[..n * n], &xb[..n], &mut yb[..n]);
+    for j in 0..n {
+        let mut acc = d[j + j * n] * xb[j];
+        for i in j + 1..n {
+            acc += d[i + j * n] * xb[i];
+        }
+        for i in 0..j {
+            acc += d[j + i * n] * xb[i];
+        }
+        yb[j] = acc;
+    }
+    for (k, (&xk, yk)) in xs.iter().zip(ys.iter_mut()).enumerate() {
+        let ck = &c[k * n..(k + 1) * n];
+        let mut acc = 0.0;
+        for i in 0..n {
+            yb[i] += ck[i] * xk;
+            acc += ck[i] * xb[i];
+        }
+        *yk += acc;
+    }
+}
+
 /// Calls `f` with `n` as a literal for the common small sizes, so that the
 /// inlined kernels are unrolled for them.
 macro_rules! with_size {
@@ -263,8 +289,6 @@ pub(crate) struct ArrowheadSystem {
     fd: Vec<f64>,
     fy: Vec<f64>,
     fs: Vec<f64>,
-    /// Scratch for `A x`.
-    tmp: Vec<f64>,
 }
 
 impl ArrowheadSystem {
@@ -275,7 +299,6 @@ impl ArrowheadSystem {
             fd: vec![0.0; dn],
             fy: vec![0.0; cn],
             fs: vec![0.0; s * s],
-            tmp: vec![0.0; st.owner.len()],
             st,
         }
     }
@@ -303,28 +326,18 @@ impl ArrowheadSystem {
     /// `y ← A x` (original `A`).
     fn mul(&self, x: &[f64], y: &mut [f64]) {
         let s = self.st.s;
-        let xs = &x[self.st.shared_start..];
-        y.fill(0.0);
+        let (x_l, xs) = x.split_at(self.st.shared_start);
+        let (y_l, y_s) = y.split_at_mut(self.st.shared_start);
+        let (xs, y_s) = (&xs[..s], &mut y_s[..s]);
+        y_s.fill(0.0);
         for b in 0..self.blocks() {
             let (o, n) = (self.st.start[b], self.st.size[b]);
             let d = &self.d()[self.st.d_off[b]..self.st.d_off[b] + n * n];
             let c = &self.c()[self.st.c_off[b]..self.st.c_off[b] + n * s];
-            for j in 0..n {
-                y[o + j] += d[j + j * n] * x[o + j];
-                for i in j + 1..n {
-                    let v = d[i + j * n];
-                    y[o + i] += v * x[o + j];
-                    y[o + j] += v * x[o + i];
-                }
-            }
-            for k in 0..s {
-                for i in 0..n {
-                    y[o + i] += c[i + k * n] * xs[k];
-                    y[self.st.shared_start + k] += c[i + k * n] * x[o + i];
-                }
-            }
+            let (xb, yb) = (&x_l[o..o + n], &mut y_l[o..o + n]);
+            with_size!(n, |m| block_mul(d, c, xb, xs, yb, y_s, m));
         }
-        let (ss, y_s) = (&self.a[self.st.s0..], &mut y[self.st.shared_start..]);
+        let ss = &self.a[self.st.s0..];
         for k in 0..s {
             y_s[k] += ss[k + k * s] * xs[k];
             for i in k + 1..s {
@@ -596,21 +609,8 @@ impl NormalSystem for ArrowheadSystem {
         }
     }
 
-    fn quadratic_form(&mut self, v: &[f64]) -> f64 {
-        let mut y = std::mem::take(&mut self.tmp);
-        self.mul(v, &mut y);
-        let q = v.iter().zip(&y).map(|(a, b)| a * b).sum();
-        self.tmp = y;
-        q
-    }
-
-    fn apply(&mut self, x: &[f64], y: &mut [f64]) {
-        let mut t = std::mem::take(&mut self.tmp);
-        self.mul(x, &mut t);
-        for (a, b) in y.iter_mut().zip(&t) {
-            *a += b;
-        }
-        self.tmp = t;
+    fn product(&self, x: &[f64], y: &mut [f64]) {
+        self.mul(x, y);
     }
 
     fn into_covariance(mut self, middle: Option<Self>) -> Result<Covariance, CovarianceError> {

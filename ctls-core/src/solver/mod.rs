@@ -463,6 +463,8 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let mut gn = vec![0.0; n];
     let mut scale = vec![1.0; n];
     let mut step = vec![0.0; n];
+    // `H s`, for the predicted decrease.
+    let mut hs = vec![0.0; n];
     let mut sys = O::System::for_layout(obj.layout());
     // Only for steps judged by their gradient (see below).
     let mut spare_system: Option<O::System> = None;
@@ -511,19 +513,19 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         }
         iterations += 1;
         let gs: f64 = g.iter().zip(&step).map(|(a, b)| a * b).sum();
-        let predicted = -(gs + 0.5 * sys.quadratic_form(&step));
+        sys.product(&step, &mut hs);
+        let shs: f64 = step.iter().zip(&hs).map(|(a, b)| a * b).sum();
+        let predicted = -(gs + 0.5 * shs);
         if linear && shift == 0.0 {
             // One undamped Newton step solves a linear least-squares problem
             // exactly: its cost is the quadratic model's, and its gradient
             // g + Hs vanishes to rounding.
             for i in 0..n {
                 x[i] += step[i];
-                g2[i] = 0.0;
             }
-            sys.apply(&step, &mut g2);
             gnorm = g
                 .iter()
-                .zip(&g2)
+                .zip(&hs)
                 .zip(&scale)
                 .map(|((a, b), s)| ((a + b) * s).abs())
                 .fold(0.0, f64::max);

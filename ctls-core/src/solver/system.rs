@@ -39,11 +39,8 @@ pub(crate) trait NormalSystem: Sized {
     /// `rhs ← S (S A S + μ I)⁻¹ S rhs` with the last successful factor.
     fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]);
 
-    /// `sᵀ A s`.
-    fn quadratic_form(&mut self, s: &[f64]) -> f64;
-
-    /// `y += A x`.
-    fn apply(&mut self, x: &[f64], y: &mut [f64]);
+    /// `y = A x`.
+    fn product(&self, x: &[f64], y: &mut [f64]);
 
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
     /// conditioning; `A` is an information matrix.
@@ -160,19 +157,9 @@ impl NormalSystem for DenseSystem {
         }
     }
 
-    fn quadratic_form(&mut self, s: &[f64]) -> f64 {
+    fn product(&self, x: &[f64], y: &mut [f64]) {
         let n = self.dim();
-        let mut acc = 0.0;
-        for j in 0..n {
-            let a = &self.a[j * n..(j + 1) * n];
-            let below: f64 = (j + 1..n).map(|i| a[i] * s[i]).sum();
-            acc += (a[j] * s[j] + 2.0 * below) * s[j];
-        }
-        acc
-    }
-
-    fn apply(&mut self, x: &[f64], y: &mut [f64]) {
-        let n = self.dim();
+        y[..n].fill(0.0);
         for j in 0..n {
             y[j] += self.a[j + j * n] * x[j];
             for i in j + 1..n {
