@@ -23,10 +23,11 @@ use crate::solver::system::NormalSystem;
 const SHARED: u32 = u32::MAX;
 
 /// In-place Cholesky `A = LLᵀ` of a small column-major `n × n` matrix
-/// (lower triangle read and written). For the many tiny blocks, a plain
-/// loop beats a general-purpose routine's setup cost; callers pass a
-/// constant `n` for the common block sizes, and inlining then unrolls the
-/// loops.
+/// (lower triangle read and written), with the *reciprocals* of `L`'s
+/// diagonal stored on the diagonal: the substitutions then multiply
+/// instead of dividing. For the many tiny blocks, a plain loop beats a
+/// general-purpose routine's setup cost; callers pass a constant `n` for
+/// the common block sizes, and inlining then unrolls the loops.
 #[inline(always)]
 fn cholesky(a: &mut [f64], n: usize) -> bool {
     let a = &mut a[..n * n];
@@ -38,20 +39,20 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
-        let d = d.sqrt();
-        a[j + j * n] = d;
+        let inv = 1.0 / d.sqrt();
+        a[j + j * n] = inv;
         for i in j + 1..n {
             let mut v = a[i + j * n];
             for k in 0..j {
                 v -= a[i + k * n] * a[j + k * n];
             }
-            a[i + j * n] = v / d;
+            a[i + j * n] = v * inv;
         }
     }
     true
 }
 
-/// `x ← L⁻¹ x`.
+/// `x ← L⁻¹ x` (`L` from [`cholesky`], reciprocal diagonal).
 #[inline(always)]
 fn forward(l: &[f64], n: usize, x: &mut [f64]) {
     let (l, x) = (&l[..n * n], &mut x[..n]);
@@ -60,11 +61,11 @@ fn forward(l: &[f64], n: usize, x: &mut [f64]) {
         for k in 0..i {
             v -= l[i + k * n] * x[k];
         }
-        x[i] = v / l[i + i * n];
+        x[i] = v * l[i + i * n];
     }
 }
 
-/// `x ← L⁻ᵀ x`.
+/// `x ← L⁻ᵀ x` (`L` from [`cholesky`], reciprocal diagonal).
 #[inline(always)]
 fn backward(l: &[f64], n: usize, x: &mut [f64]) {
     let (l, x) = (&l[..n * n], &mut x[..n]);
@@ -73,7 +74,7 @@ fn backward(l: &[f64], n: usize, x: &mut [f64]) {
         for k in i + 1..n {
             v -= l[k + i * n] * x[k];
         }
-        x[i] = v / l[i + i * n];
+        x[i] = v * l[i + i * n];
     }
 }
 

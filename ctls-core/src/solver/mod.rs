@@ -469,7 +469,10 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     // Only for steps judged by their gradient (see below).
     let mut spare_system: Option<O::System> = None;
     let (mut g2, mut gn2) = (vec![0.0; n], vec![0.0; n]);
-    let mut last_rho = 0.0f64;
+    // Optimistic at the start: the first, nearly undamped Newton step from a
+    // reasonable start is accepted, and linearising its trial point at once
+    // saves a cost pass (a rejected step wastes one linearisation instead).
+    let mut last_rho = 1.0f64;
     let mut f = obj
         .linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn)
         .map_err(|reason| CtlsError::BadStart { reason })?;
