@@ -501,9 +501,66 @@ impl ArrowheadSystem {
             }
         }
         let (dbase, cbase, nb) = self.bases(block);
+        // Rows listing their local unknowns first, each group in increasing
+        // order (as problems usually do), map entry (j, k) to storage
+        // without comparing: unrolled for each count of local unknowns.
+        let mut nl = 0;
+        let mut canonical = true;
         for k in 0..N {
+            if !slot[k].0 {
+                canonical &= nl == k && (k == 0 || slot[k].1 > slot[k - 1].1);
+                nl += 1;
+            } else if k > nl {
+                canonical &= slot[k].1 > slot[k - 1].1;
+            }
+        }
+        let mut code = [0usize; N];
+        for k in 0..N {
+            code[k] = slot[k].1;
+        }
+        let bases = (dbase, cbase, nb);
+        match (canonical, nl) {
+            (true, 0) => self.add_canonical::<N, 0>(&code, bases, h),
+            (true, 1) => self.add_canonical::<N, 1>(&code, bases, h),
+            (true, 2) => self.add_canonical::<N, 2>(&code, bases, h),
+            (true, 3) => self.add_canonical::<N, 3>(&code, bases, h),
+            (true, 4) => self.add_canonical::<N, 4>(&code, bases, h),
+            (true, 5) => self.add_canonical::<N, 5>(&code, bases, h),
+            (true, 6) => self.add_canonical::<N, 6>(&code, bases, h),
+            _ => {
+                for k in 0..N {
+                    for j in k..N {
+                        self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// `add_local_n` for a row whose first `NL` unknowns are local, in
+    /// increasing order, and the rest shared, in increasing order: `code`
+    /// holds their indices in the block or among the shared unknowns.
+    #[inline(always)]
+    fn add_canonical<const N: usize, const NL: usize>(
+        &mut self,
+        code: &[usize; N],
+        (dbase, cbase, nb): (usize, usize, usize),
+        h: &[f64],
+    ) {
+        let (c0, s0, s) = (self.st.c0, self.st.s0, self.st.s);
+        let nl = NL.min(N);
+        let a = &mut self.a;
+        for k in 0..nl {
+            for j in k..nl {
+                a[dbase + code[j] + code[k] * nb] += h[j + k * N];
+            }
+            for j in nl..N {
+                a[c0 + cbase + code[k] + code[j] * nb] += h[j + k * N];
+            }
+        }
+        for k in nl..N {
             for j in k..N {
-                self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N]);
+                a[s0 + code[j] + code[k] * s] += h[j + k * N];
             }
         }
     }
