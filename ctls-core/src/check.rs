@@ -93,10 +93,13 @@ fn run<O: Objective<System = DenseSystem>>(obj: &mut O, x: &[f64], rel: f64) -> 
         .iter()
         .map(|&v| if v > 0.0 { 1.0 / v.sqrt() } else { 1.0 })
         .collect();
-    // Rounding favours large steps, curvature small ones: try three and
+    // Rounding favours large steps, curvature small ones: try several and
     // keep, for the gradient and the Hessian separately, the best agreement.
+    // (A cost of huge dynamic range, e.g. the tan-form DOA rows under the
+    // Frobenius weighting, leaves cost differences rounding-dominated at
+    // the default step: the error then falls as the step grows.)
     let mut best: Option<DerivativeCheck> = None;
-    for factor in [1.0, 10.0, 0.1] {
+    for factor in [1.0, 10.0, 0.1, 100.0] {
         let h: Vec<f64> = (0..n).map(|j| factor * rel * x[j].abs().max(sd[j])).collect();
         let (fd_gradient, fd_hessian) = differences(obj, x, &h, &mut gn).map_err(bad)?;
         let gradient_error = max_abs(g.iter().zip(&fd_gradient).map(|(a, b)| a - b))

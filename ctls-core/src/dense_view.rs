@@ -72,10 +72,16 @@ impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
     fn lagrangian_hessian(&self, x: &[f64], lambda: &[f64], e: &[f64], mut hess: MatMut<'_, f64>) {
         self.for_each_row(x, Order::Hessian, |i, jet| {
             let p = jet.parts();
-            let n = p.vars.len();
-            for (k, &vk) in p.vars.iter().enumerate() {
-                for (j, &vj) in p.vars.iter().enumerate() {
-                    hess[(vj, vk)] += lambda[i] * (p.hess_r[j + k * n] + e[i] * p.hess_b[j + k * n]);
+            let terms = p
+                .hess_r
+                .iter()
+                .map(|&t| (t, 1.0))
+                .chain(p.hess_b.iter().map(|&t| (t, e[i])));
+            for ((j, k, v), w) in terms {
+                let (vj, vk) = (p.vars[j], p.vars[k]);
+                hess[(vj, vk)] += lambda[i] * w * v;
+                if vj != vk {
+                    hess[(vk, vj)] += lambda[i] * w * v;
                 }
             }
         });

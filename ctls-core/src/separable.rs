@@ -133,8 +133,11 @@ pub enum Order {
 /// derivatives, filled by [`SeparableProblem::evaluate_row`].
 ///
 /// Derivatives are taken with respect to the parameters listed by
-/// [`RowJet::set_vars`], in that order; the solver zero-fills them before
-/// each call, so a problem only writes the non-zero entries.
+/// [`RowJet::set_vars`], in that order; the solver zero-fills the
+/// gradients before each call, so a problem only writes the non-zero
+/// entries. Second derivatives are kept as a list of the entries set (rows
+/// of pseudo-linear problems have few), so that nothing of size `n²` is
+/// cleared or read per row.
 #[derive(Debug, Clone)]
 pub struct RowJet {
     order: Order,
@@ -145,14 +148,31 @@ pub struct RowJet {
     pub residual: f64,
     /// The perturbation coefficient `bᵢ(X) = ∂rᵢ/∂eᵢ`.
     pub perturbation: f64,
-    /// `[∇r (n), ∇b (n), ∇²r (n²), ∇²b (n²)]` for the current `n`: one
-    /// block, zeroed by one fill per row.
-    buf: Vec<f64>,
+    /// `[∇r (n), ∇b (n)]` for the current `n`.
+    grad: Vec<f64>,
+    /// Non-zero entries `(j, k, value)`, `j ≥ k`, of `∇²r` and `∇²b`.
+    hess_r: Vec<(usize, usize, f64)>,
+    hess_b: Vec<(usize, usize, f64)>,
+}
+
+/// Sets entry `(j, k)` of a symmetric sparse list (`j ≥ k` stored).
+#[inline]
+fn set_sym(list: &mut Vec<(usize, usize, f64)>, n: usize, j: usize, k: usize, v: f64) {
+    assert!(
+        j < n && k < n,
+        "second derivative ({j}, {k}) of a row touching {n} parameters"
+    );
+    let (hi, lo) = (j.max(k), j.min(k));
+    match list.iter_mut().find(|e| e.0 == hi && e.1 == lo) {
+        Some(e) => e.2 = v,
+        None => list.push((hi, lo, v)),
+    }
 }
 
 impl RowJet {
     /// A jet for rows touching at most `capacity` parameters.
     pub fn new(capacity: usize) -> Self {
+        let pairs = capacity * (capacity + 1) / 2;
         Self {
             order: Order::Hessian,
             capacity,
@@ -160,7 +180,9 @@ impl RowJet {
             vars: vec![0; capacity],
             residual: 0.0,
             perturbation: 0.0,
-            buf: vec![0.0; 2 * capacity + 2 * capacity * capacity],
+            grad: vec![0.0; 2 * capacity],
+            hess_r: Vec::with_capacity(pairs),
+            hess_b: Vec::with_capacity(pairs),
         }
     }
 
@@ -173,6 +195,8 @@ impl RowJet {
         self.nvars = 0;
         self.residual = 0.0;
         self.perturbation = 0.0;
+        self.hess_r.clear();
+        self.hess_b.clear();
     }
 
     /// What the solver asks for; a problem may skip the rest.
@@ -198,12 +222,13 @@ impl RowJet {
         );
         self.nvars = n;
         self.vars[..n].copy_from_slice(vars);
-        let used = match self.order {
-            Order::Value => 0,
-            Order::Gradient => 2 * n,
-            Order::Hessian => 2 * n + 2 * n * n,
-        };
-        self.buf[..used].fill(0.0);
+        if self.order >= Order::Gradient {
+            for g in &mut self.grad[..2 * n] {
+                *g = 0.0;
+            }
+        }
+        self.hess_r.clear();
+        self.hess_b.clear();
     }
 
     /// The parameters this row touches.
@@ -216,44 +241,46 @@ impl RowJet {
     #[inline]
     pub fn grad_residual(&mut self) -> &mut [f64] {
         let n = self.nvars;
-        &mut self.buf[..n]
+        &mut self.grad[..n]
     }
 
     /// `∂bᵢ/∂x_{vars[k]}`, indexed by `k`.
     #[inline]
     pub fn grad_perturbation(&mut self) -> &mut [f64] {
         let n = self.nvars;
-        &mut self.buf[n..2 * n]
+        &mut self.grad[n..2 * n]
     }
 
     /// Sets `∂²rᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    ///
+    /// # Panics
+    /// If `j` or `k` is not below the number of parameters set.
+    #[track_caller]
     #[inline]
     pub fn set_hess_residual(&mut self, j: usize, k: usize, v: f64) {
-        let n = self.nvars;
-        self.buf[2 * n + j + k * n] = v;
-        self.buf[2 * n + k + j * n] = v;
+        set_sym(&mut self.hess_r, self.nvars, j, k, v);
     }
 
     /// Sets `∂²bᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    ///
+    /// # Panics
+    /// If `j` or `k` is not below the number of parameters set.
+    #[track_caller]
     #[inline]
     pub fn set_hess_perturbation(&mut self, j: usize, k: usize, v: f64) {
-        let n = self.nvars;
-        let o = 2 * n + n * n;
-        self.buf[o + j + k * n] = v;
-        self.buf[o + k + j * n] = v;
+        set_sym(&mut self.hess_b, self.nvars, j, k, v);
     }
 
     #[inline]
     pub(crate) fn parts(&self) -> JetParts<'_> {
         let n = self.nvars;
-        let (g, h) = self.buf.split_at(2 * n);
-        let (hr, hb) = h.split_at(n * n);
+        let (gr, gb) = self.grad[..2 * n].split_at(n);
         JetParts {
             vars: &self.vars[..n],
-            grad_r: &g[..n],
-            grad_b: &g[n..],
-            hess_r: hr,
-            hess_b: &hb[..n * n],
+            grad_r: gr,
+            grad_b: gb,
+            hess_r: &self.hess_r,
+            hess_b: &self.hess_b,
         }
     }
 }
@@ -262,8 +289,9 @@ pub(crate) struct JetParts<'a> {
     pub vars: &'a [usize],
     pub grad_r: &'a [f64],
     pub grad_b: &'a [f64],
-    pub hess_r: &'a [f64],
-    pub hess_b: &'a [f64],
+    /// `(j, k, value)`, `j ≥ k`.
+    pub hess_r: &'a [(usize, usize, f64)],
+    pub hess_b: &'a [(usize, usize, f64)],
 }
 
 /// A CTLS problem in which equation `i` depends on noise component `i`

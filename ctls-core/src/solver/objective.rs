@@ -447,13 +447,17 @@ fn row_terms(
         }
         Curvature::Newton => {
             // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
-            let (hr, hb) = (&p.hess_r[..n * n], &p.hess_b[..n * n]);
             for k in 0..n {
                 for j in k..n {
-                    let jk = j + k * n;
-                    h[jk] =
-                        s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k])) + s2r * (hr[jk] - t * hb[jk]);
+                    h[j + k * n] = s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k]));
                 }
+            }
+            for &(j, k, v) in p.hess_r {
+                h[j + k * n] += s2r * v;
+            }
+            let s2rt = s2r * t;
+            for &(j, k, v) in p.hess_b {
+                h[j + k * n] -= s2rt * v;
             }
         }
     }
