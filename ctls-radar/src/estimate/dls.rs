@@ -192,8 +192,11 @@ fn jet_eval(model: &PseudoLinear<'_>, i: usize, x: &[f64], jet: &mut RowJet) {
 /// relative) with the given biases: the criterion of eq. 20, in units of
 /// the noise (the printed eq. 20 adds radians to metres unweighted, and
 /// prints `arctan(x/y)` for the azimuth `atan2(y, x)`).
-fn misfit(frame: &Frame, p: usize, pos: Point, azimuth_bias: f64, range_bias: &[f64]) -> f64 {
-    let da = wrap_angle(frame.theta[p] - azimuth_bias - pos.y.atan2(pos.x));
+///
+/// `phi` is `atan2(pos.y, pos.x)`, which the caller has for the four sign
+/// candidates from one evaluation.
+fn misfit(frame: &Frame, p: usize, pos: Point, phi: f64, azimuth_bias: f64, range_bias: &[f64]) -> f64 {
+    let da = wrap_angle(frame.theta[p] - azimuth_bias - phi);
     let mut f = da * da / frame.var_theta;
     let r = pos.norm();
     for m in 0..frame.transmitters() {
@@ -262,15 +265,23 @@ pub(crate) fn dependent_ls_with(
     for p in 0..aux.targets {
         let (ax, ay) = (xs[exact.x(p)].max(0.0).sqrt(), xs[exact.y(p)].max(0.0).sqrt());
         let azb = state.azimuth_bias_of(p);
-        let best = [(ax, ay), (-ax, ay), (ax, -ay), (-ax, -ay)]
-            .into_iter()
-            .map(|(cx, cy)| {
-                let c = Point::new(cx, cy);
-                (misfit(frame, p, c, azb, &state.range_bias), c)
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, c)| c)
-            .unwrap_or_default();
+        // atan2 of the four sign choices, from the first quadrant's.
+        let phi = ay.atan2(ax);
+        let pi = std::f64::consts::PI;
+        let best = [
+            (ax, ay, phi),
+            (-ax, ay, pi - phi),
+            (ax, -ay, -phi),
+            (-ax, -ay, phi - pi),
+        ]
+        .into_iter()
+        .map(|(cx, cy, phi)| {
+            let c = Point::new(cx, cy);
+            (misfit(frame, p, c, phi, azb, &state.range_bias), c)
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, c)| c)
+        .unwrap_or_default();
         state.positions[p] = best + frame.receiver;
         let floor = 1e-9 * best.norm().max(1.0);
         scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));

@@ -4,7 +4,7 @@
 use ctls_core::CovarianceError;
 
 use super::ml::ml_refine;
-use super::pipeline::{PipelineOptions, paper_pipeline};
+use super::pipeline::{CoreStep, PipelineOptions, paper_pipeline, posterior_pipeline};
 use super::start::{InitialGuess, initial_guess};
 use super::{Estimate, EstimateReport};
 use crate::error::{RadarError, Result};
@@ -100,7 +100,10 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     let mut pipeline_options = options.pipeline.clone();
     pipeline_options.solver.covariance &= !options.ml_refinement;
     if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
-        match paper_pipeline(obs, &pipeline_options).and_then(refine) {
+        // The ML refinement evaluates (and checks) the exact-model cost
+        // itself: the pipeline need not.
+        let pipeline = posterior_pipeline(obs, &pipeline_options, CoreStep::Ctls, !options.ml_refinement);
+        match pipeline.and_then(refine) {
             Ok(est) => best = Some(est),
             Err(e) => first_error = Some(e),
         }

@@ -149,7 +149,7 @@ fn max_abs(v: &[f64]) -> f64 {
 /// corrections; to first order it is the covariance of the accumulated
 /// estimate.
 pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
-    posterior_pipeline(obs, options, CoreStep::Ctls)
+    posterior_pipeline(obs, options, CoreStep::Ctls, true)
 }
 
 /// What solves the pseudo-linear system in each pass.
@@ -162,10 +162,13 @@ pub(crate) enum CoreStep {
     IteratedLs,
 }
 
+/// `with_cost`: evaluate the exact-model cost of the result (and refuse a
+/// degenerate one); off when a refinement that evaluates it anyway follows.
 pub(crate) fn posterior_pipeline(
     obs: &Observations,
     options: &PipelineOptions,
     core: CoreStep,
+    with_cost: bool,
 ) -> Result<Estimate> {
     options.validate()?;
     identifiability::check(obs)?;
@@ -299,8 +302,8 @@ pub(crate) fn posterior_pipeline(
         azimuth_bias,
         range_bias,
     };
-    let cost = exact_cost(obs, &state);
-    if !cost.is_finite() {
+    let cost = if with_cost { exact_cost(obs, &state) } else { 0.0 };
+    if !(cost.is_finite() && state.is_finite()) {
         return Err(RadarError::DegenerateGeometry {
             reason: "the estimate puts a target on the receiver or on a transmitter".into(),
         });
