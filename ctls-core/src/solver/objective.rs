@@ -447,9 +447,24 @@ fn row_terms(
         }
         Curvature::Newton => {
             // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
-            for k in 0..n {
-                for j in k..n {
-                    h[j + k * n] = s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k]));
+            // = w aᵀ − a vᵀ with v = 2st∇b, w = 2sa − v: two products an entry.
+            let mut v = [0.0; 8];
+            let mut w = [0.0; 8];
+            if n <= 8 {
+                for k in 0..n {
+                    v[k] = s2 * t * gb[k];
+                    w[k] = s2 * a[k] - v[k];
+                }
+                for k in 0..n {
+                    for j in k..n {
+                        h[j + k * n] = w[j] * a[k] - a[j] * v[k];
+                    }
+                }
+            } else {
+                for k in 0..n {
+                    for j in k..n {
+                        h[j + k * n] = s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k]));
+                    }
                 }
             }
             for &(j, k, v) in p.hess_r {

@@ -63,21 +63,22 @@ impl<'a> Exact<'a> {
         }
         jet.residual = wrap_angle(self.frame.theta[p] - py.atan2(px) - dth);
         jet.perturbation = -1.0;
-        let r2 = px * px + py * py;
+        // One division per row: the rest multiply by 1/r².
+        let inv_r2 = 1.0 / (px * px + py * py);
         if jet.order() >= Order::Gradient {
             let g = jet.grad_residual();
-            g[0] = py / r2;
-            g[1] = -px / r2;
+            g[0] = py * inv_r2;
+            g[1] = -px * inv_r2;
             if ia.is_some() {
                 g[2] = -1.0;
             }
         }
         if jet.order() >= Order::Hessian {
             // −∇²atan2(y, x).
-            let r4 = r2 * r2;
-            jet.set_hess_residual(0, 0, -2.0 * px * py / r4);
-            jet.set_hess_residual(1, 1, 2.0 * px * py / r4);
-            jet.set_hess_residual(0, 1, (px * px - py * py) / r4);
+            let inv_r4 = inv_r2 * inv_r2;
+            jet.set_hess_residual(0, 0, -2.0 * px * py * inv_r4);
+            jet.set_hess_residual(1, 1, 2.0 * px * py * inv_r4);
+            jet.set_hess_residual(0, 1, (px * px - py * py) * inv_r4);
         }
     }
 
@@ -97,18 +98,20 @@ impl<'a> Exact<'a> {
         jet.residual = self.frame.u(p)[m] - rho - rr - dl;
         jet.perturbation = -1.0;
         if jet.order() >= Order::Gradient {
+            // Two divisions per row: the rest multiply by the reciprocals.
+            let (inv_rho, inv_rr) = (1.0 / rho, 1.0 / rr);
             let g = jet.grad_residual();
-            g[0] = -ax / rho - px / rr;
-            g[1] = -ay / rho - py / rr;
+            g[0] = -ax * inv_rho - px * inv_rr;
+            g[1] = -ay * inv_rho - py * inv_rr;
             if id.is_some() {
                 g[2] = -1.0;
             }
-        }
-        if jet.order() >= Order::Hessian {
-            let (r3, q3) = (rr * rr * rr, rho * rho * rho);
-            jet.set_hess_residual(0, 0, -(ay * ay / q3 + py * py / r3));
-            jet.set_hess_residual(1, 1, -(ax * ax / q3 + px * px / r3));
-            jet.set_hess_residual(0, 1, ax * ay / q3 + px * py / r3);
+            if jet.order() >= Order::Hessian {
+                let (q3, r3) = (inv_rho * inv_rho * inv_rho, inv_rr * inv_rr * inv_rr);
+                jet.set_hess_residual(0, 0, -(ay * ay * q3 + py * py * r3));
+                jet.set_hess_residual(1, 1, -(ax * ax * q3 + px * px * r3));
+                jet.set_hess_residual(0, 1, ax * ay * q3 + px * py * r3);
+            }
         }
     }
 }
