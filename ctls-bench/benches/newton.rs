@@ -4,6 +4,10 @@
 //! configuration (criterion measures time only).
 #![allow(missing_docs)]
 
+// The allocator the tools ship with (see ctls-bench/src/main.rs).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ctls_core::{LinearSolver, LinearWeights, SolverOptions, Weighting};
 use ctls_radar::{

@@ -14,6 +14,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+// The allocator the `ctls-radar` tool ships with, so that the timings are
+// the tool's (the estimators' many short-lived vectors, and at large P the
+// megabyte-sized systems of every stage, are served faster than by the
+// system allocator: 79 against 88 ms at P = 5000 with JSON).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "ctls-bench",
