@@ -232,6 +232,12 @@ impl RandomRows {
                         vars.push(layout.shared_start() + s);
                     }
                 }
+                // Every other row lists its unknowns shared-first and in
+                // decreasing order: assembly has a fast path for rows in
+                // increasing order, and both paths must agree.
+                if rows.len() % 2 == 1 {
+                    vars.reverse();
+                }
                 rows.push(Row::random(rng, vars));
             }
         }
