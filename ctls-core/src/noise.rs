@@ -16,6 +16,17 @@ pub enum NoiseMatrix {
     Dense(Mat<f64>),
 }
 
+/// Every entry of a diagonal weighting finite and positive; `what` names
+/// it in the error.
+pub(crate) fn check_positive_diagonal(what: &str, d: &[f64]) -> Result<()> {
+    match d.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+        None => Ok(()),
+        Some(i) => Err(CtlsError::SingularWeighting {
+            what: format!("{what}: diagonal entry {i} is {}", d[i]),
+        }),
+    }
+}
+
 impl NoiseMatrix {
     /// `v · I` of size `k`.
     pub fn scaled_identity(k: usize, v: f64) -> Self {
@@ -35,13 +46,7 @@ impl NoiseMatrix {
     pub fn validate(&self, what: &'static str, k: usize) -> Result<()> {
         crate::error::check_len(what, k, self.dim())?;
         match self {
-            Self::Diagonal(d) => {
-                if let Some(i) = d.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-                    return Err(CtlsError::SingularWeighting {
-                        what: format!("{what}: diagonal entry {i} is {}", d[i]),
-                    });
-                }
-            }
+            Self::Diagonal(d) => check_positive_diagonal(what, d)?,
             Self::Dense(m) => {
                 crate::error::check_len(what, k, m.ncols())?;
                 if !m.is_all_finite() {

@@ -514,10 +514,7 @@ impl ArrowheadSystem {
                 canonical &= slot[k].1 > slot[k - 1].1;
             }
         }
-        let mut code = [0usize; N];
-        for k in 0..N {
-            code[k] = slot[k].1;
-        }
+        let code = slot.map(|(_, l)| l);
         let bases = (dbase, cbase, nb);
         match (canonical, nl) {
             (true, 0) => self.add_canonical::<N, 0>(&code, bases, h),

@@ -6,7 +6,7 @@ pub(crate) mod system;
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
-use crate::noise::{WeightOp, Weighting};
+use crate::noise::{WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
@@ -405,16 +405,6 @@ pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>
                 Some(q),
             ))
         }
-    }
-}
-
-/// Every entry finite and positive, as a diagonal weighting needs.
-fn check_positive_diagonal(what: &str, d: &[f64]) -> Result<()> {
-    match d.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-        None => Ok(()),
-        Some(i) => Err(CtlsError::SingularWeighting {
-            what: format!("{what}: diagonal entry {i} is {}", d[i]),
-        }),
     }
 }
 

@@ -231,7 +231,8 @@ pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
     /// `Qᵢᵢ`, only for the sandwich covariance of a non-ML weighting.
     q: Option<Vec<f64>>,
     jet: RowJet,
-    a: Vec<f64>,
+    /// Row scratch: `a`, `v` and `w` of [`row_terms`], `k` entries each.
+    scratch: Vec<f64>,
     h: Vec<f64>,
     /// The local block of each parameter (`u32::MAX` if shared), to check
     /// each row's parameters as it is evaluated.
@@ -257,7 +258,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             w,
             q,
             jet: RowJet::new(k),
-            a: vec![0.0; k],
+            scratch: vec![0.0; 3 * k],
             h: vec![0.0; k * k],
             owner,
             validated: false,
@@ -350,13 +351,13 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
             check += match n {
-                1 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 1),
-                2 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 2),
-                3 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 3),
-                4 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 4),
-                5 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 5),
-                6 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, 6),
-                _ => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.a, h, n),
+                1 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 1),
+                2 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 2),
+                3 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 3),
+                4 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 4),
+                5 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 5),
+                6 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 6),
+                _ => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n),
             };
             sys.add_local(p.vars, h);
         }
@@ -423,12 +424,15 @@ fn row_terms(
     curvature: Curvature,
     g: &mut [f64],
     gn_diag: &mut [f64],
-    a: &mut [f64],
+    scratch: &mut [f64],
     h: &mut [f64],
     n: usize,
 ) -> f64 {
     let (vars, gr, gb) = (&p.vars[..n], &p.grad_r[..n], &p.grad_b[..n]);
-    let a = &mut a[..n];
+    let k_max = scratch.len() / 3;
+    let (a, vw) = scratch.split_at_mut(k_max);
+    let (v, w) = vw.split_at_mut(k_max);
+    let (a, v, w) = (&mut a[..n], &mut v[..n], &mut w[..n]);
     let h = &mut h[..n * n];
     let (s2, s2r) = (2.0 * s, 2.0 * s * r);
     for k in 0..n {
@@ -448,23 +452,13 @@ fn row_terms(
         Curvature::Newton => {
             // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
             // = w aᵀ − a vᵀ with v = 2st∇b, w = 2sa − v: two products an entry.
-            let mut v = [0.0; 8];
-            let mut w = [0.0; 8];
-            if n <= 8 {
-                for k in 0..n {
-                    v[k] = s2 * t * gb[k];
-                    w[k] = s2 * a[k] - v[k];
-                }
-                for k in 0..n {
-                    for j in k..n {
-                        h[j + k * n] = w[j] * a[k] - a[j] * v[k];
-                    }
-                }
-            } else {
-                for k in 0..n {
-                    for j in k..n {
-                        h[j + k * n] = s2 * (a[j] * a[k] - t * (gb[j] * a[k] + a[j] * gb[k]));
-                    }
+            for k in 0..n {
+                v[k] = s2 * t * gb[k];
+                w[k] = s2 * a[k] - v[k];
+            }
+            for k in 0..n {
+                for j in k..n {
+                    h[j + k * n] = w[j] * a[k] - a[j] * v[k];
                 }
             }
             for &(j, k, v) in p.hess_r {
