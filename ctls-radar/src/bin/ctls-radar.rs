@@ -185,6 +185,7 @@ fn options(args: &LocateArgs) -> LocateOptions {
         use_pipeline,
         ml_refinement,
         fallback: !args.no_fallback,
+        ..Default::default()
     }
 }
 

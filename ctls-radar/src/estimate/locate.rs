@@ -26,6 +26,15 @@ pub struct LocateOptions {
     /// implausible cost, also try the azimuth-ray start and keep the better
     /// result by the exact-model likelihood. Default on.
     pub fallback: bool,
+    /// Gradient tolerance of the pipeline's Newton solves when the ML
+    /// refinement follows. The refinement re-converges over positions and
+    /// biases jointly to `pipeline.solver.gradient_tolerance`, so the
+    /// pipeline need only hand it a start in the right basin: a scaled
+    /// gradient of 1e-4 (a last step of about 1e-4 standard deviations)
+    /// saves the CTLS step one Newton iteration, and the final estimates
+    /// move by less than 1e-6 of their standard deviation. `None`: the
+    /// pipeline's own tolerance. Default `Some(1e-4)`.
+    pub handoff_tolerance: Option<f64>,
 }
 
 impl Default for LocateOptions {
@@ -35,6 +44,7 @@ impl Default for LocateOptions {
             use_pipeline: true,
             ml_refinement: true,
             fallback: true,
+            handoff_tolerance: Some(1e-4),
         }
     }
 }
@@ -84,6 +94,14 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
             "with the pipeline off, the ML refinement must be on",
         ));
     }
+    if let Some(t) = options.handoff_tolerance
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(crate::error::invalid(
+            "handoff_tolerance",
+            "must be finite and positive",
+        ));
+    }
     let (measurements, unknowns) = identifiability::exact_model_counts(obs);
     let dof = measurements - unknowns;
     let refine = |est: Estimate| -> Result<Estimate> {
@@ -99,6 +117,10 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     // thrown away: do not compute it.
     let mut pipeline_options = options.pipeline.clone();
     pipeline_options.solver.covariance &= !options.ml_refinement;
+    if let (true, Some(t)) = (options.ml_refinement, options.handoff_tolerance) {
+        let own = &mut pipeline_options.solver.gradient_tolerance;
+        *own = own.max(t);
+    }
     if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
         // The ML refinement evaluates (and checks) the exact-model cost
         // itself: the pipeline need not.

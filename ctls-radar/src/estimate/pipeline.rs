@@ -38,6 +38,7 @@ pub enum Refinement {
 /// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
 /// | `max_posterior_iterations` | 20 | — |
 /// | `warm_start` | true: passes after the first start Newton from the previous pass | false: every pass from the LS start |
+/// | `skip_idempotent_passes` | true: one pass when a second provably repeats it (see the field) | — |
 /// | `solver` | core defaults with `gradient_tolerance = 1e-8` | — |
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineOptions {
@@ -65,6 +66,18 @@ pub struct PipelineOptions {
     /// estimate (its biases zeroed, as the data now carry the correction)
     /// instead of a new LS start. Same fixed point, fewer iterations.
     pub warm_start: bool,
+    /// End the posterior iteration after its first pass when a second
+    /// would repeat it: with the robust DOA form, the ML weighting, the
+    /// CTLS core and a warm start, every equation, weight and sign
+    /// criterion sees the measurements and the biases only through
+    /// `u − δ` and `θ − Δθ`. The whole pass is then equivariant under the
+    /// bias correction of eqs. 23–24: the corrected data's CTLS minimum is
+    /// the warm start itself, the dependent LS returns the same positions,
+    /// and the second pass's corrections are rounding (≤ 4e-11 m and
+    /// 1e-14 rad measured, against ε₃ = 1e-3 m, ε₄ = 1e-7 rad). Off: the
+    /// verifying pass runs anyway. The tan form and the Frobenius weighting
+    /// are not equivariant and always iterate.
+    pub skip_idempotent_passes: bool,
     /// The Newton solver's options (its weighting is overridden by
     /// `weighting`). With `covariance` off no stage computes one.
     pub solver: SolverOptions,
@@ -82,6 +95,7 @@ impl Default for PipelineOptions {
             posterior_tolerance: (1e-3, 1e-7),
             max_posterior_iterations: 20,
             warm_start: true,
+            skip_idempotent_passes: true,
             // 1e-8 instead of the core's 1e-10: the last Newton step then
             // moves an estimate by ~1e-8 of its standard deviation, and one
             // verification iteration per solve is saved (mean iterations of
@@ -213,6 +227,11 @@ pub(crate) fn posterior_pipeline(
     let want_covariance = solver.covariance;
     // The CTLS step's own covariance is never used by the pipeline.
     solver.covariance = false;
+    let idempotent = options.skip_idempotent_passes
+        && options.warm_start
+        && core == CoreStep::Ctls
+        && options.doa_form == DoaForm::Robust
+        && options.weighting == Weighting::MaximumLikelihood;
     let mut last = None;
     let mut previous: Option<(CtlsEstimate, Vec<f64>, Vec<f64>)> = None;
     for pass in 0..options.max_posterior_iterations {
@@ -284,8 +303,10 @@ pub(crate) fn posterior_pipeline(
         for (acc, inc) in azimuth_bias.iter_mut().zip(da) {
             *acc += inc;
         }
-        converged =
-            max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1;
+        // After an equivariant pass the next one would return zero
+        // corrections (see `skip_idempotent_passes`).
+        converged = idempotent
+            || (max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1);
         // A pass whose own solves failed cannot be corrected by more passes:
         // report it rather than iterate on garbage.
         let pass_failed = !est.report.converged || !est.state.is_finite();
