@@ -65,6 +65,66 @@ fn forward(l: &[f64], n: usize, x: &mut [f64]) {
     }
 }
 
+/// One block's part of the inverse: `D̃_b⁻¹`, `W_b = L_b⁻ᵀ Y_b` (in place
+/// of `Y_b`) and `V_b = W_b S̃⁻¹`, all `n`-row column-major.
+#[inline(always)]
+fn block_inverse_parts(
+    l: &[f64],
+    sinv: &[f64],
+    dinv: &mut [f64],
+    w: &mut [f64],
+    v: &mut [f64],
+    n: usize,
+    s: usize,
+) {
+    for j in 0..n {
+        let col = &mut dinv[j * n..(j + 1) * n];
+        col[j] = 1.0;
+        forward(l, n, col);
+        backward(l, n, col);
+    }
+    for k in 0..s {
+        backward(l, n, &mut w[k * n..(k + 1) * n]);
+    }
+    for k in 0..s {
+        let vk = &mut v[k * n..(k + 1) * n];
+        for m in 0..s {
+            let c = sinv[m + k * s];
+            for (vi, wi) in vk.iter_mut().zip(&w[m * n..(m + 1) * n]) {
+                *vi += wi * c;
+            }
+        }
+    }
+}
+
+/// One block's contributions to the column sums of `|S A S|`: its own
+/// columns (`D` lower triangle, `C`) and the shared columns (`Cᵀ`).
+#[inline(always)]
+fn block_norm1_parts(
+    d: &[f64],
+    c: &[f64],
+    sc_b: &[f64],
+    sc_s: &[f64],
+    col_b: &mut [f64],
+    col_s: &mut [f64],
+    n: usize,
+) {
+    for j in 0..n {
+        for i in j..n {
+            let v = (sc_b[i] * d[i + j * n] * sc_b[j]).abs();
+            col_b[j] += v;
+            if i != j {
+                col_b[i] += v;
+            }
+        }
+        for (k, cs) in col_s.iter_mut().enumerate() {
+            let v = (sc_b[j] * c[j + k * n] * sc_s[k]).abs();
+            col_b[j] += v;
+            *cs += v;
+        }
+    }
+}
+
 /// `x ← L⁻ᵀ x` (`L` from [`cholesky`], reciprocal diagonal).
 #[inline(always)]
 fn backward(l: &[f64], n: usize, x: &mut [f64]) {
@@ -381,21 +441,20 @@ impl ArrowheadSystem {
         let mut col = vec![0.0; self.st.owner.len()];
         let s = self.st.s;
         let ss = self.st.shared_start;
+        let (col_b, col_s) = col.split_at_mut(ss);
         for b in 0..self.blocks() {
             let (o, n) = (self.st.start[b], self.st.size[b]);
             let d = &self.d()[self.st.d_off[b]..];
             let c = &self.c()[self.st.c_off[b]..];
-            for j in 0..n {
-                for i in 0..n {
-                    let (lo, hi) = (i.min(j), i.max(j));
-                    col[o + j] += (scale[o + i] * d[hi + lo * n] * scale[o + j]).abs();
-                }
-                for k in 0..s {
-                    let v = (scale[o + j] * c[j + k * n] * scale[ss + k]).abs();
-                    col[o + j] += v;
-                    col[ss + k] += v;
-                }
-            }
+            with_size!(n, |m| block_norm1_parts(
+                d,
+                c,
+                &scale[o..o + m],
+                &scale[ss..],
+                &mut col_b[o..o + m],
+                col_s,
+                m
+            ));
         }
         let sm = self.ss();
         for k in 0..s {
@@ -726,19 +785,6 @@ impl ArrowheadCovariance {
         let s = sys.st.s;
         let mut dinv = vec![0.0; sys.st.c0];
         let mut w = sys.fy.clone();
-        for b in 0..sys.blocks() {
-            let (n, dof, cof) = (sys.st.size[b], sys.st.d_off[b], sys.st.c_off[b]);
-            let l = &sys.fd[dof..dof + n * n];
-            for j in 0..n {
-                let col = &mut dinv[dof + j * n..dof + (j + 1) * n];
-                col[j] = 1.0;
-                forward(l, n, col);
-                backward(l, n, col);
-            }
-            for k in 0..s {
-                backward(l, n, &mut w[cof + k * n..cof + (k + 1) * n]);
-            }
-        }
         let mut sinv = vec![0.0; s * s];
         for k in 0..s {
             let col = &mut sinv[k * s..(k + 1) * s];
@@ -748,12 +794,14 @@ impl ArrowheadCovariance {
         }
         let mut v = vec![0.0; w.len()];
         for b in 0..sys.blocks() {
-            let (n, cof) = (sys.st.size[b], sys.st.c_off[b]);
-            for k in 0..s {
-                for i in 0..n {
-                    v[cof + i + k * n] = (0..s).map(|m| w[cof + i + m * n] * sinv[m + k * s]).sum();
-                }
-            }
+            let (n, dof, cof) = (sys.st.size[b], sys.st.d_off[b], sys.st.c_off[b]);
+            let l = &sys.fd[dof..dof + n * n];
+            let (dinv_b, w_b, v_b) = (
+                &mut dinv[dof..dof + n * n],
+                &mut w[cof..cof + n * s],
+                &mut v[cof..cof + n * s],
+            );
+            with_size!(n, |m| block_inverse_parts(l, &sinv, dinv_b, w_b, v_b, m, s));
         }
         Self {
             sys,
