@@ -35,13 +35,13 @@ fn verifying_pass_returns_rounding_corrections() {
         skip_idempotent_passes: false,
         ..PipelineOptions::default()
     };
+    let mut skipped = 0;
     for (k, obs) in cases().iter().enumerate() {
         let short = paper_pipeline(obs, &PipelineOptions::default()).expect("solvable");
         let full = paper_pipeline(obs, &verify).expect("solvable");
         assert!(short.report.converged && full.report.converged, "case {k}");
-        assert_eq!(short.report.passes, 1, "case {k}");
-        // The theorem: the second pass changes nothing but rounding. It
-        // is the only pass that could, so one more would be a bug.
+        // The theorem: after a pass that reached the CTLS minimum, the next
+        // pass changes nothing but rounding, so it ends the iteration.
         assert_eq!(full.report.passes, 2, "case {k}");
         let ctls_iterations: usize = full
             .report
@@ -51,6 +51,16 @@ fn verifying_pass_returns_rounding_corrections() {
             .map(|s| s.report.iterations)
             .sum();
         assert_eq!(ctls_iterations, 0, "case {k}: the warm start is the new minimum");
+        // Passes ending by the step or cost rule are not certified minima
+        // and get their verifying pass.
+        let certified = short
+            .report
+            .stages
+            .iter()
+            .find(|s| s.stage == Stage::Ctls)
+            .is_some_and(|s| s.report.termination == ctls_core::Termination::GradientTolerance);
+        assert_eq!(short.report.passes, if certified { 1 } else { 2 }, "case {k}");
+        skipped += usize::from(certified);
         for (a, b) in short.state.positions.iter().zip(&full.state.positions) {
             // Rounding in coordinates of ~2e4 m.
             assert!((a - b).norm() <= 1e-9 * b.norm(), "case {k}: {a} vs {b}");
@@ -60,6 +70,48 @@ fn verifying_pass_returns_rounding_corrections() {
         }
         for (a, b) in short.state.azimuth_bias.iter().zip(&full.state.azimuth_bias) {
             assert!((a - b).abs() <= 1e-12, "case {k}: azimuth bias {a} vs {b}");
+        }
+    }
+    assert!(skipped > 0, "no pass was skipped");
+}
+
+/// At σ_u = 3 km (σ_τ = 10⁴ ns) the first CTLS solve of these draws stalls
+/// (step tolerance after 74–88 iterations) short of its minimum: the
+/// equivariance argument does not apply, and the next pass must run and
+/// carry on from it (it moves the positions by 0.1–1.4 km).
+#[test]
+fn a_stalled_pass_is_followed_by_another() {
+    let sc = Scenario::paper().with_noise(NoiseLevels {
+        azimuth_std: 0.02,
+        bistatic_range_std: 2997.9,
+    });
+    let verify = PipelineOptions {
+        skip_idempotent_passes: false,
+        ..PipelineOptions::default()
+    };
+    for seed in [148, 179, 292] {
+        let obs = sc.observe(seed).expect("valid scenario");
+        let short = paper_pipeline(&obs, &PipelineOptions::default()).expect("solvable");
+        let full = paper_pipeline(&obs, &verify).expect("solvable");
+        let first = short
+            .report
+            .stages
+            .iter()
+            .find(|s| s.stage == Stage::Ctls)
+            .expect("a CTLS stage");
+        assert_eq!(
+            first.report.termination,
+            ctls_core::Termination::StepTolerance,
+            "seed {seed}"
+        );
+        assert!(
+            short.report.passes >= 2,
+            "seed {seed}: {} passes",
+            short.report.passes
+        );
+        assert!(short.report.passes <= full.report.passes, "seed {seed}");
+        for (a, b) in short.state.positions.iter().zip(&full.state.positions) {
+            assert!((a - b).norm() <= 1e-9 * b.norm(), "seed {seed}: {a} vs {b}");
         }
     }
 }

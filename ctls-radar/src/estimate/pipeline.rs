@@ -1,7 +1,7 @@
 //! The seed paper's whole algorithm (§3.3, steps 1–5): LS start, CTLS,
 //! dependent LS, and the posterior bias iteration.
 
-use ctls_core::{LinearWeights, SolverOptions, Weighting};
+use ctls_core::{LinearWeights, SolverOptions, Termination, Weighting};
 
 use super::ctls::CtlsEstimate;
 use super::ctls::ctls_step;
@@ -66,17 +66,20 @@ pub struct PipelineOptions {
     /// estimate (its biases zeroed, as the data now carry the correction)
     /// instead of a new LS start. Same fixed point, fewer iterations.
     pub warm_start: bool,
-    /// End the posterior iteration after its first pass when a second
-    /// would repeat it: with the robust DOA form, the ML weighting, the
-    /// CTLS core and a warm start, every equation, weight and sign
-    /// criterion sees the measurements and the biases only through
-    /// `u − δ` and `θ − Δθ`. The whole pass is then equivariant under the
-    /// bias correction of eqs. 23–24: the corrected data's CTLS minimum is
-    /// the warm start itself, the dependent LS returns the same positions,
-    /// and the second pass's corrections are rounding (≤ 4e-11 m and
-    /// 1e-14 rad measured, against ε₃ = 1e-3 m, ε₄ = 1e-7 rad). Off: the
-    /// verifying pass runs anyway. The tan form and the Frobenius weighting
-    /// are not equivariant and always iterate.
+    /// End the posterior iteration after a pass when the next would repeat
+    /// it: with the robust DOA form, the ML weighting, the CTLS core and a
+    /// warm start, every equation, weight and sign criterion sees the
+    /// measurements and the biases only through `u − δ` and `θ − Δθ`. The
+    /// whole pass is then equivariant under the bias correction of
+    /// eqs. 23–24: if its Newton solves stopped at a minimum (scaled
+    /// gradient below tolerance), that minimum seen from the corrected data
+    /// is the next pass's warm start and already its minimum, the dependent
+    /// LS returns the same positions, and the next corrections are rounding
+    /// (≤ 4e-11 m and 1e-14 rad measured, against ε₃ = 1e-3 m,
+    /// ε₄ = 1e-7 rad). A pass whose Newton solve stalled (step tolerance,
+    /// iteration limit) is followed by the next pass as usual, which carries
+    /// on from it. Off: the verifying pass always runs. The tan form and
+    /// the Frobenius weighting are not equivariant and always iterate.
     pub skip_idempotent_passes: bool,
     /// The Newton solver's options (its weighting is overridden by
     /// `weighting`). With `covariance` off no stage computes one.
@@ -303,9 +306,16 @@ pub(crate) fn posterior_pipeline(
         for (acc, inc) in azimuth_bias.iter_mut().zip(da) {
             *acc += inc;
         }
-        // After an equivariant pass the next one would return zero
-        // corrections (see `skip_idempotent_passes`).
-        converged = idempotent
+        // After an equivariant pass that reached the CTLS minimum (not a
+        // stalled iterate, which the next pass would carry on from) the next
+        // pass would return zero corrections (see `skip_idempotent_passes`).
+        let at_minimum = est.report.stages.iter().all(|s| {
+            matches!(
+                s.report.termination,
+                Termination::GradientTolerance | Termination::LinearSolve
+            )
+        });
+        converged = (idempotent && at_minimum)
             || (max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1);
         // A pass whose own solves failed cannot be corrected by more passes:
         // report it rather than iterate on garbage.
