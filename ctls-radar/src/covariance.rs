@@ -17,6 +17,18 @@ pub struct RadarCovariance {
     /// `d(reported)/d(solved)` per unknown: 1, except after the dependent
     /// LS, which solves for squared coordinates (the paper's eq. 22).
     scale: Vec<f64>,
+    /// Per-target azimuth biases left out of the solve and recovered as
+    /// `Δθ_p = θ_p − φ(r̂_p)`: their variances follow from the positions'.
+    recovered_azimuth: Option<RecoveredAzimuth>,
+}
+
+/// `σ_θ²` and the gradient `∇φ(r̂_p)` of each target's bearing, for
+/// `Var(Δθ_p) = σ_θ² + ∇φᵀ Σ_p ∇φ` (the azimuth noise is independent of the
+/// range sums that determine `r̂_p`).
+#[derive(Debug, Clone)]
+pub(crate) struct RecoveredAzimuth {
+    pub var_theta: f64,
+    pub bearing_gradient: Vec<[f64; 2]>,
 }
 
 impl RadarCovariance {
@@ -26,6 +38,21 @@ impl RadarCovariance {
             inner,
             unknowns,
             scale,
+            recovered_azimuth: None,
+        }
+    }
+
+    /// A covariance over positions and range biases (`unknowns` without
+    /// azimuth biases) for an estimate whose per-target azimuth biases
+    /// were recovered from its positions.
+    pub(crate) fn with_recovered_azimuth(
+        inner: Covariance,
+        unknowns: Unknowns,
+        recovered: RecoveredAzimuth,
+    ) -> Self {
+        Self {
+            recovered_azimuth: Some(recovered),
+            ..Self::new(inner, unknowns, None)
         }
     }
 
@@ -53,6 +80,12 @@ impl RadarCovariance {
     /// Standard deviation of the azimuth bias that applies to target `p`
     /// (0 when there is none).
     pub fn azimuth_bias_std(&self, p: usize) -> f64 {
+        if let Some(r) = &self.recovered_azimuth {
+            let [gx, gy] = r.bearing_gradient[p];
+            let c = self.position(p);
+            let v = r.var_theta + gx * gx * c[(0, 0)] + 2.0 * gx * gy * c[(0, 1)] + gy * gy * c[(1, 1)];
+            return v.max(0.0).sqrt();
+        }
         self.unknowns
             .azimuth_bias(p)
             .map_or(0.0, |i| self.entry(i, i).sqrt())
@@ -73,7 +106,9 @@ impl RadarCovariance {
     }
 
     /// The covariance in the solver's unknowns (positions receiver-relative;
-    /// after the dependent LS, of the squared coordinates).
+    /// after the dependent LS, of the squared coordinates; after the ML
+    /// refinement under per-target azimuth biases, positions and range
+    /// biases only, the azimuth biases being recovered from the positions).
     pub fn core(&self) -> &Covariance {
         &self.inner
     }
