@@ -76,6 +76,12 @@ pub(crate) struct Unknowns {
     pub model: BiasModel,
     /// Whether each block carries the auxiliary range `R_p`.
     pub auxiliary_range: bool,
+    /// Whether the model keeps the azimuth rows. Off in the pipeline that
+    /// precedes the ML refinement under per-target azimuth biases: each
+    /// azimuth is then the only equation of its bias, so both leave the
+    /// solve (`model.azimuth` is `None`) and the biases are recovered from
+    /// the positions.
+    pub doa_rows: bool,
 }
 
 impl Unknowns {
@@ -85,6 +91,30 @@ impl Unknowns {
             transmitters,
             model,
             auxiliary_range,
+            doa_rows: true,
+        }
+    }
+
+    /// The unknowns of `model` with its per-target azimuth biases, and
+    /// their rows, left out (see `doa_rows`).
+    pub fn without_azimuth_rows(
+        targets: usize,
+        transmitters: usize,
+        model: BiasModel,
+        auxiliary_range: bool,
+    ) -> Self {
+        debug_assert_eq!(model.azimuth, AzimuthBias::PerTarget);
+        Self {
+            doa_rows: false,
+            ..Self::new(
+                targets,
+                transmitters,
+                BiasModel {
+                    azimuth: AzimuthBias::None,
+                    ..model
+                },
+                auxiliary_range,
+            )
         }
     }
 

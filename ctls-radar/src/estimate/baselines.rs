@@ -72,7 +72,7 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
 /// coefficient matrix.
 pub fn dependent_posterior_ils(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
     require_pseudo_linear(obs)?;
-    posterior_pipeline(obs, options, CoreStep::IteratedLs, true)
+    posterior_pipeline(obs, options, CoreStep::IteratedLs, false)
 }
 
 fn require_pseudo_linear(obs: &Observations) -> Result<()> {

@@ -261,10 +261,21 @@ pub(crate) fn dependent_ls_with(
         })?;
     let xs = &solution.x;
     let mut state = exact.unpack(xs, &frame.receiver);
+    // Without the azimuth rows the sign choice judges the candidates by the
+    // bearing of the CTLS estimate (its azimuth residual zeroed), and each
+    // bias is recovered from the position chosen.
+    let recover = !aux.doa_rows;
+    if recover {
+        state.azimuth_bias = vec![0.0; aux.targets];
+    }
     let mut scale = vec![1.0; exact.len()];
     for p in 0..aux.targets {
         let (ax, ay) = (xs[exact.x(p)].max(0.0).sqrt(), xs[exact.y(p)].max(0.0).sqrt());
-        let azb = state.azimuth_bias_of(p);
+        let azb = if recover {
+            wrap_angle(frame.theta[p] - ctls.x[aux.y(p)].atan2(ctls.x[aux.x(p)]))
+        } else {
+            state.azimuth_bias_of(p)
+        };
         // atan2 of the four sign choices, from the first quadrant's.
         let phi = ay.atan2(ax);
         let pi = std::f64::consts::PI;
@@ -283,6 +294,9 @@ pub(crate) fn dependent_ls_with(
         .map(|(_, c)| c)
         .unwrap_or_default();
         state.positions[p] = best + frame.receiver;
+        if recover {
+            state.azimuth_bias[p] = wrap_angle(frame.theta[p] - best.y.atan2(best.x));
+        }
         let floor = 1e-9 * best.norm().max(1.0);
         scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));
         scale[exact.y(p)] = 1.0 / (2.0 * away_from_zero(best.y, floor));

@@ -122,9 +122,7 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
         *own = own.max(t);
     }
     if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
-        // The ML refinement evaluates (and checks) the exact-model cost
-        // itself: the pipeline need not.
-        let pipeline = posterior_pipeline(obs, &pipeline_options, CoreStep::Ctls, !options.ml_refinement);
+        let pipeline = posterior_pipeline(obs, &pipeline_options, CoreStep::Ctls, options.ml_refinement);
         match pipeline.and_then(refine) {
             Ok(est) => best = Some(est),
             Err(e) => first_error = Some(e),

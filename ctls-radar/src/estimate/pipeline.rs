@@ -9,7 +9,7 @@ use super::dls::{dependent_ls_with, eliminate_range};
 use super::start::{InitialGuess, initial_guess, ls_start_with};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
 use crate::error::{RadarError, Result};
-use crate::geometry::Observations;
+use crate::geometry::{AzimuthBias, Observations};
 use crate::identifiability;
 use crate::model::DoaForm;
 use crate::state::{RadarState, Unknowns};
@@ -166,7 +166,7 @@ fn max_abs(v: &[f64]) -> f64 {
 /// corrections; to first order it is the covariance of the accumulated
 /// estimate.
 pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
-    posterior_pipeline(obs, options, CoreStep::Ctls, true)
+    posterior_pipeline(obs, options, CoreStep::Ctls, false)
 }
 
 /// What solves the pseudo-linear system in each pass.
@@ -179,14 +179,21 @@ pub(crate) enum CoreStep {
     IteratedLs,
 }
 
-/// `with_cost`: evaluate the exact-model cost of the result (and refuse a
-/// degenerate one); off when a refinement that evaluates it anyway follows.
+/// `before_ml`: the ML refinement follows, and re-estimates every unknown
+/// from the positions and range biases alone under per-target azimuth
+/// biases (it evaluates and checks the exact-model cost itself). The
+/// pipeline then skips that cost, and — when it computes no covariance —
+/// leaves per-target azimuth biases and their rows out of its solves: each
+/// azimuth is the only equation of its bias, so the positions and range
+/// biases are those of the full system (docs/radar.md §6), and the biases
+/// are recovered from the positions.
 pub(crate) fn posterior_pipeline(
     obs: &Observations,
     options: &PipelineOptions,
     core: CoreStep,
-    with_cost: bool,
+    before_ml: bool,
 ) -> Result<Estimate> {
+    let with_cost = !before_ml;
     options.validate()?;
     identifiability::check(obs)?;
     if !identifiability::pseudo_linear_solvable(obs) {
@@ -206,8 +213,17 @@ pub(crate) fn posterior_pipeline(
         weighting: options.weighting,
         ..options.solver.clone()
     };
+    let doa_rows = !(before_ml
+        && model.azimuth == AzimuthBias::PerTarget
+        && core == CoreStep::Ctls
+        && options.refinement == Refinement::DependentLs
+        && !solver.covariance);
     if let Some((e1, e2)) = options.newton_bias_tolerance {
-        let aux = Unknowns::new(np, nm, model, true);
+        let aux = if doa_rows {
+            Unknowns::new(np, nm, model, true)
+        } else {
+            Unknowns::without_azimuth_rows(np, nm, model, true)
+        };
         let mut tol = vec![f64::INFINITY; aux.len()];
         for p in 0..np {
             if let Some(i) = aux.azimuth_bias(p) {
@@ -274,6 +290,7 @@ pub(crate) fn posterior_pipeline(
                     weights,
                     &guess,
                     solver.linear_solver,
+                    doa_rows,
                 )?
             }
         };
@@ -344,4 +361,84 @@ pub(crate) fn posterior_pipeline(
         covariance: last.covariance,
         report: EstimateReport::from_stages(stages, converged, passes, cost),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::NoiseLevels;
+    use crate::simulate::Scenario;
+
+    /// Without the azimuth rows (the pipeline before the ML refinement under
+    /// per-target azimuth biases) the positions and range biases are those
+    /// of the full system: each azimuth only fixes its own bias.
+    #[test]
+    fn leaving_the_azimuth_rows_out_keeps_positions_and_range_biases() {
+        let options = PipelineOptions {
+            solver: SolverOptions {
+                covariance: false,
+                ..PipelineOptions::default().solver
+            },
+            ..PipelineOptions::default()
+        };
+        for sigma in [0.03, 30.0, 300.0] {
+            let sc = Scenario::paper().with_noise(NoiseLevels {
+                azimuth_std: 0.02,
+                bistatic_range_std: sigma,
+            });
+            let mut worst = 0.0f64;
+            for seed in 1..=10 {
+                let obs = sc.observe(seed).expect("valid scenario");
+                let reduced = posterior_pipeline(&obs, &options, CoreStep::Ctls, true).expect("solvable");
+                let full = posterior_pipeline(&obs, &options, CoreStep::Ctls, false).expect("solvable");
+                assert!(reduced.report.converged && full.report.converged);
+                // Rows per target in the CTLS stage: M without, M + 1 with.
+                assert!(reduced.report.stages.len() <= full.report.stages.len());
+                for (a, b) in reduced.state.positions.iter().zip(&full.state.positions) {
+                    // Newton stops at a 1e-8 scaled gradient (a last step of
+                    // ~1e-8 σ) along different paths.
+                    assert!(
+                        (a - b).norm() <= 1e-7 * sigma.max(1.0),
+                        "σ_u {sigma} seed {seed}: {a} vs {b}"
+                    );
+                }
+                for (a, b) in reduced.state.range_bias.iter().zip(&full.state.range_bias) {
+                    assert!(
+                        (a - b).abs() <= 1e-7 * sigma.max(1.0),
+                        "σ_u {sigma} seed {seed}: {a} vs {b}"
+                    );
+                }
+                for (p, (a, b)) in reduced
+                    .state
+                    .azimuth_bias
+                    .iter()
+                    .zip(&full.state.azimuth_bias)
+                    .enumerate()
+                {
+                    // Recovered: the exact azimuth residual of the chosen
+                    // position is zero.
+                    let r = reduced.state.positions[p] - obs.geometry().receiver;
+                    let residual = crate::geometry::wrap_angle(obs.frame().theta[p] - r.y.atan2(r.x) - a);
+                    assert!(
+                        residual.abs() <= 1e-12,
+                        "σ_u {sigma} seed {seed} target {p}: {residual}"
+                    );
+                    // The paper's dependent LS estimates the bias from its
+                    // linearised azimuth row instead, which lags the LS's
+                    // position update: a different estimator, off by the
+                    // angle that update subtends (measured at most 2e-11,
+                    // 2.3e-5 and 2.2e-3 rad at the three noise levels,
+                    // against σ_θ = 0.02 rad). The ML refinement after the
+                    // pipeline re-estimates the biases either way; this only
+                    // guards against a gross error (a wrong sign or target).
+                    worst = worst.max((a - b).abs());
+                    assert!(
+                        (a - b).abs() <= 0.25 * obs.noise().azimuth_std,
+                        "σ_u {sigma} seed {seed} target {p}: {a} vs {b}"
+                    );
+                }
+            }
+            eprintln!("σ_u {sigma}: largest azimuth-bias difference {worst:.2e} rad");
+        }
+    }
 }

@@ -102,7 +102,7 @@ pub fn ls_start(
     weights: LinearWeights,
     guess: &RadarState,
 ) -> Result<CtlsEstimate> {
-    ls_start_with(obs, form, weighting, weights, guess, LinearSolver::Auto)
+    ls_start_with(obs, form, weighting, weights, guess, LinearSolver::Auto, true)
 }
 
 pub(crate) fn ls_start_with(
@@ -112,14 +112,17 @@ pub(crate) fn ls_start_with(
     weights: LinearWeights,
     guess: &RadarState,
     linear_solver: LinearSolver,
+    // Off: per-target azimuth biases and their rows left out (see
+    // `Unknowns::doa_rows`).
+    doa_rows: bool,
 ) -> Result<CtlsEstimate> {
-    let unknowns = Unknowns::new(
-        obs.target_count(),
-        obs.transmitter_count(),
-        obs.bias_model(),
-        true,
-    );
-    let x0 = unknowns.pack(&guess.restricted_to(obs.bias_model()), &obs.geometry().receiver);
+    let (np, nm) = (obs.target_count(), obs.transmitter_count());
+    let unknowns = if doa_rows {
+        Unknowns::new(np, nm, obs.bias_model(), true)
+    } else {
+        Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), true)
+    };
+    let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &obs.geometry().receiver);
     weighted_ls_step(
         obs,
         form,

@@ -64,7 +64,7 @@ impl<'a> PseudoLinear<'a> {
             form,
             tan_gram: Vec::new(),
         };
-        if form == DoaForm::Tan {
+        if form == DoaForm::Tan && model.unknowns.doa_rows {
             model.tan_gram = (0..frame.targets())
                 .map(|p| model.gram_entry(p * model.rows_per_target(), reference))
                 .collect();
@@ -73,7 +73,18 @@ impl<'a> PseudoLinear<'a> {
     }
 
     pub fn rows_per_target(&self) -> usize {
-        self.frame.transmitters() + 1
+        self.frame.transmitters() + usize::from(self.unknowns.doa_rows)
+    }
+
+    /// Target and row within it: `None` for the azimuth row, else the
+    /// transmitter.
+    fn locate_row(&self, row: usize) -> (usize, Option<usize>) {
+        let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
+        match (self.unknowns.doa_rows, j) {
+            (true, 0) => (p, None),
+            (true, j) => (p, Some(j - 1)),
+            (false, m) => (p, Some(m)),
+        }
     }
 
     fn azimuth_bias(&self, x: &[f64], p: usize) -> f64 {
@@ -87,9 +98,9 @@ impl<'a> PseudoLinear<'a> {
     /// `Σⱼ Fⱼ(i, i)²` of row `i` at `x`: the squared sensitivities of the
     /// row's coefficients (and of `Z`) to its noise term.
     fn gram_entry(&self, row: usize, x: &[f64]) -> f64 {
-        let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
-        if j == 0 {
-            match self.form {
+        let (p, m) = self.locate_row(row);
+        let Some(m) = m else {
+            return match self.form {
                 // ∂/∂ε of [sin φ, −cos φ]: unit length.
                 DoaForm::Robust => 1.0,
                 DoaForm::Tan => {
@@ -106,17 +117,16 @@ impl<'a> PseudoLinear<'a> {
                         };
                     if g.is_finite() { g } else { f64::MAX }
                 }
-            }
-        } else {
-            let u = self.frame.u(p)[j - 1];
-            // F for R (−2), for δ (−2, when present) and for Z (−2u).
-            let fd = if self.unknowns.range_bias(j - 1).is_some() {
-                4.0
-            } else {
-                0.0
             };
-            4.0 + fd + 4.0 * u * u
-        }
+        };
+        let u = self.frame.u(p)[m];
+        // F for R (−2), for δ (−2, when present) and for Z (−2u).
+        let fd = if self.unknowns.range_bias(m).is_some() {
+            4.0
+        } else {
+            0.0
+        };
+        4.0 + fd + 4.0 * u * u
     }
 
     fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
@@ -279,28 +289,24 @@ impl SeparableProblem for PseudoLinear<'_> {
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
-        if row.is_multiple_of(self.rows_per_target()) {
-            self.frame.var_theta
-        } else {
-            self.frame.var_u
+        match self.locate_row(row) {
+            (_, None) => self.frame.var_theta,
+            (_, Some(_)) => self.frame.var_u,
         }
     }
 
     fn frobenius_gram(&self, row: usize) -> Option<f64> {
-        let rows = self.rows_per_target();
-        match (self.form, row % rows) {
-            (DoaForm::Tan, 0) => Some(self.tan_gram[row / rows]),
+        match (self.form, self.locate_row(row)) {
+            (DoaForm::Tan, (p, None)) => Some(self.tan_gram[p]),
             // Independent of the unknowns: no reference point needed.
             _ => Some(self.gram_entry(row, &[])),
         }
     }
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
-        let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
-        if j == 0 {
-            self.doa_row(p, x, jet);
-        } else {
-            self.tdoa_row(p, j - 1, x, jet);
+        match self.locate_row(row) {
+            (p, None) => self.doa_row(p, x, jet),
+            (p, Some(m)) => self.tdoa_row(p, m, x, jet),
         }
     }
 }
