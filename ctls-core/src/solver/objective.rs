@@ -379,12 +379,13 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let p = self.jet.parts();
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
-            for k in 0..n {
-                for j in k..n {
-                    h[j + k * n] = s * p.grad_r[j] * p.grad_r[k];
-                }
-                check += h[k + k * n];
-            }
+            check += match n {
+                1 => outer_lower(s, p.grad_r, h, 1),
+                2 => outer_lower(s, p.grad_r, h, 2),
+                3 => outer_lower(s, p.grad_r, h, 3),
+                4 => outer_lower(s, p.grad_r, h, 4),
+                _ => outer_lower(s, p.grad_r, h, n),
+            };
             info.add_local(p.vars, h);
             if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
                 // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
@@ -409,6 +410,19 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             .map(|i| self.row(i, x, Order::Value).map(|(r, b, _)| -r / b))
             .collect()
     }
+}
+
+/// `h ← c·ggᵀ` (lower triangle, `n × n`); returns the trace. Callers pass
+/// a literal `n` for the common sizes so that the loops unroll.
+#[inline(always)]
+fn outer_lower(c: f64, g: &[f64], h: &mut [f64], n: usize) -> f64 {
+    let (g, h) = (&g[..n], &mut h[..n * n]);
+    for k in 0..n {
+        for j in k..n {
+            h[j + k * n] = c * g[j] * g[k];
+        }
+    }
+    (0..n).map(|k| h[k + k * n]).sum()
 }
 
 /// One row's gradient, Gauss–Newton diagonal and (lower-triangle) local
