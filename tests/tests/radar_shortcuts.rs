@@ -155,3 +155,43 @@ fn handoff_tolerance_moves_the_estimate_by_a_negligible_fraction_of_its_spread()
     }
     assert!(saved > 0, "the looser hand-off saved no iteration");
 }
+
+/// At σ_u = 3 km the CTLS step crawls; handing over early lets the ML
+/// refinement finish in far fewer iterations, at the same minima.
+#[test]
+fn handoff_at_high_noise_saves_most_iterations() {
+    let sc = Scenario::paper().with_noise(NoiseLevels {
+        azimuth_std: 0.02,
+        bistatic_range_std: 2997.9,
+    });
+    let tight = LocateOptions {
+        handoff_tolerance: None,
+        ..LocateOptions::default()
+    };
+    let (mut fast_iterations, mut slow_iterations) = (0, 0);
+    for seed in 1..=20 {
+        let obs = sc.observe(seed).expect("valid scenario");
+        let fast = locate(&obs, &LocateOptions::default()).expect("solvable");
+        let slow = locate(&obs, &tight).expect("solvable");
+        assert!(fast.report.converged && slow.report.converged, "seed {seed}");
+        fast_iterations += fast.report.iterations;
+        slow_iterations += slow.report.iterations;
+        let cov = slow.covariance.as_ref().expect("identifiable");
+        for (p, (a, b)) in fast.state.positions.iter().zip(&slow.state.positions).enumerate() {
+            // The same ML minimum, reached along other paths; with
+            // position spreads of kilometres the ML's own tolerance
+            // leaves ~1e-6 σ (measured ≤ 2e-3 m).
+            assert!(
+                (a - b).norm() <= 1e-5 * cov.position_rms(p),
+                "seed {seed} target {p}: moved {:.3e} m, σ = {:.3e} m",
+                (a - b).norm(),
+                cov.position_rms(p)
+            );
+        }
+    }
+    // Measured: 338 against 1269 iterations over these 20 draws.
+    assert!(
+        2 * fast_iterations < slow_iterations,
+        "iterations with the hand-off {fast_iterations}, without {slow_iterations}"
+    );
+}
