@@ -189,7 +189,7 @@ fn handoff_at_high_noise_saves_most_iterations() {
             );
         }
     }
-    // Measured: 338 against 1269 iterations over these 20 draws.
+    // Measured: 219 against 1269 iterations over these 20 draws.
     assert!(
         2 * fast_iterations < slow_iterations,
         "iterations with the hand-off {fast_iterations}, without {slow_iterations}"

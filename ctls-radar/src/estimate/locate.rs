@@ -29,13 +29,16 @@ pub struct LocateOptions {
     /// Gradient tolerance of the pipeline's Newton solves when the ML
     /// refinement follows. The refinement re-converges over positions and
     /// biases jointly to `pipeline.solver.gradient_tolerance`, so the
-    /// pipeline need only hand it a start in the right basin: a scaled
-    /// gradient of 0.1 (the CTLS estimate within a fraction of a standard
-    /// deviation of its minimum) saves the CTLS step one Newton iteration
-    /// at the paper's noise and most of its iterations at high noise
-    /// (σ_τ = 10⁴ ns: 56 → 21 iterations per case over all stages), and the
-    /// final estimates move by less than 1e-6 of their standard deviation.
-    /// `None`: the pipeline's own tolerance. Default `Some(0.1)`.
+    /// pipeline need only hand it a start in the right basin. At a scaled
+    /// gradient of 0.5 the CTLS Newton iteration has taken its large steps
+    /// and stands within about a standard deviation of its minimum; the
+    /// last, local step is left to the refinement, which takes it for every
+    /// unknown at once (at the paper's noise still in one iteration). This
+    /// saves two of the CTLS step's four linearisations at the paper's noise
+    /// and most iterations at high noise (σ_τ = 10⁴ ns: 56 → 14 per case
+    /// over all stages); the final estimates move by less than 1e-6 of their
+    /// standard deviation. `None`: the pipeline's own tolerance. Default
+    /// `Some(0.5)`.
     pub handoff_tolerance: Option<f64>,
 }
 
@@ -46,7 +49,7 @@ impl Default for LocateOptions {
             use_pipeline: true,
             ml_refinement: true,
             fallback: true,
-            handoff_tolerance: Some(1e-1),
+            handoff_tolerance: Some(0.5),
         }
     }
 }
