@@ -32,13 +32,13 @@ pub struct LocateOptions {
     /// pipeline need only hand it a start in the right basin. At a scaled
     /// gradient of 0.5 the CTLS Newton iteration has taken its large steps
     /// and stands within about a standard deviation of its minimum; the
-    /// last, local step is left to the refinement, which takes it for every
-    /// unknown at once (at the paper's noise still in one iteration). This
-    /// saves two of the CTLS step's four linearisations at the paper's noise
-    /// and most iterations at high noise (σ_τ = 10⁴ ns: 56 → 14 per case
-    /// over all stages); the final estimates move by less than 1e-6 of their
-    /// standard deviation. `None`: the pipeline's own tolerance. Default
-    /// `Some(0.5)`.
+    /// local steps are left to the refinement, which takes them for every
+    /// unknown at once on a smaller problem. At the paper's noise the CTLS
+    /// step then linearises twice instead of four times and the refinement
+    /// three times instead of twice; at high noise most iterations go
+    /// (σ_τ = 10⁴ ns: 56 → 14 per case over all stages). The final
+    /// estimates move by less than 1e-6 of their standard deviation.
+    /// `None`: the pipeline's own tolerance. Default `Some(0.5)`.
     pub handoff_tolerance: Option<f64>,
 }
 
