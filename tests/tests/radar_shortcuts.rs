@@ -7,22 +7,24 @@ use ctls_radar::{
     paper_pipeline,
 };
 
+/// The paper's scenario with range-sum noise `sigma` (m).
+fn paper_at(sigma: f64) -> Scenario {
+    Scenario::paper().with_noise(NoiseLevels {
+        azimuth_std: 0.02,
+        bistatic_range_std: sigma,
+    })
+}
+
 /// Paper noise and 10⁴ times it (σ_u = 300 m), every bias model with
 /// biases to estimate.
 fn cases() -> Vec<ctls_radar::Observations> {
-    let paper = Scenario::paper();
     let mut out = Vec::new();
     for sigma in [0.03, 300.0] {
         for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common] {
-            let sc = paper
-                .with_noise(NoiseLevels {
-                    azimuth_std: 0.02,
-                    bistatic_range_std: sigma,
-                })
-                .with_bias_model(BiasModel {
-                    azimuth,
-                    range: RangeBias::PerTransmitter,
-                });
+            let sc = paper_at(sigma).with_bias_model(BiasModel {
+                azimuth,
+                range: RangeBias::PerTransmitter,
+            });
             out.extend((1..=10).map(|seed| sc.observe(seed).expect("valid scenario")));
         }
     }
@@ -81,10 +83,7 @@ fn verifying_pass_returns_rounding_corrections() {
 /// carry on from it (it moves the positions by 0.1–1.4 km).
 #[test]
 fn a_stalled_pass_is_followed_by_another() {
-    let sc = Scenario::paper().with_noise(NoiseLevels {
-        azimuth_std: 0.02,
-        bistatic_range_std: 2997.9,
-    });
+    let sc = paper_at(2997.9);
     let verify = PipelineOptions {
         skip_idempotent_passes: false,
         ..PipelineOptions::default()
@@ -160,10 +159,7 @@ fn handoff_tolerance_moves_the_estimate_by_a_negligible_fraction_of_its_spread()
 /// refinement finish in far fewer iterations, at the same minima.
 #[test]
 fn handoff_at_high_noise_saves_most_iterations() {
-    let sc = Scenario::paper().with_noise(NoiseLevels {
-        azimuth_std: 0.02,
-        bistatic_range_std: 2997.9,
-    });
+    let sc = paper_at(2997.9);
     let tight = LocateOptions {
         handoff_tolerance: None,
         ..LocateOptions::default()

@@ -34,31 +34,40 @@ pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions
 fn ml_refine_full(obs: &Observations, start: &RadarState, options: &SolverOptions) -> Result<Estimate> {
     let (model, x0) = super::exact_problem(obs, start);
     let unknowns = model.unknowns.clone();
-    let receiver = obs.geometry().receiver;
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: Weighting::MaximumLikelihood,
-        perturbation: false,
-        ..options.clone()
-    })?;
-    let solution = solver
-        .solve_separable(&model, &x0)
-        .map_err(|source| RadarError::Stage {
-            stage: "the ML refinement",
-            source,
-        })?;
-    let state = unknowns.unpack(&solution.x, &receiver);
-    let stages = vec![StageReport {
-        stage: Stage::MaximumLikelihood,
-        pass: 0,
-        report: solution.report,
-    }];
+    let solution = solve(&model, &x0, options)?;
+    let state = unknowns.unpack(&solution.x, &obs.geometry().receiver);
     Ok(Estimate {
         state,
         covariance: solution
             .covariance
             .map(|c| RadarCovariance::new(c, unknowns, None)),
-        report: EstimateReport::from_stages(stages, true, 1, solution.cost),
+        report: report(solution.report, solution.cost),
     })
+}
+
+/// Newton on the exact model's negative log-likelihood.
+fn solve(model: &Exact<'_>, x0: &[f64], options: &SolverOptions) -> Result<ctls_core::Solution> {
+    let solver = ctls_core::CtlsSolver::new(SolverOptions {
+        weighting: Weighting::MaximumLikelihood,
+        perturbation: false,
+        ..options.clone()
+    })?;
+    solver
+        .solve_separable(model, x0)
+        .map_err(|source| RadarError::Stage {
+            stage: "the ML refinement",
+            source,
+        })
+}
+
+/// The report of a refinement: one stage.
+fn report(solver_report: ctls_core::Report, cost: f64) -> EstimateReport {
+    let stages = vec![StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: 0,
+        report: solver_report,
+    }];
+    EstimateReport::from_stages(stages, true, 1, cost)
 }
 
 /// [`ml_refine`] under per-target azimuth biases: the range sums' ML over
@@ -76,17 +85,7 @@ fn ml_refine_recovering_azimuth(
     let unknowns = Unknowns::new(obs.target_count(), obs.transmitter_count(), reduced, false);
     let x0 = unknowns.pack(&start.restricted_to(reduced), &frame.receiver);
     let model = Exact::tdoa_only(frame, unknowns.clone());
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: Weighting::MaximumLikelihood,
-        perturbation: false,
-        ..options.clone()
-    })?;
-    let solution = solver
-        .solve_separable(&model, &x0)
-        .map_err(|source| RadarError::Stage {
-            stage: "the ML refinement",
-            source,
-        })?;
+    let solution = solve(&model, &x0, options)?;
     let mut state = unknowns.unpack(&solution.x, &frame.receiver);
     let mut bearing_gradient = Vec::with_capacity(obs.target_count());
     state.azimuth_bias = (0..obs.target_count())
@@ -97,11 +96,6 @@ fn ml_refine_recovering_azimuth(
             wrap_angle(frame.theta[p] - y.atan2(x))
         })
         .collect();
-    let stages = vec![StageReport {
-        stage: Stage::MaximumLikelihood,
-        pass: 0,
-        report: solution.report,
-    }];
     let recovered = RecoveredAzimuth {
         var_theta: frame.var_theta,
         bearing_gradient,
@@ -112,7 +106,7 @@ fn ml_refine_recovering_azimuth(
             .covariance
             .map(|c| RadarCovariance::with_recovered_azimuth(c, unknowns, recovered)),
         // The azimuth terms of the likelihood vanish at the minimum.
-        report: EstimateReport::from_stages(stages, true, 1, solution.cost),
+        report: report(solution.report, solution.cost),
     })
 }
 
