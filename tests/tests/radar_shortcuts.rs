@@ -191,3 +191,52 @@ fn handoff_at_high_noise_saves_most_iterations() {
         "iterations with the hand-off {fast_iterations}, without {slow_iterations}"
     );
 }
+
+/// From P ≈ 1000 targets on the LS start already meets the hand-off rule
+/// (relative to `√f`): the CTLS step takes no iteration, and the ML
+/// refinement must still land on the minimum it reaches after a converged
+/// CTLS step.
+#[test]
+fn handoff_on_many_targets_keeps_the_estimate() {
+    let tight = LocateOptions {
+        handoff_tolerance: None,
+        ..LocateOptions::default()
+    };
+    for (sigma, seed) in [(0.03, 1), (300.0, 3)] {
+        let config = ctls_radar::RandomScenario {
+            targets: 1000,
+            noise: NoiseLevels {
+                azimuth_std: 0.02,
+                bistatic_range_std: sigma,
+            },
+            ..Default::default()
+        };
+        let obs = Scenario::random(&config, seed)
+            .observe(seed)
+            .expect("valid scenario");
+        let fast = locate(&obs, &LocateOptions::default()).expect("solvable");
+        let slow = locate(&obs, &tight).expect("solvable");
+        assert!(fast.report.converged && slow.report.converged);
+        let ctls = |e: &ctls_radar::Estimate| -> usize {
+            e.report
+                .stages
+                .iter()
+                .filter(|s| s.stage == Stage::Ctls)
+                .map(|s| s.report.iterations)
+                .sum()
+        };
+        assert_eq!(ctls(&fast), 0, "σ_u {sigma}: the LS start meets the hand-off");
+        assert!(ctls(&slow) >= 4, "σ_u {sigma}: the converged CTLS step iterates");
+        let cov = slow.covariance.as_ref().expect("identifiable");
+        for (p, (a, b)) in fast.state.positions.iter().zip(&slow.state.positions).enumerate() {
+            // Measured ≤ 6.1e-7 σ over 15 such solves (this pair: 5e-10
+            // and 6.1e-7); the ML refinement's own tolerance is ~1e-8 σ per
+            // step, and the two take different paths.
+            assert!(
+                (a - b).norm() <= 2e-6 * cov.position_rms(p),
+                "σ_u {sigma} target {p}: moved {:.3e} σ",
+                (a - b).norm() / cov.position_rms(p)
+            );
+        }
+    }
+}
