@@ -34,7 +34,7 @@ pub struct LocateOptions {
     /// at once on a smaller problem. The rule is the solver's relative one
     /// (`maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)`), so how much CTLS work it leaves
     /// depends on the size: on the paper's scenario the CTLS step takes one
-    /// Newton iteration instead of three and the refinement two instead of
+    /// Newton iteration instead of four and the refinement two instead of
     /// one; from P ≈ 1000 targets on, the LS start already meets it and the
     /// refinement starts from the dependent LS of the LS start (3–4
     /// iterations instead of 1–3 after 4–14 CTLS iterations); at high noise
