@@ -670,6 +670,11 @@ impl NormalSystem for ArrowheadSystem {
         }
     }
 
+    #[inline(always)]
+    fn add_local_sized<const N: usize>(&mut self, vars: &[usize], h: &[f64]) {
+        self.add_local_n::<N>(vars, h);
+    }
+
     fn add_dense(&mut self, h: &Mat<f64>) {
         let n = self.dim();
         let vars: Vec<usize> = (0..n).collect();

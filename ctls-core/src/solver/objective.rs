@@ -350,16 +350,45 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let p = self.jet.parts();
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
+            // The row's size is known in each arm: the assembly is unrolled
+            // for it too.
             check += match n {
-                1 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 1),
-                2 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 2),
-                3 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 3),
-                4 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 4),
-                5 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 5),
-                6 => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 6),
-                _ => row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n),
+                1 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 1);
+                    sys.add_local_sized::<1>(p.vars, h);
+                    c
+                }
+                2 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 2);
+                    sys.add_local_sized::<2>(p.vars, h);
+                    c
+                }
+                3 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 3);
+                    sys.add_local_sized::<3>(p.vars, h);
+                    c
+                }
+                4 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 4);
+                    sys.add_local_sized::<4>(p.vars, h);
+                    c
+                }
+                5 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 5);
+                    sys.add_local_sized::<5>(p.vars, h);
+                    c
+                }
+                6 => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 6);
+                    sys.add_local_sized::<6>(p.vars, h);
+                    c
+                }
+                _ => {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n);
+                    sys.add_local(p.vars, h);
+                    c
+                }
             };
-            sys.add_local(p.vars, h);
         }
         if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
             return Err(Breakdown::NonFiniteEvaluation);

@@ -29,6 +29,14 @@ pub(crate) trait NormalSystem: Sized {
     /// read; the indices of `vars` must touch one local block at most.
     fn add_local(&mut self, vars: &[usize], h: &[f64]);
 
+    /// [`add_local`](Self::add_local) for a row of exactly `N` unknowns,
+    /// for callers that know `N`: a system may then avoid dispatching on
+    /// the row's size.
+    #[inline(always)]
+    fn add_local_sized<const N: usize>(&mut self, vars: &[usize], h: &[f64]) {
+        self.add_local(vars, h);
+    }
+
     /// Adds a dense symmetric `L × L` matrix (general dense problems only).
     fn add_dense(&mut self, h: &Mat<f64>);
 
