@@ -409,13 +409,32 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
             check += match n {
-                1 => outer_lower(s, p.grad_r, h, 1),
-                2 => outer_lower(s, p.grad_r, h, 2),
-                3 => outer_lower(s, p.grad_r, h, 3),
-                4 => outer_lower(s, p.grad_r, h, 4),
-                _ => outer_lower(s, p.grad_r, h, n),
+                1 => {
+                    let c = outer_lower(s, p.grad_r, h, 1);
+                    info.add_local_sized::<1>(p.vars, h);
+                    c
+                }
+                2 => {
+                    let c = outer_lower(s, p.grad_r, h, 2);
+                    info.add_local_sized::<2>(p.vars, h);
+                    c
+                }
+                3 => {
+                    let c = outer_lower(s, p.grad_r, h, 3);
+                    info.add_local_sized::<3>(p.vars, h);
+                    c
+                }
+                4 => {
+                    let c = outer_lower(s, p.grad_r, h, 4);
+                    info.add_local_sized::<4>(p.vars, h);
+                    c
+                }
+                _ => {
+                    let c = outer_lower(s, p.grad_r, h, n);
+                    info.add_local(p.vars, h);
+                    c
+                }
             };
-            info.add_local(p.vars, h);
             if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
                 // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
                 let c = q[i] * b * b * s * s;
