@@ -267,6 +267,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     }
 
     /// Evaluates row `i` and returns `(r, b, s = 1/(w b²))`.
+    #[inline(always)]
     fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64), Breakdown> {
         self.jet.reset(order);
         self.problem.evaluate_row(i, x, &mut self.jet);
