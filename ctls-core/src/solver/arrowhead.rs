@@ -187,43 +187,6 @@ fn block_mul(d: &[f64], c: &[f64], xb: &[f64], xs: &[f64], yb: &mut [f64], ys: &
     }
 }
 
-/// Calls `f` with `n` as a literal for the common small sizes, so that the
-/// inlined kernels are unrolled for them.
-macro_rules! with_size {
-    ($n:expr, |$m:ident| $body:expr) => {
-        match $n {
-            1 => {
-                let $m = 1;
-                $body
-            }
-            2 => {
-                let $m = 2;
-                $body
-            }
-            3 => {
-                let $m = 3;
-                $body
-            }
-            4 => {
-                let $m = 4;
-                $body
-            }
-            5 => {
-                let $m = 5;
-                $body
-            }
-            6 => {
-                let $m = 6;
-                $body
-            }
-            other => {
-                let $m = other;
-                $body
-            }
-        }
-    };
-}
-
 /// One local block's share of a factorisation: scale and factor `D̃_b`,
 /// form `Y_b = L_b⁻¹ C̃_b`, and subtract `Y_bᵀY_b` from the Schur complement.
 struct Block<'a> {
@@ -659,15 +622,11 @@ impl NormalSystem for ArrowheadSystem {
     }
 
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
-        match vars.len() {
-            1 => self.add_local_n::<1>(vars, h),
-            2 => self.add_local_n::<2>(vars, h),
-            3 => self.add_local_n::<3>(vars, h),
-            4 => self.add_local_n::<4>(vars, h),
-            5 => self.add_local_n::<5>(vars, h),
-            6 => self.add_local_n::<6>(vars, h),
-            _ => self.add_local_any(vars, h),
-        }
+        with_size!(
+            vars.len(),
+            |N| self.add_local_n::<N>(vars, h),
+            self.add_local_any(vars, h)
+        )
     }
 
     #[inline(always)]

@@ -1,5 +1,53 @@
 //! The safeguarded Newton iteration (the seed paper's eq. 14).
 
+/// `$body` with `$n` a constant for the common small sizes 1 to 6 (so that
+/// inlined kernels unroll and size-generic calls resolve), `$other` for any
+/// other size; without `$other`, `$body` with `$n` the size itself.
+macro_rules! with_size {
+    ($size:expr, |$n:ident| $body:expr, $other:expr) => {
+        match $size {
+            1 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 1;
+                $body
+            }
+            2 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 2;
+                $body
+            }
+            3 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 3;
+                $body
+            }
+            4 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 4;
+                $body
+            }
+            5 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 5;
+                $body
+            }
+            6 => {
+                #[allow(non_upper_case_globals)]
+                const $n: usize = 6;
+                $body
+            }
+            _ => $other,
+        }
+    };
+    ($size:expr, |$n:ident| $body:expr) => {{
+        let size = $size;
+        with_size!(size, |$n| $body, {
+            let $n = size;
+            $body
+        })
+    }};
+}
+
 pub(crate) mod arrowhead;
 pub(crate) mod objective;
 pub(crate) mod system;

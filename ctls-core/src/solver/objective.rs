@@ -351,45 +351,21 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let p = self.jet.parts();
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
-            // The row's size is known in each arm: the assembly is unrolled
-            // for it too.
-            check += match n {
-                1 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 1);
-                    sys.add_local_sized::<1>(p.vars, h);
+            // The row's size is a constant in each arm: the row terms and
+            // the assembly are unrolled for it.
+            check += with_size!(
+                n,
+                |N| {
+                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, N);
+                    sys.add_local_sized::<N>(p.vars, h);
                     c
-                }
-                2 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 2);
-                    sys.add_local_sized::<2>(p.vars, h);
-                    c
-                }
-                3 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 3);
-                    sys.add_local_sized::<3>(p.vars, h);
-                    c
-                }
-                4 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 4);
-                    sys.add_local_sized::<4>(p.vars, h);
-                    c
-                }
-                5 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 5);
-                    sys.add_local_sized::<5>(p.vars, h);
-                    c
-                }
-                6 => {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, 6);
-                    sys.add_local_sized::<6>(p.vars, h);
-                    c
-                }
-                _ => {
+                },
+                {
                     let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n);
                     sys.add_local(p.vars, h);
                     c
                 }
-            };
+            );
         }
         if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
             return Err(Breakdown::NonFiniteEvaluation);
@@ -409,33 +385,19 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             let p = self.jet.parts();
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
-            check += match n {
-                1 => {
-                    let c = outer_lower(s, p.grad_r, h, 1);
-                    info.add_local_sized::<1>(p.vars, h);
+            check += with_size!(
+                n,
+                |N| {
+                    let c = outer_lower(s, p.grad_r, h, N);
+                    info.add_local_sized::<N>(p.vars, h);
                     c
-                }
-                2 => {
-                    let c = outer_lower(s, p.grad_r, h, 2);
-                    info.add_local_sized::<2>(p.vars, h);
-                    c
-                }
-                3 => {
-                    let c = outer_lower(s, p.grad_r, h, 3);
-                    info.add_local_sized::<3>(p.vars, h);
-                    c
-                }
-                4 => {
-                    let c = outer_lower(s, p.grad_r, h, 4);
-                    info.add_local_sized::<4>(p.vars, h);
-                    c
-                }
-                _ => {
+                },
+                {
                     let c = outer_lower(s, p.grad_r, h, n);
                     info.add_local(p.vars, h);
                     c
                 }
-            };
+            );
             if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
                 // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
                 let c = q[i] * b * b * s * s;
