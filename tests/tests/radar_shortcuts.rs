@@ -7,6 +7,20 @@ use ctls_radar::{
     paper_pipeline,
 };
 
+/// The largest distance between the two estimates' positions, in standard
+/// deviations of `reference`'s.
+fn largest_move(estimate: &ctls_radar::Estimate, reference: &ctls_radar::Estimate) -> f64 {
+    let cov = reference.covariance.as_ref().expect("identifiable");
+    estimate
+        .state
+        .positions
+        .iter()
+        .zip(&reference.state.positions)
+        .enumerate()
+        .map(|(p, (a, b))| (a - b).norm() / cov.position_rms(p))
+        .fold(0.0, f64::max)
+}
+
 /// The paper's scenario with range-sum noise `sigma` (m).
 fn paper_at(sigma: f64) -> Scenario {
     Scenario::paper().with_noise(NoiseLevels {
@@ -140,17 +154,11 @@ fn handoff_tolerance_moves_the_estimate_by_a_negligible_fraction_of_its_spread()
         let slow = locate(obs, &tight).expect("solvable");
         assert!(fast.report.converged && slow.report.converged, "case {k}");
         saved += slow.report.iterations as i64 - fast.report.iterations as i64;
-        let cov = slow.covariance.as_ref().expect("identifiable");
-        for (p, (a, b)) in fast.state.positions.iter().zip(&slow.state.positions).enumerate() {
-            // Both are ML minima to the ML's own tolerance (a last step of
-            // ~1e-8 σ); 1e-6 σ leaves room for the path taken.
-            assert!(
-                (a - b).norm() <= 1e-6 * cov.position_rms(p),
-                "case {k} target {p}: moved {:.3e} m, σ = {:.3e} m",
-                (a - b).norm(),
-                cov.position_rms(p)
-            );
-        }
+        // Both are ML minima to the ML's own tolerance (a last step of
+        // ~1e-8 σ); 1e-6 σ leaves room for the path taken (measured
+        // ≤ 3.7e-8 σ).
+        let moved = largest_move(&fast, &slow);
+        assert!(moved <= 1e-6, "case {k}: moved {moved:.3e} σ");
     }
     assert!(saved > 0, "the looser hand-off saved no iteration");
 }
@@ -172,18 +180,11 @@ fn handoff_at_high_noise_saves_most_iterations() {
         assert!(fast.report.converged && slow.report.converged, "seed {seed}");
         fast_iterations += fast.report.iterations;
         slow_iterations += slow.report.iterations;
-        let cov = slow.covariance.as_ref().expect("identifiable");
-        for (p, (a, b)) in fast.state.positions.iter().zip(&slow.state.positions).enumerate() {
-            // The same ML minimum, reached along other paths; with
-            // position spreads of kilometres the ML's own tolerance
-            // leaves ~1e-6 σ (measured ≤ 2e-3 m).
-            assert!(
-                (a - b).norm() <= 1e-5 * cov.position_rms(p),
-                "seed {seed} target {p}: moved {:.3e} m, σ = {:.3e} m",
-                (a - b).norm(),
-                cov.position_rms(p)
-            );
-        }
+        // The same ML minimum, reached along other paths: the ML's own
+        // tolerance (a last step of ~1e-8 σ) and the path (measured
+        // ≤ 2.0e-7 σ over these draws).
+        let moved = largest_move(&fast, &slow);
+        assert!(moved <= 1e-6, "seed {seed}: moved {moved:.3e} σ");
     }
     // Measured: 219 against 1269 iterations over these 20 draws.
     assert!(
@@ -227,16 +228,10 @@ fn handoff_on_many_targets_keeps_the_estimate() {
         };
         assert_eq!(ctls(&fast), 0, "σ_u {sigma}: the LS start meets the hand-off");
         assert!(ctls(&slow) >= 4, "σ_u {sigma}: the converged CTLS step iterates");
-        let cov = slow.covariance.as_ref().expect("identifiable");
-        for (p, (a, b)) in fast.state.positions.iter().zip(&slow.state.positions).enumerate() {
-            // Measured ≤ 6.1e-7 σ over 15 such solves (this pair: 5e-10
-            // and 6.1e-7); the ML refinement's own tolerance is ~1e-8 σ per
-            // step, and the two take different paths.
-            assert!(
-                (a - b).norm() <= 2e-6 * cov.position_rms(p),
-                "σ_u {sigma} target {p}: moved {:.3e} σ",
-                (a - b).norm() / cov.position_rms(p)
-            );
-        }
+        // Measured ≤ 6.1e-7 σ over 15 such solves (this pair: 5e-10 and
+        // 6.1e-7); the ML refinement's own tolerance is ~1e-8 σ per step,
+        // and the two take different paths.
+        let moved = largest_move(&fast, &slow);
+        assert!(moved <= 2e-6, "σ_u {sigma}: moved {moved:.3e} σ");
     }
 }
