@@ -33,13 +33,12 @@ pub fn noise_free_observations(
 fn bound(obs: &Observations, truth: &RadarState, tdoa_only: bool) -> Result<RadarCovariance> {
     let model = obs.bias_model();
     let frame = obs.frame();
-    let unknowns = Unknowns::new(obs.target_count(), obs.transmitter_count(), model, false);
-    let x = unknowns.pack(&truth.restricted_to(model), &frame.receiver);
-    let problem = if tdoa_only {
-        Exact::tdoa_only(frame, unknowns.clone())
-    } else {
-        Exact::new(frame, unknowns.clone())
+    let unknowns = Unknowns {
+        doa_rows: !tdoa_only,
+        ..Unknowns::new(obs.target_count(), obs.transmitter_count(), model, false)
     };
+    let x = unknowns.pack(&truth.restricted_to(model), &frame.receiver);
+    let problem = Exact::new(frame, unknowns.clone());
     let solver = ctls_core::CtlsSolver::new(SolverOptions::default())?;
     match solver.covariance_separable(&problem, &x)? {
         Ok(c) => Ok(RadarCovariance::new(c, unknowns, None)),

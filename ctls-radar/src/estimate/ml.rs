@@ -5,7 +5,7 @@ use ctls_core::{SolverOptions, Weighting};
 use super::{Estimate, EstimateReport, Stage, StageReport};
 use crate::covariance::{RadarCovariance, RecoveredAzimuth};
 use crate::error::{RadarError, Result};
-use crate::geometry::{AzimuthBias, BiasModel, Observations, wrap_angle};
+use crate::geometry::{AzimuthBias, Observations, wrap_angle};
 use crate::model::exact::Exact;
 use crate::state::{RadarState, Unknowns};
 
@@ -78,13 +78,14 @@ fn ml_refine_recovering_azimuth(
     options: &SolverOptions,
 ) -> Result<Estimate> {
     let frame = obs.frame();
-    let reduced = BiasModel {
-        azimuth: AzimuthBias::None,
-        ..obs.bias_model()
-    };
-    let unknowns = Unknowns::new(obs.target_count(), obs.transmitter_count(), reduced, false);
-    let x0 = unknowns.pack(&start.restricted_to(reduced), &frame.receiver);
-    let model = Exact::tdoa_only(frame, unknowns.clone());
+    let unknowns = Unknowns::without_azimuth_rows(
+        obs.target_count(),
+        obs.transmitter_count(),
+        obs.bias_model(),
+        false,
+    );
+    let x0 = unknowns.pack(&start.restricted_to(unknowns.model), &frame.receiver);
+    let model = Exact::new(frame, unknowns.clone());
     let solution = solve(&model, &x0, options)?;
     let mut state = unknowns.unpack(&solution.x, &frame.receiver);
     let mut bearing_gradient = Vec::with_capacity(obs.target_count());

@@ -22,9 +22,6 @@ pub(crate) struct Exact<'a> {
     frame: &'a Frame,
     pub unknowns: Unknowns,
     layout: ParameterLayout,
-    /// Whether the azimuth rows are included (the TDOA-only model drops
-    /// them, and with them the azimuth biases).
-    with_azimuth: bool,
 }
 
 impl<'a> Exact<'a> {
@@ -35,21 +32,13 @@ impl<'a> Exact<'a> {
             frame,
             unknowns,
             layout,
-            with_azimuth: true,
         }
     }
 
-    /// The TDOA-only model (azimuth rows dropped; `unknowns` must have no
-    /// azimuth bias).
-    pub fn tdoa_only(frame: &'a Frame, unknowns: Unknowns) -> Self {
-        Self {
-            with_azimuth: false,
-            ..Self::new(frame, unknowns)
-        }
-    }
-
+    /// The azimuth rows are left out with `unknowns.doa_rows` off (the
+    /// range-sum-only model, without azimuth biases).
     fn rows_per_target(&self) -> usize {
-        self.frame.transmitters() + usize::from(self.with_azimuth)
+        self.frame.transmitters() + usize::from(self.unknowns.doa_rows)
     }
 
     fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
@@ -130,7 +119,7 @@ impl SeparableProblem for Exact<'_> {
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
-        if self.with_azimuth && row.is_multiple_of(self.rows_per_target()) {
+        if self.unknowns.doa_rows && row.is_multiple_of(self.rows_per_target()) {
             self.frame.var_theta
         } else {
             self.frame.var_u
@@ -139,7 +128,7 @@ impl SeparableProblem for Exact<'_> {
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
         let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
-        if !self.with_azimuth {
+        if !self.unknowns.doa_rows {
             self.tdoa_row(p, j, x, jet);
         } else if j == 0 {
             self.doa_row(p, x, jet);
