@@ -25,48 +25,108 @@ const SHARED: u32 = u32::MAX;
 /// In-place Cholesky `A = LLᵀ` of a small column-major `n × n` matrix
 /// (lower triangle read and written), with the *reciprocals* of `L`'s
 /// diagonal stored on the diagonal: the substitutions then multiply
-/// instead of dividing. For the many tiny blocks, a plain loop beats a
-/// general-purpose routine's setup cost; callers pass a constant `n` for
-/// the common block sizes, and inlining then unrolls the loops.
+/// instead of dividing. Left-looking by columns, so that the inner loops
+/// run down contiguous columns; callers pass a constant `n` for the small
+/// block sizes, and inlining then unrolls the loops.
 #[inline(always)]
 fn cholesky(a: &mut [f64], n: usize) -> bool {
     let a = &mut a[..n * n];
     for j in 0..n {
-        let mut d = a[j + j * n];
+        let (left, right) = a.split_at_mut(j * n);
+        let col = &mut right[j..n];
         for k in 0..j {
-            d -= a[j + k * n] * a[j + k * n];
+            let ck = &left[k * n + j..(k + 1) * n];
+            let ljk = ck[0];
+            for (x, y) in col.iter_mut().zip(ck) {
+                *x -= ljk * y;
+            }
         }
+        let d = col[0];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
         let inv = 1.0 / d.sqrt();
-        a[j + j * n] = inv;
-        for i in j + 1..n {
-            let mut v = a[i + j * n];
-            for k in 0..j {
-                v -= a[i + k * n] * a[j + k * n];
-            }
-            a[i + j * n] = v * inv;
+        col[0] = inv;
+        for x in &mut col[1..] {
+            *x *= inv;
         }
     }
     true
 }
 
-/// `x ← L⁻¹ x` (`L` from [`cholesky`], reciprocal diagonal).
+/// `x ← L⁻¹ x` (`L` from [`cholesky`], reciprocal diagonal), by columns.
 #[inline(always)]
 fn forward(l: &[f64], n: usize, x: &mut [f64]) {
     let (l, x) = (&l[..n * n], &mut x[..n]);
-    for i in 0..n {
-        let mut v = x[i];
-        for k in 0..i {
-            v -= l[i + k * n] * x[k];
+    for k in 0..n {
+        let xk = x[k] * l[k + k * n];
+        x[k] = xk;
+        for (xi, li) in x[k + 1..].iter_mut().zip(&l[k * n + k + 1..(k + 1) * n]) {
+            *xi -= li * xk;
         }
-        x[i] = v * l[i + i * n];
+    }
+}
+
+/// `x ← L⁻ᵀ x` (`L` from [`cholesky`], reciprocal diagonal).
+#[inline(always)]
+fn backward(l: &[f64], n: usize, x: &mut [f64]) {
+    let (l, x) = (&l[..n * n], &mut x[..n]);
+    for i in (0..n).rev() {
+        let (head, tail) = x.split_at_mut(i + 1);
+        head[i] = (head[i] - dot(tail, &l[i * n + i + 1..(i + 1) * n])) * l[i + i * n];
+    }
+}
+
+/// `x −= c·y` over two equal-length rows.
+#[inline(always)]
+fn axpy_neg(c: f64, y: &[f64], x: &mut [f64]) {
+    for (xi, yi) in x.iter_mut().zip(y) {
+        *xi -= c * yi;
+    }
+}
+
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// `Y ← L⁻¹ Y` for an `n × s` row-major `Y` (rows are the block's
+/// unknowns): forward substitution on whole rows.
+#[inline(always)]
+fn forward_rows(l: &[f64], y: &mut [f64], n: usize, s: usize) {
+    let (l, y) = (&l[..n * n], &mut y[..n * s]);
+    for t in 0..n {
+        let (done, rest) = y.split_at_mut(t * s);
+        let row = &mut rest[..s];
+        for u in 0..t {
+            axpy_neg(l[t + u * n], &done[u * s..(u + 1) * s], row);
+        }
+        let inv = l[t + t * n];
+        for v in row.iter_mut() {
+            *v *= inv;
+        }
+    }
+}
+
+/// `Y ← L⁻ᵀ Y` for an `n × s` row-major `Y`.
+#[inline(always)]
+fn backward_rows(l: &[f64], y: &mut [f64], n: usize, s: usize) {
+    let (l, y) = (&l[..n * n], &mut y[..n * s]);
+    for t in (0..n).rev() {
+        let (head, done) = y.split_at_mut((t + 1) * s);
+        let row = &mut head[t * s..];
+        for u in t + 1..n {
+            axpy_neg(l[u + t * n], &done[(u - t - 1) * s..(u - t) * s], row);
+        }
+        let inv = l[t + t * n];
+        for v in row.iter_mut() {
+            *v *= inv;
+        }
     }
 }
 
 /// One block's part of the inverse: `D̃_b⁻¹`, `W_b = L_b⁻ᵀ Y_b` (in place
-/// of `Y_b`) and `V_b = W_b S̃⁻¹`, all `n`-row column-major.
+/// of `Y_b`) and `V_b = W_b S̃⁻¹`, the last two `n × s` row-major.
 #[inline(always)]
 fn block_inverse_parts(
     l: &[f64],
@@ -83,16 +143,12 @@ fn block_inverse_parts(
         forward(l, n, col);
         backward(l, n, col);
     }
-    for k in 0..s {
-        backward(l, n, &mut w[k * n..(k + 1) * n]);
-    }
-    for k in 0..s {
-        let vk = &mut v[k * n..(k + 1) * n];
-        for m in 0..s {
-            let c = sinv[m + k * s];
-            for (vi, wi) in vk.iter_mut().zip(&w[m * n..(m + 1) * n]) {
-                *vi += wi * c;
-            }
+    backward_rows(l, w, n, s);
+    // S̃⁻¹ is stored whole (both triangles): row m of it is column m.
+    for t in 0..n {
+        let (wt, vt) = (&w[t * s..(t + 1) * s], &mut v[t * s..(t + 1) * s]);
+        for (m, &c) in wt.iter().enumerate() {
+            axpy_neg(-c, &sinv[m * s..(m + 1) * s], vt);
         }
     }
 }
@@ -109,6 +165,7 @@ fn block_norm1_parts(
     col_s: &mut [f64],
     n: usize,
 ) {
+    let s = sc_s.len();
     for j in 0..n {
         for i in j..n {
             let v = (sc_b[i] * d[i + j * n] * sc_b[j]).abs();
@@ -117,24 +174,14 @@ fn block_norm1_parts(
                 col_b[i] += v;
             }
         }
-        for (k, cs) in col_s.iter_mut().enumerate() {
-            let v = (sc_b[j] * c[j + k * n] * sc_s[k]).abs();
-            col_b[j] += v;
+        let row = &c[j * s..(j + 1) * s];
+        let mut acc = 0.0;
+        for ((cs, ck), sk) in col_s.iter_mut().zip(row).zip(sc_s) {
+            let v = (sc_b[j] * ck * sk).abs();
+            acc += v;
             *cs += v;
         }
-    }
-}
-
-/// `x ← L⁻ᵀ x` (`L` from [`cholesky`], reciprocal diagonal).
-#[inline(always)]
-fn backward(l: &[f64], n: usize, x: &mut [f64]) {
-    let (l, x) = (&l[..n * n], &mut x[..n]);
-    for i in (0..n).rev() {
-        let mut v = x[i];
-        for k in i + 1..n {
-            v -= l[k + i * n] * x[k];
-        }
-        x[i] = v * l[i + i * n];
+        col_b[j] += acc;
     }
 }
 
@@ -142,29 +189,28 @@ fn backward(l: &[f64], n: usize, x: &mut [f64]) {
 /// right-hand side update `r_s −= Yᵀz`.
 #[inline(always)]
 fn block_forward(l: &[f64], y: &[f64], r: &mut [f64], rs: &mut [f64], n: usize) {
+    let s = rs.len();
     forward(l, n, r);
-    for (k, rk) in rs.iter_mut().enumerate() {
-        let yk = &y[k * n..(k + 1) * n];
-        *rk -= yk.iter().zip(&r[..n]).map(|(a, b)| a * b).sum::<f64>();
+    for t in 0..n {
+        axpy_neg(r[t], &y[t * s..(t + 1) * s], rs);
     }
 }
 
 /// One block's part of the back substitution: `x = L⁻ᵀ(z − Y x_s)`.
 #[inline(always)]
 fn block_backward(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64], n: usize) {
-    for (k, x) in xs.iter().enumerate() {
-        let yk = &y[k * n..(k + 1) * n];
-        for (ri, yi) in r[..n].iter_mut().zip(yk) {
-            *ri -= yi * x;
-        }
+    let s = xs.len();
+    for t in 0..n {
+        r[t] -= dot(&y[t * s..(t + 1) * s], xs);
     }
     backward(l, n, r);
 }
 
 /// One block's rows and columns of `y = A x`: `y_b = D x_b + C x_s`, and
-/// `y_s += Cᵀ x_b` (`D` lower triangle, `C` by columns).
+/// `y_s += Cᵀ x_b` (`D` lower triangle, `C` row-major).
 #[inline(always)]
 fn block_mul(d: &[f64], c: &[f64], xb: &[f64], xs: &[f64], yb: &mut [f64], ys: &mut [f64], n: usize) {
+    let s = xs.len();
     let (d, xb, yb) = (&d[..n * n], &xb[..n], &mut yb[..n]);
     for j in 0..n {
         let mut acc = d[j + j * n] * xb[j];
@@ -174,16 +220,9 @@ fn block_mul(d: &[f64], c: &[f64], xb: &[f64], xs: &[f64], yb: &mut [f64], ys: &
         for i in 0..j {
             acc += d[j + i * n] * xb[i];
         }
-        yb[j] = acc;
-    }
-    for (k, (&xk, yk)) in xs.iter().zip(ys.iter_mut()).enumerate() {
-        let ck = &c[k * n..(k + 1) * n];
-        let mut acc = 0.0;
-        for i in 0..n {
-            yb[i] += ck[i] * xk;
-            acc += ck[i] * xb[i];
-        }
-        *yk += acc;
+        let row = &c[j * s..(j + 1) * s];
+        yb[j] = acc + dot(row, xs);
+        axpy_neg(-xb[j], row, ys);
     }
 }
 
@@ -215,22 +254,50 @@ impl Block<'_> {
             return false;
         }
         let (c, y) = (&self.c[..n * s], &mut self.y[..n * s]);
-        for k in 0..s {
-            let yk = &mut y[k * n..(k + 1) * n];
-            for ((yi, ci), si) in yk.iter_mut().zip(&c[k * n..(k + 1) * n]).zip(sc_b) {
-                *yi = si * ci * self.sc_s[k];
-            }
-            forward(l, n, yk);
-        }
-        // S̃ −= YᵀY (lower triangle).
-        for k in 0..s {
-            let yk = &y[k * n..(k + 1) * n];
-            for i in k..s {
-                let yi = &y[i * n..(i + 1) * n];
-                self.fs[i + k * s] -= yi.iter().zip(yk).map(|(a, b)| a * b).sum::<f64>();
+        for t in 0..n {
+            let st = sc_b[t];
+            for ((yi, ci), sk) in y[t * s..(t + 1) * s]
+                .iter_mut()
+                .zip(&c[t * s..(t + 1) * s])
+                .zip(self.sc_s)
+            {
+                *yi = st * ci * sk;
             }
         }
+        forward_rows(l, y, n, s);
+        let fs = &mut self.fs[..s * s];
+        with_size!(n, |N| schur_update::<N>(y, fs, s), schur_update_rows(y, fs, n, s));
         true
+    }
+}
+
+/// `S̃ −= YᵀY` (lower triangle) for an `N × s` row-major `Y`: each entry
+/// one `N`-term sum, which for the short shared dimensions of most
+/// problems beats `N` separate row updates.
+#[inline(always)]
+fn schur_update<const N: usize>(y: &[f64], fs: &mut [f64], s: usize) {
+    let rows: [&[f64]; N] = std::array::from_fn(|t| &y[t * s..(t + 1) * s]);
+    for k in 0..s {
+        let yk: [f64; N] = std::array::from_fn(|t| rows[t][k]);
+        let col = &mut fs[k * s..(k + 1) * s];
+        for i in k..s {
+            let mut acc = 0.0;
+            for t in 0..N {
+                acc += yk[t] * rows[t][i];
+            }
+            col[i] -= acc;
+        }
+    }
+}
+
+/// [`schur_update`] for blocks of any size, a row of `Y` at a time.
+fn schur_update_rows(y: &[f64], fs: &mut [f64], n: usize, s: usize) {
+    for k in 0..s {
+        let col = &mut fs[k * s + k..(k + 1) * s];
+        for t in 0..n {
+            let row = &y[t * s..(t + 1) * s];
+            axpy_neg(row[k], &row[k..], col);
+        }
     }
 }
 
@@ -248,7 +315,8 @@ pub(crate) struct Structure {
     shared_start: usize,
     s: usize,
     /// Offsets of each block's `D` (`n²`, lower triangle used) and `C`
-    /// (`n × s`) storage within their regions.
+    /// (`n × s`, row-major: the couplings of one local unknown are
+    /// contiguous) storage within their regions.
     d_off: Vec<usize>,
     c_off: Vec<usize>,
     /// Start of the `C` and `S` regions in the matrix storage, and its
@@ -494,8 +562,8 @@ impl ArrowheadSystem {
         let (lo, hi) = (lj.min(lk), lj.max(lk));
         match (js, ks) {
             (false, false) => self.a[dbase + hi + lo * nb] += v,
-            (false, true) => self.a[self.st.c0 + cbase + lj + lk * nb] += v,
-            (true, false) => self.a[self.st.c0 + cbase + lk + lj * nb] += v,
+            (false, true) => self.a[self.st.c0 + cbase + lj * s + lk] += v,
+            (true, false) => self.a[self.st.c0 + cbase + lk * s + lj] += v,
             (true, true) => self.a[self.st.s0 + hi + lo * s] += v,
         }
     }
@@ -574,7 +642,7 @@ impl ArrowheadSystem {
                 a[dbase + code[j] + code[k] * nb] += h[j + k * N];
             }
             for j in nl..N {
-                a[c0 + cbase + code[k] + code[j] * nb] += h[j + k * N];
+                a[c0 + cbase + code[k] * s + code[j]] += h[j + k * N];
             }
         }
         for k in nl..N {
@@ -792,17 +860,16 @@ impl ArrowheadCovariance {
         ) {
             ((SHARED, a), (SHARED, b)) => self.sinv[a + b * s],
             ((SHARED, a), (bj, lj)) | ((bj, lj), (SHARED, a)) => {
-                let (n, cof) = (sys.st.size[bj as usize], sys.st.c_off[bj as usize]);
-                -self.v[cof + lj + a * n]
+                -self.v[sys.st.c_off[bj as usize] + lj * s + a]
             }
             ((bi, li), (bj, lj)) => {
-                let (ni, ci) = (sys.st.size[bi as usize], sys.st.c_off[bi as usize]);
-                let (nj, cj) = (sys.st.size[bj as usize], sys.st.c_off[bj as usize]);
-                let mut v: f64 = (0..s)
-                    .map(|k| self.v[ci + li + k * ni] * self.w[cj + lj + k * nj])
-                    .sum();
+                let (ci, cj) = (sys.st.c_off[bi as usize], sys.st.c_off[bj as usize]);
+                let mut v = dot(
+                    &self.v[ci + li * s..ci + (li + 1) * s],
+                    &self.w[cj + lj * s..cj + (lj + 1) * s],
+                );
                 if bi == bj {
-                    v += self.dinv[sys.st.d_off[bi as usize] + li + lj * ni];
+                    v += self.dinv[sys.st.d_off[bi as usize] + li + lj * sys.st.size[bi as usize]];
                 }
                 v
             }
