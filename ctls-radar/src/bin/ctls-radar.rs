@@ -263,6 +263,8 @@ fn run_locate(args: &LocateArgs) -> Outcome {
         };
     }
     let lines: Vec<&str> = text.lines().collect();
+    // Each worker also writes its result line: serialising afterwards on
+    // one thread would leave the other cores idle for a tenth of the run.
     let work = || {
         lines
             .par_iter()
@@ -270,7 +272,11 @@ fn run_locate(args: &LocateArgs) -> Outcome {
                 if line.trim().is_empty() {
                     return Err("empty line".to_string());
                 }
-                solve(line, &options, name)
+                solve(line, &options, name).map(|(res, outcome)| {
+                    let line = serde_json::to_string(&res)
+                        .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")));
+                    (line, outcome)
+                })
             })
             .collect::<Vec<_>>()
     };
@@ -289,10 +295,9 @@ fn run_locate(args: &LocateArgs) -> Outcome {
     let mut worst = Outcome::Converged;
     for (i, r) in results.into_iter().enumerate() {
         let line = match r {
-            Ok((res, outcome)) => {
+            Ok((line, outcome)) => {
                 worst = worst.max(outcome);
-                serde_json::to_string(&res)
-                    .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")))
+                line
             }
             Err(e) => {
                 worst = Outcome::Invalid;
