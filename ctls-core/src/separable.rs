@@ -135,7 +135,7 @@ pub enum Order {
 /// Derivatives are taken with respect to the parameters listed by
 /// [`RowJet::set_vars`], in that order; the solver zero-fills the
 /// gradients before each call, so a problem only writes the non-zero
-/// entries. Second derivatives are kept as a list of the entries set (rows
+/// entries. Second derivatives are kept as a list of the entries added (rows
 /// of pseudo-linear problems have few), so that nothing of size `n²` is
 /// cleared or read per row.
 #[derive(Debug, Clone)]
@@ -155,18 +155,16 @@ pub struct RowJet {
     hess_b: Vec<(usize, usize, f64)>,
 }
 
-/// Sets entry `(j, k)` of a symmetric sparse list (`j ≥ k` stored).
+/// Adds `v` to entry `(j, k)` of a symmetric sparse list (`j ≥ k`
+/// stored). Entries given twice are summed where the list is read, so
+/// nothing is searched here.
 #[inline]
-fn set_sym(list: &mut Vec<(usize, usize, f64)>, n: usize, j: usize, k: usize, v: f64) {
+fn add_sym(list: &mut Vec<(usize, usize, f64)>, n: usize, j: usize, k: usize, v: f64) {
     assert!(
         j < n && k < n,
         "second derivative ({j}, {k}) of a row touching {n} parameters"
     );
-    let (hi, lo) = (j.max(k), j.min(k));
-    match list.iter_mut().find(|e| e.0 == hi && e.1 == lo) {
-        Some(e) => e.2 = v,
-        None => list.push((hi, lo, v)),
-    }
+    list.push((j.max(k), j.min(k), v));
 }
 
 impl RowJet {
@@ -251,24 +249,26 @@ impl RowJet {
         &mut self.grad[n..2 * n]
     }
 
-    /// Sets `∂²rᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    /// Adds `v` to `∂²rᵢ/∂x_{vars[j]}∂x_{vars[k]}` (one call sets both
+    /// triangles; starts at zero).
     ///
     /// # Panics
     /// If `j` or `k` is not below the number of parameters set.
     #[track_caller]
     #[inline]
-    pub fn set_hess_residual(&mut self, j: usize, k: usize, v: f64) {
-        set_sym(&mut self.hess_r, self.nvars, j, k, v);
+    pub fn add_hess_residual(&mut self, j: usize, k: usize, v: f64) {
+        add_sym(&mut self.hess_r, self.nvars, j, k, v);
     }
 
-    /// Sets `∂²bᵢ/∂x_{vars[j]}∂x_{vars[k]}` (both triangles).
+    /// Adds `v` to `∂²bᵢ/∂x_{vars[j]}∂x_{vars[k]}` (one call sets both
+    /// triangles; starts at zero).
     ///
     /// # Panics
     /// If `j` or `k` is not below the number of parameters set.
     #[track_caller]
     #[inline]
-    pub fn set_hess_perturbation(&mut self, j: usize, k: usize, v: f64) {
-        set_sym(&mut self.hess_b, self.nvars, j, k, v);
+    pub fn add_hess_perturbation(&mut self, j: usize, k: usize, v: f64) {
+        add_sym(&mut self.hess_b, self.nvars, j, k, v);
     }
 
     #[inline]

@@ -326,8 +326,8 @@ impl SeparableProblem for RandomRows {
                     } else {
                         0.0
                     };
-                    jet.set_hess_residual(j, k, rw.c[j + k * n] + extra);
-                    jet.set_hess_perturbation(j, k, rw.dd[j + k * n]);
+                    jet.add_hess_residual(j, k, rw.c[j + k * n] + extra);
+                    jet.add_hess_perturbation(j, k, rw.dd[j + k * n]);
                 }
             }
         }

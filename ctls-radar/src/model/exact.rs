@@ -65,9 +65,9 @@ impl<'a> Exact<'a> {
         if jet.order() >= Order::Hessian {
             // −∇²atan2(y, x).
             let inv_r4 = inv_r2 * inv_r2;
-            jet.set_hess_residual(0, 0, -2.0 * px * py * inv_r4);
-            jet.set_hess_residual(1, 1, 2.0 * px * py * inv_r4);
-            jet.set_hess_residual(0, 1, (px * px - py * py) * inv_r4);
+            jet.add_hess_residual(0, 0, -2.0 * px * py * inv_r4);
+            jet.add_hess_residual(1, 1, 2.0 * px * py * inv_r4);
+            jet.add_hess_residual(0, 1, (px * px - py * py) * inv_r4);
         }
     }
 
@@ -97,9 +97,9 @@ impl<'a> Exact<'a> {
             }
             if jet.order() >= Order::Hessian {
                 let (q3, r3) = (inv_rho * inv_rho * inv_rho, inv_rr * inv_rr * inv_rr);
-                jet.set_hess_residual(0, 0, -(ay * ay * q3 + py * py * r3));
-                jet.set_hess_residual(1, 1, -(ax * ax * q3 + px * px * r3));
-                jet.set_hess_residual(0, 1, ax * ay * q3 + px * py * r3);
+                jet.add_hess_residual(0, 0, -(ay * ay * q3 + py * py * r3));
+                jet.add_hess_residual(1, 1, -(ax * ax * q3 + px * px * r3));
+                jet.add_hess_residual(0, 1, ax * ay * q3 + px * py * r3);
             }
         }
     }

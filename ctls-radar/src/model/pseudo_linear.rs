@@ -161,12 +161,12 @@ impl<'a> PseudoLinear<'a> {
                     }
                 }
                 if order >= Order::Hessian && ia.is_some() {
-                    jet.set_hess_residual(0, 2, -c);
-                    jet.set_hess_residual(1, 2, -s);
-                    jet.set_hess_residual(2, 2, -r);
-                    jet.set_hess_perturbation(0, 2, -s);
-                    jet.set_hess_perturbation(1, 2, c);
-                    jet.set_hess_perturbation(2, 2, -b);
+                    jet.add_hess_residual(0, 2, -c);
+                    jet.add_hess_residual(1, 2, -s);
+                    jet.add_hess_residual(2, 2, -r);
+                    jet.add_hess_perturbation(0, 2, -s);
+                    jet.add_hess_perturbation(1, 2, c);
+                    jet.add_hess_perturbation(2, 2, -b);
                 }
             }
             DoaForm::Tan => {
@@ -188,8 +188,8 @@ impl<'a> PseudoLinear<'a> {
                     }
                 }
                 if order >= Order::Hessian && ia.is_some() {
-                    jet.set_hess_residual(0, 2, -s2);
-                    jet.set_hess_perturbation(0, 2, 2.0 * s2 * t);
+                    jet.add_hess_residual(0, 2, -s2);
+                    jet.add_hess_perturbation(0, 2, 2.0 * s2 * t);
                 }
             }
         }
@@ -228,8 +228,8 @@ impl<'a> PseudoLinear<'a> {
                 }
             }
             if order >= Order::Hessian && id.is_some() {
-                jet.set_hess_residual(2, 3, -2.0);
-                jet.set_hess_residual(3, 3, -2.0);
+                jet.add_hess_residual(2, 3, -2.0);
+                jet.add_hess_residual(3, 3, -2.0);
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
@@ -259,16 +259,16 @@ impl<'a> PseudoLinear<'a> {
             if order >= Order::Hessian {
                 let (hxx, hxy, hyy) = ((1.0 - nx * nx) / rr, -nx * ny / rr, (1.0 - ny * ny) / rr);
                 let k = 2.0 * (u - dl);
-                jet.set_hess_residual(0, 0, k * hxx);
-                jet.set_hess_residual(0, 1, k * hxy);
-                jet.set_hess_residual(1, 1, k * hyy);
-                jet.set_hess_perturbation(0, 0, -2.0 * hxx);
-                jet.set_hess_perturbation(0, 1, -2.0 * hxy);
-                jet.set_hess_perturbation(1, 1, -2.0 * hyy);
+                jet.add_hess_residual(0, 0, k * hxx);
+                jet.add_hess_residual(0, 1, k * hxy);
+                jet.add_hess_residual(1, 1, k * hyy);
+                jet.add_hess_perturbation(0, 0, -2.0 * hxx);
+                jet.add_hess_perturbation(0, 1, -2.0 * hxy);
+                jet.add_hess_perturbation(1, 1, -2.0 * hyy);
                 if id.is_some() {
-                    jet.set_hess_residual(0, 2, -2.0 * nx);
-                    jet.set_hess_residual(1, 2, -2.0 * ny);
-                    jet.set_hess_residual(2, 2, -2.0);
+                    jet.add_hess_residual(0, 2, -2.0 * nx);
+                    jet.add_hess_residual(1, 2, -2.0 * ny);
+                    jet.add_hess_residual(2, 2, -2.0);
                 }
             }
         }
