@@ -577,10 +577,10 @@ impl ArrowheadSystem {
         }
     }
 
-    /// `add_local` for rows of `N` parameters (unrolled).
+    /// `add_local` for rows of `N` parameters (unrolled), `h[k][j]` holding
+    /// entry `(j, k)`.
     #[inline(always)]
-    fn add_local_n<const N: usize>(&mut self, vars: &[usize], h: &[f64]) {
-        let h = &h[..N * N];
+    fn add_local_n<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
         let mut slot = [(false, 0usize); N];
         let mut block = SHARED;
         for k in 0..N {
@@ -617,7 +617,7 @@ impl ArrowheadSystem {
             _ => {
                 for k in 0..N {
                     for j in k..N {
-                        self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[j + k * N]);
+                        self.add_pair(dbase, cbase, nb, slot[j], slot[k], h[k][j]);
                     }
                 }
             }
@@ -632,22 +632,22 @@ impl ArrowheadSystem {
         &mut self,
         code: &[usize; N],
         (dbase, cbase, nb): (usize, usize, usize),
-        h: &[f64],
+        h: &[[f64; N]; N],
     ) {
         let (c0, s0, s) = (self.st.c0, self.st.s0, self.st.s);
         let nl = NL.min(N);
         let a = &mut self.a;
         for k in 0..nl {
             for j in k..nl {
-                a[dbase + code[j] + code[k] * nb] += h[j + k * N];
+                a[dbase + code[j] + code[k] * nb] += h[k][j];
             }
             for j in nl..N {
-                a[c0 + cbase + code[k] * s + code[j]] += h[j + k * N];
+                a[c0 + cbase + code[k] * s + code[j]] += h[k][j];
             }
         }
         for k in nl..N {
             for j in k..N {
-                a[s0 + code[j] + code[k] * s] += h[j + k * N];
+                a[s0 + code[j] + code[k] * s] += h[k][j];
             }
         }
     }
@@ -690,15 +690,11 @@ impl NormalSystem for ArrowheadSystem {
     }
 
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
-        with_size!(
-            vars.len(),
-            |N| self.add_local_n::<N>(vars, h),
-            self.add_local_any(vars, h)
-        )
+        self.add_local_any(vars, h)
     }
 
     #[inline(always)]
-    fn add_local_sized<const N: usize>(&mut self, vars: &[usize], h: &[f64]) {
+    fn add_local_array<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
         self.add_local_n::<N>(vars, h);
     }
 
