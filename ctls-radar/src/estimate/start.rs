@@ -31,15 +31,16 @@ pub enum InitialGuess {
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
+    let n = v.len();
+    if n == 0 {
         return None;
     }
-    v.sort_unstable_by(f64::total_cmp);
-    let n = v.len();
+    // Selection, not a sort: the upper middle, then the largest below it.
+    let (below, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
     Some(if n % 2 == 1 {
-        v[n / 2]
+        hi
     } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
+        0.5 * (below.iter().copied().fold(f64::NEG_INFINITY, f64::max) + hi)
     })
 }
 
@@ -52,21 +53,22 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
     // keep it at least a tenth of the largest baseline (or 1 m) away.
     let floor = 0.1 * frame.d2.iter().copied().fold(0.0, f64::max).sqrt().max(10.0);
     let mut rel: Vec<Point> = Vec::with_capacity(np);
+    // One buffer for every median.
+    let mut buf: Vec<f64> = Vec::with_capacity(nm.max(np));
     for p in 0..np {
         let e = Point::new(frame.theta[p].cos(), frame.theta[p].sin());
         let t = match kind {
             InitialGuess::Paper => mean_range(p),
             InitialGuess::AzimuthRay => {
                 // ‖t e − q‖ + t = u  ⇔  t = (u² − d²) / (2(u − qᵀe)).
-                let mut ts: Vec<f64> = (0..nm)
-                    .filter_map(|m| {
-                        let u = frame.u(p)[m];
-                        let denom = 2.0 * (u - frame.q[m].dot(&e));
-                        let t = (u * u - frame.d2[m]) / denom;
-                        (denom > 0.0 && t > 0.0 && t.is_finite()).then_some(t)
-                    })
-                    .collect();
-                median(&mut ts).unwrap_or_else(|| mean_range(p))
+                buf.clear();
+                buf.extend((0..nm).filter_map(|m| {
+                    let u = frame.u(p)[m];
+                    let denom = 2.0 * (u - frame.q[m].dot(&e));
+                    let t = (u * u - frame.d2[m]) / denom;
+                    (denom > 0.0 && t > 0.0 && t.is_finite()).then_some(t)
+                }));
+                median(&mut buf).unwrap_or_else(|| mean_range(p))
             }
         };
         rel.push(e * if t.is_finite() { t.max(floor) } else { floor });
@@ -75,10 +77,9 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
     let range_bias = match kind {
         InitialGuess::AzimuthRay => (0..model.range_bias_count(nm))
             .map(|m| {
-                let mut misfit: Vec<f64> = (0..np)
-                    .map(|p| frame.u(p)[m] - (rel[p] - frame.q[m]).norm() - rel[p].norm())
-                    .collect();
-                median(&mut misfit).unwrap_or(0.0)
+                buf.clear();
+                buf.extend((0..np).map(|p| frame.u(p)[m] - (rel[p] - frame.q[m]).norm() - rel[p].norm()));
+                median(&mut buf).unwrap_or(0.0)
             })
             .collect(),
         InitialGuess::Paper => vec![0.0; model.range_bias_count(nm)],
@@ -199,4 +200,19 @@ pub(crate) fn check_tan(obs: &Observations, form: DoaForm) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn median_by_selection_matches_the_sorted_middle() {
+        assert_eq!(median(&mut []), None);
+        assert_eq!(median(&mut [3.0]), Some(3.0));
+        assert_eq!(median(&mut [4.0, -1.0]), Some(1.5));
+        assert_eq!(median(&mut [5.0, 1.0, 4.0, 2.0, 3.0]), Some(3.0));
+        assert_eq!(median(&mut [7.0, 2.0, 2.0, 9.0, 2.0, 8.0]), Some(4.5));
+        assert_eq!(median(&mut [1.0, 1.0, 1.0, 1.0]), Some(1.0));
+    }
 }
