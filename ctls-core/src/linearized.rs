@@ -21,17 +21,15 @@ pub enum LinearWeights {
 /// problem. Solving it with [`CtlsSolver::solve_separable`](crate::CtlsSolver::solve_separable)
 /// takes one Newton step (the problem is linear) and returns the WLS
 /// solution with its covariance.
+///
+/// Nothing but the weights is stored: each row is evaluated afresh at `x₀`
+/// when asked for (a solve asks once), so building the linearisation costs
+/// one cheap pass instead of a pass and a copy of every gradient.
 #[derive(Debug, Clone)]
 pub struct Linearized<'a, P: ?Sized> {
     inner: &'a P,
     x0: Vec<f64>,
-    r0: Vec<f64>,
     variance: Vec<f64>,
-    /// Per row: the touched parameters and `∇rᵢ(x₀)`, `k` slots each.
-    vars: Vec<usize>,
-    grads: Vec<f64>,
-    counts: Vec<usize>,
-    k: usize,
 }
 
 impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
@@ -41,20 +39,10 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
         check_finite("linearisation point", x0)?;
         let n = inner.equations();
         let layout = inner.layout();
-        let k = inner.max_row_vars();
-        let mut jet = RowJet::new(k);
-        let mut out = Self {
-            inner,
-            x0: x0.to_vec(),
-            r0: Vec::with_capacity(n),
-            variance: Vec::with_capacity(n),
-            vars: vec![0; n * k],
-            grads: vec![0.0; n * k],
-            counts: Vec::with_capacity(n),
-            k,
-        };
+        let mut jet = RowJet::new(inner.max_row_vars());
+        let mut variance = Vec::with_capacity(n);
         for i in 0..n {
-            jet.reset(Order::Gradient);
+            jet.reset(Order::Value);
             inner.evaluate_row(i, x0, &mut jet);
             let w = match weights {
                 LinearWeights::Unit => 1.0,
@@ -73,21 +61,19 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
                     reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
                 });
             }
-            out.r0.push(jet.residual);
-            out.variance.push(w);
-            let parts = jet.parts();
+            variance.push(w);
             // (The solver checks the blocks on its first pass.)
-            if let Some(&v) = parts.vars.iter().find(|&&v| v >= layout.len()) {
+            if let Some(&v) = jet.vars().iter().find(|&&v| v >= layout.len()) {
                 return Err(CtlsError::InvalidLayout {
                     reason: format!("equation {i} touches parameter {v} outside its layout"),
                 });
             }
-            out.counts.push(parts.vars.len());
-            out.vars[i * k..i * k + parts.vars.len()].copy_from_slice(parts.vars);
-            out.grads[i * k..i * k + parts.vars.len()].copy_from_slice(parts.grad_r);
         }
-        check_finite("gradients at the linearisation point", &out.grads)?;
-        Ok(out)
+        Ok(Self {
+            inner,
+            x0: x0.to_vec(),
+            variance,
+        })
     }
 
     /// The linearisation point.
@@ -102,11 +88,11 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
     }
 
     fn equations(&self) -> usize {
-        self.r0.len()
+        self.variance.len()
     }
 
     fn max_row_vars(&self) -> usize {
-        self.k
+        self.inner.max_row_vars()
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
@@ -118,19 +104,10 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
     }
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
-        let c = self.counts[row];
-        let vars = &self.vars[row * self.k..row * self.k + c];
-        let grads = &self.grads[row * self.k..row * self.k + c];
-        jet.set_vars(vars);
-        jet.residual = self.r0[row]
-            + vars
-                .iter()
-                .zip(grads)
-                .map(|(&v, g)| g * (x[v] - self.x0[v]))
-                .sum::<f64>();
-        jet.perturbation = -1.0;
-        if jet.order() >= Order::Gradient {
-            jet.grad_residual().copy_from_slice(grads);
-        }
+        // The gradient at x₀ is needed for the residual away from x₀ even
+        // when only values are asked for.
+        jet.reset(Order::Gradient);
+        self.inner.evaluate_row(row, &self.x0, jet);
+        jet.freeze_at(x, &self.x0);
     }
 }

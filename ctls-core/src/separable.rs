@@ -271,6 +271,24 @@ impl RowJet {
         add_sym(&mut self.hess_b, self.nvars, j, k, v);
     }
 
+    /// Turns a row evaluated (to gradient order) at `x0` into its
+    /// linearisation evaluated at `x`: `r ← r + ∇rᵀ(x − x0)`, `b = −1`,
+    /// no second derivatives.
+    pub(crate) fn freeze_at(&mut self, x: &[f64], x0: &[f64]) {
+        let n = self.nvars;
+        let (vars, grad) = (&self.vars[..n], &mut self.grad[..2 * n]);
+        let (gr, gb) = grad.split_at_mut(n);
+        self.residual += vars
+            .iter()
+            .zip(gr.iter())
+            .map(|(&v, g)| g * (x[v] - x0[v]))
+            .sum::<f64>();
+        self.perturbation = -1.0;
+        gb.fill(0.0);
+        self.hess_r.clear();
+        self.hess_b.clear();
+    }
+
     #[inline]
     pub(crate) fn parts(&self) -> JetParts<'_> {
         let n = self.nvars;
