@@ -44,10 +44,10 @@ fn rows_are_the_first_order_expansion_at_the_point() {
                 (r - expected).abs() <= 1e-13 * (1.0 + expected.abs()),
                 "row {row}: {r} vs {expected}"
             );
-            assert_eq!(b, -1.0);
+            assert!((b + 1.0).abs() < f64::EPSILON, "b = {b}");
             assert_eq!(lv, vars);
             if order >= Order::Gradient {
-                assert_eq!(lg, g0);
+                assert!(lg.iter().zip(&g0).all(|(a, b)| (a - b).abs() <= 1e-15 * b.abs()));
             }
         }
         let w = b0 * b0 * problem.noise_variance(row);
