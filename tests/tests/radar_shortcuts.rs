@@ -91,10 +91,13 @@ fn verifying_pass_returns_rounding_corrections() {
     assert!(skipped > 0, "no pass was skipped");
 }
 
-/// At σ_u = 3 km (σ_τ = 10⁴ ns) the first CTLS solve of these draws stalls
-/// (step tolerance after 74–88 iterations) short of its minimum: the
-/// equivariance argument does not apply, and the next pass must run and
-/// carry on from it (it moves the positions by 0.1–1.4 km).
+/// At σ_u = 3 km (σ_τ = 10⁴ ns) the first CTLS solve of many draws stops
+/// short of a certified minimum: on the cost or step tolerance after a
+/// crawl of 15–100 iterations, or at the iteration limit (which of these
+/// depends on rounding along such a crawl). The equivariance argument then
+/// does not apply: after a converged but uncertified pass the next pass
+/// must run and carry on from it, exactly as with the shortcut off; a pass
+/// at the iteration limit ends the pipeline as not converged.
 #[test]
 fn a_stalled_pass_is_followed_by_another() {
     let sc = paper_at(2997.9);
@@ -102,21 +105,26 @@ fn a_stalled_pass_is_followed_by_another() {
         skip_idempotent_passes: false,
         ..PipelineOptions::default()
     };
-    for seed in [148, 179, 292] {
+    let (mut stalled, mut limited) = (0, 0);
+    for seed in 140..200 {
         let obs = sc.observe(seed).expect("valid scenario");
         let short = paper_pipeline(&obs, &PipelineOptions::default()).expect("solvable");
-        let full = paper_pipeline(&obs, &verify).expect("solvable");
         let first = short
             .report
             .stages
             .iter()
             .find(|s| s.stage == Stage::Ctls)
             .expect("a CTLS stage");
-        assert_eq!(
-            first.report.termination,
-            ctls_core::Termination::StepTolerance,
-            "seed {seed}"
-        );
+        match first.report.termination {
+            ctls_core::Termination::GradientTolerance | ctls_core::Termination::LinearSolve => continue,
+            ctls_core::Termination::MaxIterations => {
+                limited += 1;
+                assert!(!short.report.converged && short.report.passes == 1, "seed {seed}");
+                continue;
+            }
+            _ => stalled += 1,
+        }
+        let full = paper_pipeline(&obs, &verify).expect("solvable");
         assert!(
             short.report.passes >= 2,
             "seed {seed}: {} passes",
@@ -127,6 +135,12 @@ fn a_stalled_pass_is_followed_by_another() {
             assert!((a - b).norm() <= 1e-9 * b.norm(), "seed {seed}: {a} vs {b}");
         }
     }
+    // 60 draws: 28 stalled and 6 at the limit when this was written; the
+    // bound only guards against the draws no longer exercising the rule.
+    assert!(
+        stalled >= 20 && limited >= 1,
+        "{stalled} stalled, {limited} at the limit"
+    );
 }
 
 #[test]
