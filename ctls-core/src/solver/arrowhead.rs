@@ -14,7 +14,8 @@
 
 use std::sync::Arc;
 
-use faer::Mat;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::separable::ParameterLayout;
@@ -226,8 +227,9 @@ fn block_mul(d: &[f64], c: &[f64], xb: &[f64], xs: &[f64], yb: &mut [f64], ys: &
     }
 }
 
-/// One local block's share of a factorisation: scale and factor `D̃_b`,
-/// form `Y_b = L_b⁻¹ C̃_b`, and subtract `Y_bᵀY_b` from the Schur complement.
+/// One local block's share of a factorisation: scale and factor `D̃_b`
+/// and form `Y_b = L_b⁻¹ C̃_b` (the Schur complement then takes every
+/// block's `Y_bᵀY_b` in one product).
 struct Block<'a> {
     l: &'a mut [f64],
     d: &'a [f64],
@@ -235,7 +237,6 @@ struct Block<'a> {
     y: &'a mut [f64],
     sc_b: &'a [f64],
     sc_s: &'a [f64],
-    fs: &'a mut [f64],
     mu: f64,
 }
 
@@ -265,39 +266,7 @@ impl Block<'_> {
             }
         }
         forward_rows(l, y, n, s);
-        let fs = &mut self.fs[..s * s];
-        with_size!(n, |N| schur_update::<N>(y, fs, s), schur_update_rows(y, fs, n, s));
         true
-    }
-}
-
-/// `S̃ −= YᵀY` (lower triangle) for an `N × s` row-major `Y`: each entry
-/// one `N`-term sum, which for the short shared dimensions of most
-/// problems beats `N` separate row updates.
-#[inline(always)]
-fn schur_update<const N: usize>(y: &[f64], fs: &mut [f64], s: usize) {
-    let rows: [&[f64]; N] = std::array::from_fn(|t| &y[t * s..(t + 1) * s]);
-    for k in 0..s {
-        let yk: [f64; N] = std::array::from_fn(|t| rows[t][k]);
-        let col = &mut fs[k * s..(k + 1) * s];
-        for i in k..s {
-            let mut acc = 0.0;
-            for t in 0..N {
-                acc += yk[t] * rows[t][i];
-            }
-            col[i] -= acc;
-        }
-    }
-}
-
-/// [`schur_update`] for blocks of any size, a row of `Y` at a time.
-fn schur_update_rows(y: &[f64], fs: &mut [f64], n: usize, s: usize) {
-    for k in 0..s {
-        let col = &mut fs[k * s + k..(k + 1) * s];
-        for t in 0..n {
-            let row = &y[t * s..(t + 1) * s];
-            axpy_neg(row[k], &row[k..], col);
-        }
     }
 }
 
@@ -730,7 +699,6 @@ impl NormalSystem for ArrowheadSystem {
                 y: &mut self.fy[cof..cof + n * s],
                 sc_b: &scale[o..o + n],
                 sc_s,
-                fs: &mut self.fs,
                 mu,
             };
             let ok = with_size!(n, |m| block.eliminate(m));
@@ -738,7 +706,28 @@ impl NormalSystem for ArrowheadSystem {
                 return false;
             }
         }
-        s == 0 || cholesky(&mut self.fs, s)
+        if s == 0 {
+            return true;
+        }
+        // S̃ −= Σ_b Y_bᵀY_b = YᵀY for the stacked rows Y of every block (the
+        // `Y_b` are stored back to back, row-major): one rank-K product,
+        // K = Σ n_b, instead of a small update per block.
+        let k = self.fy.len() / s;
+        if k > 0 {
+            let yt = MatRef::from_column_major_slice(&self.fy, s, k);
+            triangular::matmul(
+                MatMut::from_column_major_slice_mut(&mut self.fs, s, s),
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                yt,
+                BlockStructure::Rectangular,
+                yt.transpose(),
+                BlockStructure::Rectangular,
+                -1.0,
+                Par::Seq,
+            );
+        }
+        cholesky(&mut self.fs, s)
     }
 
     fn solve_in_place(&mut self, scale: &[f64], rhs: &mut [f64]) {
