@@ -14,6 +14,7 @@
 
 use std::sync::Arc;
 
+use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
@@ -184,27 +185,6 @@ fn block_norm1_parts(
         }
         col_b[j] += acc;
     }
-}
-
-/// One block's part of a solve with the factor: `z = L⁻¹r` and the shared
-/// right-hand side update `r_s −= Yᵀz`.
-#[inline(always)]
-fn block_forward(l: &[f64], y: &[f64], r: &mut [f64], rs: &mut [f64], n: usize) {
-    let s = rs.len();
-    forward(l, n, r);
-    for t in 0..n {
-        axpy_neg(r[t], &y[t * s..(t + 1) * s], rs);
-    }
-}
-
-/// One block's part of the back substitution: `x = L⁻ᵀ(z − Y x_s)`.
-#[inline(always)]
-fn block_backward(l: &[f64], y: &[f64], r: &mut [f64], xs: &[f64], n: usize) {
-    let s = xs.len();
-    for t in 0..n {
-        r[t] -= dot(&y[t * s..(t + 1) * s], xs);
-    }
-    backward(l, n, r);
 }
 
 /// One block's rows and columns of `y = A x`: `y_b = D x_b + C x_s`, and
@@ -419,20 +399,41 @@ impl ArrowheadSystem {
         for b in 0..self.blocks() {
             let (o, n) = (self.st.start[b], self.st.size[b]);
             let l = &self.fd[self.st.d_off[b]..self.st.d_off[b] + n * n];
-            let y = &self.fy[self.st.c_off[b]..self.st.c_off[b] + n * s];
-            let r = &mut head[o..o + n];
-            with_size!(n, |m| block_forward(l, y, r, rs, m));
+            with_size!(n, |m| forward(l, m, &mut head[o..o + m]));
         }
-        if s > 0 {
-            forward(&self.fs, s, rs);
-            backward(&self.fs, s, rs);
+        if s == 0 {
+            for b in 0..self.blocks() {
+                let (o, n) = (self.st.start[b], self.st.size[b]);
+                let l = &self.fd[self.st.d_off[b]..self.st.d_off[b] + n * n];
+                with_size!(n, |m| backward(l, m, &mut head[o..o + m]));
+            }
+            return;
         }
+        // The blocks' Y_b stacked are one K × s matrix whose rows follow the
+        // local unknowns: r_s −= Yᵀz and z −= Y x_s are one product each.
+        let yt = MatRef::from_column_major_slice(&self.fy, s, ss);
+        matmul(
+            MatMut::from_column_major_slice_mut(rs, s, 1),
+            Accum::Add,
+            yt,
+            MatRef::from_column_major_slice(head, ss, 1),
+            -1.0,
+            Par::Seq,
+        );
+        forward(&self.fs, s, rs);
+        backward(&self.fs, s, rs);
+        matmul(
+            MatMut::from_column_major_slice_mut(head, ss, 1),
+            Accum::Add,
+            yt.transpose(),
+            MatRef::from_column_major_slice(rs, s, 1),
+            -1.0,
+            Par::Seq,
+        );
         for b in 0..self.blocks() {
             let (o, n) = (self.st.start[b], self.st.size[b]);
             let l = &self.fd[self.st.d_off[b]..self.st.d_off[b] + n * n];
-            let y = &self.fy[self.st.c_off[b]..self.st.c_off[b] + n * s];
-            let r = &mut head[o..o + n];
-            with_size!(n, |m| block_backward(l, y, r, rs, m));
+            with_size!(n, |m| backward(l, m, &mut head[o..o + m]));
         }
     }
 
