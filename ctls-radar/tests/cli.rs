@@ -127,6 +127,56 @@ fn batch_matches_single_cases_line_by_line() {
     }
 }
 
+/// The batch is read and solved in chunks: order, line numbers and bad
+/// lines (blank, not JSON, not UTF-8) must survive the chunk boundaries.
+#[test]
+fn long_batches_keep_order_and_line_numbers() {
+    let cases: Vec<String> = (1..=3).map(|s| simulate(s, &[]).trim().to_string()).collect();
+    let singles: Vec<String> = cases
+        .iter()
+        .map(|c| {
+            let out = run(&["locate", "-"], c);
+            String::from_utf8(out.stdout).expect("utf-8").trim().to_string()
+        })
+        .collect();
+    let n = 600;
+    let (bad_utf8, not_json) = (10, 520);
+    let mut input: Vec<u8> = Vec::new();
+    for i in 0..n {
+        match i {
+            _ if i == bad_utf8 => input.extend_from_slice(b"{\xff\xfe}"),
+            _ if i == not_json => input.extend_from_slice(b"not json"),
+            _ => input.extend_from_slice(cases[i % 3].as_bytes()),
+        }
+        input.extend_from_slice(if i % 2 == 0 { b"\n" } else { b"\r\n" });
+    }
+    let out = bin()
+        .args(["locate", "--batch", "-", "--jobs", "2"])
+        .write_stdin(input)
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let got: Vec<&str> = text.lines().collect();
+    assert_eq!(got.len(), n);
+    for (i, line) in got.iter().enumerate() {
+        if i == bad_utf8 || i == not_json {
+            let v: Value = serde_json::from_str(line).expect("json");
+            assert!(v["error"].is_string(), "line {}: {line}", i + 1);
+        } else {
+            assert_eq!(*line, singles[i % 3], "line {}", i + 1);
+        }
+    }
+    let stderr = String::from_utf8(out.stderr).expect("utf-8");
+    let reported: Vec<&str> = stderr.lines().collect();
+    assert_eq!(reported.len(), 2, "{stderr}");
+    assert!(
+        reported[0].starts_with("line 11: input: the line is not UTF-8"),
+        "{stderr}"
+    );
+    assert!(reported[1].starts_with("line 521: "), "{stderr}");
+}
+
 #[test]
 fn estimators_and_options_are_selectable() {
     let case = simulate(2, &["--ranges"]);

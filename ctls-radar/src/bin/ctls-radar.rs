@@ -1,7 +1,7 @@
 //! `ctls-radar`: passive-radar localisation with bias registration from
 //! the command line. The contract is `docs/cli.md`.
 
-use std::io::{Read, Write};
+use std::io::{BufRead, Read, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -231,6 +231,11 @@ fn one_line(msg: &str) -> String {
 }
 
 fn run_locate(args: &LocateArgs) -> Outcome {
+    let options = options(args);
+    let name = estimator_name(args);
+    if args.batch {
+        return run_batch(args, &options, name);
+    }
     let text = match read_input(args.file.as_ref()) {
         Ok(t) => t,
         Err(e) => {
@@ -238,76 +243,129 @@ fn run_locate(args: &LocateArgs) -> Outcome {
             return Outcome::Invalid;
         }
     };
-    let options = options(args);
-    let name = estimator_name(args);
-    if !args.batch {
-        return match solve(&text, &options, name) {
-            Ok((out, outcome)) => {
-                let written = if args.pretty {
-                    serde_json::to_string_pretty(&out)
-                } else {
-                    serde_json::to_string(&out)
-                };
-                match written.map_err(|e| e.to_string()).and_then(|s| write_stdout(&s)) {
-                    Ok(()) => outcome,
-                    Err(e) => {
-                        eprintln!("error: cannot write the result: {e}");
-                        Outcome::Invalid
-                    }
+    match solve(&text, &options, name) {
+        Ok((out, outcome)) => {
+            let written = if args.pretty {
+                serde_json::to_string_pretty(&out)
+            } else {
+                serde_json::to_string(&out)
+            };
+            match written.map_err(|e| e.to_string()).and_then(|s| write_stdout(&s)) {
+                Ok(()) => outcome,
+                Err(e) => {
+                    eprintln!("error: cannot write the result: {e}");
+                    Outcome::Invalid
                 }
             }
-            Err(e) => {
-                eprintln!("error: {}", one_line(&e));
-                Outcome::Invalid
-            }
-        };
+        }
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            Outcome::Invalid
+        }
     }
-    let lines: Vec<&str> = text.lines().collect();
-    // Each worker also writes its result line: serialising afterwards on
-    // one thread would leave the other cores idle for a tenth of the run.
-    let work = || {
-        lines
-            .par_iter()
-            .map(|line| {
-                if line.trim().is_empty() {
-                    return Err("empty line".to_string());
-                }
-                solve(line, &options, name).map(|(res, outcome)| {
-                    let line = serde_json::to_string(&res)
-                        .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")));
-                    (line, outcome)
-                })
-            })
-            .collect::<Vec<_>>()
+}
+
+/// Lines solved between two writes: enough to keep every core busy, few
+/// enough that memory stays small and is reused (a batch held whole costs
+/// its size in fresh pages, a tenth of the run in the kernel).
+const BATCH_CHUNK: usize = 256;
+
+/// One JSON Lines input line: `Err` for a blank line or invalid UTF-8, so
+/// that it still gets its output line.
+fn batch_line(raw: &[u8]) -> Result<&str, String> {
+    let line = std::str::from_utf8(raw).map_err(|e| format!("input: the line is not UTF-8 ({e})"))?;
+    if line.trim().is_empty() {
+        Err("empty line".to_string())
+    } else {
+        Ok(line)
+    }
+}
+
+fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome {
+    let mut input: Box<dyn BufRead> = match args.file.as_ref() {
+        Some(p) if p.as_os_str() != "-" => match std::fs::File::open(p) {
+            Ok(f) => Box::new(std::io::BufReader::new(f)),
+            Err(e) => {
+                eprintln!("error: cannot read {}: {e}", p.display());
+                return Outcome::Invalid;
+            }
+        },
+        _ => Box::new(std::io::stdin().lock()),
     };
-    let results = match args.jobs {
+    let pool = match args.jobs {
         Some(n) => match rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build() {
-            Ok(pool) => pool.install(work),
+            Ok(pool) => Some(pool),
             Err(e) => {
                 eprintln!("error: cannot start {n} worker threads: {e}");
                 return Outcome::Invalid;
             }
         },
-        None => work(),
+        None => None,
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut worst = Outcome::Converged;
-    for (i, r) in results.into_iter().enumerate() {
-        let line = match r {
-            Ok((line, outcome)) => {
-                worst = worst.max(outcome);
-                line
+    let mut line_no = 0usize;
+    let mut chunk: Vec<Vec<u8>> = Vec::with_capacity(BATCH_CHUNK);
+    loop {
+        chunk.clear();
+        while chunk.len() < BATCH_CHUNK {
+            let mut raw = Vec::new();
+            match input.read_until(b'\n', &mut raw) {
+                Ok(0) => break,
+                Ok(_) => {
+                    for end in [b'\n', b'\r'] {
+                        if raw.last() == Some(&end) {
+                            raw.pop();
+                        }
+                    }
+                    chunk.push(raw);
+                }
+                Err(e) => {
+                    eprintln!("error: cannot read the input: {e}");
+                    return Outcome::Invalid;
+                }
             }
-            Err(e) => {
-                worst = Outcome::Invalid;
-                let e = one_line(&e);
-                eprintln!("line {}: {e}", i + 1);
-                error_line(&e)
-            }
+        }
+        if chunk.is_empty() {
+            break;
+        }
+        // Each worker also writes its result line: serialising afterwards on
+        // one thread would leave the other cores idle for a tenth of the run.
+        let work = || {
+            chunk
+                .par_iter()
+                .map(|raw| {
+                    let line = batch_line(raw)?;
+                    solve(line, options, name).map(|(res, outcome)| {
+                        let line = serde_json::to_string(&res)
+                            .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")));
+                        (line, outcome)
+                    })
+                })
+                .collect::<Vec<_>>()
         };
-        if let Err(e) = writeln!(out, "{line}") {
-            return write_failure(&e, worst);
+        let results = match &pool {
+            Some(pool) => pool.install(work),
+            None => work(),
+        };
+        for r in results {
+            line_no += 1;
+            let line = match r {
+                Ok((line, outcome)) => {
+                    worst = worst.max(outcome);
+                    line
+                }
+                Err(e) => {
+                    worst = Outcome::Invalid;
+                    let e = one_line(&e);
+                    eprintln!("line {line_no}: {e}");
+                    error_line(&e)
+                }
+            };
+            if let Err(e) = writeln!(out, "{line}") {
+                return write_failure(&e, worst);
+            }
         }
     }
     if let Err(e) = out.flush() {
