@@ -266,9 +266,9 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         }
     }
 
-    /// Evaluates row `i` and returns `(r, b, s = 1/(w b²))`.
+    /// Evaluates row `i` and returns `(r, b, s = 1/(w b²), t = r/b)`.
     #[inline(always)]
-    fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64), Breakdown> {
+    fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64, f64), Breakdown> {
         self.jet.reset(order);
         self.problem.evaluate_row(i, x, &mut self.jet);
         if !self.validated {
@@ -278,11 +278,15 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         if !(r.is_finite() && b.is_finite()) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
-        let sb = b * b * self.w[i];
+        let bw = b * self.w[i];
+        let sb = b * bw;
         if !(sb > f64::MIN_POSITIVE && sb.is_finite()) {
             return Err(Breakdown::SingularPerturbationCovariance { equation: Some(i) });
         }
-        Ok((r, b, 1.0 / sb))
+        // One division per row (its latency sits on every row's critical
+        // path): r/b = r·bw·s.
+        let s = 1.0 / sb;
+        Ok((r, b, s, r * bw * s))
     }
 
     /// Row `i`'s parameters exist and touch one local block at most.
@@ -314,7 +318,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
     fn cost(&mut self, x: &[f64]) -> Result<f64, Breakdown> {
         let mut f = 0.0;
         for i in 0..self.problem.equations() {
-            let (r, _, s) = self.row(i, x, Order::Value)?;
+            let (r, _, s, _) = self.row(i, x, Order::Value)?;
             f += s * r * r;
         }
         finite_or(f, Breakdown::NonFiniteEvaluation)
@@ -345,8 +349,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         let mut f = 0.0;
         let mut check = 0.0;
         for i in 0..self.problem.equations() {
-            let (r, b, s) = self.row(i, x, order)?;
-            let t = r / b;
+            let (r, _, s, t) = self.row(i, x, order)?;
             f += s * r * r;
             let p = self.jet.parts();
             let n = p.vars.len();
@@ -381,7 +384,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         }
         let mut check = 0.0;
         for i in 0..self.problem.equations() {
-            let (_, b, s) = self.row(i, x, Order::Gradient)?;
+            let (_, b, s, _) = self.row(i, x, Order::Gradient)?;
             let p = self.jet.parts();
             let n = p.vars.len();
             let h = &mut self.h[..n * n];
@@ -418,7 +421,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
 
     fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown> {
         (0..self.problem.equations())
-            .map(|i| self.row(i, x, Order::Value).map(|(r, b, _)| -r / b))
+            .map(|i| self.row(i, x, Order::Value).map(|(_, _, _, t)| -t))
             .collect()
     }
 }
