@@ -10,7 +10,10 @@
 //!
 //! Memory and work are linear in the number of blocks: `O(Σ n_b² + n_b s)`
 //! storage, `O(Σ n_b³ + n_b s² ) + O(s³)` per factorisation, for blocks of
-//! size `n_b` and `s` shared unknowns.
+//! size `n_b` and `s` shared unknowns. The per-block work is small dense
+//! kernels unrolled for the block's size; the `Σ n_b s²` part is one
+//! product over the blocks' `Y_b = L_b⁻¹ C̃_b` stacked (`S̃ = S − YᵀY`),
+//! which is where the time goes when `s` is large.
 
 use std::sync::Arc;
 
@@ -325,8 +328,9 @@ pub(crate) struct ArrowheadSystem {
     /// The matrix: every `D_b`, then every `C_b`, then `S` (lower
     /// triangle), in one vector so that assembly scatters into one slice.
     a: Vec<f64>,
-    /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b`, and the Cholesky
-    /// factor of the Schur complement.
+    /// The factor: `L_b` per block, `Y_b = L_b⁻¹ C̃_b` (row-major, back
+    /// to back: together the `K × s` matrix `Y`, `K = Σ n_b`), and the
+    /// Cholesky factor of the Schur complement.
     fd: Vec<f64>,
     fy: Vec<f64>,
     fs: Vec<f64>,
