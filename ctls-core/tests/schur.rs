@@ -96,3 +96,31 @@ fn schur_handles_a_layout_without_shared_unknowns_and_one_without_blocks() {
         }
     }
 }
+
+/// Systems reuse the storage that earlier solves on the thread left
+/// behind, uncleared: a solve must not depend on what was there before.
+#[test]
+fn reused_system_storage_does_not_change_a_solve() {
+    let mut r = rng(21);
+    let a = RandomRows::random(&mut r, 6, 2, 3, 7);
+    let b = RandomRows::random(&mut r, 6, 2, 3, 7);
+    assert_eq!(a.layout, b.layout);
+    let x0 = vec![0.1; a.layout.len()];
+    let solve = |p: &RandomRows| {
+        let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood)
+            .solve_separable(p, &x0)
+            .expect("ok");
+        let cov = s.covariance.as_ref().expect("covariance").to_dense();
+        (s.x, s.cost, cov)
+    };
+    // A fresh thread has nothing to reuse.
+    let fresh_b = std::thread::scope(|sc| sc.spawn(|| solve(&b)).join().expect("thread"));
+    let first_a = solve(&a);
+    let then_b = solve(&b);
+    let again_a = solve(&a);
+    assert_eq!(first_a.0, again_a.0);
+    assert_eq!(first_a.1.to_bits(), again_a.1.to_bits());
+    assert_eq!(then_b.0, fresh_b.0);
+    assert_eq!(then_b.1.to_bits(), fresh_b.1.to_bits());
+    assert!((&then_b.2 - &fresh_b.2).norm_max() == 0.0);
+}

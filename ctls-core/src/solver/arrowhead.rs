@@ -276,6 +276,8 @@ pub(crate) struct Structure {
     c0: usize,
     s0: usize,
     len: usize,
+    /// The layout it was built for (the key of the per-thread reuse).
+    layout: ParameterLayout,
 }
 
 impl Structure {
@@ -317,7 +319,109 @@ impl Structure {
             c0: dn,
             s0: dn + cn,
             len: dn + cn + s * s,
+            layout: layout.clone(),
         }
+    }
+}
+
+/// What one solve leaves for the next on the same thread: the structures
+/// of the last few layouts and the storage of dropped systems. The radar
+/// estimator runs five solves per case on two layouts; building every
+/// structure and allocating (and zeroing) every system afresh cost ≈ 3 % of
+/// a paper case, and at large P the fresh pages cost kernel time. Stored
+/// matrices are never read before they are cleared or written, so reused
+/// storage needs no zeroing.
+#[derive(Default)]
+struct Pool {
+    structures: Vec<Arc<Structure>>,
+    storage: Vec<Storage>,
+}
+
+/// The four arrays of an [`ArrowheadSystem`].
+struct Storage {
+    a: Vec<f64>,
+    fd: Vec<f64>,
+    fy: Vec<f64>,
+    fs: Vec<f64>,
+}
+
+impl Storage {
+    fn bytes(&self) -> usize {
+        8 * (self.a.len() + self.fd.len() + self.fy.len() + self.fs.len())
+    }
+}
+
+const POOL_STRUCTURES: usize = 4;
+const POOL_SYSTEMS: usize = 8;
+/// Only small systems' storage is kept (for large ones the allocation is
+/// noise against the solve, and keeping it would raise the peak memory of
+/// the next stage, whose layout differs).
+const POOL_SYSTEM_BYTES: usize = 1 << 20;
+
+thread_local! {
+    static POOL: std::cell::RefCell<Pool> = std::cell::RefCell::new(Pool::default());
+}
+
+/// The structure of `layout`, reused when this thread built it recently.
+fn structure_for(layout: &ParameterLayout) -> Arc<Structure> {
+    let cached = POOL
+        .try_with(|p| {
+            let p = p.try_borrow().ok()?;
+            p.structures.iter().find(|st| st.layout == *layout).cloned()
+        })
+        .ok()
+        .flatten();
+    cached.unwrap_or_else(|| {
+        let st = Arc::new(Structure::new(layout));
+        let _ = POOL.try_with(|p| {
+            if let Ok(mut p) = p.try_borrow_mut() {
+                if p.structures.len() == POOL_STRUCTURES {
+                    p.structures.remove(0);
+                }
+                p.structures.push(Arc::clone(&st));
+            }
+        });
+        st
+    })
+}
+
+/// Storage for a system of structure `st`: reused if a dropped system of
+/// the same sizes left some, fresh (zeroed) otherwise.
+fn storage_for(st: &Structure) -> Storage {
+    let (dn, cn, s) = (st.c0, st.s0 - st.c0, st.s);
+    let fits =
+        |g: &Storage| g.a.len() == st.len && g.fd.len() == dn && g.fy.len() == cn && g.fs.len() == s * s;
+    let reused = POOL
+        .try_with(|p| {
+            let mut p = p.try_borrow_mut().ok()?;
+            let i = p.storage.iter().position(fits)?;
+            Some(p.storage.swap_remove(i))
+        })
+        .ok()
+        .flatten();
+    reused.unwrap_or_else(|| Storage {
+        a: vec![0.0; st.len],
+        fd: vec![0.0; dn],
+        fy: vec![0.0; cn],
+        fs: vec![0.0; s * s],
+    })
+}
+
+impl Drop for ArrowheadSystem {
+    fn drop(&mut self) {
+        let storage = Storage {
+            a: std::mem::take(&mut self.a),
+            fd: std::mem::take(&mut self.fd),
+            fy: std::mem::take(&mut self.fy),
+            fs: std::mem::take(&mut self.fs),
+        };
+        let _ = POOL.try_with(|p| {
+            if let Ok(mut p) = p.try_borrow_mut() {
+                if p.storage.len() < POOL_SYSTEMS && storage.bytes() <= POOL_SYSTEM_BYTES {
+                    p.storage.push(storage);
+                }
+            }
+        });
     }
 }
 
@@ -338,18 +442,12 @@ pub(crate) struct ArrowheadSystem {
 
 impl ArrowheadSystem {
     fn with_structure(st: Arc<Structure>) -> Self {
-        let (dn, cn, s) = (st.c0, st.s0 - st.c0, st.s);
-        Self {
-            a: vec![0.0; st.len],
-            fd: vec![0.0; dn],
-            fy: vec![0.0; cn],
-            fs: vec![0.0; s * s],
-            st,
-        }
+        let Storage { a, fd, fy, fs } = storage_for(&st);
+        Self { st, a, fd, fy, fs }
     }
 
     pub(crate) fn new(layout: &ParameterLayout) -> Self {
-        Self::with_structure(Arc::new(Structure::new(layout)))
+        Self::with_structure(structure_for(layout))
     }
 
     fn blocks(&self) -> usize {
