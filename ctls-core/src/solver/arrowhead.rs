@@ -416,10 +416,11 @@ impl Drop for ArrowheadSystem {
             fs: std::mem::take(&mut self.fs),
         };
         let _ = POOL.try_with(|p| {
-            if let Ok(mut p) = p.try_borrow_mut() {
-                if p.storage.len() < POOL_SYSTEMS && storage.bytes() <= POOL_SYSTEM_BYTES {
-                    p.storage.push(storage);
-                }
+            if let Ok(mut p) = p.try_borrow_mut()
+                && p.storage.len() < POOL_SYSTEMS
+                && storage.bytes() <= POOL_SYSTEM_BYTES
+            {
+                p.storage.push(storage);
             }
         });
     }
