@@ -432,33 +432,26 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
 fn outer_lower(c: f64, g: &[f64], h: &mut [f64], n: usize) -> f64 {
     let (g, h) = (&g[..n], &mut h[..n * n]);
     for k in 0..n {
+        let ck = c * g[k];
         for j in k..n {
-            h[j + k * n] = c * g[j] * g[k];
+            h[j + k * n] = ck * g[j];
         }
     }
     (0..n).map(|k| h[k + k * n]).sum()
 }
 
 /// A row's parameters and `c·∇r∇rᵀ` (lower triangle, `h[k][j]` for
-/// `j ≥ k`) for rows of exactly `N` parameters: fixed-size arrays, so
-/// that the loops unroll without bounds checks.
+/// `j ≥ k`) for rows of exactly `N` parameters, on stack arrays.
 #[inline(always)]
 fn outer_n<const N: usize>(c: f64, p: &JetParts<'_>) -> ([usize; N], [[f64; N]; N]) {
-    let vars: [usize; N] = std::array::from_fn(|k| p.vars[k]);
-    let gr: [f64; N] = std::array::from_fn(|k| p.grad_r[k]);
     let mut h = [[0.0; N]; N];
-    for k in 0..N {
-        let ck = c * gr[k];
-        for j in k..N {
-            h[k][j] = ck * gr[j];
-        }
-    }
-    (vars, h)
+    outer_lower(c, p.grad_r, h.as_flattened_mut(), N);
+    (std::array::from_fn(|k| p.vars[k]), h)
 }
 
-/// [`row_terms`] for rows of exactly `N` parameters, on fixed-size arrays
-/// (the row's data copied out of the jet once): returns the parameters and
-/// the local curvature, lower triangle `h[k][j]`, `j ≥ k`.
+/// [`row_terms`] for rows of exactly `N` parameters, on stack arrays:
+/// returns the parameters and the local curvature, `h[k][j]` holding entry
+/// `(j, k)`, `j ≥ k`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn row_terms_n<const N: usize>(
@@ -470,44 +463,21 @@ fn row_terms_n<const N: usize>(
     g: &mut [f64],
     gn_diag: &mut [f64],
 ) -> ([usize; N], [[f64; N]; N]) {
-    let vars: [usize; N] = std::array::from_fn(|k| p.vars[k]);
-    let gr: [f64; N] = std::array::from_fn(|k| p.grad_r[k]);
-    let gb: [f64; N] = std::array::from_fn(|k| p.grad_b[k]);
-    let (s2, s2r) = (2.0 * s, 2.0 * s * r);
-    let a: [f64; N] = std::array::from_fn(|k| gr[k] - t * gb[k]);
-    for k in 0..N {
-        g[vars[k]] += s2r * a[k];
-        gn_diag[vars[k]] += s2 * a[k] * a[k];
-    }
+    let mut scratch = [[0.0; N]; 3];
     let mut h = [[0.0; N]; N];
-    match curvature {
-        Curvature::GaussNewton => {
-            for k in 0..N {
-                let ak = s2 * a[k];
-                for j in k..N {
-                    h[k][j] = ak * a[j];
-                }
-            }
-        }
-        Curvature::Newton => {
-            // As in `row_terms`: w aᵀ − a vᵀ, v = 2st∇b, w = 2sa − v.
-            let v: [f64; N] = std::array::from_fn(|k| s2 * t * gb[k]);
-            let w: [f64; N] = std::array::from_fn(|k| s2 * a[k] - v[k]);
-            for k in 0..N {
-                for j in k..N {
-                    h[k][j] = w[j] * a[k] - a[j] * v[k];
-                }
-            }
-            for &(j, k, v) in p.hess_r {
-                h[k][j] += s2r * v;
-            }
-            let s2rt = s2r * t;
-            for &(j, k, v) in p.hess_b {
-                h[k][j] -= s2rt * v;
-            }
-        }
-    }
-    (vars, h)
+    row_terms(
+        p,
+        s,
+        r,
+        t,
+        curvature,
+        g,
+        gn_diag,
+        scratch.as_flattened_mut(),
+        h.as_flattened_mut(),
+        N,
+    );
+    (std::array::from_fn(|k| p.vars[k]), h)
 }
 
 /// One row's gradient, Gauss–Newton diagonal and (lower-triangle) local
@@ -543,8 +513,9 @@ fn row_terms(
     match curvature {
         Curvature::GaussNewton => {
             for k in 0..n {
+                let ak = s2 * a[k];
                 for j in k..n {
-                    h[j + k * n] = s2 * a[j] * a[k];
+                    h[j + k * n] = ak * a[j];
                 }
             }
         }
