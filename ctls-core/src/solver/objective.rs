@@ -359,9 +359,9 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             check += with_size!(
                 n,
                 |N| {
-                    let (vars, h) = row_terms_n::<N>(&p, s, r, t, curvature, g, gn_diag);
+                    let (vars, h, trace) = row_terms_n::<N>(&p, s, r, t, curvature, g, gn_diag);
                     sys.add_local_array::<N>(&vars, &h);
-                    (0..N).map(|k| h[k][k]).sum::<f64>()
+                    trace
                 },
                 {
                     let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n);
@@ -391,9 +391,9 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
             check += with_size!(
                 n,
                 |N| {
-                    let (vars, h) = outer_n::<N>(s, &p);
+                    let (vars, h, trace) = outer_n::<N>(s, &p);
                     info.add_local_array::<N>(&vars, &h);
-                    (0..N).map(|k| h[k][k]).sum::<f64>()
+                    trace
                 },
                 {
                     let c = outer_lower(s, p.grad_r, h, n);
@@ -440,18 +440,18 @@ fn outer_lower(c: f64, g: &[f64], h: &mut [f64], n: usize) -> f64 {
     (0..n).map(|k| h[k + k * n]).sum()
 }
 
-/// A row's parameters and `c·∇r∇rᵀ` (lower triangle, `h[k][j]` for
-/// `j ≥ k`) for rows of exactly `N` parameters, on stack arrays.
+/// A row's parameters, `c·∇r∇rᵀ` (lower triangle, `h[k][j]` for `j ≥ k`)
+/// and its trace, for rows of exactly `N` parameters, on stack arrays.
 #[inline(always)]
-fn outer_n<const N: usize>(c: f64, p: &JetParts<'_>) -> ([usize; N], [[f64; N]; N]) {
+fn outer_n<const N: usize>(c: f64, p: &JetParts<'_>) -> ([usize; N], [[f64; N]; N], f64) {
     let mut h = [[0.0; N]; N];
-    outer_lower(c, p.grad_r, h.as_flattened_mut(), N);
-    (std::array::from_fn(|k| p.vars[k]), h)
+    let trace = outer_lower(c, p.grad_r, h.as_flattened_mut(), N);
+    (std::array::from_fn(|k| p.vars[k]), h, trace)
 }
 
 /// [`row_terms`] for rows of exactly `N` parameters, on stack arrays:
-/// returns the parameters and the local curvature, `h[k][j]` holding entry
-/// `(j, k)`, `j ≥ k`.
+/// returns the parameters, the local curvature (`h[k][j]` holding entry
+/// `(j, k)`, `j ≥ k`) and its trace.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn row_terms_n<const N: usize>(
@@ -462,10 +462,10 @@ fn row_terms_n<const N: usize>(
     curvature: Curvature,
     g: &mut [f64],
     gn_diag: &mut [f64],
-) -> ([usize; N], [[f64; N]; N]) {
+) -> ([usize; N], [[f64; N]; N], f64) {
     let mut scratch = [[0.0; N]; 3];
     let mut h = [[0.0; N]; N];
-    row_terms(
+    let trace = row_terms(
         p,
         s,
         r,
@@ -477,7 +477,7 @@ fn row_terms_n<const N: usize>(
         h.as_flattened_mut(),
         N,
     );
-    (std::array::from_fn(|k| p.vars[k]), h)
+    (std::array::from_fn(|k| p.vars[k]), h, trace)
 }
 
 /// One row's gradient, Gauss–Newton diagonal and (lower-triangle) local

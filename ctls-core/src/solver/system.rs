@@ -30,17 +30,12 @@ pub(crate) trait NormalSystem: Sized {
     fn add_local(&mut self, vars: &[usize], h: &[f64]);
 
     /// [`add_local`](Self::add_local) for a row of exactly `N` unknowns,
-    /// `h[k][j]` holding entry `(j, k)`, `j ≥ k`: fixed-size, so that a
-    /// system can unroll its assembly for the row's size.
+    /// `h[k][j]` holding entry `(j, k)`, `j ≥ k` (the same column-major
+    /// layout, flattened): fixed-size, so that a system can unroll its
+    /// assembly for the row's size.
     #[inline(always)]
     fn add_local_array<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
-        let mut flat = vec![0.0; N * N];
-        for k in 0..N {
-            for j in k..N {
-                flat[j + k * N] = h[k][j];
-            }
-        }
-        self.add_local(vars, &flat);
+        self.add_local(vars, h.as_flattened());
     }
 
     /// Adds a dense symmetric `L × L` matrix (general dense problems only).
@@ -116,23 +111,13 @@ impl NormalSystem for DenseSystem {
         self.a.fill(0.0);
     }
 
+    #[inline]
     fn add_local(&mut self, vars: &[usize], h: &[f64]) {
         let (n, l) = (vars.len(), self.n);
         for (k, &vk) in vars.iter().enumerate() {
             for j in k..n {
                 let vj = vars[j];
                 self.a[vj.max(vk) + vj.min(vk) * l] += h[j + k * n];
-            }
-        }
-    }
-
-    #[inline(always)]
-    fn add_local_array<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
-        let l = self.n;
-        for k in 0..N {
-            for j in k..N {
-                let (vj, vk) = (vars[j], vars[k]);
-                self.a[vj.max(vk) + vj.min(vk) * l] += h[k][j];
             }
         }
     }
