@@ -2,10 +2,11 @@
 
 use faer::Mat;
 
+use crate::block::{BlockRows, HessianEntry, RecordedRow};
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::Weighting;
 use crate::problem::CtlsProblem;
-use crate::separable::{SeparableProblem, validate_rows};
+use crate::separable::{Order, RowJet, SeparableProblem, validate_rows};
 use crate::solver::objective::Objective;
 use crate::solver::system::DenseSystem;
 use crate::solver::{Curvature, dense_objective, separable_objective};
@@ -166,4 +167,122 @@ fn differences<O: Objective<System = DenseSystem>>(
     }
     let sym = Mat::from_fn(n, n, |i, j| 0.5 * (fd_hessian[(i, j)] + fd_hessian[(j, i)]));
     Ok((fd_gradient, sym))
+}
+
+/// Agreement of a separable problem's block evaluation
+/// ([`SeparableProblem::evaluate_block`]) with its row evaluation
+/// ([`SeparableProblem::evaluate_row`]) at one point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlockRowCheck {
+    /// The largest difference between the two over every residual,
+    /// perturbation coefficient and their first and second derivatives,
+    /// relative to the larger of the two magnitudes (0 where both are 0).
+    pub max_relative_difference: f64,
+    /// The equation where it occurs (`None` if the paths agree exactly).
+    pub worst_equation: Option<usize>,
+}
+
+/// Compares the block and row evaluations of `problem` at `x`, to second
+/// order: a problem that states its rows both ways should agree to
+/// rounding (the radar models agree exactly).
+///
+/// Errors if the problem has no block evaluation, if its blocks' rows do
+/// not cover the equations in order, or if a block pushes another number
+/// of rows than it declared.
+pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) -> Result<BlockRowCheck> {
+    let layout = problem.layout();
+    check_len("point", layout.len(), x.len())?;
+    check_finite("point", x)?;
+    let invalid = |reason: String| CtlsError::InvalidLayout { reason };
+    if !problem.evaluates_blocks() {
+        return Err(invalid("the problem evaluates rows one at a time only".into()));
+    }
+    let mut row_jet = RowJet::new(problem.max_row_vars());
+    let mut worst = BlockRowCheck {
+        max_relative_difference: 0.0,
+        worst_equation: None,
+    };
+    let mut note = |a: f64, b: f64, row: usize| {
+        let scale = a.abs().max(b.abs());
+        // Exact agreement is the expectation, so it is tested exactly.
+        #[allow(clippy::float_cmp)]
+        let same = a == b;
+        let d = if same {
+            0.0
+        } else if scale > 0.0 && scale.is_finite() {
+            (a - b).abs() / scale
+        } else {
+            f64::INFINITY
+        };
+        if d > worst.max_relative_difference {
+            worst.max_relative_difference = d;
+            worst.worst_equation = Some(row);
+        }
+    };
+    let mut next = 0;
+    let mut recorded = Vec::new();
+    for b in 0..layout.blocks() {
+        let rows = problem.block_rows(b);
+        if rows.start != next || rows.end < rows.start || rows.end > problem.equations() {
+            return Err(invalid(format!(
+                "block {b}'s rows {rows:?} do not follow on from equation {next}"
+            )));
+        }
+        next = rows.end;
+        recorded.clear();
+        let mut sink = BlockRows::record(Order::Hessian, rows.start, rows.len(), &mut recorded);
+        problem.evaluate_block(b, x, &mut sink);
+        sink.finish()
+            .map_err(|_| invalid(format!("block {b} did not push its {} rows", rows.len())))?;
+        for (rec, i) in recorded.iter().zip(rows) {
+            row_jet.reset(Order::Hessian);
+            problem.evaluate_row(i, x, &mut row_jet);
+            compare_row(rec, &row_jet, i, &mut note);
+        }
+    }
+    if next != problem.equations() {
+        return Err(invalid(format!(
+            "the blocks' rows end at equation {next} of {}",
+            problem.equations()
+        )));
+    }
+    Ok(worst)
+}
+
+/// Notes every value and derivative of the two statements of row `i`,
+/// matched by parameter.
+fn compare_row(rec: &RecordedRow, jet: &RowJet, i: usize, note: &mut impl FnMut(f64, f64, usize)) {
+    note(rec.residual, jet.residual, i);
+    note(rec.perturbation, jet.perturbation, i);
+    let p = jet.parts();
+    let mut all: Vec<usize> = rec.vars.iter().chain(p.vars).copied().collect();
+    all.sort_unstable();
+    all.dedup();
+    let at = |vars: &[usize], v: usize| vars.iter().position(|&u| u == v);
+    let hess = |list: &[HessianEntry], j: Option<usize>, k: Option<usize>| match (j, k) {
+        (Some(j), Some(k)) => list
+            .iter()
+            .filter(|e| (e.0.max(e.1), e.0.min(e.1)) == (j.max(k), j.min(k)))
+            .map(|e| e.2)
+            .sum::<f64>(),
+        _ => 0.0,
+    };
+    for (jj, &vj) in all.iter().enumerate() {
+        let (bj, rj) = (at(&rec.vars, vj), at(p.vars, vj));
+        note(
+            bj.map_or(0.0, |q| rec.grad_r[q]),
+            rj.map_or(0.0, |q| p.grad_r[q]),
+            i,
+        );
+        note(
+            bj.map_or(0.0, |q| rec.grad_b[q]),
+            rj.map_or(0.0, |q| p.grad_b[q]),
+            i,
+        );
+        for &vk in &all[..=jj] {
+            let (bk, rk) = (at(&rec.vars, vk), at(p.vars, vk));
+            note(hess(&rec.hess_r, bj, bk), hess(p.hess_r, rj, rk), i);
+            note(hess(&rec.hess_b, bj, bk), hess(p.hess_b, rj, rk), i);
+        }
+    }
 }

@@ -57,6 +57,7 @@
 //! # Ok::<(), ctls_core::CtlsError>(())
 //! ```
 
+mod block;
 mod check;
 mod covariance;
 mod dense_view;
@@ -68,7 +69,10 @@ mod problem;
 mod separable;
 mod solver;
 
-pub use check::{DerivativeCheck, check_derivatives, check_separable_derivatives};
+pub use block::{BlockRow, BlockRows, HessianEntry};
+pub use check::{
+    BlockRowCheck, DerivativeCheck, check_block_rows, check_derivatives, check_separable_derivatives,
+};
 pub use covariance::{Covariance, CovarianceError};
 pub use dense_view::DenseView;
 pub use error::{Breakdown, CtlsError, Result};

@@ -18,6 +18,7 @@
 
 use std::ops::Range;
 
+use crate::block::BlockRows;
 use crate::error::{CtlsError, Result};
 
 /// How the unknowns split into local blocks and shared parameters.
@@ -353,6 +354,35 @@ pub trait SeparableProblem {
     /// evaluation: the solver checks them against the layout on its first
     /// pass only.
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet);
+
+    /// Whether the problem also states its rows a local block at a time
+    /// ([`block_rows`](Self::block_rows),
+    /// [`evaluate_block`](Self::evaluate_block)); default `false`.
+    ///
+    /// The solver then assembles the normal equations block by block: the
+    /// block's unknowns are loaded once, each row's size is a constant, and
+    /// no per-row bookkeeping is left (see [`BlockRows`]). Both statements
+    /// must describe the same rows: [`check_block_rows`](crate::check_block_rows)
+    /// compares them.
+    fn evaluates_blocks(&self) -> bool {
+        false
+    }
+
+    /// The equations of local block `b`: consecutive, the blocks' ranges in
+    /// order and together every equation (a problem with rows outside the
+    /// blocks keeps the row path). Only called when
+    /// [`evaluates_blocks`](Self::evaluates_blocks).
+    fn block_rows(&self, b: usize) -> Range<usize> {
+        let _ = b;
+        0..0
+    }
+
+    /// Evaluates the equations of local block `b` at `x`, in order, to the
+    /// order `rows.order()` asks for, pushing each into `rows`. Only called
+    /// when [`evaluates_blocks`](Self::evaluates_blocks).
+    fn evaluate_block(&self, b: usize, x: &[f64], rows: &mut BlockRows<'_>) {
+        let _ = (b, x, rows);
+    }
 }
 
 /// Checks that every row of `problem`, evaluated at `x`, touches valid

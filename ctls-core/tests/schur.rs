@@ -7,15 +7,6 @@ use common::*;
 use ctls_core::{CtlsSolver, LinearSolver, SolverOptions, Weighting};
 use proptest::prelude::*;
 
-fn solver(linear_solver: LinearSolver, weighting: Weighting) -> CtlsSolver {
-    CtlsSolver::new(SolverOptions {
-        linear_solver,
-        weighting,
-        ..Default::default()
-    })
-    .expect("valid options")
-}
-
 fn tight(linear_solver: LinearSolver, weighting: Weighting, max_iterations: usize) -> CtlsSolver {
     CtlsSolver::new(SolverOptions {
         linear_solver,

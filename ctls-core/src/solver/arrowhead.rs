@@ -23,7 +23,7 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::separable::ParameterLayout;
-use crate::solver::system::NormalSystem;
+use crate::solver::system::{BlockPlace, NormalSystem};
 
 const SHARED: u32 = u32::MAX;
 
@@ -769,6 +769,26 @@ impl NormalSystem for ArrowheadSystem {
     #[inline(always)]
     fn add_local_array<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
         self.add_local_n::<N>(vars, h);
+    }
+
+    #[inline]
+    fn add_block(&mut self, place: BlockPlace, d: &[f64], c: &[f64]) {
+        let (b, n) = (place.block, place.size);
+        let (dof, cof, s) = (self.st.d_off[b], self.st.c_off[b], self.st.s);
+        for (a, v) in self.a[dof..dof + n * n].iter_mut().zip(&d[..n * n]) {
+            *a += v;
+        }
+        let c0 = self.st.c0 + cof;
+        for (a, v) in self.a[c0..c0 + n * s].iter_mut().zip(&c[..n * s]) {
+            *a += v;
+        }
+    }
+
+    fn add_shared(&mut self, h: &[f64]) {
+        let s0 = self.st.s0;
+        for (a, v) in self.a[s0..].iter_mut().zip(h) {
+            *a += v;
+        }
     }
 
     fn add_dense(&mut self, h: &Mat<f64>) {

@@ -13,12 +13,13 @@
 use faer::linalg::solvers::{Llt, Solve};
 use faer::{Mat, Side};
 
+use crate::block::{Assembly, BlockRows, BlockTerms};
 use crate::error::Breakdown;
 use crate::noise::WeightOp;
 use crate::problem::CtlsProblem;
 use crate::separable::{JetParts, Order, ParameterLayout, RowJet, SeparableProblem};
 use crate::solver::Curvature;
-use crate::solver::system::{DenseSystem, NormalSystem};
+use crate::solver::system::{BlockPlace, DenseSystem, NormalSystem};
 
 /// What the Newton iteration needs of a cost function.
 pub(crate) trait Objective {
@@ -56,6 +57,11 @@ pub(crate) trait Objective {
     fn is_linear(&self) -> bool {
         false
     }
+}
+
+/// Whether every entry is finite (no early exit: the loop vectorises).
+fn all_finite(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
 fn finite_or(v: f64, b: Breakdown) -> Result<f64, Breakdown> {
@@ -240,7 +246,17 @@ pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
     /// Set after a full pass found every row's parameters valid: a
     /// problem's rows keep their parameters from one evaluation to the next.
     validated: bool,
+    /// The block path, when the problem evaluates its rows by blocks.
+    blocks: Option<BlockPath>,
     _system: std::marker::PhantomData<fn() -> S>,
+}
+
+/// The accumulators of the block path: one block's `D_b` and `C_b`, and the
+/// shared `S` of a pass.
+struct BlockPath {
+    d: Vec<f64>,
+    c: Vec<f64>,
+    sh: Vec<f64>,
 }
 
 impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P, S> {
@@ -253,6 +269,14 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 owner[i] = b as u32;
             }
         }
+        let blocks = (problem.evaluates_blocks() && layout.blocks() > 0).then(|| {
+            let (nl, s) = (layout.max_block_size(), layout.shared());
+            BlockPath {
+                d: vec![0.0; nl * nl],
+                c: vec![0.0; nl * s],
+                sh: vec![0.0; s * s],
+            }
+        });
         Self {
             problem,
             w,
@@ -262,8 +286,86 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             h: vec![0.0; k * k],
             owner,
             validated: false,
+            blocks,
             _system: std::marker::PhantomData,
         }
+    }
+
+    /// One pass over the rows block by block ([`SeparableProblem::evaluate_block`]),
+    /// assembling `terms` into `sys` (and the gradient and `diag(GN)` for
+    /// the curvature); returns the cost. The cost, the gradient and every
+    /// entry are summed in row order: the row path's sums, to the bit.
+    fn block_pass(
+        &mut self,
+        x: &[f64],
+        terms: BlockTerms,
+        g: &mut [f64],
+        gn_diag: &mut [f64],
+        sys: &mut S,
+    ) -> Result<f64, Breakdown> {
+        let Some(path) = self.blocks.as_mut() else {
+            return Err(Breakdown::NonFiniteEvaluation);
+        };
+        let layout = self.problem.layout();
+        let (s, ss) = (layout.shared(), layout.shared_start());
+        let order = match terms {
+            BlockTerms::Curvature(Curvature::Newton) => Order::Hessian,
+            _ => Order::Gradient,
+        };
+        path.sh.fill(0.0);
+        let mut f = 0.0;
+        let mut next_row = 0;
+        for b in 0..layout.blocks() {
+            let block = layout.block(b);
+            let nl = block.len();
+            let rows = self.problem.block_rows(b);
+            if rows.start != next_row || rows.end < rows.start || rows.end > self.w.len() {
+                return Err(Breakdown::InvalidRow { equation: next_row });
+            }
+            next_row = rows.end;
+            let (d, c) = (&mut path.d[..nl * nl], &mut path.c[..nl * s]);
+            d.fill(0.0);
+            c.fill(0.0);
+            let assembly = Assembly {
+                terms,
+                w: &self.w[rows.clone()],
+                start: block.start,
+                local: nl,
+                shared_start: ss,
+                shared: s,
+                g: &mut *g,
+                gn_diag: &mut *gn_diag,
+                d,
+                c,
+                sh: &mut path.sh,
+                f,
+                validate: !self.validated,
+            };
+            let mut block_rows = BlockRows::assemble(order, rows.start, assembly);
+            self.problem.evaluate_block(b, x, &mut block_rows);
+            f = block_rows.finish()?;
+            let (d, c) = (&path.d[..nl * nl], &path.c[..nl * s]);
+            if !(all_finite(d) && all_finite(c)) {
+                return Err(Breakdown::NonFiniteEvaluation);
+            }
+            sys.add_block(
+                BlockPlace {
+                    block: b,
+                    start: block.start,
+                    size: nl,
+                },
+                &path.d[..nl * nl],
+                &path.c[..nl * s],
+            );
+        }
+        if next_row != self.w.len() {
+            return Err(Breakdown::InvalidRow { equation: next_row });
+        }
+        sys.add_shared(&path.sh);
+        if !(f.is_finite() && all_finite(&path.sh)) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        Ok(f)
     }
 
     /// Evaluates row `i` and returns `(r, b, s = 1/(w b²), t = r/b)`.
@@ -346,6 +448,14 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         g.fill(0.0);
         gn_diag.fill(0.0);
         sys.clear();
+        if self.blocks.is_some() {
+            let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys)?;
+            if !g.iter().all(|v| v.is_finite()) {
+                return Err(Breakdown::NonFiniteEvaluation);
+            }
+            self.validated = true;
+            return Ok(f);
+        }
         let mut f = 0.0;
         let mut check = 0.0;
         for i in 0..self.problem.equations() {
@@ -379,6 +489,11 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
 
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
         info.clear();
+        if middle.is_none() && self.blocks.is_some() {
+            self.block_pass(x, BlockTerms::Information, &mut [], &mut [], info)?;
+            self.validated = true;
+            return Ok(());
+        }
         if let Some(m) = middle.as_deref_mut() {
             m.clear();
         }

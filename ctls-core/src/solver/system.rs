@@ -38,6 +38,16 @@ pub(crate) trait NormalSystem: Sized {
         self.add_local(vars, h.as_flattened());
     }
 
+    /// A local block's whole share, accumulated over its rows by the
+    /// caller: `D_b += d` (`n_b × n_b` column-major, lower triangle read)
+    /// and `C_b += c` (`n_b × s` row-major: the couplings of the block's
+    /// unknown `j` to the shared unknowns are `c[j·s..(j + 1)·s]`).
+    fn add_block(&mut self, place: BlockPlace, d: &[f64], c: &[f64]);
+
+    /// `S += h` for the shared unknowns (`s × s` column-major, lower
+    /// triangle read).
+    fn add_shared(&mut self, h: &[f64]);
+
     /// Adds a dense symmetric `L × L` matrix (general dense problems only).
     fn add_dense(&mut self, h: &Mat<f64>);
 
@@ -54,6 +64,14 @@ pub(crate) trait NormalSystem: Sized {
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
     /// conditioning; `A` is an information matrix.
     fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError>;
+}
+
+/// Where a local block sits: its index, its first unknown and its size.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BlockPlace {
+    pub block: usize,
+    pub start: usize,
+    pub size: usize,
 }
 
 /// A dense system, `O(L²)` memory and `O(L³)` per factorisation.
@@ -118,6 +136,31 @@ impl NormalSystem for DenseSystem {
             for j in k..n {
                 let vj = vars[j];
                 self.a[vj.max(vk) + vj.min(vk) * l] += h[j + k * n];
+            }
+        }
+    }
+
+    fn add_block(&mut self, place: BlockPlace, d: &[f64], c: &[f64]) {
+        let (l, nb, o) = (self.n, place.size, place.start);
+        let s = c.len().checked_div(nb).unwrap_or(0);
+        let ss = l - s;
+        for k in 0..nb {
+            for j in k..nb {
+                self.a[(o + j) + (o + k) * l] += d[j + k * nb];
+            }
+            for (q, v) in c[k * s..(k + 1) * s].iter().enumerate() {
+                self.a[(ss + q) + (o + k) * l] += v;
+            }
+        }
+    }
+
+    fn add_shared(&mut self, h: &[f64]) {
+        let l = self.n;
+        let s = h.len().isqrt();
+        let ss = l - s;
+        for k in 0..s {
+            for j in k..s {
+                self.a[(ss + j) + (ss + k) * l] += h[j + k * s];
             }
         }
     }

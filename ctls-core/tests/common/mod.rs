@@ -292,9 +292,38 @@ impl SeparableProblem for RandomRows {
 
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
         let rw = &self.rows[row];
+        let v = rw.values(x, jet.order());
+        jet.set_vars(&rw.vars);
+        jet.residual = v.residual;
+        jet.perturbation = v.perturbation;
+        if jet.order() >= Order::Gradient {
+            jet.grad_residual().copy_from_slice(&v.grad_r);
+            jet.grad_perturbation().copy_from_slice(&v.grad_b);
+        }
+        for &(j, k, h) in &v.hess_r {
+            jet.add_hess_residual(j, k, h);
+        }
+        for &(j, k, h) in &v.hess_b {
+            jet.add_hess_perturbation(j, k, h);
+        }
+    }
+}
+
+/// One row of [`RandomRows`] at a point, for either statement of the rows.
+pub struct RowValues {
+    pub residual: f64,
+    pub perturbation: f64,
+    pub grad_r: Vec<f64>,
+    pub grad_b: Vec<f64>,
+    pub hess_r: Vec<(usize, usize, f64)>,
+    pub hess_b: Vec<(usize, usize, f64)>,
+}
+
+impl Row {
+    pub fn values(&self, x: &[f64], order: Order) -> RowValues {
+        let rw = self;
         let n = rw.vars.len();
         let v: Vec<f64> = rw.vars.iter().map(|&i| x[i]).collect();
-        jet.set_vars(&rw.vars);
         let quad = |m: &[f64]| -> f64 {
             let mut s = 0.0;
             for j in 0..n {
@@ -304,21 +333,27 @@ impl SeparableProblem for RandomRows {
             }
             s
         };
-        jet.residual =
-            rw.alpha + (0..n).map(|j| rw.g[j] * v[j]).sum::<f64>() + quad(&rw.c) + rw.beta * v[0].sin();
-        jet.perturbation = rw.b0 + (0..n).map(|j| rw.d[j] * v[j]).sum::<f64>() + quad(&rw.dd);
-        if jet.order() >= Order::Gradient {
-            let gr: Vec<f64> = (0..n)
+        let mut out = RowValues {
+            residual: rw.alpha
+                + (0..n).map(|j| rw.g[j] * v[j]).sum::<f64>()
+                + quad(&rw.c)
+                + rw.beta * v[0].sin(),
+            perturbation: rw.b0 + (0..n).map(|j| rw.d[j] * v[j]).sum::<f64>() + quad(&rw.dd),
+            grad_r: vec![0.0; n],
+            grad_b: vec![0.0; n],
+            hess_r: Vec::new(),
+            hess_b: Vec::new(),
+        };
+        if order >= Order::Gradient {
+            out.grad_r = (0..n)
                 .map(|j| rw.g[j] + (0..n).map(|k| rw.c[j + k * n] * v[k]).sum::<f64>())
                 .collect();
-            let gb: Vec<f64> = (0..n)
+            out.grad_b = (0..n)
                 .map(|j| rw.d[j] + (0..n).map(|k| rw.dd[j + k * n] * v[k]).sum::<f64>())
                 .collect();
-            jet.grad_residual().copy_from_slice(&gr);
-            jet.grad_residual()[0] += rw.beta * v[0].cos();
-            jet.grad_perturbation().copy_from_slice(&gb);
+            out.grad_r[0] += rw.beta * v[0].cos();
         }
-        if jet.order() >= Order::Hessian {
+        if order >= Order::Hessian {
             for j in 0..n {
                 for k in 0..=j {
                     let extra = if j == 0 && k == 0 {
@@ -326,11 +361,12 @@ impl SeparableProblem for RandomRows {
                     } else {
                         0.0
                     };
-                    jet.add_hess_residual(j, k, rw.c[j + k * n] + extra);
-                    jet.add_hess_perturbation(j, k, rw.dd[j + k * n]);
+                    out.hess_r.push((j, k, rw.c[j + k * n] + extra));
+                    out.hess_b.push((j, k, rw.dd[j + k * n]));
                 }
             }
         }
+        out
     }
 }
 
@@ -370,4 +406,18 @@ pub fn linear_prediction(y: &[f64], l: usize, sigma: f64) -> LinearCtls {
         .collect();
     f.push(StructureMatrix::from_triplets(n, k, (0..n).map(|i| (i, i + l, -1.0)).collect()).expect("valid"));
     LinearCtls::new(h, z, f, NoiseMatrix::scaled_identity(k, sigma * sigma)).expect("valid")
+}
+
+/// A solver with default options but the given linear solver and
+/// weighting.
+pub fn solver(
+    linear_solver: ctls_core::LinearSolver,
+    weighting: ctls_core::Weighting,
+) -> ctls_core::CtlsSolver {
+    ctls_core::CtlsSolver::new(ctls_core::SolverOptions {
+        linear_solver,
+        weighting,
+        ..Default::default()
+    })
+    .expect("valid options")
 }

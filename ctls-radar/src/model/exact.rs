@@ -11,7 +11,7 @@
 //! `b = −1`, so the optimal perturbation is the residual itself: the
 //! estimated noise.
 
-use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem};
+use ctls_core::{BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
 
 use crate::geometry::{Frame, norm2, wrap_angle};
 use crate::state::Unknowns;
@@ -41,6 +41,49 @@ impl<'a> Exact<'a> {
         self.frame.transmitters() + usize::from(self.unknowns.doa_rows)
     }
 
+    /// Eq. 2 at `r_p = (px, py)`: residual, gradient in `(x, y)` and the
+    /// entries `(xx, yy, xy)` of the residual's Hessian (the bias enters
+    /// with coefficient −1).
+    #[inline(always)]
+    fn doa_terms(&self, p: usize, px: f64, py: f64, dth: f64) -> RowTerms {
+        // One division per row: the rest multiply by 1/r².
+        let inv_r2 = 1.0 / (px * px + py * py);
+        let inv_r4 = inv_r2 * inv_r2;
+        // −∇²atan2(y, x).
+        RowTerms {
+            residual: wrap_angle(self.frame.theta[p] - py.atan2(px) - dth),
+            grad: [py * inv_r2, -px * inv_r2],
+            hess: [
+                -2.0 * px * py * inv_r4,
+                2.0 * px * py * inv_r4,
+                (px * px - py * py) * inv_r4,
+            ],
+        }
+    }
+
+    /// Eq. 3 for transmitter `m`, with `‖r_p‖` and its reciprocal given
+    /// (a block computes them once).
+    #[inline(always)]
+    fn tdoa_terms(&self, p: usize, m: usize, at: &TargetPoint, dl: f64) -> RowTerms {
+        let q = self.frame.q[m];
+        let (px, py) = (at.x, at.y);
+        let (ax, ay) = (px - q.x, py - q.y);
+        let rho = norm2(ax, ay);
+        // Two divisions per row (one for ‖r_p‖, shared by the target's
+        // rows): the rest multiply by the reciprocals.
+        let inv_rho = 1.0 / rho;
+        let (q3, r3) = (inv_rho * inv_rho * inv_rho, at.inv_r3);
+        RowTerms {
+            residual: self.frame.u(p)[m] - rho - at.r - dl,
+            grad: [-ax * inv_rho - px * at.inv_r, -ay * inv_rho - py * at.inv_r],
+            hess: [
+                -(ay * ay * q3 + py * py * r3),
+                -(ax * ax * q3 + px * px * r3),
+                ax * ay * q3 + px * py * r3,
+            ],
+        }
+    }
+
     fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let ia = self.unknowns.azimuth_bias(p);
@@ -50,59 +93,107 @@ impl<'a> Exact<'a> {
             Some(ia) => jet.set_vars(&[ix, iy, ia]),
             None => jet.set_vars(&[ix, iy]),
         }
-        jet.residual = wrap_angle(self.frame.theta[p] - py.atan2(px) - dth);
+        let t = self.doa_terms(p, px, py, dth);
+        jet.residual = t.residual;
         jet.perturbation = -1.0;
-        // One division per row: the rest multiply by 1/r².
-        let inv_r2 = 1.0 / (px * px + py * py);
         if jet.order() >= Order::Gradient {
             let g = jet.grad_residual();
-            g[0] = py * inv_r2;
-            g[1] = -px * inv_r2;
+            g[..2].copy_from_slice(&t.grad);
             if ia.is_some() {
                 g[2] = -1.0;
             }
         }
         if jet.order() >= Order::Hessian {
-            // −∇²atan2(y, x).
-            let inv_r4 = inv_r2 * inv_r2;
-            jet.add_hess_residual(0, 0, -2.0 * px * py * inv_r4);
-            jet.add_hess_residual(1, 1, 2.0 * px * py * inv_r4);
-            jet.add_hess_residual(0, 1, (px * px - py * py) * inv_r4);
+            jet.add_hess_residual(0, 0, t.hess[0]);
+            jet.add_hess_residual(1, 1, t.hess[1]);
+            jet.add_hess_residual(0, 1, t.hess[2]);
         }
     }
 
     fn tdoa_row(&self, p: usize, m: usize, x: &[f64], jet: &mut RowJet) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let id = self.unknowns.range_bias(m);
-        let q = self.frame.q[m];
-        let (px, py) = (x[ix], x[iy]);
         let dl = id.map_or(0.0, |i| x[i]);
         match id {
             Some(id) => jet.set_vars(&[ix, iy, id]),
             None => jet.set_vars(&[ix, iy]),
         }
-        let (ax, ay) = (px - q.x, py - q.y);
-        let rho = norm2(ax, ay);
-        let rr = norm2(px, py);
-        jet.residual = self.frame.u(p)[m] - rho - rr - dl;
+        let t = self.tdoa_terms(p, m, &TargetPoint::new(x[ix], x[iy]), dl);
+        jet.residual = t.residual;
         jet.perturbation = -1.0;
         if jet.order() >= Order::Gradient {
-            // Two divisions per row: the rest multiply by the reciprocals.
-            let (inv_rho, inv_rr) = (1.0 / rho, 1.0 / rr);
             let g = jet.grad_residual();
-            g[0] = -ax * inv_rho - px * inv_rr;
-            g[1] = -ay * inv_rho - py * inv_rr;
+            g[..2].copy_from_slice(&t.grad);
             if id.is_some() {
                 g[2] = -1.0;
             }
             if jet.order() >= Order::Hessian {
-                let (q3, r3) = (inv_rho * inv_rho * inv_rho, inv_rr * inv_rr * inv_rr);
-                jet.add_hess_residual(0, 0, -(ay * ay * q3 + py * py * r3));
-                jet.add_hess_residual(1, 1, -(ax * ax * q3 + px * px * r3));
-                jet.add_hess_residual(0, 1, ax * ay * q3 + px * py * r3);
+                jet.add_hess_residual(0, 0, t.hess[0]);
+                jet.add_hess_residual(1, 1, t.hess[1]);
+                jet.add_hess_residual(0, 1, t.hess[2]);
             }
         }
     }
+}
+
+/// A target's receiver-relative position with `‖r_p‖`, `1/‖r_p‖` and
+/// `1/‖r_p‖³`, computed once for all its rows.
+struct TargetPoint {
+    x: f64,
+    y: f64,
+    r: f64,
+    inv_r: f64,
+    inv_r3: f64,
+}
+
+impl TargetPoint {
+    fn new(x: f64, y: f64) -> Self {
+        let r = norm2(x, y);
+        let inv_r = 1.0 / r;
+        Self {
+            x,
+            y,
+            r,
+            inv_r,
+            inv_r3: inv_r * inv_r * inv_r,
+        }
+    }
+}
+
+/// One exact-model row in the target's position: residual, gradient and
+/// the residual Hessian's `(xx, yy, xy)`.
+struct RowTerms {
+    residual: f64,
+    grad: [f64; 2],
+    hess: [f64; 3],
+}
+
+/// Pushes `t` as a block row over `vars` = `(x, y)` or `(x, y, bias)`
+/// (the bias entering with coefficient −1).
+#[inline(always)]
+fn push_row<const N: usize>(rows: &mut BlockRows<'_>, vars: [usize; N], t: &RowTerms) {
+    let mut grad = [0.0; N];
+    if rows.order() >= Order::Gradient {
+        grad[0] = t.grad[0];
+        grad[1] = t.grad[1];
+        if N == 3 {
+            grad[N - 1] = -1.0;
+        }
+    }
+    let row = BlockRow {
+        vars,
+        residual: t.residual,
+        perturbation: -1.0,
+        grad_residual: grad,
+        grad_perturbation: [0.0; N],
+    };
+    let hess = [(0, 0, t.hess[0]), (1, 1, t.hess[1]), (0, 1, t.hess[2])];
+    let hess: &[_] = if rows.order() >= Order::Hessian {
+        &hess
+    } else {
+        &[]
+    };
+    rows.push(&row, hess, &[]);
 }
 
 impl SeparableProblem for Exact<'_> {
@@ -134,6 +225,38 @@ impl SeparableProblem for Exact<'_> {
             self.doa_row(p, x, jet);
         } else {
             self.tdoa_row(p, j - 1, x, jet);
+        }
+    }
+
+    fn evaluates_blocks(&self) -> bool {
+        true
+    }
+
+    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
+        let n = self.rows_per_target();
+        p * n..(p + 1) * n
+    }
+
+    /// A target's rows: the azimuth (if kept), then one range sum per
+    /// transmitter, with `‖r_p‖` computed once.
+    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
+        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        let at = TargetPoint::new(x[ix], x[iy]);
+        if self.unknowns.doa_rows {
+            let ia = self.unknowns.azimuth_bias(p);
+            let t = self.doa_terms(p, at.x, at.y, ia.map_or(0.0, |i| x[i]));
+            match ia {
+                Some(ia) => push_row(rows, [ix, iy, ia], &t),
+                None => push_row(rows, [ix, iy], &t),
+            }
+        }
+        for m in 0..self.frame.transmitters() {
+            let id = self.unknowns.range_bias(m);
+            let t = self.tdoa_terms(p, m, &at, id.map_or(0.0, |i| x[i]));
+            match id {
+                Some(id) => push_row(rows, [ix, iy, id], &t),
+                None => push_row(rows, [ix, iy], &t),
+            }
         }
     }
 }

@@ -22,8 +22,9 @@
 //! step); without it `R_p = ‖p‖` is substituted (the dependency imposed
 //! exactly — the alternative to the dependent LS of §3.2).
 
-use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem};
+use ctls_core::{BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
 
+use super::sink::{BlockSink, RowSink};
 use crate::geometry::{Frame, norm2};
 use crate::state::Unknowns;
 
@@ -129,14 +130,14 @@ impl<'a> PseudoLinear<'a> {
         4.0 + fd + 4.0 * u * u
     }
 
-    fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
+    fn doa_row<S: RowSink>(&self, p: usize, x: &[f64], jet: &mut S) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let ia = self.unknowns.azimuth_bias(p);
         let (px, py) = (x[ix], x[iy]);
         let dth = self.azimuth_bias(x, p);
         match ia {
-            Some(ia) => jet.set_vars(&[ix, iy, ia]),
-            None => jet.set_vars(&[ix, iy]),
+            Some(ia) => jet.vars(&[ix, iy, ia]),
+            None => jet.vars(&[ix, iy]),
         }
         let order = jet.order();
         match self.form {
@@ -144,58 +145,43 @@ impl<'a> PseudoLinear<'a> {
                 let (s, c) = (self.frame.theta[p] - dth).sin_cos();
                 let r = s * px - c * py;
                 let b = -c * px - s * py;
-                jet.residual = r;
-                jet.perturbation = b;
+                jet.value(r, b);
                 if order >= Order::Gradient {
-                    let gr = jet.grad_residual();
-                    gr[0] = s;
-                    gr[1] = -c;
+                    jet.grad(0, s, -c);
+                    jet.grad(1, -c, -s);
                     if ia.is_some() {
-                        gr[2] = b;
-                    }
-                    let gb = jet.grad_perturbation();
-                    gb[0] = -c;
-                    gb[1] = -s;
-                    if ia.is_some() {
-                        gb[2] = -r;
+                        jet.grad(2, b, -r);
                     }
                 }
                 if order >= Order::Hessian && ia.is_some() {
-                    jet.add_hess_residual(0, 2, -c);
-                    jet.add_hess_residual(1, 2, -s);
-                    jet.add_hess_residual(2, 2, -r);
-                    jet.add_hess_perturbation(0, 2, -s);
-                    jet.add_hess_perturbation(1, 2, c);
-                    jet.add_hess_perturbation(2, 2, -b);
+                    jet.hess_residual(0, 2, -c);
+                    jet.hess_residual(1, 2, -s);
+                    jet.hess_residual(2, 2, -r);
+                    jet.hess_perturbation(0, 2, -s);
+                    jet.hess_perturbation(1, 2, c);
+                    jet.hess_perturbation(2, 2, -b);
                 }
             }
             DoaForm::Tan => {
                 let th = self.frame.theta[p];
                 let (t, s2) = (th.tan(), 1.0 / th.cos().powi(2));
-                jet.residual = (t - dth * s2) * px - py;
-                jet.perturbation = -px * s2 * (1.0 - 2.0 * dth * t);
+                jet.value((t - dth * s2) * px - py, -px * s2 * (1.0 - 2.0 * dth * t));
                 if order >= Order::Gradient {
-                    let gr = jet.grad_residual();
-                    gr[0] = t - dth * s2;
-                    gr[1] = -1.0;
+                    jet.grad(0, t - dth * s2, -s2 * (1.0 - 2.0 * dth * t));
+                    jet.grad(1, -1.0, 0.0);
                     if ia.is_some() {
-                        gr[2] = -px * s2;
-                    }
-                    let gb = jet.grad_perturbation();
-                    gb[0] = -s2 * (1.0 - 2.0 * dth * t);
-                    if ia.is_some() {
-                        gb[2] = 2.0 * px * s2 * t;
+                        jet.grad(2, -px * s2, 2.0 * px * s2 * t);
                     }
                 }
                 if order >= Order::Hessian && ia.is_some() {
-                    jet.add_hess_residual(0, 2, -s2);
-                    jet.add_hess_perturbation(0, 2, 2.0 * s2 * t);
+                    jet.hess_residual(0, 2, -s2);
+                    jet.hess_perturbation(0, 2, 2.0 * s2 * t);
                 }
             }
         }
     }
 
-    fn tdoa_row(&self, p: usize, m: usize, x: &[f64], jet: &mut RowJet) {
+    fn tdoa_row<S: RowSink>(&self, p: usize, m: usize, x: &[f64], jet: &mut S) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let id = self.unknowns.range_bias(m);
         let q = self.frame.q[m];
@@ -208,67 +194,52 @@ impl<'a> PseudoLinear<'a> {
             let ir = self.unknowns.range(p);
             let rr = x[ir];
             match id {
-                Some(id) => jet.set_vars(&[ix, iy, ir, id]),
-                None => jet.set_vars(&[ix, iy, ir]),
+                Some(id) => jet.vars(&[ix, iy, ir, id]),
+                None => jet.vars(&[ix, iy, ir]),
             }
-            jet.residual = base + 2.0 * rr * (u - dl);
-            jet.perturbation = 2.0 * (u - rr - dl);
+            jet.value(base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
             if order >= Order::Gradient {
-                let gr = jet.grad_residual();
-                gr[0] = -2.0 * q.x;
-                gr[1] = -2.0 * q.y;
-                gr[2] = 2.0 * (u - dl);
+                jet.grad(0, -2.0 * q.x, 0.0);
+                jet.grad(1, -2.0 * q.y, 0.0);
+                jet.grad(2, 2.0 * (u - dl), -2.0);
                 if id.is_some() {
-                    gr[3] = 2.0 * (u - rr - dl);
-                }
-                let gb = jet.grad_perturbation();
-                gb[2] = -2.0;
-                if id.is_some() {
-                    gb[3] = -2.0;
+                    jet.grad(3, 2.0 * (u - rr - dl), -2.0);
                 }
             }
             if order >= Order::Hessian && id.is_some() {
-                jet.add_hess_residual(2, 3, -2.0);
-                jet.add_hess_residual(3, 3, -2.0);
+                jet.hess_residual(2, 3, -2.0);
+                jet.hess_residual(3, 3, -2.0);
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
             let rr = norm2(px, py);
             let (nx, ny) = (px / rr, py / rr);
             match id {
-                Some(id) => jet.set_vars(&[ix, iy, id]),
-                None => jet.set_vars(&[ix, iy]),
+                Some(id) => jet.vars(&[ix, iy, id]),
+                None => jet.vars(&[ix, iy]),
             }
-            jet.residual = base + 2.0 * rr * (u - dl);
-            jet.perturbation = 2.0 * (u - rr - dl);
+            jet.value(base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
             if order >= Order::Gradient {
                 let k = 2.0 * (u - dl);
-                let gr = jet.grad_residual();
-                gr[0] = -2.0 * q.x + k * nx;
-                gr[1] = -2.0 * q.y + k * ny;
+                jet.grad(0, -2.0 * q.x + k * nx, -2.0 * nx);
+                jet.grad(1, -2.0 * q.y + k * ny, -2.0 * ny);
                 if id.is_some() {
-                    gr[2] = 2.0 * (u - rr - dl);
-                }
-                let gb = jet.grad_perturbation();
-                gb[0] = -2.0 * nx;
-                gb[1] = -2.0 * ny;
-                if id.is_some() {
-                    gb[2] = -2.0;
+                    jet.grad(2, 2.0 * (u - rr - dl), -2.0);
                 }
             }
             if order >= Order::Hessian {
                 let (hxx, hxy, hyy) = ((1.0 - nx * nx) / rr, -nx * ny / rr, (1.0 - ny * ny) / rr);
                 let k = 2.0 * (u - dl);
-                jet.add_hess_residual(0, 0, k * hxx);
-                jet.add_hess_residual(0, 1, k * hxy);
-                jet.add_hess_residual(1, 1, k * hyy);
-                jet.add_hess_perturbation(0, 0, -2.0 * hxx);
-                jet.add_hess_perturbation(0, 1, -2.0 * hxy);
-                jet.add_hess_perturbation(1, 1, -2.0 * hyy);
+                jet.hess_residual(0, 0, k * hxx);
+                jet.hess_residual(0, 1, k * hxy);
+                jet.hess_residual(1, 1, k * hyy);
+                jet.hess_perturbation(0, 0, -2.0 * hxx);
+                jet.hess_perturbation(0, 1, -2.0 * hxy);
+                jet.hess_perturbation(1, 1, -2.0 * hyy);
                 if id.is_some() {
-                    jet.add_hess_residual(0, 2, -2.0 * nx);
-                    jet.add_hess_residual(1, 2, -2.0 * ny);
-                    jet.add_hess_residual(2, 2, -2.0);
+                    jet.hess_residual(0, 2, -2.0 * nx);
+                    jet.hess_residual(1, 2, -2.0 * ny);
+                    jet.hess_residual(2, 2, -2.0);
                 }
             }
         }
@@ -307,6 +278,30 @@ impl SeparableProblem for PseudoLinear<'_> {
         match self.locate_row(row) {
             (p, None) => self.doa_row(p, x, jet),
             (p, Some(m)) => self.tdoa_row(p, m, x, jet),
+        }
+    }
+
+    fn evaluates_blocks(&self) -> bool {
+        true
+    }
+
+    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
+        let n = self.rows_per_target();
+        p * n..(p + 1) * n
+    }
+
+    /// A target's rows, the same statements as [`evaluate_row`]'s.
+    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
+        let order = rows.order();
+        if self.unknowns.doa_rows {
+            let mut row = BlockSink::new(order);
+            self.doa_row(p, x, &mut row);
+            row.push(rows);
+        }
+        for m in 0..self.frame.transmitters() {
+            let mut row = BlockSink::new(order);
+            self.tdoa_row(p, m, x, &mut row);
+            row.push(rows);
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The radar models' derivatives against finite differences, over random
 //! geometries, every bias model and both DOA forms.
 
-use ctls_core::{Weighting, check_separable_derivatives};
+use ctls_core::{Weighting, check_block_rows, check_separable_derivatives};
 use proptest::prelude::*;
 
 use super::DoaForm;
@@ -9,7 +9,7 @@ use super::exact::Exact;
 use super::pseudo_linear::PseudoLinear;
 use crate::geometry::{AzimuthBias, BiasModel, RangeBias};
 use crate::simulate::{RandomScenario, Scenario};
-use crate::state::Unknowns;
+use crate::state::{RadarState, Unknowns};
 
 /// Richardson-extrapolated central differences (ctls-core's checker) are
 /// accurate to ~1e-9 relative on smooth models; 1e-6 leaves margin for the
@@ -35,6 +35,30 @@ fn bias_model() -> impl Strategy<Value = BiasModel> {
         .prop_map(|(azimuth, range)| BiasModel { azimuth, range })
 }
 
+/// A random case and a state away from its truth, so that residuals (and
+/// the terms they multiply) are not zero.
+fn off_truth(seed: u64, m: usize, p: usize, model: BiasModel) -> (crate::geometry::Observations, RadarState) {
+    let scenario = RandomScenario {
+        transmitters: m,
+        targets: p,
+        bias_model: model,
+        ..Default::default()
+    };
+    let sc = Scenario::random(&scenario, seed);
+    let obs = sc.observe(seed ^ 0x5eed).expect("valid");
+    let mut state = sc.truth.clone();
+    for (i, r) in state.positions.iter_mut().enumerate() {
+        *r += crate::geometry::Point::new(300.0 * (i as f64 + 1.0), -200.0);
+    }
+    for b in state.azimuth_bias.iter_mut() {
+        *b += 0.01;
+    }
+    for b in state.range_bias.iter_mut() {
+        *b -= 150.0;
+    }
+    (obs, state)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(96))]
 
@@ -43,18 +67,8 @@ proptest! {
         seed in any::<u64>(), m in 3usize..7, p in 1usize..5, model in bias_model(),
         tan in any::<bool>(), eliminated in any::<bool>(), frobenius in any::<bool>(),
     ) {
-        let sc = Scenario::random(&RandomScenario { transmitters: m, targets: p, bias_model: model,
-                                                    ..Default::default() }, seed);
-        let obs = sc.observe(seed ^ 0x5eed).expect("valid");
+        let (obs, state) = off_truth(seed, m, p, model);
         let frame = obs.frame();
-        // Evaluate away from the truth so that residuals (and the terms
-        // they multiply) are not zero.
-        let mut state = sc.truth.clone();
-        for (i, r) in state.positions.iter_mut().enumerate() {
-            *r += crate::geometry::Point::new(300.0 * (i as f64 + 1.0), -200.0);
-        }
-        for b in state.azimuth_bias.iter_mut() { *b += 0.01; }
-        for b in state.range_bias.iter_mut() { *b -= 150.0; }
         let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
         let form = if tan { DoaForm::Tan } else { DoaForm::Robust };
         let unknowns = Unknowns::new(p, m, model, !eliminated);
@@ -69,6 +83,39 @@ proptest! {
         let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "exact gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "exact Hessian {}", c.hessian_error);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    /// Each model states its rows a target at a time exactly as it states
+    /// them one at a time (the solver's two paths then give the same bits),
+    /// for every bias model, both DOA forms, with and without the auxiliary
+    /// range and the azimuth rows.
+    #[test]
+    fn block_rows_match_single_rows(
+        seed in any::<u64>(), m in 3usize..7, p in 1usize..5, model in bias_model(),
+        tan in any::<bool>(), eliminated in any::<bool>(), drop_azimuth_rows in any::<bool>(),
+    ) {
+        let (obs, state) = off_truth(seed, m, p, model);
+        let frame = obs.frame();
+        let form = if tan { DoaForm::Tan } else { DoaForm::Robust };
+        let unknowns = |aux| if drop_azimuth_rows && model.azimuth == AzimuthBias::PerTarget {
+            Unknowns::without_azimuth_rows(p, m, model, aux)
+        } else {
+            Unknowns::new(p, m, model, aux)
+        };
+        let u = unknowns(!eliminated);
+        let x = u.pack(&state.restricted_to(u.model), &frame.receiver);
+        let pl = PseudoLinear::new(frame, u, form, &x);
+        let c = check_block_rows(&pl, &x).expect("valid statement");
+        prop_assert!(c.worst_equation.is_none(), "pseudo-linear: {c:?}");
+        let u = unknowns(false);
+        let x = u.pack(&state.restricted_to(u.model), &frame.receiver);
+        let ex = Exact::new(frame, u);
+        let c = check_block_rows(&ex, &x).expect("valid statement");
+        prop_assert!(c.worst_equation.is_none(), "exact: {c:?}");
     }
 }
 

@@ -1,0 +1,201 @@
+//! Rows stated a block at a time against the same rows stated one at a
+//! time: the same numbers to the bit, and broken block statements reported.
+
+mod common;
+
+use common::*;
+use ctls_core::{
+    BlockRow, BlockRows, Breakdown, CtlsError, LinearSolver, ParameterLayout, RowJet, SeparableProblem,
+    Weighting, check_block_rows,
+};
+use proptest::prelude::*;
+
+/// How a block statement of [`RandomRows`] may be broken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault {
+    None,
+    /// Block 1 pushes one row too few.
+    MissingRow,
+    /// Row 0 of block 1 claims a parameter of block 0.
+    ForeignParameter,
+    /// Row 0 of block 1 has one gradient entry off by 1e-6 relative.
+    WrongGradient,
+}
+
+/// [`RandomRows`] with its rows also stated a block at a time
+/// (`rows_per_block` rows per block, in order).
+struct Blocked<'a> {
+    rows: &'a RandomRows,
+    rows_per_block: usize,
+    fault: Fault,
+}
+
+impl SeparableProblem for Blocked<'_> {
+    fn layout(&self) -> &ParameterLayout {
+        self.rows.layout()
+    }
+    fn equations(&self) -> usize {
+        self.rows.equations()
+    }
+    fn max_row_vars(&self) -> usize {
+        self.rows.max_row_vars()
+    }
+    fn noise_variance(&self, row: usize) -> f64 {
+        self.rows.noise_variance(row)
+    }
+    fn frobenius_gram(&self, row: usize) -> Option<f64> {
+        self.rows.frobenius_gram(row)
+    }
+    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+        self.rows.evaluate_row(row, x, jet)
+    }
+    fn evaluates_blocks(&self) -> bool {
+        true
+    }
+    fn block_rows(&self, b: usize) -> std::ops::Range<usize> {
+        b * self.rows_per_block..(b + 1) * self.rows_per_block
+    }
+    fn evaluate_block(&self, b: usize, x: &[f64], out: &mut BlockRows<'_>) {
+        for i in self.block_rows(b) {
+            let first_of_block_1 = b == 1 && i == self.rows_per_block;
+            if self.fault == Fault::MissingRow && first_of_block_1 {
+                continue;
+            }
+            let row = &self.rows.rows[i];
+            let mut v = row.values(x, out.order());
+            let mut vars = row.vars.clone();
+            if first_of_block_1 {
+                match self.fault {
+                    Fault::ForeignParameter => vars[0] = 0,
+                    Fault::WrongGradient => v.grad_r[0] *= 1.0 + 1e-6,
+                    _ => {}
+                }
+            }
+            push(out, &vars, &v);
+        }
+    }
+}
+
+fn push(out: &mut BlockRows<'_>, vars: &[usize], v: &RowValues) {
+    fn fixed<const N: usize>(out: &mut BlockRows<'_>, vars: &[usize], v: &RowValues) {
+        let row = BlockRow::<N> {
+            vars: std::array::from_fn(|k| vars[k]),
+            residual: v.residual,
+            perturbation: v.perturbation,
+            grad_residual: std::array::from_fn(|k| v.grad_r[k]),
+            grad_perturbation: std::array::from_fn(|k| v.grad_b[k]),
+        };
+        out.push(&row, &v.hess_r, &v.hess_b);
+    }
+    match vars.len() {
+        1 => fixed::<1>(out, vars, v),
+        2 => fixed::<2>(out, vars, v),
+        3 => fixed::<3>(out, vars, v),
+        4 => fixed::<4>(out, vars, v),
+        5 => fixed::<5>(out, vars, v),
+        n => {
+            assert_eq!(n, 6, "rows of RandomRows touch at most 6 parameters");
+            fixed::<6>(out, vars, v)
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Both statements give the same solve, bit for bit: iterates, cost,
+    /// report and covariance (the block path sums every term in the row
+    /// path's order), with either linear solver and either weighting.
+    #[test]
+    fn block_rows_solve_exactly_as_single_rows(seed in any::<u64>(), blocks in 2usize..6, bs in 1usize..4,
+                                               shared in 0usize..4, frobenius in any::<bool>(),
+                                               schur in any::<bool>()) {
+        let mut r = rng(seed);
+        let rows_per_block = bs + shared + 2;
+        let p = RandomRows::random(&mut r, blocks, bs, shared, rows_per_block);
+        let blocked = Blocked { rows: &p, rows_per_block, fault: Fault::None };
+        let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
+        let check = check_block_rows(&blocked, &x0).expect("valid statement");
+        prop_assert!(check.worst_equation.is_none(), "{check:?}");
+        let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
+        let ls = if schur { LinearSolver::Schur } else { LinearSolver::Dense };
+        let (a, b) = (solver(ls, w).solve_separable(&p, &x0), solver(ls, w).solve_separable(&blocked, &x0));
+        prop_assert_eq!(a.is_ok(), b.is_ok());
+        let (Ok(a), Ok(b)) = (a, b) else { return Ok(()) };
+        prop_assert_eq!(&a.x, &b.x);
+        prop_assert_eq!(a.cost.to_bits(), b.cost.to_bits());
+        prop_assert_eq!(a.report.iterations, b.report.iterations);
+        prop_assert_eq!(a.report.termination, b.report.termination);
+        match (&a.covariance, &b.covariance) {
+            (Ok(ca), Ok(cb)) => prop_assert_eq!(ca.to_dense(), cb.to_dense()),
+            (ca, cb) => prop_assert_eq!(ca.is_ok(), cb.is_ok()),
+        }
+    }
+}
+
+/// Three blocks of two, two shared unknowns, five rows per block.
+fn small() -> (RandomRows, usize, Vec<f64>) {
+    let mut r = rng(7);
+    let p = RandomRows::random(&mut r, 3, 2, 2, 5);
+    let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
+    (p, 5, x0)
+}
+
+/// A block that pushes too few rows, or a row claiming another block's
+/// parameter, is an invalid row of the problem's statement, named.
+#[test]
+fn broken_block_statements_are_reported() {
+    for fault in [Fault::MissingRow, Fault::ForeignParameter] {
+        let (p, rows_per_block, x0) = small();
+        let blocked = Blocked {
+            rows: &p,
+            rows_per_block,
+            fault,
+        };
+        for ls in [LinearSolver::Schur, LinearSolver::Dense] {
+            // The missing row is noticed where the block ends.
+            let expected = if fault == Fault::MissingRow { 9 } else { 5 };
+            match solver(ls, Weighting::MaximumLikelihood).solve_separable(&blocked, &x0) {
+                Err(CtlsError::InvalidLayout { reason }) => {
+                    let named = Breakdown::InvalidRow { equation: expected }.to_string();
+                    assert_eq!(reason, named, "{fault:?}");
+                }
+                other => panic!("{fault:?}: expected an invalid row, got {other:?}"),
+            }
+        }
+    }
+    let (p, rows_per_block, x0) = small();
+    let missing = Blocked {
+        rows: &p,
+        rows_per_block,
+        fault: Fault::MissingRow,
+    };
+    assert!(matches!(
+        check_block_rows(&missing, &x0),
+        Err(CtlsError::InvalidLayout { .. })
+    ));
+    // A problem without a block statement has nothing to check.
+    assert!(matches!(
+        check_block_rows(&p, &x0),
+        Err(CtlsError::InvalidLayout { .. })
+    ));
+}
+
+/// The checker finds a block statement that differs from the row one, and
+/// where.
+#[test]
+fn the_checker_finds_a_wrong_derivative() {
+    let (p, rows_per_block, x0) = small();
+    let wrong = Blocked {
+        rows: &p,
+        rows_per_block,
+        fault: Fault::WrongGradient,
+    };
+    let check = check_block_rows(&wrong, &x0).expect("valid statement");
+    assert_eq!(check.worst_equation, Some(rows_per_block));
+    assert!(
+        (check.max_relative_difference - 1e-6).abs() < 1e-9,
+        "{}",
+        check.max_relative_difference
+    );
+}
