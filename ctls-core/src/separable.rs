@@ -320,7 +320,9 @@ pub(crate) struct JetParts<'a> {
 /// This is the structure of most pseudo-linear localisation problems (each
 /// pseudo-linear equation comes from one measurement). Rows are evaluated
 /// one at a time through a [`RowJet`]; see the module documentation for the
-/// cost. With `W = Q` the weight of row `i` is its noise variance; with the
+/// cost. A problem whose rows group by local block may also state them a
+/// block at a time ([`evaluates_blocks`](Self::evaluates_blocks)), which the
+/// solver then uses for its Newton and information passes. With `W = Q` the weight of row `i` is its noise variance; with the
 /// Frobenius weighting it is `1 / Gᵢᵢ`, `Gᵢᵢ = Σⱼ Fⱼ(i, i)²`.
 pub trait SeparableProblem {
     /// The split of the unknowns into local blocks and shared parameters.
