@@ -24,6 +24,24 @@ fn weightings() -> impl Strategy<Value = Weighting> {
     prop_oneof![Just(Weighting::MaximumLikelihood), Just(Weighting::Frobenius)]
 }
 
+/// The 2-norm condition number of `Σ(x) = B(x) Q B(x)ᵀ`.
+fn sigma_condition(p: &Quadratic, x: &[f64]) -> f64 {
+    use ctls_core::faer::{Mat, Side};
+    use ctls_core::{CtlsProblem, NoiseMatrix};
+    let d = p.dimensions();
+    let mut b = Mat::<f64>::zeros(d.equations, d.noise);
+    p.perturbation_map(x, b.as_mut());
+    let q = match &p.q {
+        NoiseMatrix::Dense(q) => q.clone(),
+        NoiseMatrix::Diagonal(v) => Mat::from_fn(v.len(), v.len(), |i, j| if i == j { v[i] } else { 0.0 }),
+    };
+    let sigma = &b * &q * b.transpose();
+    match sigma.self_adjoint_eigenvalues(Side::Lower) {
+        Ok(ev) if ev[0] > 0.0 => ev[ev.len() - 1] / ev[0],
+        _ => f64::INFINITY,
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
@@ -52,6 +70,14 @@ proptest! {
         let mut r = rng(seed);
         let p = Quadratic::random(&mut r, n, l, n + extra);
         let x: Vec<f64> = (0..l).map(|_| 0.5 * normal(&mut r)).collect();
+        // A draw whose Σ(x) = B(x) Q B(x)ᵀ has a condition number above 1e8
+        // (B(x) passes near rank deficiency) is one finite differences
+        // cannot check to 1e-6: the cost changes by orders of magnitude
+        // across the step (seed 12364168659628660178, condition 4.4e8:
+        // cost 1.4e6, differences at eight steps from 1e-6 to 1e-2 agree
+        // with the gradient only to 3e-6 at best, with no trend, while a
+        // wrong term fails at every step).
+        prop_assume!(sigma_condition(&p, &x) < 1e8);
         let c = check_derivatives(&p, &x, Weighting::MaximumLikelihood, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < GRAD_TOL, "gradient error {}", c.gradient_error);
         prop_assert!(c.hessian_error < HESS_TOL, "Hessian error {}", c.hessian_error);
