@@ -100,6 +100,9 @@ pub struct BlockRows<'a> {
     next: usize,
     error: Option<Breakdown>,
     sink: Sink<'a>,
+    /// `(x, x0)`: rows are evaluated at `x0` and taken linearised at `x`
+    /// (see [`frozen`](Self::frozen)).
+    freeze: Option<(&'a [f64], &'a [f64])>,
 }
 
 impl std::fmt::Debug for BlockRows<'_> {
@@ -129,6 +132,7 @@ impl<'a> BlockRows<'a> {
             next: 0,
             error: None,
             sink: Sink::Assemble(assembly),
+            freeze: None,
         }
     }
 
@@ -140,7 +144,57 @@ impl<'a> BlockRows<'a> {
             next: 0,
             error: None,
             sink: Sink::Record(out),
+            freeze: None,
         }
+    }
+
+    /// Runs `f` on a view of the rows still to come whose pushed rows,
+    /// evaluated at `x0`, are taken linearised at `x`: `r + ∇rᵀ(x − x0)`,
+    /// `b = −1`, no second derivatives (what `RowJet::freeze_at` does for
+    /// one row, term for term). The view asks for [`Order::Gradient`].
+    pub(crate) fn frozen<R>(&mut self, x: &[f64], x0: &[f64], f: impl FnOnce(&mut BlockRows<'_>) -> R) -> R {
+        let (first_row, rows) = (self.first_row + self.next, self.remaining());
+        let done = self.next.min(self.rows);
+        let sink = match &mut self.sink {
+            Sink::Assemble(a) => Sink::Assemble(Assembly {
+                terms: a.terms,
+                w: &a.w[done..],
+                start: a.start,
+                local: a.local,
+                shared_start: a.shared_start,
+                shared: a.shared,
+                g: &mut *a.g,
+                gn_diag: &mut *a.gn_diag,
+                d: &mut *a.d,
+                c: &mut *a.c,
+                sh: &mut *a.sh,
+                f: a.f,
+                validate: a.validate,
+            }),
+            Sink::Record(out) => Sink::Record(out),
+        };
+        let mut view = BlockRows {
+            order: Order::Gradient,
+            first_row,
+            rows,
+            next: 0,
+            error: None,
+            sink,
+            freeze: Some((x, x0)),
+        };
+        let out = f(&mut view);
+        let (next, error, f_after) = match view.sink {
+            Sink::Assemble(a) => (view.next, view.error, Some(a.f)),
+            Sink::Record(_) => (view.next, view.error, None),
+        };
+        if let (Sink::Assemble(a), Some(fv)) = (&mut self.sink, f_after) {
+            a.f = fv;
+        }
+        self.next += next;
+        if self.error.is_none() {
+            self.error = error;
+        }
+        out
     }
 
     /// What the solver asks for: derivatives beyond it may be left zero
@@ -186,6 +240,35 @@ impl<'a> BlockRows<'a> {
     /// in the problem.
     #[inline(always)]
     pub fn push<const N: usize>(
+        &mut self,
+        row: &BlockRow<N>,
+        hess_residual: &[HessianEntry],
+        hess_perturbation: &[HessianEntry],
+    ) {
+        if let Some((x, x0)) = self.freeze {
+            // `freeze_at`'s sum, term for term.
+            let shift = row
+                .vars
+                .iter()
+                .zip(&row.grad_residual)
+                .map(|(&v, g)| g * (x[v] - x0[v]))
+                .sum::<f64>();
+            let frozen = BlockRow {
+                vars: row.vars,
+                residual: row.residual + shift,
+                perturbation: -1.0,
+                grad_residual: row.grad_residual,
+                grad_perturbation: [0.0; N],
+            };
+            self.take(&frozen, &[], &[]);
+        } else {
+            self.take(row, hess_residual, hess_perturbation);
+        }
+    }
+
+    /// [`push`](Self::push) after any freezing.
+    #[inline(always)]
+    fn take<const N: usize>(
         &mut self,
         row: &BlockRow<N>,
         hess_residual: &[HessianEntry],

@@ -1,6 +1,7 @@
 //! The linearisation of a separable problem: a weighted linear
 //! least-squares problem.
 
+use crate::block::BlockRows;
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::Weighting;
 use crate::separable::{Order, ParameterLayout, RowJet, SeparableProblem};
@@ -109,5 +110,21 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
         jet.reset(Order::Gradient);
         self.inner.evaluate_row(row, &self.x0, jet);
         jet.freeze_at(x, &self.x0);
+    }
+
+    /// When the inner problem states its rows by blocks, so does its
+    /// linearisation: the inner rows at `x₀`, frozen as they are pushed.
+    fn evaluates_blocks(&self) -> bool {
+        self.inner.evaluates_blocks()
+    }
+
+    fn block_rows(&self, b: usize) -> std::ops::Range<usize> {
+        self.inner.block_rows(b)
+    }
+
+    fn evaluate_block(&self, b: usize, x: &[f64], rows: &mut BlockRows<'_>) {
+        rows.frozen(x, &self.x0, |frozen| {
+            self.inner.evaluate_block(b, &self.x0, frozen)
+        });
     }
 }

@@ -133,6 +133,46 @@ proptest! {
     }
 }
 
+/// A linearisation of a problem with a block statement is stated by blocks
+/// too (its rows frozen as they are pushed): the same one-step solve, bit
+/// for bit, as the linearisation of the same rows one at a time.
+#[test]
+fn linearized_block_rows_solve_exactly_as_single_rows() {
+    for seed in 0..24 {
+        let mut r = rng(1000 + seed);
+        let rows_per_block = 6;
+        let p = RandomRows::random(&mut r, 4, 2, 3, rows_per_block);
+        let blocked = Blocked {
+            rows: &p,
+            rows_per_block,
+            fault: Fault::None,
+        };
+        let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
+        let weights = ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood);
+        let (a, b) = (
+            ctls_core::Linearized::new(&p, &x0, weights).expect("finite"),
+            ctls_core::Linearized::new(&blocked, &x0, weights).expect("finite"),
+        );
+        assert!(b.evaluates_blocks() && !a.evaluates_blocks());
+        // Away from x₀ too, where the frozen rows' residuals move.
+        let x1: Vec<f64> = x0.iter().map(|v| v + 0.1 * normal(&mut r)).collect();
+        for x in [&x0, &x1] {
+            assert!(check_block_rows(&b, x).expect("valid").worst_equation.is_none());
+        }
+        for ls in [LinearSolver::Schur, LinearSolver::Dense] {
+            let (sa, sb) = (
+                solver(ls, Weighting::MaximumLikelihood).solve_separable(&a, &x0),
+                solver(ls, Weighting::MaximumLikelihood).solve_separable(&b, &x0),
+            );
+            let (Ok(sa), Ok(sb)) = (sa, sb) else {
+                panic!("seed {seed}: a linear problem with positive weights solves");
+            };
+            assert_eq!(sa.x, sb.x, "seed {seed}");
+            assert_eq!(sa.cost.to_bits(), sb.cost.to_bits(), "seed {seed}");
+        }
+    }
+}
+
 /// Three blocks of two, two shared unknowns, five rows per block.
 fn small() -> (RandomRows, usize, Vec<f64>) {
     let mut r = rng(7);

@@ -22,7 +22,7 @@
 //! step); without it `R_p = ‖p‖` is substituted (the dependency imposed
 //! exactly — the alternative to the dependent LS of §3.2).
 
-use ctls_core::{BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
+use ctls_core::{BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
 
 use super::sink::{BlockSink, RowSink};
 use crate::geometry::{Frame, norm2};
@@ -290,7 +290,10 @@ impl SeparableProblem for PseudoLinear<'_> {
         p * n..(p + 1) * n
     }
 
-    /// A target's rows, the same statements as [`evaluate_row`]'s.
+    /// A target's rows, the same statements as [`evaluate_row`]'s; the
+    /// range sums with the auxiliary range (the CTLS step's and the LS
+    /// start's rows) written out at their fixed size with the target's
+    /// unknowns loaded once.
     fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
         let order = rows.order();
         if self.unknowns.doa_rows {
@@ -298,10 +301,53 @@ impl SeparableProblem for PseudoLinear<'_> {
             self.doa_row(p, x, &mut row);
             row.push(rows);
         }
-        for m in 0..self.frame.transmitters() {
-            let mut row = BlockSink::new(order);
-            self.tdoa_row(p, m, x, &mut row);
-            row.push(rows);
+        if !self.unknowns.auxiliary_range {
+            for m in 0..self.frame.transmitters() {
+                let mut row = BlockSink::new(order);
+                self.tdoa_row(p, m, x, &mut row);
+                row.push(rows);
+            }
+            return;
+        }
+        let (ix, iy, ir) = (self.unknowns.x(p), self.unknowns.y(p), self.unknowns.range(p));
+        let (px, py, rr) = (x[ix], x[iy], x[ir]);
+        let hessian = order >= Order::Hessian;
+        for (m, &u) in self.frame.u(p).iter().enumerate() {
+            let q = self.frame.q[m];
+            let id = self.unknowns.range_bias(m);
+            let dl = id.map_or(0.0, |i| x[i]);
+            // tdoa_row's expressions, term for term.
+            let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
+            let residual = base + 2.0 * rr * (u - dl);
+            let perturbation = 2.0 * (u - rr - dl);
+            let (gx, gy, gr) = (-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl));
+            match id {
+                Some(id) => {
+                    let row = BlockRow {
+                        vars: [ix, iy, ir, id],
+                        residual,
+                        perturbation,
+                        grad_residual: [gx, gy, gr, 2.0 * (u - rr - dl)],
+                        grad_perturbation: [0.0, 0.0, -2.0, -2.0],
+                    };
+                    let hess: &[_] = if hessian {
+                        &[(2, 3, -2.0), (3, 3, -2.0)]
+                    } else {
+                        &[]
+                    };
+                    rows.push(&row, hess, &[]);
+                }
+                None => {
+                    let row = BlockRow {
+                        vars: [ix, iy, ir],
+                        residual,
+                        perturbation,
+                        grad_residual: [gx, gy, gr],
+                        grad_perturbation: [0.0, 0.0, -2.0],
+                    };
+                    rows.push(&row, &[], &[]);
+                }
+            }
         }
     }
 }
