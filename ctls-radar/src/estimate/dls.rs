@@ -2,7 +2,9 @@
 //! dependent LS (§3.2, eqs. 17–22) and this project's alternative, CTLS on
 //! the equations with `R_p` eliminated.
 
-use ctls_core::{Order, ParameterLayout, RowJet, SeparableProblem, SolverOptions, Weighting};
+use ctls_core::{
+    BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem, SolverOptions, Weighting,
+};
 
 use super::ctls::CtlsEstimate;
 use super::{Estimate, EstimateReport, Stage, StageReport, exact_cost};
@@ -26,6 +28,11 @@ struct Row {
 }
 
 impl Row {
+    #[inline(always)]
+    fn residual(&self, x: &[f64]) -> f64 {
+        (0..self.n).map(|k| self.coef[k] * x[self.vars[k]]).sum::<f64>() - self.d
+    }
+
     fn add(&mut self, var: usize, c: f64) {
         for k in 0..self.n {
             if self.vars[k] == var {
@@ -52,6 +59,8 @@ impl Row {
 struct DependentRows {
     layout: ParameterLayout,
     rows: Vec<Row>,
+    /// Rows per target: those of the CTLS step's model, in its order.
+    rows_per_target: usize,
 }
 
 impl SeparableProblem for DependentRows {
@@ -86,10 +95,38 @@ impl SeparableProblem for DependentRows {
     fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
         let r = &self.rows[row];
         jet.set_vars(&r.vars[..r.n]);
-        jet.residual = (0..r.n).map(|k| r.coef[k] * x[r.vars[k]]).sum::<f64>() - r.d;
+        jet.residual = r.residual(x);
         jet.perturbation = -1.0;
         if jet.order() >= Order::Gradient {
             jet.grad_residual().copy_from_slice(&r.coef[..r.n]);
+        }
+    }
+
+    fn evaluates_blocks(&self) -> bool {
+        true
+    }
+
+    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
+        p * self.rows_per_target..(p + 1) * self.rows_per_target
+    }
+
+    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
+        fn push<const N: usize>(rows: &mut BlockRows<'_>, r: &Row, x: &[f64]) {
+            let row = BlockRow::<N> {
+                vars: std::array::from_fn(|k| r.vars[k]),
+                residual: r.residual(x),
+                perturbation: -1.0,
+                grad_residual: std::array::from_fn(|k| r.coef[k]),
+                grad_perturbation: [0.0; N],
+            };
+            rows.push(&row, &[], &[]);
+        }
+        for r in &self.rows[self.block_rows(p)] {
+            match r.n {
+                1 => push::<1>(rows, r, x),
+                2 => push::<2>(rows, r, x),
+                _ => push::<3>(rows, r, x),
+            }
         }
     }
 }
@@ -180,6 +217,7 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     Ok(DependentRows {
         layout: exact.layout(),
         rows,
+        rows_per_target: model.rows_per_target(),
     })
 }
 
@@ -355,4 +393,69 @@ pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &Solver
         covariance,
         report: EstimateReport::from_stages(stages, true, 1, cost),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::{InitialGuess, initial_guess, ls_start};
+    use crate::geometry::{BiasModel, RangeBias};
+    use crate::model::DoaForm;
+    use crate::simulate::{RandomScenario, Scenario};
+
+    /// The dependent LS states its rows a target at a time exactly as one
+    /// at a time, for every bias model and with the azimuth rows left out.
+    #[test]
+    fn dependent_rows_by_block_match_single_rows() {
+        for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None] {
+            for range in [RangeBias::PerTransmitter, RangeBias::None] {
+                for doa_rows in [true, false] {
+                    if !doa_rows && azimuth != AzimuthBias::PerTarget {
+                        continue;
+                    }
+                    let model = BiasModel { azimuth, range };
+                    let scenario = RandomScenario {
+                        transmitters: 5,
+                        targets: 4,
+                        bias_model: model,
+                        ..Default::default()
+                    };
+                    let obs = Scenario::random(&scenario, 9).observe(9).expect("valid");
+                    let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
+                    let start = if doa_rows {
+                        ls_start(
+                            &obs,
+                            DoaForm::Robust,
+                            Weighting::MaximumLikelihood,
+                            ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
+                            &guess,
+                        )
+                    } else {
+                        crate::estimate::start::ls_start_with(
+                            &obs,
+                            DoaForm::Robust,
+                            Weighting::MaximumLikelihood,
+                            ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
+                            &guess,
+                            ctls_core::LinearSolver::Auto,
+                            false,
+                        )
+                    }
+                    .expect("solvable");
+                    let exact = if doa_rows {
+                        Unknowns::new(4, 5, model, false)
+                    } else {
+                        Unknowns::without_azimuth_rows(4, 5, model, false)
+                    };
+                    let rows = build_rows(obs.frame(), &start, &exact).expect("finite");
+                    let x = vec![0.5; exact.len()];
+                    let check = ctls_core::check_block_rows(&rows, &x).expect("valid statement");
+                    assert!(
+                        check.worst_equation.is_none(),
+                        "{model:?}, azimuth rows {doa_rows}: {check:?}"
+                    );
+                }
+            }
+        }
+    }
 }
