@@ -13,7 +13,7 @@
 
 use ctls_core::{BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
 
-use crate::geometry::{Frame, norm2, wrap_angle};
+use crate::geometry::{Frame, Point, norm2, wrap_angle};
 use crate::state::Unknowns;
 
 /// The exact measurement model of one case.
@@ -64,8 +64,7 @@ impl<'a> Exact<'a> {
     /// Eq. 3 for transmitter `m`, with `‖r_p‖` and its reciprocal given
     /// (a block computes them once).
     #[inline(always)]
-    fn tdoa_terms(&self, p: usize, m: usize, at: &TargetPoint, dl: f64) -> RowTerms {
-        let q = self.frame.q[m];
+    fn tdoa_terms(q: Point, u: f64, at: &TargetPoint, dl: f64) -> RowTerms {
         let (px, py) = (at.x, at.y);
         let (ax, ay) = (px - q.x, py - q.y);
         let rho = norm2(ax, ay);
@@ -74,7 +73,7 @@ impl<'a> Exact<'a> {
         let inv_rho = 1.0 / rho;
         let (q3, r3) = (inv_rho * inv_rho * inv_rho, at.inv_r3);
         RowTerms {
-            residual: self.frame.u(p)[m] - rho - at.r - dl,
+            residual: u - rho - at.r - dl,
             grad: [-ax * inv_rho - px * at.inv_r, -ay * inv_rho - py * at.inv_r],
             hess: [
                 -(ay * ay * q3 + py * py * r3),
@@ -118,7 +117,12 @@ impl<'a> Exact<'a> {
             Some(id) => jet.set_vars(&[ix, iy, id]),
             None => jet.set_vars(&[ix, iy]),
         }
-        let t = self.tdoa_terms(p, m, &TargetPoint::new(x[ix], x[iy]), dl);
+        let t = Self::tdoa_terms(
+            self.frame.q[m],
+            self.frame.u(p)[m],
+            &TargetPoint::new(x[ix], x[iy]),
+            dl,
+        );
         jet.residual = t.residual;
         jet.perturbation = -1.0;
         if jet.order() >= Order::Gradient {
@@ -250,9 +254,11 @@ impl SeparableProblem for Exact<'_> {
                 None => push_row(rows, [ix, iy], &t),
             }
         }
-        for m in 0..self.frame.transmitters() {
-            let id = self.unknowns.range_bias(m);
-            let t = self.tdoa_terms(p, m, &at, id.map_or(0.0, |i| x[i]));
+        // The range biases are consecutive parameters.
+        let first_bias = self.unknowns.range_bias(0);
+        for (m, (&q, &u)) in self.frame.q.iter().zip(self.frame.u(p)).enumerate() {
+            let id = first_bias.map(|i| i + m);
+            let t = Self::tdoa_terms(q, u, &at, id.map_or(0.0, |i| x[i]));
             match id {
                 Some(id) => push_row(rows, [ix, iy, id], &t),
                 None => push_row(rows, [ix, iy], &t),
