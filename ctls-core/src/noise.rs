@@ -19,7 +19,13 @@ pub enum NoiseMatrix {
 /// Every entry of a diagonal weighting finite and positive; `what` names
 /// it in the error.
 pub(crate) fn check_positive_diagonal(what: &str, d: &[f64]) -> Result<()> {
-    match d.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+    let good = |v: &f64| v.is_finite() & (*v > 0.0);
+    // The common case checked without an early exit (the loop vectorises);
+    // only a bad diagonal is searched.
+    if d.iter().fold(true, |ok, v| ok & good(v)) {
+        return Ok(());
+    }
+    match d.iter().position(|v| !good(v)) {
         None => Ok(()),
         Some(i) => Err(CtlsError::SingularWeighting {
             what: format!("{what}: diagonal entry {i} is {}", d[i]),
