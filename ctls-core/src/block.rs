@@ -72,6 +72,17 @@ pub(crate) struct Assembly<'a> {
     pub f: f64,
     /// Check that no row names a parameter twice (on a first pass).
     pub validate: bool,
+    /// Also the information matrix `Σ sᵢ ∇rᵢ∇rᵢᵀ` of the same rows, into
+    /// its own `D_b`, `C_b`, `S` (the pass that the covariance would
+    /// otherwise repeat at the same point).
+    pub info: Option<InfoAcc<'a>>,
+}
+
+/// The information matrix's accumulators of a combined pass.
+pub(crate) struct InfoAcc<'a> {
+    pub d: &'a mut [f64],
+    pub c: &'a mut [f64],
+    pub sh: &'a mut [f64],
 }
 
 /// A row as the checker records it.
@@ -170,6 +181,11 @@ impl<'a> BlockRows<'a> {
                 sh: &mut *a.sh,
                 f: a.f,
                 validate: a.validate,
+                info: a.info.as_mut().map(|i| InfoAcc {
+                    d: &mut *i.d,
+                    c: &mut *i.c,
+                    sh: &mut *i.sh,
+                }),
             }),
             Sink::Record(out) => Sink::Record(out),
         };
@@ -397,19 +413,46 @@ fn assemble_row<const N: usize>(
             }
         }
     }
+    if let Some(info) = asm.info.as_mut() {
+        // The information pass's terms (`outer_lower`'s products).
+        let mut hi = [[0.0; N]; N];
+        for kk in 0..N {
+            let ck = s * gr[kk];
+            for j in kk..N {
+                hi[kk][j] = ck * gr[j];
+            }
+        }
+        scatter(info.d, info.c, info.sh, asm.local, asm.shared, &place, &hi);
+    }
+    scatter(asm.d, asm.c, asm.sh, asm.local, asm.shared, &place, &h);
+    Ok(())
+}
+
+/// Adds a row's lower triangle `h` to `D_b`, `C_b` and `S` by the places of
+/// its unknowns.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn scatter<const N: usize>(
+    d: &mut [f64],
+    c: &mut [f64],
+    sh: &mut [f64],
+    nl: usize,
+    s_count: usize,
+    place: &[Place; N],
+    h: &[[f64; N]; N],
+) {
     // (Every entry lands in D_b, C_b or S, whose finiteness the solver
     // checks after each block.)
     for (kk, hk) in h.iter().enumerate() {
         for j in kk..N {
             let v = hk[j];
             match (place[j], place[kk]) {
-                (Place::Local(a), Place::Local(c)) => asm.d[a.max(c) + a.min(c) * nl] += v,
+                (Place::Local(a), Place::Local(b)) => d[a.max(b) + a.min(b) * nl] += v,
                 (Place::Shared(i), Place::Local(a)) | (Place::Local(a), Place::Shared(i)) => {
-                    asm.c[a * s_count + i] += v
+                    c[a * s_count + i] += v
                 }
-                (Place::Shared(i), Place::Shared(i2)) => asm.sh[i.max(i2) + i.min(i2) * s_count] += v,
+                (Place::Shared(i), Place::Shared(i2)) => sh[i.max(i2) + i.min(i2) * s_count] += v,
             }
         }
     }
-    Ok(())
 }

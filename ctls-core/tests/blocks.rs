@@ -130,6 +130,14 @@ proptest! {
             (Ok(ca), Ok(cb)) => prop_assert_eq!(ca.to_dense(), cb.to_dense()),
             (ca, cb) => prop_assert_eq!(ca.is_ok(), cb.is_ok()),
         }
+        // The solve's covariance (its information assembled with the last
+        // linearisation when that was expected to be the last) is the one a
+        // separate information pass at the solution gives.
+        let separate = solver(ls, w).covariance_separable(&blocked, &b.x).expect("valid point");
+        match (&b.covariance, &separate) {
+            (Ok(cb), Ok(cs)) => prop_assert_eq!(cb.to_dense(), cs.to_dense()),
+            (cb, cs) => prop_assert_eq!(cb.is_ok(), cs.is_ok()),
+        }
     }
 }
 

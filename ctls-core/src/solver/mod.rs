@@ -527,6 +527,13 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let mut nu = 2.0;
     let (mut iterations, mut accepted, mut evaluations) = (0, 0, 1);
     let mut gnorm;
+    // The ML covariance is the inverse information at the final point. When
+    // a step is expected to end the iteration, its trial point is linearised
+    // together with the information matrix, and the covariance takes that
+    // instead of a pass of its own at the same point.
+    let want_info = opts.covariance && opts.weighting == Weighting::MaximumLikelihood && !linear;
+    let mut info_sys: Option<O::System> = None;
+    let mut info_at_x = false;
     let termination = 'outer: loop {
         update_scale(&gn, &mut scale);
         gnorm = scaled_max(&g, &scale);
@@ -587,9 +594,20 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         // accepted too: linearise the trial point straight away instead of
         // evaluating its cost and then linearising it again.
         let mut linearized_trial = None;
+        let mut trial_info = false;
         let f_trial = if last_rho > 0.75 {
             let spare = spare_system.get_or_insert_with(|| sys.like());
-            match obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
+            // (Newton's quadratic rate: from a scaled gradient within 100×
+            // of √tol the next is typically below tol; on the paper's case
+            // the ML refinement goes ≈ 0.9 → 3·10⁻³ → 3·10⁻¹⁰ relative.)
+            let linearized = if want_info && gnorm <= 100.0 * opts.gradient_tolerance.sqrt() * f_scale {
+                let info = info_sys.get_or_insert_with(|| spare.like());
+                trial_info = true;
+                obj.linearize_with_information(&x_trial, opts.curvature, &mut g2, spare, &mut gn2, info)
+            } else {
+                obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2)
+            };
+            match linearized {
                 Ok(v) => {
                     linearized_trial = Some(v);
                     v
@@ -622,6 +640,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             // gradient, which Newton's method drives to zero.
             if linearized_trial.is_none() {
                 let spare = spare_system.get_or_insert_with(|| sys.like());
+                trial_info = false;
                 if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
                     evaluations += 1;
                     linearized_trial = Some(v);
@@ -633,6 +652,8 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         }
         if !accept {
             linearized_trial = None;
+            // The information storage now holds the rejected point's.
+            info_at_x &= !trial_info;
         }
         last_rho = if accept { rho.min(1.0) } else { 0.0 };
         if accept {
@@ -647,7 +668,9 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
                 std::mem::swap(&mut gn, &mut gn2);
                 std::mem::swap(&mut sys, spare);
                 f = v;
+                info_at_x = trial_info;
             } else {
+                info_at_x = false;
                 evaluations += 1;
                 match obj.linearize(&x, opts.curvature, &mut g, &mut sys, &mut gn) {
                     Ok(v) => f = v,
@@ -699,7 +722,10 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         Vec::new()
     };
     let covariance = if opts.covariance {
-        covariance_at(obj, &x, opts.weighting, Some(spare_system.unwrap_or(sys)))
+        match info_sys {
+            Some(info) if info_at_x => info.into_covariance(None),
+            _ => covariance_at(obj, &x, opts.weighting, Some(spare_system.unwrap_or(sys))),
+        }
     } else {
         Err(CovarianceError::NotRequested)
     };

@@ -13,7 +13,7 @@
 use faer::linalg::solvers::{Llt, Solve};
 use faer::{Mat, Side};
 
-use crate::block::{Assembly, BlockRows, BlockTerms};
+use crate::block::{Assembly, BlockRows, BlockTerms, InfoAcc};
 use crate::error::Breakdown;
 use crate::noise::WeightOp;
 use crate::problem::CtlsProblem;
@@ -49,6 +49,24 @@ pub(crate) trait Objective {
         info: &mut Self::System,
         middle: Option<&mut Self::System>,
     ) -> Result<(), Breakdown>;
+
+    /// [`linearize`](Self::linearize), and the information matrix at the
+    /// same `x` into `info` (what [`information`](Self::information) with
+    /// no sandwich middle gives), in one pass over the rows where the
+    /// objective can.
+    fn linearize_with_information(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut Self::System,
+        gn_diag: &mut [f64],
+        info: &mut Self::System,
+    ) -> Result<f64, Breakdown> {
+        let f = self.linearize(x, curvature, g, sys, gn_diag)?;
+        self.information(x, info, None)?;
+        Ok(f)
+    }
 
     /// The optimal perturbation `E*(x)`.
     fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown>;
@@ -257,6 +275,8 @@ struct BlockPath {
     d: Vec<f64>,
     c: Vec<f64>,
     sh: Vec<f64>,
+    /// The same for the information matrix of a combined pass.
+    info: [Vec<f64>; 3],
 }
 
 impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P, S> {
@@ -275,6 +295,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 d: vec![0.0; nl * nl],
                 c: vec![0.0; nl * s],
                 sh: vec![0.0; s * s],
+                info: [Vec::new(), Vec::new(), Vec::new()],
             }
         });
         Self {
@@ -302,6 +323,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         g: &mut [f64],
         gn_diag: &mut [f64],
         sys: &mut S,
+        mut info: Option<&mut S>,
     ) -> Result<f64, Breakdown> {
         let Some(path) = self.blocks.as_mut() else {
             return Err(Breakdown::NonFiniteEvaluation);
@@ -313,6 +335,14 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             _ => Order::Gradient,
         };
         path.sh.fill(0.0);
+        if let Some(info) = info.as_deref_mut() {
+            info.clear();
+            let nl = layout.max_block_size();
+            for (v, len) in path.info.iter_mut().zip([nl * nl, nl * s, s * s]) {
+                v.clear();
+                v.resize(len, 0.0);
+            }
+        }
         let mut f = 0.0;
         let mut next_row = 0;
         for b in 0..layout.blocks() {
@@ -326,6 +356,18 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             let (d, c) = (&mut path.d[..nl * nl], &mut path.c[..nl * s]);
             d.fill(0.0);
             c.fill(0.0);
+            let info_acc = if info.is_some() {
+                let [di, ci, shi] = &mut path.info;
+                di[..nl * nl].fill(0.0);
+                ci[..nl * s].fill(0.0);
+                Some(InfoAcc {
+                    d: &mut di[..nl * nl],
+                    c: &mut ci[..nl * s],
+                    sh: &mut shi[..],
+                })
+            } else {
+                None
+            };
             let assembly = Assembly {
                 terms,
                 w: &self.w[rows.clone()],
@@ -340,6 +382,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 sh: &mut path.sh,
                 f,
                 validate: !self.validated,
+                info: info_acc,
             };
             let mut block_rows = BlockRows::assemble(order, rows.start, assembly);
             self.problem.evaluate_block(b, x, &mut block_rows);
@@ -357,6 +400,21 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 &path.d[..nl * nl],
                 &path.c[..nl * s],
             );
+            if let Some(info) = info.as_deref_mut() {
+                let (di, ci) = (&path.info[0][..nl * nl], &path.info[1][..nl * s]);
+                if !(all_finite(di) && all_finite(ci)) {
+                    return Err(Breakdown::NonFiniteEvaluation);
+                }
+                info.add_block(
+                    BlockPlace {
+                        block: b,
+                        start: block.start,
+                        size: nl,
+                    },
+                    di,
+                    ci,
+                );
+            }
         }
         if next_row != self.w.len() {
             return Err(Breakdown::InvalidRow { equation: next_row });
@@ -364,6 +422,12 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         sys.add_shared(&path.sh);
         if !(f.is_finite() && all_finite(&path.sh)) {
             return Err(Breakdown::NonFiniteEvaluation);
+        }
+        if let Some(info) = info {
+            if !all_finite(&path.info[2]) {
+                return Err(Breakdown::NonFiniteEvaluation);
+            }
+            info.add_shared(&path.info[2]);
         }
         Ok(f)
     }
@@ -449,7 +513,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         gn_diag.fill(0.0);
         sys.clear();
         if self.blocks.is_some() {
-            let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys)?;
+            let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, None)?;
             if !g.iter().all(|v| v.is_finite()) {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
@@ -487,10 +551,35 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         Ok(f)
     }
 
+    fn linearize_with_information(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut S,
+        gn_diag: &mut [f64],
+        info: &mut S,
+    ) -> Result<f64, Breakdown> {
+        if self.blocks.is_none() || self.problem.is_linear() {
+            let f = self.linearize(x, curvature, g, sys, gn_diag)?;
+            self.information(x, info, None)?;
+            return Ok(f);
+        }
+        g.fill(0.0);
+        gn_diag.fill(0.0);
+        sys.clear();
+        let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, Some(info))?;
+        if !g.iter().all(|v| v.is_finite()) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        self.validated = true;
+        Ok(f)
+    }
+
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
         info.clear();
         if middle.is_none() && self.blocks.is_some() {
-            self.block_pass(x, BlockTerms::Information, &mut [], &mut [], info)?;
+            self.block_pass(x, BlockTerms::Information, &mut [], &mut [], info, None)?;
             self.validated = true;
             return Ok(());
         }
