@@ -366,14 +366,7 @@ fn assemble_row<const N: usize>(
     // Lower triangle, `h[k][j]` for `j ≥ k`.
     let mut h = [[0.0; N]; N];
     match asm.terms {
-        BlockTerms::Information => {
-            for kk in 0..N {
-                let ck = s * gr[kk];
-                for j in kk..N {
-                    h[kk][j] = ck * gr[j];
-                }
-            }
-        }
+        BlockTerms::Information => h = information_terms(s, gr),
         BlockTerms::Curvature(curvature) => {
             let (s2, s2r) = (2.0 * s, 2.0 * s * r);
             let mut a = [0.0; N];
@@ -414,18 +407,25 @@ fn assemble_row<const N: usize>(
         }
     }
     if let Some(info) = asm.info.as_mut() {
-        // The information pass's terms (`outer_lower`'s products).
-        let mut hi = [[0.0; N]; N];
-        for kk in 0..N {
-            let ck = s * gr[kk];
-            for j in kk..N {
-                hi[kk][j] = ck * gr[j];
-            }
-        }
+        let hi = information_terms(s, gr);
         scatter(info.d, info.c, info.sh, asm.local, asm.shared, &place, &hi);
     }
     scatter(asm.d, asm.c, asm.sh, asm.local, asm.shared, &place, &h);
     Ok(())
+}
+
+/// A row's share of the information matrix, `s ∇r∇rᵀ` (lower triangle,
+/// `outer_lower`'s products).
+#[inline(always)]
+fn information_terms<const N: usize>(s: f64, gr: &[f64; N]) -> [[f64; N]; N] {
+    let mut h = [[0.0; N]; N];
+    for kk in 0..N {
+        let ck = s * gr[kk];
+        for j in kk..N {
+            h[kk][j] = ck * gr[j];
+        }
+    }
+    h
 }
 
 /// Adds a row's lower triangle `h` to `D_b`, `C_b` and `S` by the places of

@@ -432,6 +432,38 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         Ok(f)
     }
 
+    /// A linear problem's Hessian is its Gauss–Newton matrix (no second
+    /// derivatives, constant `bᵢ`): its rows are not asked for the zeros.
+    fn curvature_for(&self, curvature: Curvature) -> Curvature {
+        if self.problem.is_linear() {
+            Curvature::GaussNewton
+        } else {
+            curvature
+        }
+    }
+
+    /// [`linearize`](Objective::linearize) over the blocks, and with `info`
+    /// the information matrix in the same pass.
+    fn linearize_blocks(
+        &mut self,
+        x: &[f64],
+        curvature: Curvature,
+        g: &mut [f64],
+        sys: &mut S,
+        gn_diag: &mut [f64],
+        info: Option<&mut S>,
+    ) -> Result<f64, Breakdown> {
+        g.fill(0.0);
+        gn_diag.fill(0.0);
+        sys.clear();
+        let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, info)?;
+        if !g.iter().all(|v| v.is_finite()) {
+            return Err(Breakdown::NonFiniteEvaluation);
+        }
+        self.validated = true;
+        Ok(f)
+    }
+
     /// Evaluates row `i` and returns `(r, b, s = 1/(w b²), t = r/b)`.
     #[inline(always)]
     fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64, f64), Breakdown> {
@@ -498,13 +530,10 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         sys: &mut S,
         gn_diag: &mut [f64],
     ) -> Result<f64, Breakdown> {
-        // A linear problem's Hessian is its Gauss–Newton matrix (no second
-        // derivatives, constant bᵢ): skip asking for the zeros.
-        let curvature = if self.problem.is_linear() {
-            Curvature::GaussNewton
-        } else {
-            curvature
-        };
+        let curvature = self.curvature_for(curvature);
+        if self.blocks.is_some() {
+            return self.linearize_blocks(x, curvature, g, sys, gn_diag, None);
+        }
         let order = match curvature {
             Curvature::Newton => Order::Hessian,
             Curvature::GaussNewton => Order::Gradient,
@@ -512,14 +541,6 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         g.fill(0.0);
         gn_diag.fill(0.0);
         sys.clear();
-        if self.blocks.is_some() {
-            let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, None)?;
-            if !g.iter().all(|v| v.is_finite()) {
-                return Err(Breakdown::NonFiniteEvaluation);
-            }
-            self.validated = true;
-            return Ok(f);
-        }
         let mut f = 0.0;
         let mut check = 0.0;
         for i in 0..self.problem.equations() {
@@ -560,20 +581,13 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         gn_diag: &mut [f64],
         info: &mut S,
     ) -> Result<f64, Breakdown> {
-        if self.blocks.is_none() || self.problem.is_linear() {
+        if self.blocks.is_none() {
             let f = self.linearize(x, curvature, g, sys, gn_diag)?;
             self.information(x, info, None)?;
             return Ok(f);
         }
-        g.fill(0.0);
-        gn_diag.fill(0.0);
-        sys.clear();
-        let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, Some(info))?;
-        if !g.iter().all(|v| v.is_finite()) {
-            return Err(Breakdown::NonFiniteEvaluation);
-        }
-        self.validated = true;
-        Ok(f)
+        let curvature = self.curvature_for(curvature);
+        self.linearize_blocks(x, curvature, g, sys, gn_diag, Some(info))
     }
 
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
