@@ -61,11 +61,56 @@ pub struct TargetJson {
     /// Azimuth (rad, any branch).
     pub azimuth: f64,
     /// `M` range sums (m) …
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "optional_values"
+    )]
     pub bistatic_range: Option<Vec<f64>>,
     /// … or `M` delays after the direct signal (s).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "optional_values"
+    )]
     pub tdoa: Option<Vec<f64>>,
+}
+
+/// A JSON array read into a `Vec` reserved for `CAP` elements up front:
+/// serde's own `Vec` starts empty (JSON gives no length), and a line of
+/// range sums would grow it three times.
+struct Seq<T, const CAP: usize>(Vec<T>);
+
+impl<'de, T: Deserialize<'de>, const CAP: usize> Deserialize<'de> for Seq<T, CAP> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visit<T, const CAP: usize>(std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>, const CAP: usize> serde::de::Visitor<'de> for Visit<T, CAP> {
+            type Value = Seq<T, CAP>;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> std::result::Result<Self::Value, A::Error> {
+                let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(CAP).min(4096));
+                while let Some(x) = seq.next_element()? {
+                    v.push(x);
+                }
+                Ok(Seq(v))
+            }
+        }
+        d.deserialize_seq(Visit::<T, CAP>(std::marker::PhantomData))
+    }
+}
+
+/// Up to this many transmitters take one allocation per list.
+const TYPICAL_TRANSMITTERS: usize = 16;
+
+fn optional_values<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Option<Vec<f64>>, D::Error> {
+    Ok(Option::<Seq<f64, TYPICAL_TRANSMITTERS>>::deserialize(d)?.map(|s| s.0))
 }
 
 /// Noise levels, as read.
@@ -172,9 +217,9 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for ObjectOnly<T> {
 #[derive(Deserialize)]
 struct RawCase {
     #[serde(default)]
-    receiver: Option<Vec<f64>>,
-    transmitters: Vec<Vec<f64>>,
-    targets: Vec<ObjectOnly<TargetJson>>,
+    receiver: Option<Seq<f64, 2>>,
+    transmitters: Seq<Seq<f64, 2>, TYPICAL_TRANSMITTERS>,
+    targets: Seq<ObjectOnly<TargetJson>, 16>,
     noise: ObjectOnly<NoiseJson>,
     #[serde(default)]
     bias_model: Option<ObjectOnly<BiasModelJson>>,
@@ -182,10 +227,15 @@ struct RawCase {
     speed_of_light: Option<f64>,
 }
 
-fn pair(field: String, v: &[f64]) -> Result<[f64; 2]> {
+/// `field` is named only on failure: formatting it for every transmitter
+/// cost more than the rest of the check.
+fn pair(field: impl FnOnce() -> String, v: &[f64]) -> Result<[f64; 2]> {
     match v {
         [x, y] => Ok([*x, *y]),
-        _ => Err(invalid(field, format!("expected [x, y], got {} values", v.len()))),
+        _ => Err(invalid(
+            field(),
+            format!("expected [x, y], got {} values", v.len()),
+        )),
     }
 }
 
@@ -226,23 +276,32 @@ fn parse_with_path(text: &str) -> Result<ObjectOnly<RawCase>> {
 fn finish_case(raw: ObjectOnly<RawCase>) -> Result<(Observations, Vec<Option<String>>)> {
     let raw = raw.0;
     let case = CaseJson {
-        receiver: raw.receiver.map(|r| pair("receiver".into(), &r)).transpose()?,
+        receiver: raw
+            .receiver
+            .map(|r| pair(|| "receiver".into(), &r.0))
+            .transpose()?,
         transmitters: raw
             .transmitters
+            .0
             .iter()
             .enumerate()
-            .map(|(m, q)| pair(format!("transmitters[{m}]"), q))
+            .map(|(m, q)| pair(|| format!("transmitters[{m}]"), &q.0))
             .collect::<Result<_>>()?,
-        targets: raw.targets.into_iter().map(|t| t.0).collect(),
+        targets: raw.targets.0.into_iter().map(|t| t.0).collect(),
         noise: raw.noise.0,
         bias_model: raw.bias_model.map(|b| b.0).unwrap_or_default(),
         speed_of_light: raw.speed_of_light,
     };
-    case_to_observations(&case)
+    into_observations(case)
 }
 
 /// Validates a parsed case.
 pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option<String>>)> {
+    into_observations(case.clone())
+}
+
+/// [`case_to_observations`], moving the measurements and ids.
+fn into_observations(case: CaseJson) -> Result<(Observations, Vec<Option<String>>)> {
     let receiver = case.receiver.map_or(Point::zeros(), |r| Point::new(r[0], r[1]));
     let geometry = Geometry {
         receiver,
@@ -276,10 +335,11 @@ pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option
     let m = geometry.transmitters.len();
     let baselines: Vec<f64> = (0..m).map(|j| geometry.baseline(j)).collect();
     let mut targets = Vec::with_capacity(case.targets.len());
-    for (p, t) in case.targets.iter().enumerate() {
-        let bistatic_range = match (&t.bistatic_range, &t.tdoa) {
-            (Some(u), None) => u.clone(),
-            (None, Some(tau)) => {
+    let mut ids = Vec::with_capacity(case.targets.len());
+    for (p, t) in case.targets.into_iter().enumerate() {
+        let bistatic_range = match (t.bistatic_range, t.tdoa) {
+            (Some(u), None) => u,
+            (None, Some(mut tau)) => {
                 if tau.len() != m {
                     return Err(invalid(
                         format!("targets[{p}].tdoa"),
@@ -292,7 +352,10 @@ pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option
                         "must be a finite number",
                     ));
                 }
-                tau.iter().zip(&baselines).map(|(t, d)| c * t + d).collect()
+                for (t, d) in tau.iter_mut().zip(&baselines) {
+                    *t = c * *t + d;
+                }
+                tau
             }
             (Some(_), Some(_)) => {
                 return Err(invalid(
@@ -311,9 +374,10 @@ pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option
             azimuth: t.azimuth,
             bistatic_range,
         });
+        ids.push(t.id);
     }
     let obs = Observations::new(geometry, targets, noise, case.bias_model.into())?;
-    Ok((obs, case.targets.iter().map(|t| t.id.clone()).collect()))
+    Ok((obs, ids))
 }
 
 /// One result, as written.

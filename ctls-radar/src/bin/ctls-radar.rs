@@ -148,7 +148,7 @@ struct SimulateArgs {
 }
 
 /// Outcome of one case, ordered by severity (the exit code).
-#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Outcome {
     Converged = 0,
     NotConverged = 1,
@@ -270,6 +270,24 @@ fn run_locate(args: &LocateArgs) -> Outcome {
 /// its size in fresh pages, a tenth of the run in the kernel).
 const BATCH_CHUNK: usize = 256;
 
+/// One line of a batch: its input, its result line, and the outcome.
+#[derive(Debug)]
+struct BatchSlot {
+    input: Vec<u8>,
+    output: Vec<u8>,
+    outcome: Result<Outcome, String>,
+}
+
+impl Default for BatchSlot {
+    fn default() -> Self {
+        Self {
+            input: Vec::new(),
+            output: Vec::new(),
+            outcome: Ok(Outcome::Converged),
+        }
+    }
+}
+
 /// One JSON Lines input line: `Err` for a blank line or invalid UTF-8, so
 /// that it still gets its output line.
 fn batch_line(raw: &[u8]) -> Result<&str, String> {
@@ -306,12 +324,15 @@ fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome 
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut worst = Outcome::Converged;
     let mut line_no = 0usize;
-    let mut chunk: Vec<Vec<u8>> = Vec::with_capacity(BATCH_CHUNK);
+    // Each slot keeps its input line and its result line from chunk to
+    // chunk: after the first chunk, reading and writing allocate nothing.
+    let mut slots: Vec<BatchSlot> = (0..BATCH_CHUNK).map(|_| BatchSlot::default()).collect();
     loop {
-        chunk.clear();
-        while chunk.len() < BATCH_CHUNK {
-            let mut raw = Vec::new();
-            match input.read_until(b'\n', &mut raw) {
+        let mut filled = 0;
+        while filled < BATCH_CHUNK {
+            let raw = &mut slots[filled].input;
+            raw.clear();
+            match input.read_until(b'\n', raw) {
                 Ok(0) => break,
                 Ok(_) => {
                     for end in [b'\n', b'\r'] {
@@ -319,7 +340,7 @@ fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome 
                             raw.pop();
                         }
                     }
-                    chunk.push(raw);
+                    filled += 1;
                 }
                 Err(e) => {
                     eprintln!("error: cannot read the input: {e}");
@@ -327,43 +348,45 @@ fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome 
                 }
             }
         }
-        if chunk.is_empty() {
+        if filled == 0 {
             break;
         }
         // Each worker also writes its result line: serialising afterwards on
         // one thread would leave the other cores idle for a tenth of the run.
-        let work = || {
-            chunk
-                .par_iter()
-                .map(|raw| {
-                    let line = batch_line(raw)?;
-                    solve(line, options, name).map(|(res, outcome)| {
-                        let line = serde_json::to_string(&res)
-                            .unwrap_or_else(|e| error_line(&format!("cannot write the result: {e}")));
-                        (line, outcome)
-                    })
-                })
-                .collect::<Vec<_>>()
+        let mut work = || {
+            slots[..filled].par_iter_mut().for_each(|slot| {
+                slot.output.clear();
+                slot.outcome = match batch_line(&slot.input).and_then(|line| solve(line, options, name)) {
+                    Ok((res, outcome)) => {
+                        if let Err(e) = serde_json::to_writer(&mut slot.output, &res) {
+                            slot.output.clear();
+                            slot.output.extend_from_slice(
+                                error_line(&format!("cannot write the result: {e}")).as_bytes(),
+                            );
+                        }
+                        Ok(outcome)
+                    }
+                    Err(e) => Err(e),
+                };
+            })
         };
-        let results = match &pool {
+        match &pool {
             Some(pool) => pool.install(work),
             None => work(),
-        };
-        for r in results {
+        }
+        for slot in &mut slots[..filled] {
             line_no += 1;
-            let line = match r {
-                Ok((line, outcome)) => {
-                    worst = worst.max(outcome);
-                    line
-                }
+            match std::mem::replace(&mut slot.outcome, Ok(Outcome::Converged)) {
+                Ok(outcome) => worst = worst.max(outcome),
                 Err(e) => {
                     worst = Outcome::Invalid;
                     let e = one_line(&e);
                     eprintln!("line {line_no}: {e}");
-                    error_line(&e)
+                    slot.output.clear();
+                    slot.output.extend_from_slice(error_line(&e).as_bytes());
                 }
-            };
-            if let Err(e) = writeln!(out, "{line}") {
+            }
+            if let Err(e) = out.write_all(&slot.output).and_then(|()| out.write_all(b"\n")) {
                 return write_failure(&e, worst);
             }
         }
