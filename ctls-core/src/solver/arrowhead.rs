@@ -23,7 +23,7 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::separable::ParameterLayout;
-use crate::solver::system::{BlockPlace, NormalSystem};
+use crate::solver::system::{BlockParts, BlockPlace, NormalSystem};
 
 const SHARED: u32 = u32::MAX;
 
@@ -782,6 +782,20 @@ impl NormalSystem for ArrowheadSystem {
         for (a, v) in self.a[c0..c0 + n * s].iter_mut().zip(&c[..n * s]) {
             *a += v;
         }
+    }
+
+    #[inline]
+    fn block_parts(&mut self, b: usize) -> Option<BlockParts<'_>> {
+        let st = &*self.st;
+        let (n, s) = (st.size[b], st.s);
+        let (dof, cof) = (st.d_off[b], st.c0 + st.c_off[b]);
+        let (dc, sh) = self.a.split_at_mut(st.s0);
+        let (d, c) = dc.split_at_mut(st.c0);
+        Some(BlockParts {
+            d: &mut d[dof..dof + n * n],
+            c: &mut c[cof - st.c0..cof - st.c0 + n * s],
+            sh,
+        })
     }
 
     fn add_shared(&mut self, h: &[f64]) {

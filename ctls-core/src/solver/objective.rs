@@ -334,13 +334,33 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             BlockTerms::Curvature(Curvature::Newton) => Order::Hessian,
             _ => Order::Gradient,
         };
-        path.sh.fill(0.0);
+        // A system that lends its storage is summed into in place: each
+        // block's `D_b`, `C_b` is zeroed as the block starts and `S` once,
+        // and the pass writes every entry, so the system needs no clearing.
+        // Either way every entry is the same sum from 0 in row order.
+        let direct = layout.blocks() > 0 && sys.block_parts(0).is_some();
+        let direct_info =
+            layout.blocks() > 0 && info.as_deref_mut().is_some_and(|i| i.block_parts(0).is_some());
+        if direct {
+            if let Some(p) = sys.block_parts(0) {
+                p.sh.fill(0.0);
+            }
+        } else {
+            sys.clear();
+            path.sh.fill(0.0);
+        }
         if let Some(info) = info.as_deref_mut() {
-            info.clear();
             let nl = layout.max_block_size();
             for (v, len) in path.info.iter_mut().zip([nl * nl, nl * s, s * s]) {
                 v.clear();
                 v.resize(len, 0.0);
+            }
+            if direct_info {
+                if let Some(p) = info.block_parts(0) {
+                    p.sh.fill(0.0);
+                }
+            } else {
+                info.clear();
             }
         }
         let mut f = 0.0;
@@ -353,21 +373,43 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 return Err(Breakdown::InvalidRow { equation: next_row });
             }
             next_row = rows.end;
-            let (d, c) = (&mut path.d[..nl * nl], &mut path.c[..nl * s]);
+            let place = BlockPlace {
+                block: b,
+                start: block.start,
+                size: nl,
+            };
+            let parts = if direct { sys.block_parts(b) } else { None };
+            let (d, c, sh) = match parts {
+                Some(p) => (p.d, p.c, p.sh),
+                None => (&mut path.d[..nl * nl], &mut path.c[..nl * s], &mut path.sh[..]),
+            };
             d.fill(0.0);
             c.fill(0.0);
-            let info_acc = if info.is_some() {
-                let [di, ci, shi] = &mut path.info;
-                di[..nl * nl].fill(0.0);
-                ci[..nl * s].fill(0.0);
-                Some(InfoAcc {
-                    d: &mut di[..nl * nl],
-                    c: &mut ci[..nl * s],
-                    sh: &mut shi[..],
-                })
-            } else {
-                None
+            let with_info = info.is_some();
+            let info_parts = match info.as_deref_mut() {
+                Some(i) if direct_info => i.block_parts(b),
+                _ => None,
             };
+            let mut info_acc = match (info_parts, with_info) {
+                (Some(p), _) => Some(InfoAcc {
+                    d: p.d,
+                    c: p.c,
+                    sh: p.sh,
+                }),
+                (None, true) => {
+                    let [di, ci, shi] = &mut path.info;
+                    Some(InfoAcc {
+                        d: &mut di[..nl * nl],
+                        c: &mut ci[..nl * s],
+                        sh: &mut shi[..],
+                    })
+                }
+                (None, false) => None,
+            };
+            if let Some(acc) = info_acc.as_mut() {
+                acc.d.fill(0.0);
+                acc.c.fill(0.0);
+            }
             let assembly = Assembly {
                 terms,
                 w: &self.w[rows.clone()],
@@ -377,57 +419,59 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 shared: s,
                 g: &mut *g,
                 gn_diag: &mut *gn_diag,
-                d,
-                c,
-                sh: &mut path.sh,
+                d: &mut *d,
+                c: &mut *c,
+                sh,
                 f,
                 validate: !self.validated,
-                info: info_acc,
+                info: info_acc.as_mut().map(|a| InfoAcc {
+                    d: &mut *a.d,
+                    c: &mut *a.c,
+                    sh: &mut *a.sh,
+                }),
             };
             let mut block_rows = BlockRows::assemble(order, rows.start, assembly);
             self.problem.evaluate_block(b, x, &mut block_rows);
             f = block_rows.finish()?;
-            let (d, c) = (&path.d[..nl * nl], &path.c[..nl * s]);
             if !(all_finite(d) && all_finite(c)) {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
-            sys.add_block(
-                BlockPlace {
-                    block: b,
-                    start: block.start,
-                    size: nl,
-                },
-                &path.d[..nl * nl],
-                &path.c[..nl * s],
-            );
-            if let Some(info) = info.as_deref_mut() {
-                let (di, ci) = (&path.info[0][..nl * nl], &path.info[1][..nl * s]);
-                if !(all_finite(di) && all_finite(ci)) {
-                    return Err(Breakdown::NonFiniteEvaluation);
-                }
-                info.add_block(
-                    BlockPlace {
-                        block: b,
-                        start: block.start,
-                        size: nl,
-                    },
-                    di,
-                    ci,
-                );
+            if let Some(acc) = info_acc.as_ref()
+                && !(all_finite(acc.d) && all_finite(acc.c))
+            {
+                return Err(Breakdown::NonFiniteEvaluation);
+            }
+            if !direct {
+                sys.add_block(place, &path.d[..nl * nl], &path.c[..nl * s]);
+            }
+            if let (Some(info), false) = (info.as_deref_mut(), direct_info) {
+                info.add_block(place, &path.info[0][..nl * nl], &path.info[1][..nl * s]);
             }
         }
         if next_row != self.w.len() {
             return Err(Breakdown::InvalidRow { equation: next_row });
         }
-        sys.add_shared(&path.sh);
-        if !(f.is_finite() && all_finite(&path.sh)) {
+        if !direct {
+            sys.add_shared(&path.sh);
+        }
+        let sh_finite = match sys.block_parts(0) {
+            Some(p) if direct => all_finite(p.sh),
+            _ => all_finite(&path.sh),
+        };
+        if !(f.is_finite() && sh_finite) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
         if let Some(info) = info {
-            if !all_finite(&path.info[2]) {
+            let finite = match info.block_parts(0) {
+                Some(p) if direct_info => all_finite(p.sh),
+                _ => all_finite(&path.info[2]),
+            };
+            if !finite {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
-            info.add_shared(&path.info[2]);
+            if !direct_info {
+                info.add_shared(&path.info[2]);
+            }
         }
         Ok(f)
     }
@@ -455,7 +499,6 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     ) -> Result<f64, Breakdown> {
         g.fill(0.0);
         gn_diag.fill(0.0);
-        sys.clear();
         let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, info)?;
         if !g.iter().all(|v| v.is_finite()) {
             return Err(Breakdown::NonFiniteEvaluation);
@@ -591,12 +634,12 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
     }
 
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
-        info.clear();
         if middle.is_none() && self.blocks.is_some() {
             self.block_pass(x, BlockTerms::Information, &mut [], &mut [], info, None)?;
             self.validated = true;
             return Ok(());
         }
+        info.clear();
         if let Some(m) = middle.as_deref_mut() {
             m.clear();
         }

@@ -48,6 +48,15 @@ pub(crate) trait NormalSystem: Sized {
     /// triangle read).
     fn add_shared(&mut self, h: &[f64]);
 
+    /// The storage of block `b`'s `D_b` and `C_b` (the layouts of
+    /// [`add_block`](Self::add_block)) and of `S`, for a system that keeps
+    /// them contiguous: a block pass then sums its rows in place, and a
+    /// pass that writes every block and `S` once needs no
+    /// [`clear`](Self::clear). `None`: accumulate elsewhere and add.
+    fn block_parts(&mut self, _b: usize) -> Option<BlockParts<'_>> {
+        None
+    }
+
     /// Adds a dense symmetric `L × L` matrix (general dense problems only).
     fn add_dense(&mut self, h: &Mat<f64>);
 
@@ -64,6 +73,13 @@ pub(crate) trait NormalSystem: Sized {
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its
     /// conditioning; `A` is an information matrix.
     fn into_covariance(self, middle: Option<Self>) -> Result<Covariance, CovarianceError>;
+}
+
+/// One block's `D_b`, `C_b` and the shared `S`, in a system's storage.
+pub(crate) struct BlockParts<'a> {
+    pub d: &'a mut [f64],
+    pub c: &'a mut [f64],
+    pub sh: &'a mut [f64],
 }
 
 /// Where a local block sits: its index, its first unknown and its size.
