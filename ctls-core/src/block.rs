@@ -230,6 +230,8 @@ impl<'a> BlockRows<'a> {
     /// was invalid or did not evaluate, or if the problem pushed more or
     /// fewer rows than [`block_rows`](crate::SeparableProblem::block_rows)
     /// declared.
+    // Inlined: by value, the whole view would be copied into the call.
+    #[inline(always)]
     pub(crate) fn finish(self) -> Result<f64, Breakdown> {
         match self.error {
             Some(e) => Err(e),

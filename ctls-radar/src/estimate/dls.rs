@@ -174,12 +174,10 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
             variance,
             weight,
         };
-        // A pseudo-linear row touches at most four unknowns.
-        let (mut vars, mut grads) = ([0usize; 4], [0.0f64; 4]);
-        let nv = jet.vars().len();
-        vars[..nv].copy_from_slice(jet.vars());
-        grads[..nv].copy_from_slice(jet.grad_residual());
-        for (&v, &g) in vars[..nv].iter().zip(&grads[..nv]) {
+        // (Indexed, not copied: two variable-length copies per row were
+        // two calls to memcpy.)
+        for k in 0..jet.vars().len() {
+            let (v, g) = (jet.vars()[k], jet.grad_residual()[k]);
             if v < aux.shared_start() {
                 let p = v / bs;
                 let rr = x[aux.range(p)].abs().max(1.0);

@@ -237,7 +237,9 @@ pub(crate) fn posterior_pipeline(
         }
         solver.absolute_step_tolerance = Some(tol);
     }
-    let mut current = obs.clone();
+    // The data corrected by the biases found so far (borrowed until a pass
+    // is followed by another).
+    let mut current = std::borrow::Cow::Borrowed(obs);
     let mut range_bias = vec![0.0; model.range_bias_count(nm)];
     let mut azimuth_bias = vec![0.0; model.azimuth_bias_count(np)];
     let mut stages: Vec<StageReport> = Vec::new();
@@ -337,9 +339,12 @@ pub(crate) fn posterior_pipeline(
         // A pass whose own solves failed cannot be corrected by more passes:
         // report it rather than iterate on garbage.
         let pass_failed = !est.report.converged || !est.state.is_finite();
-        current = current.corrected(dr, da);
+        let stop = converged || pass_failed;
+        if !stop {
+            current = std::borrow::Cow::Owned(current.corrected(dr, da));
+        }
         last = Some(est);
-        if converged || pass_failed {
+        if stop {
             converged &= !pass_failed;
             break;
         }
