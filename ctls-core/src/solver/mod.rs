@@ -723,7 +723,13 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     };
     let covariance = if opts.covariance {
         match info_sys {
-            Some(info) if info_at_x => info.into_covariance(None),
+            Some(info) if info_at_x => {
+                // The iteration's two systems are done with: free them
+                // before the covariance works (a dense system is L × L).
+                drop(spare_system);
+                drop(sys);
+                info.into_covariance(None)
+            }
             _ => covariance_at(obj, &x, opts.weighting, Some(spare_system.unwrap_or(sys))),
         }
     } else {
