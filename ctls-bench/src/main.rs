@@ -1,8 +1,9 @@
-//! `ctls-bench`: the seed paper's experiments (`paper`) and the scaling
-//! study (`scale`).
+//! `ctls-bench`: the seed paper's experiments (`paper`), the scaling
+//! study (`scale`) and the command line's batch time (`batch`).
 //!
 //! `cargo run --release -p ctls-bench -- paper [--quick] [--out DIR]`
 
+mod batch;
 mod estimators;
 mod montecarlo;
 mod paper;
@@ -51,6 +52,24 @@ enum Command {
         #[arg(long)]
         quick: bool,
     },
+    /// The command-line tool's batch time per paper case (`ctls-radar
+    /// locate --batch` as a child process; build it first, e.g. `cargo
+    /// build --profile dist -p ctls-radar`).
+    Batch {
+        /// `ctls-radar` binaries to time, alternately (default: the one
+        /// beside this executable).
+        #[arg(long)]
+        cli: Vec<PathBuf>,
+        /// Paper cases in the batch.
+        #[arg(long, default_value_t = 2000)]
+        cases: usize,
+        /// Timed rounds per binary and thread count.
+        #[arg(long, default_value_t = 20)]
+        rounds: usize,
+        /// Worker threads to time (`--jobs`; repeat for several).
+        #[arg(long, default_values_t = [1, 2])]
+        jobs: Vec<usize>,
+    },
     /// One configuration of `scale` (run in a child process).
     #[command(hide = true)]
     ScaleOne {
@@ -87,6 +106,26 @@ fn main() -> ExitCode {
             }
         }
         Command::Scale { quick } => match scale::run(quick) {
+            Ok(table) => {
+                println!("{table}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Batch {
+            cli,
+            cases,
+            rounds,
+            jobs,
+        } => match batch::run(&batch::BatchConfig {
+            cli,
+            cases,
+            rounds,
+            jobs,
+        }) {
             Ok(table) => {
                 println!("{table}");
                 ExitCode::SUCCESS

@@ -132,7 +132,7 @@ fn child(targets: usize, transmitters: usize, dense: bool, with_json: bool) -> B
     Ok(serde_json::from_slice(&out.stdout)?)
 }
 
-fn cpu_model() -> String {
+pub(crate) fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {
