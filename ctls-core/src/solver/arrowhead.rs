@@ -784,7 +784,7 @@ impl NormalSystem for ArrowheadSystem {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn block_parts(&mut self, b: usize) -> Option<BlockParts<'_>> {
         let st = &*self.st;
         let (n, s) = (st.size[b], st.s);
