@@ -356,18 +356,18 @@ fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome 
         let mut work = || {
             slots[..filled].par_iter_mut().for_each(|slot| {
                 slot.output.clear();
-                slot.outcome = match batch_line(&slot.input).and_then(|line| solve(line, options, name)) {
-                    Ok((res, outcome)) => {
-                        if let Err(e) = serde_json::to_writer(&mut slot.output, &res) {
-                            slot.output.clear();
-                            slot.output.extend_from_slice(
+                let output = &mut slot.output;
+                slot.outcome = batch_line(&slot.input)
+                    .and_then(|line| solve(line, options, name))
+                    .map(|(res, outcome)| {
+                        if let Err(e) = serde_json::to_writer(&mut *output, &res) {
+                            output.clear();
+                            output.extend_from_slice(
                                 error_line(&format!("cannot write the result: {e}")).as_bytes(),
                             );
                         }
-                        Ok(outcome)
-                    }
-                    Err(e) => Err(e),
-                };
+                        outcome
+                    });
             })
         };
         match &pool {
