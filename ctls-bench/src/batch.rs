@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use ctls_radar::{Scenario, json};
 
-type BoxResult<T> = Result<T, Box<dyn std::error::Error>>;
+use crate::BoxResult;
 
 /// What to run.
 #[derive(Debug, Clone)]

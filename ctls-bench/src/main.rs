@@ -15,6 +15,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// The runners' result: any error ends the command with its message.
+type BoxResult<T> = Result<T, Box<dyn std::error::Error>>;
+
 // The allocator the `ctls-radar` tool ships with, so that the timings are
 // the tool's (the estimators' many short-lived vectors, and at large P the
 // megabyte-sized systems of every stage, are served faster than by the
@@ -105,56 +108,40 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Scale { quick } => match scale::run(quick) {
-            Ok(table) => {
-                println!("{table}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
-        },
+        Command::Scale { quick } => print_or_fail(scale::run(quick)),
         Command::Batch {
             cli,
             cases,
             rounds,
             jobs,
-        } => match batch::run(&batch::BatchConfig {
+        } => print_or_fail(batch::run(&batch::BatchConfig {
             cli,
             cases,
             rounds,
             jobs,
-        }) {
-            Ok(table) => {
-                println!("{table}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
-        },
+        })),
         Command::ScaleOne {
             targets,
             transmitters,
             solver,
             json,
-        } => match scale::measure_one(targets, transmitters, solver == "dense", json) {
-            Ok(m) => match serde_json::to_string(&m) {
-                Ok(s) => {
-                    println!("{s}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            },
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
-        },
+        } => print_or_fail(
+            scale::measure_one(targets, transmitters, solver == "dense", json)
+                .and_then(|m| Ok(serde_json::to_string(&m)?)),
+        ),
+    }
+}
+
+/// Prints a command's output, or its error (exit code 2).
+fn print_or_fail(result: BoxResult<String>) -> ExitCode {
+    match result {
+        Ok(text) => {
+            println!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
     }
 }

@@ -9,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use ctls_radar::{AzimuthBias, BiasModel, NoiseLevels, Point, RangeBias, Scenario};
 
+use crate::BoxResult;
 use crate::estimators::{self, Estimator};
 use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
 use crate::plot::{Series, line_chart, track_chart};
@@ -23,8 +24,6 @@ pub struct PaperConfig {
     /// Output directory.
     pub out: PathBuf,
 }
-
-type BoxResult<T> = Result<T, Box<dyn std::error::Error>>;
 
 struct Sweep {
     x: Vec<f64>,

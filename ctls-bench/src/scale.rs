@@ -12,7 +12,7 @@ use ctls_core::LinearSolver;
 use ctls_radar::{LocateOptions, RandomScenario, Scenario, json, locate};
 use serde::{Deserialize, Serialize};
 
-type BoxResult<T> = Result<T, Box<dyn std::error::Error>>;
+use crate::BoxResult;
 
 /// One measured configuration.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -788,12 +788,12 @@ impl NormalSystem for ArrowheadSystem {
     fn block_parts(&mut self, b: usize) -> Option<BlockParts<'_>> {
         let st = &*self.st;
         let (n, s) = (st.size[b], st.s);
-        let (dof, cof) = (st.d_off[b], st.c0 + st.c_off[b]);
+        let (dof, cof) = (st.d_off[b], st.c_off[b]);
         let (dc, sh) = self.a.split_at_mut(st.s0);
         let (d, c) = dc.split_at_mut(st.c0);
         Some(BlockParts {
             d: &mut d[dof..dof + n * n],
-            c: &mut c[cof - st.c0..cof - st.c0 + n * s],
+            c: &mut c[cof..cof + n * s],
             sh,
         })
     }

@@ -63,9 +63,7 @@ pub(crate) trait Objective {
         gn_diag: &mut [f64],
         info: &mut Self::System,
     ) -> Result<f64, Breakdown> {
-        let f = self.linearize(x, curvature, g, sys, gn_diag)?;
-        self.information(x, info, None)?;
-        Ok(f)
+        linearize_then_information(self, x, curvature, g, sys, gn_diag, info)
     }
 
     /// The optimal perturbation `E*(x)`.
@@ -75,6 +73,22 @@ pub(crate) trait Objective {
     fn is_linear(&self) -> bool {
         false
     }
+}
+
+/// [`Objective::linearize_with_information`] as two passes: a
+/// linearisation, then the information matrix at the same point.
+fn linearize_then_information<O: Objective + ?Sized>(
+    obj: &mut O,
+    x: &[f64],
+    curvature: Curvature,
+    g: &mut [f64],
+    sys: &mut O::System,
+    gn_diag: &mut [f64],
+    info: &mut O::System,
+) -> Result<f64, Breakdown> {
+    let f = obj.linearize(x, curvature, g, sys, gn_diag)?;
+    obj.information(x, info, None)?;
+    Ok(f)
 }
 
 /// Whether every entry is finite (no early exit: the loop vectorises).
@@ -350,17 +364,17 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             path.sh.fill(0.0);
         }
         if let Some(info) = info.as_deref_mut() {
-            let nl = layout.max_block_size();
-            for (v, len) in path.info.iter_mut().zip([nl * nl, nl * s, s * s]) {
-                v.clear();
-                v.resize(len, 0.0);
-            }
             if direct_info {
                 if let Some(p) = info.block_parts(0) {
                     p.sh.fill(0.0);
                 }
             } else {
                 info.clear();
+                let nl = layout.max_block_size();
+                for (v, len) in path.info.iter_mut().zip([nl * nl, nl * s, s * s]) {
+                    v.clear();
+                    v.resize(len, 0.0);
+                }
             }
         }
         let mut f = 0.0;
@@ -625,9 +639,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         info: &mut S,
     ) -> Result<f64, Breakdown> {
         if self.blocks.is_none() {
-            let f = self.linearize(x, curvature, g, sys, gn_diag)?;
-            self.information(x, info, None)?;
-            return Ok(f);
+            return linearize_then_information(self, x, curvature, g, sys, gn_diag, info);
         }
         let curvature = self.curvature_for(curvature);
         self.linearize_blocks(x, curvature, g, sys, gn_diag, Some(info))

@@ -1,5 +1,6 @@
 //! One statement of a row for both of the core's evaluation paths: the
-//! row-at-a-time [`RowJet`] and a row of a block's [`BlockJet`].
+//! row-at-a-time [`RowJet`] and a row pushed into a block's [`BlockRows`]
+//! (through [`BlockSink`]).
 
 use ctls_core::{BlockRow, BlockRows, HessianEntry, Order, RowJet};
 
