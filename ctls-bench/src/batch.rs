@@ -176,9 +176,11 @@ mod tests {
             assert_eq!(obs.target_count(), expected.target_count());
             assert_eq!(ids[0].as_deref(), Some("t1"));
             for (a, b) in obs.targets().iter().zip(expected.targets()) {
-                // Delays in seconds and back: within rounding of the range sums.
+                // Delays in seconds and back (u = c·τ + d, τ printed to the
+                // shortest round trip, read back within an ulp): a few
+                // roundings of u, d and c·τ, 10⁻¹² relative at most.
                 for (u, v) in a.bistatic_range.iter().zip(&b.bistatic_range) {
-                    assert!((u - v).abs() <= 1e-9 * v.abs(), "{u} against {v}");
+                    assert!((u - v).abs() <= 1e-12 * v.abs(), "{u} against {v}");
                 }
             }
         }
