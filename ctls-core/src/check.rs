@@ -2,11 +2,11 @@
 
 use faer::Mat;
 
-use crate::block::{BlockRows, HessianEntry, RecordedRow};
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::Weighting;
 use crate::problem::CtlsProblem;
-use crate::separable::{Order, RowJet, SeparableProblem, validate_rows};
+use crate::rows::{HessianEntry, Order, RecordedRow, RowRecords, RowWriter, Sink};
+use crate::separable::{SeparableProblem, record_row, validate_rows};
 use crate::solver::objective::Objective;
 use crate::solver::system::DenseSystem;
 use crate::solver::{Curvature, dense_objective, separable_objective};
@@ -170,7 +170,7 @@ fn differences<O: Objective<System = DenseSystem>>(
 }
 
 /// Agreement of a separable problem's block evaluation
-/// ([`SeparableProblem::evaluate_block`]) with its row evaluation
+/// ([`BlockProblem::evaluate_block`](crate::BlockProblem::evaluate_block)) with its row evaluation
 /// ([`SeparableProblem::evaluate_row`]) at one point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BlockRowCheck {
@@ -194,10 +194,9 @@ pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) ->
     check_len("point", layout.len(), x.len())?;
     check_finite("point", x)?;
     let invalid = |reason: String| CtlsError::InvalidLayout { reason };
-    if !problem.evaluates_blocks() {
+    let Some(blocks) = problem.blocks() else {
         return Err(invalid("the problem evaluates rows one at a time only".into()));
-    }
-    let mut row_jet = RowJet::new(problem.max_row_vars());
+    };
     let mut worst = BlockRowCheck {
         max_relative_difference: 0.0,
         worst_equation: None,
@@ -220,9 +219,9 @@ pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) ->
         }
     };
     let mut next = 0;
-    let mut recorded = Vec::new();
+    let (mut recorded, mut row) = (RowRecords::default(), RowRecords::default());
     for b in 0..layout.blocks() {
-        let rows = problem.block_rows(b);
+        let rows = blocks.block_rows(b);
         if rows.start != next || rows.end < rows.start || rows.end > problem.equations() {
             return Err(invalid(format!(
                 "block {b}'s rows {rows:?} do not follow on from equation {next}"
@@ -230,14 +229,19 @@ pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) ->
         }
         next = rows.end;
         recorded.clear();
-        let mut sink = BlockRows::record(Order::Hessian, rows.start, rows.len(), &mut recorded);
-        problem.evaluate_block(b, x, &mut sink);
-        sink.finish()
+        let mut out = RowWriter::new(
+            Order::Hessian,
+            rows.start,
+            rows.len(),
+            Sink::Record(&mut recorded),
+        );
+        blocks.evaluate_block(b, x, &mut out);
+        out.finish()
             .map_err(|_| invalid(format!("block {b} did not push its {} rows", rows.len())))?;
-        for (rec, i) in recorded.iter().zip(rows) {
-            row_jet.reset(Order::Hessian);
-            problem.evaluate_row(i, x, &mut row_jet);
-            compare_row(rec, &row_jet, i, &mut note);
+        for (k, i) in rows.enumerate() {
+            row.clear();
+            record_row(problem, i, x, Order::Hessian, &mut row)?;
+            compare_row(&recorded.get(k), &row.get(0), i, &mut note);
         }
     }
     if next != problem.equations() {
@@ -251,10 +255,9 @@ pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) ->
 
 /// Notes every value and derivative of the two statements of row `i`,
 /// matched by parameter.
-fn compare_row(rec: &RecordedRow, jet: &RowJet, i: usize, note: &mut impl FnMut(f64, f64, usize)) {
-    note(rec.residual, jet.residual, i);
-    note(rec.perturbation, jet.perturbation, i);
-    let p = jet.parts();
+fn compare_row(rec: &RecordedRow<'_>, p: &RecordedRow<'_>, i: usize, note: &mut impl FnMut(f64, f64, usize)) {
+    note(rec.residual, p.residual, i);
+    note(rec.perturbation, p.perturbation, i);
     let mut all: Vec<usize> = rec.vars.iter().chain(p.vars).copied().collect();
     all.sort_unstable();
     all.dedup();

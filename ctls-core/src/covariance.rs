@@ -5,8 +5,6 @@ use std::sync::Arc;
 use faer::linalg::solvers::DenseSolveCore;
 use faer::{Mat, Side};
 
-use crate::solver::arrowhead::ArrowheadCovariance;
-
 /// Why no covariance is available.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
@@ -24,24 +22,32 @@ pub enum CovarianceError {
     Breakdown,
 }
 
+/// A covariance kept in factored form, its entries computed on request.
+pub(crate) trait FactoredCovariance: std::fmt::Debug + Send + Sync {
+    /// The order.
+    fn dim(&self) -> usize;
+    /// Entry `(i, j)`.
+    fn get(&self, i: usize, j: usize) -> f64;
+}
+
 #[derive(Debug)]
 enum Inner {
     Dense(Mat<f64>),
-    Arrowhead(Box<ArrowheadCovariance>),
+    Factored(Box<dyn FactoredCovariance>),
 }
 
 impl Inner {
     fn get(&self, i: usize, j: usize) -> f64 {
         match self {
             Self::Dense(m) => m[(i, j)],
-            Self::Arrowhead(a) => a.get(i, j),
+            Self::Factored(a) => a.get(i, j),
         }
     }
 
     fn dim(&self) -> usize {
         match self {
             Self::Dense(m) => m.nrows(),
-            Self::Arrowhead(a) => a.dim(),
+            Self::Factored(a) => a.dim(),
         }
     }
 }
@@ -110,9 +116,9 @@ impl Covariance {
         })
     }
 
-    pub(crate) fn from_arrowhead(a: ArrowheadCovariance, reciprocal_condition: f64) -> Self {
+    pub(crate) fn from_factored(a: Box<dyn FactoredCovariance>, reciprocal_condition: f64) -> Self {
         Self {
-            inner: Arc::new(Inner::Arrowhead(Box::new(a))),
+            inner: Arc::new(Inner::Factored(a)),
             map: None,
             reciprocal_condition,
         }

@@ -4,7 +4,8 @@ use faer::MatMut;
 
 use crate::noise::NoiseMatrix;
 use crate::problem::{CtlsProblem, Dimensions};
-use crate::separable::{Order, RowJet, SeparableProblem};
+use crate::rows::{Order, RecordedRow, RowRecords};
+use crate::separable::{SeparableProblem, record_row};
 
 /// Presents a [`SeparableProblem`] as a general [`CtlsProblem`] with a
 /// diagonal perturbation map, so that it can be solved by the dense
@@ -15,12 +16,26 @@ use crate::separable::{Order, RowJet, SeparableProblem};
 pub struct DenseView<'a, P: ?Sized>(pub &'a P);
 
 impl<P: SeparableProblem + ?Sized> DenseView<'_, P> {
-    fn for_each_row(&self, x: &[f64], order: Order, mut f: impl FnMut(usize, &RowJet)) {
-        let mut jet = RowJet::new(self.0.max_row_vars());
+    /// `f` on every row; a row that cannot be stated is seen as a row of
+    /// NaN values, which the dense solver reports as a breakdown.
+    fn for_each_row(&self, x: &[f64], order: Order, mut f: impl FnMut(usize, &RecordedRow<'_>)) {
+        let mut records = RowRecords::default();
         for i in 0..self.0.equations() {
-            jet.reset(order);
-            self.0.evaluate_row(i, x, &mut jet);
-            f(i, &jet);
+            records.clear();
+            if record_row(self.0, i, x, order, &mut records).is_ok() {
+                f(i, &records.get(0));
+            } else {
+                let nan = RecordedRow {
+                    vars: &[],
+                    residual: f64::NAN,
+                    perturbation: f64::NAN,
+                    grad_r: &[],
+                    grad_b: &[],
+                    hess_r: &[],
+                    hess_b: &[],
+                };
+                f(i, &nan);
+            }
         }
     }
 }
@@ -41,7 +56,7 @@ impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
 
     fn jacobian(&self, x: &[f64], mut jac: MatMut<'_, f64>) {
         self.for_each_row(x, Order::Gradient, |i, jet| {
-            let p = jet.parts();
+            let p = jet;
             for (k, &v) in p.vars.iter().enumerate() {
                 jac[(i, v)] += p.grad_r[k];
             }
@@ -61,7 +76,7 @@ impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
         mut btl_x: MatMut<'_, f64>,
     ) {
         self.for_each_row(x, Order::Gradient, |i, jet| {
-            let p = jet.parts();
+            let p = jet;
             for (k, &v) in p.vars.iter().enumerate() {
                 be_x[(i, v)] += p.grad_b[k] * e[i];
                 btl_x[(i, v)] += p.grad_b[k] * lambda[i];
@@ -71,7 +86,7 @@ impl<P: SeparableProblem + ?Sized> CtlsProblem for DenseView<'_, P> {
 
     fn lagrangian_hessian(&self, x: &[f64], lambda: &[f64], e: &[f64], mut hess: MatMut<'_, f64>) {
         self.for_each_row(x, Order::Hessian, |i, jet| {
-            let p = jet.parts();
+            let p = jet;
             let terms = p
                 .hess_r
                 .iter()

@@ -57,30 +57,32 @@
 //! # Ok::<(), ctls_core::CtlsError>(())
 //! ```
 
-mod block;
 mod check;
 mod covariance;
 mod dense_view;
 mod error;
+mod layout;
 mod linear;
 mod linearized;
 mod noise;
 mod problem;
+mod rows;
 mod separable;
 mod solver;
 
-pub use block::{BlockRow, BlockRows, HessianEntry};
 pub use check::{
     BlockRowCheck, DerivativeCheck, check_block_rows, check_derivatives, check_separable_derivatives,
 };
 pub use covariance::{Covariance, CovarianceError};
 pub use dense_view::DenseView;
 pub use error::{Breakdown, CtlsError, Result};
+pub use layout::ParameterLayout;
 pub use linear::{LinearCtls, StructureMatrix};
 pub use linearized::{LinearWeights, Linearized};
 pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};
-pub use separable::{Order, ParameterLayout, RowJet, SeparableProblem};
+pub use rows::{HessianEntry, Order, RecordedRow, Row, RowRecords, RowWriter};
+pub use separable::{BlockProblem, SeparableProblem};
 pub use solver::{CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
 
 /// The `faer` version this crate's public API uses.

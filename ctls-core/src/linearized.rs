@@ -1,10 +1,11 @@
 //! The linearisation of a separable problem: a weighted linear
 //! least-squares problem.
 
-use crate::block::BlockRows;
 use crate::error::{CtlsError, Result, check_finite, check_len};
+use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
-use crate::separable::{Order, ParameterLayout, RowJet, SeparableProblem};
+use crate::rows::{Order, RowRecords, RowWriter};
+use crate::separable::{BlockProblem, SeparableProblem, record_row};
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,31 +41,32 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
         check_finite("linearisation point", x0)?;
         let n = inner.equations();
         let layout = inner.layout();
-        let mut jet = RowJet::new(inner.max_row_vars());
+        let mut records = RowRecords::default();
         let mut variance = Vec::with_capacity(n);
         for i in 0..n {
-            jet.reset(Order::Value);
-            inner.evaluate_row(i, x0, &mut jet);
+            records.clear();
+            record_row(inner, i, x0, Order::Value, &mut records)?;
+            let row = records.get(0);
             let w = match weights {
                 LinearWeights::Unit => 1.0,
                 LinearWeights::Ctls(Weighting::MaximumLikelihood) => {
-                    jet.perturbation.powi(2) * inner.noise_variance(i)
+                    row.perturbation.powi(2) * inner.noise_variance(i)
                 }
                 LinearWeights::Ctls(Weighting::Frobenius) => {
                     let g = inner.frobenius_gram(i).ok_or(CtlsError::WeightingUnavailable {
                         weighting: "frobenius",
                     })?;
-                    jet.perturbation.powi(2) / g
+                    row.perturbation.powi(2) / g
                 }
             };
-            if !(w.is_finite() && w > 0.0 && jet.residual.is_finite()) {
+            if !(w.is_finite() && w > 0.0 && row.residual.is_finite()) {
                 return Err(CtlsError::BadStart {
                     reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
                 });
             }
             variance.push(w);
             // (The solver checks the blocks on its first pass.)
-            if let Some(&v) = jet.vars().iter().find(|&&v| v >= layout.len()) {
+            if let Some(&v) = row.vars.iter().find(|&&v| v >= layout.len()) {
                 return Err(CtlsError::InvalidLayout {
                     reason: format!("equation {i} touches parameter {v} outside its layout"),
                 });
@@ -92,10 +94,6 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
         self.variance.len()
     }
 
-    fn max_row_vars(&self) -> usize {
-        self.inner.max_row_vars()
-    }
-
     fn noise_variance(&self, row: usize) -> f64 {
         self.variance[row]
     }
@@ -104,27 +102,29 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
         true
     }
 
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
-        // The gradient at x₀ is needed for the residual away from x₀ even
-        // when only values are asked for.
-        jet.reset(Order::Gradient);
-        self.inner.evaluate_row(row, &self.x0, jet);
-        jet.freeze_at(x, &self.x0);
+    /// The inner row at `x₀`, frozen: `r + ∇rᵀ(x − x₀)`, `b = −1`.
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        out.frozen(x, &self.x0, |frozen| {
+            self.inner.evaluate_row(row, &self.x0, frozen)
+        });
     }
 
     /// When the inner problem states its rows by blocks, so does its
-    /// linearisation: the inner rows at `x₀`, frozen as they are pushed.
-    fn evaluates_blocks(&self) -> bool {
-        self.inner.evaluates_blocks()
+    /// linearisation.
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        self.inner.blocks().map(|_| self as &dyn BlockProblem)
     }
+}
 
+/// The inner problem's blocks at `x₀`, frozen as they are pushed.
+impl<P: SeparableProblem + ?Sized> BlockProblem for Linearized<'_, P> {
     fn block_rows(&self, b: usize) -> std::ops::Range<usize> {
-        self.inner.block_rows(b)
+        self.inner.blocks().map_or(0..0, |inner| inner.block_rows(b))
     }
 
-    fn evaluate_block(&self, b: usize, x: &[f64], rows: &mut BlockRows<'_>) {
-        rows.frozen(x, &self.x0, |frozen| {
-            self.inner.evaluate_block(b, &self.x0, frozen)
-        });
+    fn evaluate_block(&self, b: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        if let Some(inner) = self.inner.blocks() {
+            out.frozen(x, &self.x0, |frozen| inner.evaluate_block(b, &self.x0, frozen));
+        }
     }
 }

@@ -21,8 +21,8 @@ use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
-use crate::covariance::{Covariance, CovarianceError};
-use crate::separable::ParameterLayout;
+use crate::covariance::{Covariance, CovarianceError, FactoredCovariance};
+use crate::layout::ParameterLayout;
 use crate::solver::system::{BlockParts, BlockPlace, NormalSystem};
 
 const SHARED: u32 = u32::MAX;
@@ -911,8 +911,8 @@ impl NormalSystem for ArrowheadSystem {
         if !(reciprocal_condition > 64.0 * f64::EPSILON * n as f64) {
             return Err(CovarianceError::Singular);
         }
-        Ok(Covariance::from_arrowhead(
-            ArrowheadCovariance::new(self, scale, middle),
+        Ok(Covariance::from_factored(
+            Box::new(ArrowheadCovariance::new(self, scale, middle)),
             reciprocal_condition,
         ))
     }
@@ -1020,5 +1020,15 @@ impl ArrowheadCovariance {
                 ci.iter().zip(&mc).map(|(a, b)| a * b).sum()
             }
         }
+    }
+}
+
+impl FactoredCovariance for ArrowheadCovariance {
+    fn dim(&self) -> usize {
+        ArrowheadCovariance::dim(self)
+    }
+
+    fn get(&self, i: usize, j: usize) -> f64 {
+        ArrowheadCovariance::get(self, i, j)
     }
 }

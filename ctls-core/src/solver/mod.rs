@@ -49,7 +49,9 @@ macro_rules! with_size {
 }
 
 pub(crate) mod arrowhead;
+pub(crate) mod assembly;
 pub(crate) mod objective;
+pub(crate) mod options;
 pub(crate) mod system;
 
 use crate::covariance::{Covariance, CovarianceError};
@@ -58,239 +60,10 @@ use crate::noise::{WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
+use assembly::RowTarget;
 use objective::{DenseObjective, Objective, SeparableObjective};
+pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
 use system::{DenseSystem, NormalSystem};
-
-/// Which curvature the iteration uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Curvature {
-    /// The exact Hessian of the CTLS cost: quadratic convergence near the
-    /// minimum. The default.
-    #[default]
-    Newton,
-    /// The Gauss–Newton matrix `2 AᵀΣ⁻¹A` (`A = J + ∂(B E*)/∂X`): always
-    /// positive semi-definite, needs only first derivatives, converges
-    /// linearly on problems with a non-zero residual.
-    GaussNewton,
-}
-
-/// Which linear algebra solves the Newton systems of a
-/// [`SeparableProblem`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum LinearSolver {
-    /// The block path when the layout has at least two local blocks, the
-    /// dense path otherwise.
-    #[default]
-    Auto,
-    /// Dense Cholesky of the `L × L` system: `O(L³)` work, `O(L²)` memory.
-    Dense,
-    /// Eliminate the local blocks (Schur complement on the shared
-    /// unknowns): `O(Σ n_b³ + n_b s²) + O(s³)` work and memory linear in the
-    /// number of blocks. The covariance comes from the same factorisation.
-    ///
-    /// Consecutive solves on one thread share work: each thread keeps the
-    /// block structure of its last four layouts and the storage of up to
-    /// eight dropped small systems (1 MiB each at most) for the next solve
-    /// of the same sizes. Results do not depend on it.
-    Schur,
-}
-
-impl LinearSolver {
-    fn schur_for(self, layout: &crate::ParameterLayout) -> bool {
-        match self {
-            Self::Auto => layout.blocks() >= 2,
-            Self::Dense => false,
-            Self::Schur => true,
-        }
-    }
-}
-
-/// Configuration of [`CtlsSolver`], checked once by [`CtlsSolver::new`].
-///
-/// | field | default | meaning |
-/// |---|---|---|
-/// | `curvature` | `Newton` | exact Hessian or Gauss–Newton |
-/// | `weighting` | `MaximumLikelihood` | `W = Q` or the paper's `W = G⁻¹` |
-/// | `linear_solver` | `Auto` | for separable problems: Schur when there are blocks |
-/// | `max_iterations` | 100 | Newton iterations (accepted or not) |
-/// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` and the next step `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
-/// | `step_tolerance` | 1e-10 | stop when an accepted step has `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
-/// | `cost_tolerance` | 1e-12 | stop when the actual and predicted decrease are `≤ tol·f` and `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
-/// | `initial_damping` | 1e-8 | Levenberg–Marquardt `μ` of the first iteration |
-/// | `covariance` | true | compute the first-order covariance |
-/// | `divergence_limit` | 1e10 | stop as diverged when `‖x‖∞ > limit·(1 + ‖x₀‖∞)` |
-/// | `absolute_step_tolerance` | none | stop when every `|sⱼ| ≤ tolⱼ` |
-/// | `perturbation` | true | compute `E*` of the solution |
-///
-/// `dⱼ = √(GNⱼⱼ)` are the column norms of the whitened Jacobian: the
-/// scaling that makes the tests (and the damping) independent of the units
-/// of the unknowns. In these units a step of 1 is about one standard
-/// deviation of the estimate.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SolverOptions {
-    /// Exact Hessian or Gauss–Newton.
-    pub curvature: Curvature,
-    /// The weighting of the cost.
-    pub weighting: Weighting,
-    /// Linear algebra for separable problems.
-    pub linear_solver: LinearSolver,
-    /// Iteration limit.
-    pub max_iterations: usize,
-    /// Scaled-gradient stopping tolerance.
-    pub gradient_tolerance: f64,
-    /// Relative scaled-step stopping tolerance.
-    pub step_tolerance: f64,
-    /// Relative cost-decrease stopping tolerance.
-    pub cost_tolerance: f64,
-    /// Damping of the first iteration, relative to the scaled curvature.
-    pub initial_damping: f64,
-    /// Whether to compute the covariance of the estimate.
-    pub covariance: bool,
-    /// Relative size at which the iterate is declared divergent.
-    pub divergence_limit: f64,
-    /// Whether to compute the optimal perturbation `E*` of the solution (one
-    /// more pass over the equations).
-    pub perturbation: bool,
-    /// Optional componentwise rule: stop when an accepted step has
-    /// `|sⱼ| ≤ tolⱼ` for every `j` (use `f64::INFINITY` for unknowns the
-    /// rule ignores). The seed paper stops its Newton loop this way on the
-    /// bias increments (its ε₁, ε₂).
-    pub absolute_step_tolerance: Option<Vec<f64>>,
-}
-
-impl Default for SolverOptions {
-    fn default() -> Self {
-        Self {
-            curvature: Curvature::Newton,
-            weighting: Weighting::MaximumLikelihood,
-            linear_solver: LinearSolver::Auto,
-            max_iterations: 100,
-            gradient_tolerance: 1e-10,
-            step_tolerance: 1e-10,
-            cost_tolerance: 1e-12,
-            initial_damping: 1e-8,
-            covariance: true,
-            divergence_limit: 1e10,
-            absolute_step_tolerance: None,
-            perturbation: true,
-        }
-    }
-}
-
-impl SolverOptions {
-    fn validate(&self) -> Result<()> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !positive(self.gradient_tolerance) {
-            return Err(CtlsError::InvalidOption {
-                option: "gradient_tolerance",
-                reason: "must be finite and positive",
-            });
-        }
-        if !positive(self.step_tolerance) {
-            return Err(CtlsError::InvalidOption {
-                option: "step_tolerance",
-                reason: "must be finite and positive",
-            });
-        }
-        if !positive(self.cost_tolerance) {
-            return Err(CtlsError::InvalidOption {
-                option: "cost_tolerance",
-                reason: "must be finite and positive",
-            });
-        }
-        if !(self.divergence_limit > 1.0) {
-            return Err(CtlsError::InvalidOption {
-                option: "divergence_limit",
-                reason: "must be greater than 1",
-            });
-        }
-        if let Some(t) = &self.absolute_step_tolerance
-            && t.iter().any(|v| !(*v >= 0.0))
-        {
-            return Err(CtlsError::InvalidOption {
-                option: "absolute_step_tolerance",
-                reason: "entries must be non-negative",
-            });
-        }
-        if !(self.initial_damping.is_finite() && self.initial_damping >= 0.0) {
-            return Err(CtlsError::InvalidOption {
-                option: "initial_damping",
-                reason: "must be finite and non-negative",
-            });
-        }
-        Ok(())
-    }
-}
-
-/// Why the iteration stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Termination {
-    /// The scaled gradient fell below `gradient_tolerance`.
-    GradientTolerance,
-    /// The scaled step fell below `step_tolerance`.
-    StepTolerance,
-    /// The cost decrease fell below `cost_tolerance`.
-    CostTolerance,
-    /// `max_iterations` was reached first.
-    MaxIterations,
-    /// The problem is linear and one exact Newton step solved it.
-    LinearSolve,
-    /// The iterate ran away (`‖x‖∞ > divergence_limit · (1 + ‖x₀‖∞)`):
-    /// the cost decreases towards an asymptote, not a minimum.
-    Diverged,
-    /// The model could not be evaluated, or the damping overflowed; the
-    /// estimate is the last good iterate.
-    NumericalBreakdown(Breakdown),
-}
-
-impl Termination {
-    /// Whether a stopping rule was met (rather than a limit or a failure).
-    pub fn converged(&self) -> bool {
-        matches!(
-            self,
-            Self::GradientTolerance | Self::StepTolerance | Self::CostTolerance | Self::LinearSolve
-        )
-    }
-}
-
-/// What happened during a solve.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Report {
-    /// Why it stopped.
-    pub termination: Termination,
-    /// Newton iterations (each one linear solve and one trial point).
-    pub iterations: usize,
-    /// Of these, the steps that were accepted.
-    pub accepted_steps: usize,
-    /// Cost evaluations, including the linearisations.
-    pub evaluations: usize,
-    /// The cost at the starting point.
-    pub initial_cost: f64,
-    /// The cost at the estimate.
-    pub cost: f64,
-    /// `maxⱼ |gⱼ|/dⱼ` at the estimate.
-    pub gradient_norm: f64,
-    /// The Levenberg–Marquardt damping `μ` at the end.
-    pub damping: f64,
-}
-
-/// The result of a solve: the estimate, the optimal perturbation, the
-/// report and the covariance.
-#[derive(Debug, Clone)]
-pub struct Solution {
-    /// The estimate `X̂`.
-    pub x: Vec<f64>,
-    /// The optimal perturbation `E* = −W Bᵀ Σ⁻¹ r` at `X̂`: the estimated
-    /// noise of the data (empty if it could not be evaluated or was not
-    /// requested).
-    pub perturbation: Vec<f64>,
-    /// `f(X̂)`.
-    pub cost: f64,
-    /// Iterations and the termination reason.
-    pub report: Report,
-    /// The first-order covariance of `X̂`.
-    pub covariance: std::result::Result<Covariance, CovarianceError>,
-}
 
 /// The CTLS solver: a configuration, applied to problems.
 ///
@@ -427,7 +200,7 @@ pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
     Ok(DenseObjective::new(problem, w, q_op))
 }
 
-pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: NormalSystem>(
+pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: RowTarget>(
     problem: &P,
     weighting: Weighting,
     require_identifiable: bool,

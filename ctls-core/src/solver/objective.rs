@@ -13,12 +13,14 @@
 use faer::linalg::solvers::{Llt, Solve};
 use faer::{Mat, Side};
 
-use crate::block::{Assembly, BlockRows, BlockTerms, InfoAcc};
 use crate::error::Breakdown;
+use crate::layout::ParameterLayout;
 use crate::noise::WeightOp;
 use crate::problem::CtlsProblem;
-use crate::separable::{JetParts, Order, ParameterLayout, RowJet, SeparableProblem};
-use crate::solver::Curvature;
+use crate::rows::{Order, RowWriter, Sink};
+use crate::separable::{BlockProblem, SeparableProblem};
+use crate::solver::assembly::{BlockSums, LocalSums, Parts, RowTarget, Terms};
+use crate::solver::options::Curvature;
 use crate::solver::system::{BlockPlace, DenseSystem, NormalSystem};
 
 /// What the Newton iteration needs of a cost function.
@@ -261,41 +263,33 @@ impl<P: CtlsProblem + ?Sized> Objective for DenseObjective<'_, P> {
 // Separable problems: Σ diagonal, the cost a sum over rows.
 
 /// The CTLS cost of a [`SeparableProblem`], `O(N k²)` per evaluation for
-/// rows touching `k` parameters, assembled into any [`NormalSystem`].
+/// rows touching `k` parameters, assembled into any system that takes
+/// rows ([`RowTarget`]).
 pub(crate) struct SeparableObjective<'p, P: ?Sized, S> {
     problem: &'p P,
+    /// The problem's block statement, when it has one and the layout has
+    /// blocks: the linearisations and the information matrix go by blocks.
+    blocks: Option<&'p dyn BlockProblem>,
     /// `wᵢ`: `Qᵢᵢ` (ML) or `1/Gᵢᵢ` (Frobenius).
     w: Vec<f64>,
     /// `Qᵢᵢ`, only for the sandwich covariance of a non-ML weighting.
     q: Option<Vec<f64>>,
-    jet: RowJet,
-    /// Row scratch: `a`, `v` and `w` of [`row_terms`], `k` entries each.
-    scratch: Vec<f64>,
-    h: Vec<f64>,
     /// The local block of each parameter (`u32::MAX` if shared), to check
     /// each row's parameters as it is evaluated.
     owner: Vec<u32>,
     /// Set after a full pass found every row's parameters valid: a
     /// problem's rows keep their parameters from one evaluation to the next.
     validated: bool,
-    /// The block path, when the problem evaluates its rows by blocks.
-    blocks: Option<BlockPath>,
+    /// Accumulators of the block path for a system that does not lend its
+    /// storage: one block's `D_b` and `C_b`, the shared `S`, and the same
+    /// for the information matrix of a combined pass (sized when used).
+    scratch: [Vec<f64>; 3],
+    info_scratch: [Vec<f64>; 3],
     _system: std::marker::PhantomData<fn() -> S>,
 }
 
-/// The accumulators of the block path: one block's `D_b` and `C_b`, and the
-/// shared `S` of a pass.
-struct BlockPath {
-    d: Vec<f64>,
-    c: Vec<f64>,
-    sh: Vec<f64>,
-    /// The same for the information matrix of a combined pass.
-    info: [Vec<f64>; 3],
-}
-
-impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P, S> {
+impl<'p, P: SeparableProblem + ?Sized, S: RowTarget> SeparableObjective<'p, P, S> {
     pub(crate) fn new(problem: &'p P, w: Vec<f64>, q: Option<Vec<f64>>) -> Self {
-        let k = problem.max_row_vars();
         let layout = problem.layout();
         let mut owner = vec![u32::MAX; layout.len()];
         for b in 0..layout.blocks() {
@@ -303,65 +297,103 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 owner[i] = b as u32;
             }
         }
-        let blocks = (problem.evaluates_blocks() && layout.blocks() > 0).then(|| {
+        let blocks = problem.blocks().filter(|_| layout.blocks() > 0);
+        let scratch = if blocks.is_some() {
             let (nl, s) = (layout.max_block_size(), layout.shared());
-            BlockPath {
-                d: vec![0.0; nl * nl],
-                c: vec![0.0; nl * s],
-                sh: vec![0.0; s * s],
-                info: [Vec::new(), Vec::new(), Vec::new()],
-            }
-        });
+            [vec![0.0; nl * nl], vec![0.0; nl * s], vec![0.0; s * s]]
+        } else {
+            Default::default()
+        };
         Self {
             problem,
+            blocks,
             w,
             q,
-            jet: RowJet::new(k),
-            scratch: vec![0.0; 3 * k],
-            h: vec![0.0; k * k],
             owner,
             validated: false,
-            blocks,
+            scratch,
+            info_scratch: Default::default(),
             _system: std::marker::PhantomData,
         }
     }
 
-    /// One pass over the rows block by block ([`SeparableProblem::evaluate_block`]),
-    /// assembling `terms` into `sys` (and the gradient and `diag(GN)` for
-    /// the curvature); returns the cost. The cost, the gradient and every
-    /// entry are summed in row order: the row path's sums, to the bit.
+    /// One pass over the rows one at a time ([`SeparableProblem::evaluate_row`]),
+    /// forming `terms` into `target` (and `middle`, `perturbation`);
+    /// returns the cost and the sum of the curvatures' traces.
+    #[allow(clippy::too_many_arguments)]
+    fn row_pass(
+        &self,
+        x: &[f64],
+        terms: Terms,
+        order: Order,
+        g: &mut [f64],
+        gn_diag: &mut [f64],
+        target: Option<&mut S>,
+        middle: Option<&mut S>,
+        perturbation: Option<&mut Vec<f64>>,
+    ) -> Result<(f64, f64), Breakdown> {
+        let n = self.problem.equations();
+        let q = self.q.as_deref().unwrap_or(&[]);
+        let sums = LocalSums {
+            terms,
+            w: &self.w,
+            g,
+            gn_diag,
+            target: target.map(|s| s.row_target()),
+            middle: middle.filter(|_| !q.is_empty()).map(|m| (m.row_target(), q)),
+            owner: (!self.validated).then_some(&self.owner[..]),
+            perturbation,
+            f: 0.0,
+            check: 0.0,
+        };
+        let mut out = RowWriter::new(order, 0, n, Sink::Local(sums));
+        for i in 0..n {
+            self.problem.evaluate_row(i, x, &mut out);
+            if out.pushed() != i + 1 {
+                return Err(out.error().unwrap_or(Breakdown::InvalidRow { equation: i }));
+            }
+        }
+        match out.into_sink()? {
+            Sink::Local(s) => Ok((s.f, s.check)),
+            _ => Err(Breakdown::NonFiniteEvaluation),
+        }
+    }
+
+    /// One pass over the rows block by block ([`BlockProblem::evaluate_block`]),
+    /// forming `terms` into `sys` (and the gradient and `diag(GN)` for the
+    /// curvature, and the information matrix into `info`); returns the
+    /// cost. The cost, the gradient and every entry are summed in row
+    /// order: the row path's sums, to the bit.
     fn block_pass(
         &mut self,
+        blocks: &dyn BlockProblem,
         x: &[f64],
-        terms: BlockTerms,
+        terms: Terms,
         g: &mut [f64],
         gn_diag: &mut [f64],
         sys: &mut S,
         mut info: Option<&mut S>,
     ) -> Result<f64, Breakdown> {
-        let Some(path) = self.blocks.as_mut() else {
-            return Err(Breakdown::NonFiniteEvaluation);
-        };
         let layout = self.problem.layout();
         let (s, ss) = (layout.shared(), layout.shared_start());
         let order = match terms {
-            BlockTerms::Curvature(Curvature::Newton) => Order::Hessian,
+            Terms::Curvature(Curvature::Newton) => Order::Hessian,
             _ => Order::Gradient,
         };
         // A system that lends its storage is summed into in place: each
         // block's `D_b`, `C_b` is zeroed as the block starts and `S` once,
         // and the pass writes every entry, so the system needs no clearing.
         // Either way every entry is the same sum from 0 in row order.
-        let direct = layout.blocks() > 0 && sys.block_parts(0).is_some();
-        let direct_info =
-            layout.blocks() > 0 && info.as_deref_mut().is_some_and(|i| i.block_parts(0).is_some());
+        let direct = sys.block_parts(0).is_some();
+        let direct_info = info.as_deref_mut().is_some_and(|i| i.block_parts(0).is_some());
+        let [path_d, path_c, path_sh] = &mut self.scratch;
         if direct {
             if let Some(p) = sys.block_parts(0) {
                 p.sh.fill(0.0);
             }
         } else {
             sys.clear();
-            path.sh.fill(0.0);
+            path_sh.fill(0.0);
         }
         if let Some(info) = info.as_deref_mut() {
             if direct_info {
@@ -371,7 +403,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             } else {
                 info.clear();
                 let nl = layout.max_block_size();
-                for (v, len) in path.info.iter_mut().zip([nl * nl, nl * s, s * s]) {
+                for (v, len) in self.info_scratch.iter_mut().zip([nl * nl, nl * s, s * s]) {
                     v.clear();
                     v.resize(len, 0.0);
                 }
@@ -382,7 +414,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         for b in 0..layout.blocks() {
             let block = layout.block(b);
             let nl = block.len();
-            let rows = self.problem.block_rows(b);
+            let rows = blocks.block_rows(b);
             if rows.start != next_row || rows.end < rows.start || rows.end > self.w.len() {
                 return Err(Breakdown::InvalidRow { equation: next_row });
             }
@@ -395,36 +427,27 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
             let parts = if direct { sys.block_parts(b) } else { None };
             let (d, c, sh) = match parts {
                 Some(p) => (p.d, p.c, p.sh),
-                None => (&mut path.d[..nl * nl], &mut path.c[..nl * s], &mut path.sh[..]),
+                None => (&mut path_d[..nl * nl], &mut path_c[..nl * s], &mut path_sh[..]),
             };
             d.fill(0.0);
             c.fill(0.0);
-            let with_info = info.is_some();
             let info_parts = match info.as_deref_mut() {
-                Some(i) if direct_info => i.block_parts(b),
-                _ => None,
-            };
-            let mut info_acc = match (info_parts, with_info) {
-                (Some(p), _) => Some(InfoAcc {
+                Some(i) if direct_info => i.block_parts(b).map(|p| Parts {
                     d: p.d,
                     c: p.c,
                     sh: p.sh,
                 }),
-                (None, true) => {
-                    let [di, ci, shi] = &mut path.info;
-                    Some(InfoAcc {
+                Some(_) => {
+                    let [di, ci, shi] = &mut self.info_scratch;
+                    Some(Parts {
                         d: &mut di[..nl * nl],
                         c: &mut ci[..nl * s],
                         sh: &mut shi[..],
                     })
                 }
-                (None, false) => None,
+                None => None,
             };
-            if let Some(acc) = info_acc.as_mut() {
-                acc.d.fill(0.0);
-                acc.c.fill(0.0);
-            }
-            let assembly = Assembly {
+            let mut sums = BlockSums {
                 terms,
                 w: &self.w[rows.clone()],
                 start: block.start,
@@ -433,44 +456,49 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
                 shared: s,
                 g: &mut *g,
                 gn_diag: &mut *gn_diag,
-                d: &mut *d,
-                c: &mut *c,
-                sh,
+                sums: Parts { d, c, sh },
                 f,
                 validate: !self.validated,
-                info: info_acc.as_mut().map(|a| InfoAcc {
-                    d: &mut *a.d,
-                    c: &mut *a.c,
-                    sh: &mut *a.sh,
-                }),
+                info: info_parts,
             };
-            let mut block_rows = BlockRows::assemble(order, rows.start, assembly);
-            self.problem.evaluate_block(b, x, &mut block_rows);
-            f = block_rows.finish()?;
-            if !(all_finite(d) && all_finite(c)) {
+            if let Some(acc) = sums.info.as_mut() {
+                acc.d.fill(0.0);
+                acc.c.fill(0.0);
+            }
+            let mut out = RowWriter::new(order, rows.start, rows.len(), Sink::Block(sums));
+            blocks.evaluate_block(b, x, &mut out);
+            let Sink::Block(sums) = out.into_sink()? else {
+                return Err(Breakdown::NonFiniteEvaluation);
+            };
+            f = sums.f;
+            if !(all_finite(sums.sums.d) && all_finite(sums.sums.c)) {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
-            if let Some(acc) = info_acc.as_ref()
+            if let Some(acc) = sums.info.as_ref()
                 && !(all_finite(acc.d) && all_finite(acc.c))
             {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
             if !direct {
-                sys.add_block(place, &path.d[..nl * nl], &path.c[..nl * s]);
+                sys.add_block(place, &path_d[..nl * nl], &path_c[..nl * s]);
             }
             if let (Some(info), false) = (info.as_deref_mut(), direct_info) {
-                info.add_block(place, &path.info[0][..nl * nl], &path.info[1][..nl * s]);
+                info.add_block(
+                    place,
+                    &self.info_scratch[0][..nl * nl],
+                    &self.info_scratch[1][..nl * s],
+                );
             }
         }
         if next_row != self.w.len() {
             return Err(Breakdown::InvalidRow { equation: next_row });
         }
         if !direct {
-            sys.add_shared(&path.sh);
+            sys.add_shared(path_sh);
         }
         let sh_finite = match sys.block_parts(0) {
             Some(p) if direct => all_finite(p.sh),
-            _ => all_finite(&path.sh),
+            _ => all_finite(path_sh),
         };
         if !(f.is_finite() && sh_finite) {
             return Err(Breakdown::NonFiniteEvaluation);
@@ -478,13 +506,13 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
         if let Some(info) = info {
             let finite = match info.block_parts(0) {
                 Some(p) if direct_info => all_finite(p.sh),
-                _ => all_finite(&path.info[2]),
+                _ => all_finite(&self.info_scratch[2]),
             };
             if !finite {
                 return Err(Breakdown::NonFiniteEvaluation);
             }
             if !direct_info {
-                info.add_shared(&path.info[2]);
+                info.add_shared(&self.info_scratch[2]);
             }
         }
         Ok(f)
@@ -504,6 +532,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     /// the information matrix in the same pass.
     fn linearize_blocks(
         &mut self,
+        blocks: &dyn BlockProblem,
         x: &[f64],
         curvature: Curvature,
         g: &mut [f64],
@@ -513,53 +542,16 @@ impl<'p, P: SeparableProblem + ?Sized, S: NormalSystem> SeparableObjective<'p, P
     ) -> Result<f64, Breakdown> {
         g.fill(0.0);
         gn_diag.fill(0.0);
-        let f = self.block_pass(x, BlockTerms::Curvature(curvature), g, gn_diag, sys, info)?;
+        let f = self.block_pass(blocks, x, Terms::Curvature(curvature), g, gn_diag, sys, info)?;
         if !g.iter().all(|v| v.is_finite()) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
         self.validated = true;
         Ok(f)
     }
-
-    /// Evaluates row `i` and returns `(r, b, s = 1/(w b²), t = r/b)`.
-    #[inline(always)]
-    fn row(&mut self, i: usize, x: &[f64], order: Order) -> Result<(f64, f64, f64, f64), Breakdown> {
-        self.jet.reset(order);
-        self.problem.evaluate_row(i, x, &mut self.jet);
-        if !self.validated {
-            self.check_row(i)?;
-        }
-        let (r, b) = (self.jet.residual, self.jet.perturbation);
-        if !(r.is_finite() && b.is_finite()) {
-            return Err(Breakdown::NonFiniteEvaluation);
-        }
-        let bw = b * self.w[i];
-        let sb = b * bw;
-        if !(sb > f64::MIN_POSITIVE && sb.is_finite()) {
-            return Err(Breakdown::SingularPerturbationCovariance { equation: Some(i) });
-        }
-        // One division per row (its latency sits on every row's critical
-        // path): r/b = r·bw·s.
-        let s = 1.0 / sb;
-        Ok((r, b, s, r * bw * s))
-    }
-
-    /// Row `i`'s parameters exist and touch one local block at most.
-    fn check_row(&self, i: usize) -> Result<(), Breakdown> {
-        let mut block = u32::MAX;
-        for &v in self.jet.vars() {
-            match self.owner.get(v) {
-                None => return Err(Breakdown::InvalidRow { equation: i }),
-                Some(&u32::MAX) => {}
-                Some(&b) if block == u32::MAX || block == b => block = b,
-                Some(_) => return Err(Breakdown::InvalidRow { equation: i }),
-            }
-        }
-        Ok(())
-    }
 }
 
-impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjective<'_, P, S> {
+impl<P: SeparableProblem + ?Sized, S: RowTarget> Objective for SeparableObjective<'_, P, S> {
     type System = S;
 
     fn is_linear(&self) -> bool {
@@ -571,11 +563,7 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
     }
 
     fn cost(&mut self, x: &[f64]) -> Result<f64, Breakdown> {
-        let mut f = 0.0;
-        for i in 0..self.problem.equations() {
-            let (r, _, s, _) = self.row(i, x, Order::Value)?;
-            f += s * r * r;
-        }
+        let (f, _) = self.row_pass(x, Terms::Value, Order::Value, &mut [], &mut [], None, None, None)?;
         finite_or(f, Breakdown::NonFiniteEvaluation)
     }
 
@@ -588,8 +576,8 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         gn_diag: &mut [f64],
     ) -> Result<f64, Breakdown> {
         let curvature = self.curvature_for(curvature);
-        if self.blocks.is_some() {
-            return self.linearize_blocks(x, curvature, g, sys, gn_diag, None);
+        if let Some(blocks) = self.blocks {
+            return self.linearize_blocks(blocks, x, curvature, g, sys, gn_diag, None);
         }
         let order = match curvature {
             Curvature::Newton => Order::Hessian,
@@ -598,30 +586,16 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         g.fill(0.0);
         gn_diag.fill(0.0);
         sys.clear();
-        let mut f = 0.0;
-        let mut check = 0.0;
-        for i in 0..self.problem.equations() {
-            let (r, _, s, t) = self.row(i, x, order)?;
-            f += s * r * r;
-            let p = self.jet.parts();
-            let n = p.vars.len();
-            let h = &mut self.h[..n * n];
-            // The row's size is a constant in each arm: the row terms and
-            // the assembly are unrolled for it.
-            check += with_size!(
-                n,
-                |N| {
-                    let (vars, h, trace) = row_terms_n::<N>(&p, s, r, t, curvature, g, gn_diag);
-                    sys.add_local_array::<N>(&vars, &h);
-                    trace
-                },
-                {
-                    let c = row_terms(&p, s, r, t, curvature, g, gn_diag, &mut self.scratch, h, n);
-                    sys.add_local(p.vars, h);
-                    c
-                }
-            );
-        }
+        let (f, check) = self.row_pass(
+            x,
+            Terms::Curvature(curvature),
+            order,
+            g,
+            gn_diag,
+            Some(sys),
+            None,
+            None,
+        )?;
         if !(f.is_finite() && check.is_finite() && g.iter().all(|v| v.is_finite())) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
@@ -638,16 +612,16 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         gn_diag: &mut [f64],
         info: &mut S,
     ) -> Result<f64, Breakdown> {
-        if self.blocks.is_none() {
+        let Some(blocks) = self.blocks else {
             return linearize_then_information(self, x, curvature, g, sys, gn_diag, info);
-        }
+        };
         let curvature = self.curvature_for(curvature);
-        self.linearize_blocks(x, curvature, g, sys, gn_diag, Some(info))
+        self.linearize_blocks(blocks, x, curvature, g, sys, gn_diag, Some(info))
     }
 
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
-        if middle.is_none() && self.blocks.is_some() {
-            self.block_pass(x, BlockTerms::Information, &mut [], &mut [], info, None)?;
+        if let (None, Some(blocks)) = (middle.as_ref(), self.blocks) {
+            self.block_pass(blocks, x, Terms::Information, &mut [], &mut [], info, None)?;
             self.validated = true;
             return Ok(());
         }
@@ -655,36 +629,16 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
         if let Some(m) = middle.as_deref_mut() {
             m.clear();
         }
-        let mut check = 0.0;
-        for i in 0..self.problem.equations() {
-            let (_, b, s, _) = self.row(i, x, Order::Gradient)?;
-            let p = self.jet.parts();
-            let n = p.vars.len();
-            let h = &mut self.h[..n * n];
-            check += with_size!(
-                n,
-                |N| {
-                    let (vars, h, trace) = outer_n::<N>(s, &p);
-                    info.add_local_array::<N>(&vars, &h);
-                    trace
-                },
-                {
-                    let c = outer_lower(s, p.grad_r, h, n);
-                    info.add_local(p.vars, h);
-                    c
-                }
-            );
-            if let (Some(m), Some(q)) = (middle.as_deref_mut(), self.q.as_ref()) {
-                // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
-                let c = q[i] * b * b * s * s;
-                for k in 0..n {
-                    for j in k..n {
-                        h[j + k * n] = c * p.grad_r[j] * p.grad_r[k];
-                    }
-                }
-                m.add_local(p.vars, h);
-            }
-        }
+        let (_, check) = self.row_pass(
+            x,
+            Terms::Information,
+            Order::Gradient,
+            &mut [],
+            &mut [],
+            Some(info),
+            middle,
+            None,
+        )?;
         if check.is_finite() {
             Ok(())
         } else {
@@ -693,125 +647,17 @@ impl<P: SeparableProblem + ?Sized, S: NormalSystem> Objective for SeparableObjec
     }
 
     fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown> {
-        (0..self.problem.equations())
-            .map(|i| self.row(i, x, Order::Value).map(|(_, _, _, t)| -t))
-            .collect()
+        let mut e = Vec::with_capacity(self.problem.equations());
+        self.row_pass(
+            x,
+            Terms::Perturbation,
+            Order::Value,
+            &mut [],
+            &mut [],
+            None,
+            None,
+            Some(&mut e),
+        )?;
+        Ok(e)
     }
-}
-
-/// `h ← c·ggᵀ` (lower triangle, `n × n`); returns the trace. Callers pass
-/// a literal `n` for the common sizes so that the loops unroll.
-#[inline(always)]
-fn outer_lower(c: f64, g: &[f64], h: &mut [f64], n: usize) -> f64 {
-    let (g, h) = (&g[..n], &mut h[..n * n]);
-    for k in 0..n {
-        let ck = c * g[k];
-        for j in k..n {
-            h[j + k * n] = ck * g[j];
-        }
-    }
-    (0..n).map(|k| h[k + k * n]).sum()
-}
-
-/// A row's parameters, `c·∇r∇rᵀ` (lower triangle, `h[k][j]` for `j ≥ k`)
-/// and its trace, for rows of exactly `N` parameters, on stack arrays.
-#[inline(always)]
-fn outer_n<const N: usize>(c: f64, p: &JetParts<'_>) -> ([usize; N], [[f64; N]; N], f64) {
-    let mut h = [[0.0; N]; N];
-    let trace = outer_lower(c, p.grad_r, h.as_flattened_mut(), N);
-    (std::array::from_fn(|k| p.vars[k]), h, trace)
-}
-
-/// [`row_terms`] for rows of exactly `N` parameters, on stack arrays:
-/// returns the parameters, the local curvature (`h[k][j]` holding entry
-/// `(j, k)`, `j ≥ k`) and its trace.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn row_terms_n<const N: usize>(
-    p: &JetParts<'_>,
-    s: f64,
-    r: f64,
-    t: f64,
-    curvature: Curvature,
-    g: &mut [f64],
-    gn_diag: &mut [f64],
-) -> ([usize; N], [[f64; N]; N], f64) {
-    let mut scratch = [[0.0; N]; 3];
-    let mut h = [[0.0; N]; N];
-    let trace = row_terms(
-        p,
-        s,
-        r,
-        t,
-        curvature,
-        g,
-        gn_diag,
-        scratch.as_flattened_mut(),
-        h.as_flattened_mut(),
-        N,
-    );
-    (std::array::from_fn(|k| p.vars[k]), h, trace)
-}
-
-/// One row's gradient, Gauss–Newton diagonal and (lower-triangle) local
-/// curvature, for rows touching `n` parameters; callers pass a literal `n`
-/// for the common sizes, so that inlining unrolls the loops. Returns the
-/// trace of the local curvature (for the finiteness check).
-#[inline(always)]
-fn row_terms(
-    p: &JetParts<'_>,
-    s: f64,
-    r: f64,
-    t: f64,
-    curvature: Curvature,
-    g: &mut [f64],
-    gn_diag: &mut [f64],
-    scratch: &mut [f64],
-    h: &mut [f64],
-    n: usize,
-) -> f64 {
-    let (vars, gr, gb) = (&p.vars[..n], &p.grad_r[..n], &p.grad_b[..n]);
-    let k_max = scratch.len() / 3;
-    let (a, vw) = scratch.split_at_mut(k_max);
-    let (v, w) = vw.split_at_mut(k_max);
-    let (a, v, w) = (&mut a[..n], &mut v[..n], &mut w[..n]);
-    let h = &mut h[..n * n];
-    let (s2, s2r) = (2.0 * s, 2.0 * s * r);
-    for k in 0..n {
-        a[k] = gr[k] - t * gb[k];
-        g[vars[k]] += s2r * a[k];
-        gn_diag[vars[k]] += s2 * a[k] * a[k];
-    }
-    // Lower triangle only (j ≥ k): the systems mirror it.
-    match curvature {
-        Curvature::GaussNewton => {
-            for k in 0..n {
-                let ak = s2 * a[k];
-                for j in k..n {
-                    h[j + k * n] = ak * a[j];
-                }
-            }
-        }
-        Curvature::Newton => {
-            // ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b)
-            // = w aᵀ − a vᵀ with v = 2st∇b, w = 2sa − v: two products an entry.
-            for k in 0..n {
-                v[k] = s2 * t * gb[k];
-                w[k] = s2 * a[k] - v[k];
-            }
-            for k in 0..n {
-                for j in k..n {
-                    h[j + k * n] = w[j] * a[k] - a[j] * v[k];
-                }
-            }
-            for &(j, k, v) in p.hess_r {
-                h[j + k * n] += s2r * v;
-            }
-            let s2rt = s2r * t;
-            for &(j, k, v) in p.hess_b {
-                h[j + k * n] -= s2rt * v;
-            }
-        }
-    }
-    (0..n).map(|k| h[k + k * n]).sum()
 }

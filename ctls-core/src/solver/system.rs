@@ -5,7 +5,7 @@ use faer::linalg::cholesky::llt;
 use faer::{Mat, MatMut, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
-use crate::separable::ParameterLayout;
+use crate::layout::ParameterLayout;
 
 /// The linear algebra behind one Newton iteration: a symmetric `L × L`
 /// matrix `A` (a Hessian, a Gauss–Newton matrix or an information matrix)

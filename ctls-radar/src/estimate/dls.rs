@@ -3,7 +3,7 @@
 //! the equations with `R_p` eliminated.
 
 use ctls_core::{
-    BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem, SolverOptions, Weighting,
+    BlockProblem, Order, ParameterLayout, RowRecords, RowWriter, SeparableProblem, SolverOptions, Weighting,
 };
 
 use super::ctls::CtlsEstimate;
@@ -72,10 +72,6 @@ impl SeparableProblem for DependentRows {
         self.rows.len()
     }
 
-    fn max_row_vars(&self) -> usize {
-        3
-    }
-
     fn noise_variance(&self, row: usize) -> f64 {
         self.rows[row].variance
     }
@@ -92,42 +88,33 @@ impl SeparableProblem for DependentRows {
         true
     }
 
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
-        let r = &self.rows[row];
-        jet.set_vars(&r.vars[..r.n]);
-        jet.residual = r.residual(x);
-        jet.perturbation = -1.0;
-        if jet.order() >= Order::Gradient {
-            jet.grad_residual().copy_from_slice(&r.coef[..r.n]);
-        }
-    }
-
-    fn evaluates_blocks(&self) -> bool {
-        true
-    }
-
-    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
-        p * self.rows_per_target..(p + 1) * self.rows_per_target
-    }
-
-    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
-        fn push<const N: usize>(rows: &mut BlockRows<'_>, r: &Row, x: &[f64]) {
-            let row = BlockRow::<N> {
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        fn push<const N: usize>(out: &mut RowWriter<'_>, r: &Row, x: &[f64]) {
+            let row = ctls_core::Row::<N> {
                 vars: std::array::from_fn(|k| r.vars[k]),
                 residual: r.residual(x),
                 perturbation: -1.0,
                 grad_residual: std::array::from_fn(|k| r.coef[k]),
                 grad_perturbation: [0.0; N],
             };
-            rows.push(&row, &[], &[]);
+            out.push(&row, &[], &[]);
         }
-        for r in &self.rows[self.block_rows(p)] {
-            match r.n {
-                1 => push::<1>(rows, r, x),
-                2 => push::<2>(rows, r, x),
-                _ => push::<3>(rows, r, x),
-            }
+        let r = &self.rows[row];
+        match r.n {
+            1 => push::<1>(out, r, x),
+            2 => push::<2>(out, r, x),
+            _ => push::<3>(out, r, x),
         }
+    }
+
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
+    }
+}
+
+impl BlockProblem for DependentRows {
+    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
+        p * self.rows_per_target..(p + 1) * self.rows_per_target
     }
 }
 
@@ -145,12 +132,18 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     let aux = &ctls.unknowns;
     let model = PseudoLinear::new(frame, aux.clone(), ctls.form, &ctls.x);
     let x = &ctls.x;
-    let mut jet = RowJet::new(model.max_row_vars());
+    let mut records = RowRecords::default();
+    records
+        .record(&model, x, Order::Gradient)
+        .map_err(|source| RadarError::Stage {
+            stage: "the dependent LS",
+            source,
+        })?;
     let mut rows = Vec::with_capacity(model.equations());
     // Which target owns each local unknown, and what it is.
     let bs = aux.block_size();
     for i in 0..model.equations() {
-        jet_eval(&model, i, x, &mut jet);
+        let jet = records.get(i);
         let (b, r) = (jet.perturbation, jet.residual);
         let w = match ctls.weighting {
             Weighting::MaximumLikelihood => model.noise_variance(i),
@@ -176,8 +169,8 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
         };
         // (Indexed, not copied: two variable-length copies per row were
         // two calls to memcpy.)
-        for k in 0..jet.vars().len() {
-            let (v, g) = (jet.vars()[k], jet.grad_residual()[k]);
+        for k in 0..jet.vars.len() {
+            let (v, g) = (jet.vars[k], jet.grad_r[k]);
             if v < aux.shared_start() {
                 let p = v / bs;
                 let rr = x[aux.range(p)].abs().max(1.0);
@@ -217,11 +210,6 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
         rows,
         rows_per_target: model.rows_per_target(),
     })
-}
-
-fn jet_eval(model: &PseudoLinear<'_>, i: usize, x: &[f64], jet: &mut RowJet) {
-    jet.reset(Order::Gradient);
-    model.evaluate_row(i, x, jet);
 }
 
 /// The whitened exact-model misfit of one target at `pos` (receiver

@@ -11,7 +11,7 @@
 //! `b = −1`, so the optimal perturbation is the residual itself: the
 //! estimated noise.
 
-use ctls_core::{BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
+use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
 
 use crate::geometry::{Frame, Point, norm2, wrap_angle};
 use crate::state::Unknowns;
@@ -83,59 +83,35 @@ impl<'a> Exact<'a> {
         }
     }
 
-    fn doa_row(&self, p: usize, x: &[f64], jet: &mut RowJet) {
+    /// Target `p`'s azimuth row (eq. 2).
+    #[inline(always)]
+    fn push_doa(&self, p: usize, px: f64, py: f64, x: &[f64], out: &mut RowWriter<'_>) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let ia = self.unknowns.azimuth_bias(p);
-        let (px, py) = (x[ix], x[iy]);
-        let dth = ia.map_or(0.0, |i| x[i]);
+        let t = self.doa_terms(p, px, py, ia.map_or(0.0, |i| x[i]));
         match ia {
-            Some(ia) => jet.set_vars(&[ix, iy, ia]),
-            None => jet.set_vars(&[ix, iy]),
-        }
-        let t = self.doa_terms(p, px, py, dth);
-        jet.residual = t.residual;
-        jet.perturbation = -1.0;
-        if jet.order() >= Order::Gradient {
-            let g = jet.grad_residual();
-            g[..2].copy_from_slice(&t.grad);
-            if ia.is_some() {
-                g[2] = -1.0;
-            }
-        }
-        if jet.order() >= Order::Hessian {
-            jet.add_hess_residual(0, 0, t.hess[0]);
-            jet.add_hess_residual(1, 1, t.hess[1]);
-            jet.add_hess_residual(0, 1, t.hess[2]);
+            Some(ia) => push_row(out, [ix, iy, ia], &t),
+            None => push_row(out, [ix, iy], &t),
         }
     }
 
-    fn tdoa_row(&self, p: usize, m: usize, x: &[f64], jet: &mut RowJet) {
+    /// Target `p`'s range sum of transmitter `m` (eq. 3), the range bias
+    /// (if any) being parameter `id`.
+    #[inline(always)]
+    fn push_tdoa(
+        &self,
+        p: usize,
+        m: usize,
+        at: &TargetPoint,
+        id: Option<usize>,
+        x: &[f64],
+        out: &mut RowWriter<'_>,
+    ) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
-        let id = self.unknowns.range_bias(m);
-        let dl = id.map_or(0.0, |i| x[i]);
+        let t = Self::tdoa_terms(self.frame.q[m], self.frame.u(p)[m], at, id.map_or(0.0, |i| x[i]));
         match id {
-            Some(id) => jet.set_vars(&[ix, iy, id]),
-            None => jet.set_vars(&[ix, iy]),
-        }
-        let t = Self::tdoa_terms(
-            self.frame.q[m],
-            self.frame.u(p)[m],
-            &TargetPoint::new(x[ix], x[iy]),
-            dl,
-        );
-        jet.residual = t.residual;
-        jet.perturbation = -1.0;
-        if jet.order() >= Order::Gradient {
-            let g = jet.grad_residual();
-            g[..2].copy_from_slice(&t.grad);
-            if id.is_some() {
-                g[2] = -1.0;
-            }
-            if jet.order() >= Order::Hessian {
-                jet.add_hess_residual(0, 0, t.hess[0]);
-                jet.add_hess_residual(1, 1, t.hess[1]);
-                jet.add_hess_residual(0, 1, t.hess[2]);
-            }
+            Some(id) => push_row(out, [ix, iy, id], &t),
+            None => push_row(out, [ix, iy], &t),
         }
     }
 }
@@ -172,19 +148,19 @@ struct RowTerms {
     hess: [f64; 3],
 }
 
-/// Pushes `t` as a block row over `vars` = `(x, y)` or `(x, y, bias)`
+/// Pushes `t` as a row over `vars` = `(x, y)` or `(x, y, bias)`
 /// (the bias entering with coefficient −1).
 #[inline(always)]
-fn push_row<const N: usize>(rows: &mut BlockRows<'_>, vars: [usize; N], t: &RowTerms) {
+fn push_row<const N: usize>(out: &mut RowWriter<'_>, vars: [usize; N], t: &RowTerms) {
     let mut grad = [0.0; N];
-    if rows.order() >= Order::Gradient {
+    if out.order() >= Order::Gradient {
         grad[0] = t.grad[0];
         grad[1] = t.grad[1];
         if N == 3 {
             grad[N - 1] = -1.0;
         }
     }
-    let row = BlockRow {
+    let row = Row {
         vars,
         residual: t.residual,
         perturbation: -1.0,
@@ -192,12 +168,8 @@ fn push_row<const N: usize>(rows: &mut BlockRows<'_>, vars: [usize; N], t: &RowT
         grad_perturbation: [0.0; N],
     };
     let hess = [(0, 0, t.hess[0]), (1, 1, t.hess[1]), (0, 1, t.hess[2])];
-    let hess: &[_] = if rows.order() >= Order::Hessian {
-        &hess
-    } else {
-        &[]
-    };
-    rows.push(&row, hess, &[]);
+    let hess: &[_] = if out.order() >= Order::Hessian { &hess } else { &[] };
+    out.push(&row, hess, &[]);
 }
 
 impl SeparableProblem for Exact<'_> {
@@ -209,10 +181,6 @@ impl SeparableProblem for Exact<'_> {
         self.frame.targets() * self.rows_per_target()
     }
 
-    fn max_row_vars(&self) -> usize {
-        3
-    }
-
     fn noise_variance(&self, row: usize) -> f64 {
         if self.unknowns.doa_rows && row.is_multiple_of(self.rows_per_target()) {
             self.frame.var_theta
@@ -221,21 +189,38 @@ impl SeparableProblem for Exact<'_> {
         }
     }
 
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
+        let (px, py) = (x[self.unknowns.x(p)], x[self.unknowns.y(p)]);
         if !self.unknowns.doa_rows {
-            self.tdoa_row(p, j, x, jet);
+            self.push_tdoa(
+                p,
+                j,
+                &TargetPoint::new(px, py),
+                self.unknowns.range_bias(j),
+                x,
+                out,
+            );
         } else if j == 0 {
-            self.doa_row(p, x, jet);
+            self.push_doa(p, px, py, x, out);
         } else {
-            self.tdoa_row(p, j - 1, x, jet);
+            self.push_tdoa(
+                p,
+                j - 1,
+                &TargetPoint::new(px, py),
+                self.unknowns.range_bias(j - 1),
+                x,
+                out,
+            );
         }
     }
 
-    fn evaluates_blocks(&self) -> bool {
-        true
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
     }
+}
 
+impl BlockProblem for Exact<'_> {
     fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
         let n = self.rows_per_target();
         p * n..(p + 1) * n
@@ -243,26 +228,15 @@ impl SeparableProblem for Exact<'_> {
 
     /// A target's rows: the azimuth (if kept), then one range sum per
     /// transmitter, with `‖r_p‖` computed once.
-    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
-        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
-        let at = TargetPoint::new(x[ix], x[iy]);
+    fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        let at = TargetPoint::new(x[self.unknowns.x(p)], x[self.unknowns.y(p)]);
         if self.unknowns.doa_rows {
-            let ia = self.unknowns.azimuth_bias(p);
-            let t = self.doa_terms(p, at.x, at.y, ia.map_or(0.0, |i| x[i]));
-            match ia {
-                Some(ia) => push_row(rows, [ix, iy, ia], &t),
-                None => push_row(rows, [ix, iy], &t),
-            }
+            self.push_doa(p, at.x, at.y, x, out);
         }
         // The range biases are consecutive parameters.
         let first_bias = self.unknowns.range_bias(0);
-        for (m, (&q, &u)) in self.frame.q.iter().zip(self.frame.u(p)).enumerate() {
-            let id = first_bias.map(|i| i + m);
-            let t = Self::tdoa_terms(q, u, &at, id.map_or(0.0, |i| x[i]));
-            match id {
-                Some(id) => push_row(rows, [ix, iy, id], &t),
-                None => push_row(rows, [ix, iy], &t),
-            }
+        for m in 0..self.frame.transmitters() {
+            self.push_tdoa(p, m, &at, first_bias.map(|i| i + m), x, out);
         }
     }
 }

@@ -2,7 +2,6 @@
 
 pub(crate) mod exact;
 pub(crate) mod pseudo_linear;
-mod sink;
 
 pub use pseudo_linear::DoaForm;
 

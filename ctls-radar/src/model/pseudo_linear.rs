@@ -22,9 +22,8 @@
 //! step); without it `R_p = ‖p‖` is substituted (the dependency imposed
 //! exactly — the alternative to the dependent LS of §3.2).
 
-use ctls_core::{BlockRow, BlockRows, Order, ParameterLayout, RowJet, SeparableProblem};
+use ctls_core::{BlockProblem, HessianEntry, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
 
-use super::sink::{BlockSink, RowSink};
 use crate::geometry::{Frame, norm2};
 use crate::state::Unknowns;
 
@@ -130,58 +129,51 @@ impl<'a> PseudoLinear<'a> {
         4.0 + fd + 4.0 * u * u
     }
 
-    fn doa_row<S: RowSink>(&self, p: usize, x: &[f64], jet: &mut S) {
+    /// Target `p`'s DOA row.
+    #[inline(always)]
+    fn doa_row(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let ia = self.unknowns.azimuth_bias(p);
         let (px, py) = (x[ix], x[iy]);
         let dth = self.azimuth_bias(x, p);
+        // Values, gradients over (x, y, Δθ), Hessian entries (with Δθ only).
+        let (r, b, gr, gb, hr, hb): (_, _, [f64; 3], [f64; 3], &[HessianEntry], &[HessianEntry]) =
+            match self.form {
+                DoaForm::Robust => {
+                    let (s, c) = (self.frame.theta[p] - dth).sin_cos();
+                    let r = s * px - c * py;
+                    let b = -c * px - s * py;
+                    (
+                        r,
+                        b,
+                        [s, -c, b],
+                        [-c, -s, -r],
+                        &[(0, 2, -c), (1, 2, -s), (2, 2, -r)],
+                        &[(0, 2, -s), (1, 2, c), (2, 2, -b)],
+                    )
+                }
+                DoaForm::Tan => {
+                    let th = self.frame.theta[p];
+                    let (t, s2) = (th.tan(), 1.0 / th.cos().powi(2));
+                    (
+                        (t - dth * s2) * px - py,
+                        -px * s2 * (1.0 - 2.0 * dth * t),
+                        [t - dth * s2, -1.0, -px * s2],
+                        [-s2 * (1.0 - 2.0 * dth * t), 0.0, 2.0 * px * s2 * t],
+                        &[(0, 2, -s2)],
+                        &[(0, 2, 2.0 * s2 * t)],
+                    )
+                }
+            };
         match ia {
-            Some(ia) => jet.vars(&[ix, iy, ia]),
-            None => jet.vars(&[ix, iy]),
-        }
-        let order = jet.order();
-        match self.form {
-            DoaForm::Robust => {
-                let (s, c) = (self.frame.theta[p] - dth).sin_cos();
-                let r = s * px - c * py;
-                let b = -c * px - s * py;
-                jet.value(r, b);
-                if order >= Order::Gradient {
-                    jet.grad(0, s, -c);
-                    jet.grad(1, -c, -s);
-                    if ia.is_some() {
-                        jet.grad(2, b, -r);
-                    }
-                }
-                if order >= Order::Hessian && ia.is_some() {
-                    jet.hess_residual(0, 2, -c);
-                    jet.hess_residual(1, 2, -s);
-                    jet.hess_residual(2, 2, -r);
-                    jet.hess_perturbation(0, 2, -s);
-                    jet.hess_perturbation(1, 2, c);
-                    jet.hess_perturbation(2, 2, -b);
-                }
-            }
-            DoaForm::Tan => {
-                let th = self.frame.theta[p];
-                let (t, s2) = (th.tan(), 1.0 / th.cos().powi(2));
-                jet.value((t - dth * s2) * px - py, -px * s2 * (1.0 - 2.0 * dth * t));
-                if order >= Order::Gradient {
-                    jet.grad(0, t - dth * s2, -s2 * (1.0 - 2.0 * dth * t));
-                    jet.grad(1, -1.0, 0.0);
-                    if ia.is_some() {
-                        jet.grad(2, -px * s2, 2.0 * px * s2 * t);
-                    }
-                }
-                if order >= Order::Hessian && ia.is_some() {
-                    jet.hess_residual(0, 2, -s2);
-                    jet.hess_perturbation(0, 2, 2.0 * s2 * t);
-                }
-            }
+            Some(ia) => push(out, [ix, iy, ia], r, b, gr, gb, hr, hb),
+            None => push(out, [ix, iy], r, b, gr, gb, &[], &[]),
         }
     }
 
-    fn tdoa_row<S: RowSink>(&self, p: usize, m: usize, x: &[f64], jet: &mut S) {
+    /// Target `p`'s range-sum row of transmitter `m`.
+    #[inline(always)]
+    fn tdoa_row(&self, p: usize, m: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let id = self.unknowns.range_bias(m);
         let q = self.frame.q[m];
@@ -189,60 +181,78 @@ impl<'a> PseudoLinear<'a> {
         let (px, py) = (x[ix], x[iy]);
         let dl = self.range_bias(x, m);
         let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
-        let order = jet.order();
         if self.unknowns.auxiliary_range {
             let ir = self.unknowns.range(p);
             let rr = x[ir];
+            let (r, b) = (base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
+            let gr = [-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl), 2.0 * (u - rr - dl)];
+            let gb = [0.0, 0.0, -2.0, -2.0];
             match id {
-                Some(id) => jet.vars(&[ix, iy, ir, id]),
-                None => jet.vars(&[ix, iy, ir]),
-            }
-            jet.value(base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
-            if order >= Order::Gradient {
-                jet.grad(0, -2.0 * q.x, 0.0);
-                jet.grad(1, -2.0 * q.y, 0.0);
-                jet.grad(2, 2.0 * (u - dl), -2.0);
-                if id.is_some() {
-                    jet.grad(3, 2.0 * (u - rr - dl), -2.0);
-                }
-            }
-            if order >= Order::Hessian && id.is_some() {
-                jet.hess_residual(2, 3, -2.0);
-                jet.hess_residual(3, 3, -2.0);
+                Some(id) => push(
+                    out,
+                    [ix, iy, ir, id],
+                    r,
+                    b,
+                    gr,
+                    gb,
+                    &[(2, 3, -2.0), (3, 3, -2.0)],
+                    &[],
+                ),
+                None => push(out, [ix, iy, ir], r, b, gr, gb, &[], &[]),
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
             let rr = norm2(px, py);
             let (nx, ny) = (px / rr, py / rr);
+            let (r, b) = (base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
+            let k = 2.0 * (u - dl);
+            let gr = [-2.0 * q.x + k * nx, -2.0 * q.y + k * ny, 2.0 * (u - rr - dl)];
+            let gb = [-2.0 * nx, -2.0 * ny, -2.0];
+            let (hxx, hxy, hyy) = ((1.0 - nx * nx) / rr, -nx * ny / rr, (1.0 - ny * ny) / rr);
+            let hb = [(0, 0, -2.0 * hxx), (0, 1, -2.0 * hxy), (1, 1, -2.0 * hyy)];
+            let hr = [
+                (0, 0, k * hxx),
+                (0, 1, k * hxy),
+                (1, 1, k * hyy),
+                (0, 2, -2.0 * nx),
+                (1, 2, -2.0 * ny),
+                (2, 2, -2.0),
+            ];
             match id {
-                Some(id) => jet.vars(&[ix, iy, id]),
-                None => jet.vars(&[ix, iy]),
-            }
-            jet.value(base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
-            if order >= Order::Gradient {
-                let k = 2.0 * (u - dl);
-                jet.grad(0, -2.0 * q.x + k * nx, -2.0 * nx);
-                jet.grad(1, -2.0 * q.y + k * ny, -2.0 * ny);
-                if id.is_some() {
-                    jet.grad(2, 2.0 * (u - rr - dl), -2.0);
-                }
-            }
-            if order >= Order::Hessian {
-                let (hxx, hxy, hyy) = ((1.0 - nx * nx) / rr, -nx * ny / rr, (1.0 - ny * ny) / rr);
-                let k = 2.0 * (u - dl);
-                jet.hess_residual(0, 0, k * hxx);
-                jet.hess_residual(0, 1, k * hxy);
-                jet.hess_residual(1, 1, k * hyy);
-                jet.hess_perturbation(0, 0, -2.0 * hxx);
-                jet.hess_perturbation(0, 1, -2.0 * hxy);
-                jet.hess_perturbation(1, 1, -2.0 * hyy);
-                if id.is_some() {
-                    jet.hess_residual(0, 2, -2.0 * nx);
-                    jet.hess_residual(1, 2, -2.0 * ny);
-                    jet.hess_residual(2, 2, -2.0);
-                }
+                Some(id) => push(out, [ix, iy, id], r, b, gr, gb, &hr, &hb),
+                None => push(out, [ix, iy], r, b, gr, gb, &hr[..3], &hb),
             }
         }
+    }
+}
+
+/// Pushes a row over `vars` from the first `N` gradient entries (zero
+/// below [`Order::Gradient`]) and the Hessian entries (none below
+/// [`Order::Hessian`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn push<const N: usize, const M: usize>(
+    out: &mut RowWriter<'_>,
+    vars: [usize; N],
+    residual: f64,
+    perturbation: f64,
+    gr: [f64; M],
+    gb: [f64; M],
+    hr: &[HessianEntry],
+    hb: &[HessianEntry],
+) {
+    let mut row = Row::new(vars);
+    row.residual = residual;
+    row.perturbation = perturbation;
+    let order = out.order();
+    if order >= Order::Gradient {
+        row.grad_residual = std::array::from_fn(|k| gr[k]);
+        row.grad_perturbation = std::array::from_fn(|k| gb[k]);
+    }
+    if order >= Order::Hessian {
+        out.push(&row, hr, hb);
+    } else {
+        out.push(&row, &[], &[]);
     }
 }
 
@@ -253,10 +263,6 @@ impl SeparableProblem for PseudoLinear<'_> {
 
     fn equations(&self) -> usize {
         self.frame.targets() * self.rows_per_target()
-    }
-
-    fn max_row_vars(&self) -> usize {
-        4
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
@@ -274,80 +280,31 @@ impl SeparableProblem for PseudoLinear<'_> {
         }
     }
 
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         match self.locate_row(row) {
-            (p, None) => self.doa_row(p, x, jet),
-            (p, Some(m)) => self.tdoa_row(p, m, x, jet),
+            (p, None) => self.doa_row(p, x, out),
+            (p, Some(m)) => self.tdoa_row(p, m, x, out),
         }
     }
 
-    fn evaluates_blocks(&self) -> bool {
-        true
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
     }
+}
 
+impl BlockProblem for PseudoLinear<'_> {
     fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
         let n = self.rows_per_target();
         p * n..(p + 1) * n
     }
 
-    /// A target's rows, the same statements as [`evaluate_row`]'s; the
-    /// range sums with the auxiliary range (the CTLS step's and the LS
-    /// start's rows) written out at their fixed size with the target's
-    /// unknowns loaded once.
-    fn evaluate_block(&self, p: usize, x: &[f64], rows: &mut BlockRows<'_>) {
-        let order = rows.order();
+    /// A target's rows: the azimuth (if kept), then the range sums.
+    fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
         if self.unknowns.doa_rows {
-            let mut row = BlockSink::new(order);
-            self.doa_row(p, x, &mut row);
-            row.push(rows);
+            self.doa_row(p, x, out);
         }
-        if !self.unknowns.auxiliary_range {
-            for m in 0..self.frame.transmitters() {
-                let mut row = BlockSink::new(order);
-                self.tdoa_row(p, m, x, &mut row);
-                row.push(rows);
-            }
-            return;
-        }
-        let (ix, iy, ir) = (self.unknowns.x(p), self.unknowns.y(p), self.unknowns.range(p));
-        let (px, py, rr) = (x[ix], x[iy], x[ir]);
-        let hessian = order >= Order::Hessian;
-        for (m, &u) in self.frame.u(p).iter().enumerate() {
-            let q = self.frame.q[m];
-            let id = self.unknowns.range_bias(m);
-            let dl = id.map_or(0.0, |i| x[i]);
-            // tdoa_row's expressions, term for term.
-            let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
-            let residual = base + 2.0 * rr * (u - dl);
-            let perturbation = 2.0 * (u - rr - dl);
-            let (gx, gy, gr) = (-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl));
-            match id {
-                Some(id) => {
-                    let row = BlockRow {
-                        vars: [ix, iy, ir, id],
-                        residual,
-                        perturbation,
-                        grad_residual: [gx, gy, gr, 2.0 * (u - rr - dl)],
-                        grad_perturbation: [0.0, 0.0, -2.0, -2.0],
-                    };
-                    let hess: &[_] = if hessian {
-                        &[(2, 3, -2.0), (3, 3, -2.0)]
-                    } else {
-                        &[]
-                    };
-                    rows.push(&row, hess, &[]);
-                }
-                None => {
-                    let row = BlockRow {
-                        vars: [ix, iy, ir],
-                        residual,
-                        perturbation,
-                        grad_residual: [gx, gy, gr],
-                        grad_perturbation: [0.0, 0.0, -2.0],
-                    };
-                    rows.push(&row, &[], &[]);
-                }
-            }
+        for m in 0..self.frame.transmitters() {
+            self.tdoa_row(p, m, x, out);
         }
     }
 }

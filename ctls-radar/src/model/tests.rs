@@ -123,27 +123,29 @@ proptest! {
 /// vanishes (the equations are exact, the robust DOA form in particular).
 #[test]
 fn residuals_vanish_at_the_truth() {
-    use ctls_core::{Order, RowJet, SeparableProblem};
+    use ctls_core::{Order, RowRecords};
     let sc = Scenario::paper();
     let obs = sc.noise_free().expect("valid");
     let frame = obs.frame();
     for aux in [true, false] {
         let u = Unknowns::new(8, 10, BiasModel::PAPER, aux);
         let x = u.pack(&sc.truth, &frame.receiver);
-        let mut jet = RowJet::new(4);
+        let mut rows = RowRecords::default();
         let pl = PseudoLinear::new(frame, u.clone(), DoaForm::Robust, &x);
-        for i in 0..pl.equations() {
-            jet.reset(Order::Value);
-            pl.evaluate_row(i, &x, &mut jet);
+        rows.record(&pl, &x, Order::Value).expect("states its rows");
+        assert_eq!(rows.len(), 8 * 11);
+        for i in 0..rows.len() {
             // Rows are in m² (~1e9): relative to that scale.
-            assert!(jet.residual.abs() < 1e-12 * 1e10, "row {i}: {}", jet.residual);
+            let r = rows.get(i).residual;
+            assert!(r.abs() < 1e-12 * 1e10, "row {i}: {r}");
         }
         if !aux {
             let ex = Exact::new(frame, u);
-            for i in 0..ex.equations() {
-                jet.reset(Order::Value);
-                ex.evaluate_row(i, &x, &mut jet);
-                assert!(jet.residual.abs() < 1e-9, "row {i}: {}", jet.residual);
+            rows.record(&ex, &x, Order::Value).expect("states its rows");
+            assert_eq!(rows.len(), 8 * 11);
+            for i in 0..rows.len() {
+                let r = rows.get(i).residual;
+                assert!(r.abs() < 1e-9, "row {i}: {r}");
             }
         }
     }

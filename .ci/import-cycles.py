@@ -1,0 +1,182 @@
+#!/usr/bin/env python3
+"""Fails if the files of any crate import each other in a cycle.
+
+Every path a file names through `crate::`, `super::` or `self::` (in `use`
+items and inline) is resolved to the file that defines the item, following
+`pub use` re-exports (so `crate::Breakdown`, re-exported by lib.rs, counts
+as a use of error.rs). A strongly connected component of more than one file
+is a cycle. Usage: .ci/import-cycles.py CRATE_SRC_DIR...
+"""
+
+import re
+import sys
+from pathlib import Path
+
+PATH_RE = re.compile(r"\b(crate|super|self)((?:::[A-Za-z_][A-Za-z0-9_]*)+)")
+USE_RE = re.compile(r"\buse\s+([^;]+);", re.S)
+MOD_RE = re.compile(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+([a-z_][a-z0-9_]*)\s*;", re.M)
+
+
+def strip_comments(text):
+    text = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    return re.sub(r"//[^\n]*", "", text)
+
+
+def expand_use(tree):
+    """`a::{b, c::{d, e}}` -> ['a::b', 'a::c::d', 'a::c::e']."""
+    tree = re.sub(r"\s+", "", tree)
+    out = []
+
+    def rec(prefix, t):
+        if "{" not in t:
+            t = re.sub(r"\bas\b.*", "", t)
+            out.append(prefix + t)
+            return
+        head, rest = t.split("{", 1)
+        body = rest[: rest.rfind("}")]
+        depth, part, parts = 0, "", []
+        for ch in body:
+            if ch == "," and depth == 0:
+                parts.append(part)
+                part = ""
+                continue
+            depth += ch == "{"
+            depth -= ch == "}"
+            part += ch
+        parts.append(part)
+        for p in parts:
+            if p:
+                rec(prefix + head, p)
+
+    rec("", tree)
+    return [re.sub(r"as[A-Za-z_0-9]+$", "", p) for p in out]
+
+
+class Crate:
+    def __init__(self, src):
+        self.src = Path(src)
+        self.files = {}  # module path tuple -> file
+        root = self.src / "lib.rs"
+        if not root.exists():
+            root = self.src / "main.rs"
+        self.add((), root)
+        self.reexports = {m: self.pub_uses(m) for m in self.files}
+
+    def add(self, module, path):
+        self.files[module] = path
+        text = strip_comments(path.read_text())
+        base = path.parent if path.name in ("lib.rs", "mod.rs", "main.rs") or module == () else path.with_suffix("")
+        for name in MOD_RE.findall(text):
+            for cand in (base / f"{name}.rs", base / name / "mod.rs"):
+                if cand.exists():
+                    self.add(module + (name,), cand)
+                    break
+
+    def pub_uses(self, module):
+        text = strip_comments(self.files[module].read_text())
+        names = {}
+        for m in re.finditer(r"\bpub(?:\([^)]*\))?\s+use\s+([^;]+);", text):
+            for p in expand_use(m.group(1)):
+                segs = p.split("::")
+                names[segs[-1]] = segs
+        return names
+
+    def absolute(self, module, segs):
+        if segs[0] == "crate":
+            return list(segs[1:])
+        base = list(module)
+        i = 0
+        while i < len(segs) and segs[i] in ("super", "self"):
+            if segs[i] == "super":
+                base = base[:-1]
+            i += 1
+        return base + list(segs[i:])
+
+    def resolve(self, module, segs, depth=0):
+        """The module whose file defines what `segs` (from `module`) names."""
+        path = self.absolute(module, segs)
+        cur = ()
+        for i, s in enumerate(path):
+            if cur + (s,) in self.files:
+                cur = cur + (s,)
+                continue
+            re_ = self.reexports.get(cur, {}).get(s)
+            if re_ and depth < 20 and re_[0] in ("crate", "super", "self"):
+                return self.resolve(cur, re_, depth + 1)
+            return cur
+        return cur
+
+    def graph(self):
+        edges = {m: set() for m in self.files}
+        for m, f in self.files.items():
+            text = strip_comments(f.read_text())
+            for u in USE_RE.findall(text):
+                for p in expand_use(u):
+                    segs = p.split("::")
+                    if segs[0] in ("crate", "super", "self"):
+                        t = self.resolve(m, [s for s in segs if s != "*"])
+                        if t != m:
+                            edges[m].add(t)
+            for head, tail in PATH_RE.findall(text):
+                segs = [head] + tail.strip(":").split("::")
+                t = self.resolve(m, segs)
+                if t != m:
+                    edges[m].add(t)
+        # A module's own children are not imports of it.
+        return edges
+
+
+def sccs(edges):
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in edges[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            out.append(comp)
+
+    sys.setrecursionlimit(10000)
+    for v in edges:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def main():
+    bad = False
+    for src in sys.argv[1:]:
+        crate = Crate(src)
+        edges = crate.graph()
+        # The crate root declares every module and re-exports their items:
+        # it is the crate's table of contents, not a layer of it.
+        for m in edges:
+            edges[m].discard(())
+        edges[()] = set()
+        cycles = [c for c in sccs(edges) if len(c) > 1]
+        for c in cycles:
+            bad = True
+            names = sorted(str(crate.files[m].relative_to(crate.src)) for m in c)
+            print(f"{src}: import cycle among {', '.join(names)}")
+        if not cycles:
+            print(f"{src}: {len(crate.files)} files, no import cycle")
+    sys.exit(1 if bad else 0)
+
+
+if __name__ == "__main__":
+    main()

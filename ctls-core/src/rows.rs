@@ -1,0 +1,392 @@
+//! How a problem states its equations: one [`Row`] at a time, pushed into
+//! a [`RowWriter`].
+//!
+//! A separable problem's equation `i` is described by its residual `rᵢ`,
+//! its perturbation coefficient `bᵢ = ∂rᵢ/∂eᵢ`, their gradients with
+//! respect to the few parameters the equation touches and, for the exact
+//! Newton step, the non-zero entries of their Hessians. The problem writes
+//! this once, as a fixed-size [`Row`], whatever the solver does with it:
+//! one row at a time ([`SeparableProblem::evaluate_row`](crate::SeparableProblem::evaluate_row))
+//! or a local block at a time
+//! ([`BlockProblem::evaluate_block`](crate::BlockProblem::evaluate_block)),
+//! summed into the normal equations, recorded for a check, or frozen into
+//! a linearisation. The row's size `N` is a constant, so the solver's
+//! kernels unroll for it.
+//!
+//! ```
+//! use ctls_core::{Order, Row, RowWriter};
+//! // rᵢ = a·xᵢ + c − yᵢ over the unknowns [a, c] (indices 0 and 1): a
+//! // straight-line fit with noise on yᵢ only (bᵢ = −1).
+//! fn line_row(out: &mut RowWriter<'_>, x: &[f64], xi: f64, yi: f64) {
+//!     let mut row = Row::new([0, 1]);
+//!     row.residual = x[0] * xi + x[1] - yi;
+//!     row.perturbation = -1.0;
+//!     if out.order() >= Order::Gradient {
+//!         row.grad_residual = [xi, 1.0];
+//!     }
+//!     out.push(&row, &[], &[]);
+//! }
+//! # let _ = line_row;
+//! ```
+
+use crate::error::Breakdown;
+use crate::solver::assembly::{self, BlockSums, LocalSums};
+
+/// How much of a row the solver needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Order {
+    /// `rᵢ` and `bᵢ` only.
+    Value,
+    /// Also their gradients.
+    Gradient,
+    /// Also their Hessians.
+    Hessian,
+}
+
+/// One equation touching exactly `N` parameters: its residual, its
+/// perturbation coefficient and their gradients.
+///
+/// `vars` are global parameter indices (a local block's own and shared
+/// ones, in any order); the gradients are indexed like `vars`. Entries the
+/// writer's [`order`](RowWriter::order) does not ask for may be left zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row<const N: usize> {
+    /// The parameters the row touches.
+    pub vars: [usize; N],
+    /// The residual `rᵢ(X)`.
+    pub residual: f64,
+    /// The perturbation coefficient `bᵢ(X) = ∂rᵢ/∂eᵢ`.
+    pub perturbation: f64,
+    /// `∂rᵢ/∂x_{vars[k]}`.
+    pub grad_residual: [f64; N],
+    /// `∂bᵢ/∂x_{vars[k]}`.
+    pub grad_perturbation: [f64; N],
+}
+
+impl<const N: usize> Row<N> {
+    /// A row over `vars` with every value and derivative zero.
+    #[inline(always)]
+    pub fn new(vars: [usize; N]) -> Self {
+        Self {
+            vars,
+            residual: 0.0,
+            perturbation: 0.0,
+            grad_residual: [0.0; N],
+            grad_perturbation: [0.0; N],
+        }
+    }
+}
+
+/// A second-derivative entry `(j, k, v)` of a row: `j`, `k` index its
+/// `vars` (either order; one entry stands for both triangles; entries given
+/// twice are summed).
+pub type HessianEntry = (usize, usize, f64);
+
+/// Where a problem pushes its rows, in equation order.
+///
+/// The solver hands one to [`SeparableProblem::evaluate_row`](crate::SeparableProblem::evaluate_row)
+/// (which pushes exactly one row) or to
+/// [`BlockProblem::evaluate_block`](crate::BlockProblem::evaluate_block)
+/// (which pushes the block's rows). A row that names a parameter outside
+/// the layout or of another local block, a second-derivative entry beyond
+/// `N`, or a wrong number of rows makes the solver report
+/// [`Breakdown::InvalidRow`] for that equation; nothing panics.
+pub struct RowWriter<'a> {
+    order: Order,
+    first_row: usize,
+    rows: usize,
+    next: usize,
+    error: Option<Breakdown>,
+    sink: Sink<'a>,
+    /// `(x, x0)`: rows are evaluated at `x0` and taken linearised at `x`
+    /// (see [`frozen`](Self::frozen)).
+    freeze: Option<(&'a [f64], &'a [f64])>,
+}
+
+/// What becomes of the rows.
+pub(crate) enum Sink<'a> {
+    /// Summed into one local block's part of the normal equations.
+    Block(BlockSums<'a>),
+    /// Summed into a system row by row, by global index.
+    Local(LocalSums<'a>),
+    /// Recorded as stated.
+    Record(&'a mut RowRecords),
+}
+
+impl std::fmt::Debug for RowWriter<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RowWriter")
+            .field("order", &self.order)
+            .field("first_row", &self.first_row)
+            .field("rows", &self.rows)
+            .field("next", &self.next)
+            .finish()
+    }
+}
+
+impl<'a> RowWriter<'a> {
+    /// A writer for equations `first_row..first_row + rows`.
+    pub(crate) fn new(order: Order, first_row: usize, rows: usize, sink: Sink<'a>) -> Self {
+        Self {
+            order,
+            first_row,
+            rows,
+            next: 0,
+            error: None,
+            sink,
+            freeze: None,
+        }
+    }
+
+    /// What the solver asks for: derivatives beyond it may be left zero
+    /// (and second derivatives out).
+    #[inline(always)]
+    pub fn order(&self) -> Order {
+        self.order
+    }
+
+    /// The rows pushed so far.
+    #[inline(always)]
+    pub(crate) fn pushed(&self) -> usize {
+        self.next
+    }
+
+    /// Runs `f` on a view of the rows still to come whose pushed rows,
+    /// evaluated at `x0`, are taken linearised at `x`: `r + ∇rᵀ(x − x0)`,
+    /// `b = −1`, no second derivatives. The view asks for
+    /// [`Order::Gradient`] (the shift needs the gradient).
+    pub(crate) fn frozen<R>(&mut self, x: &[f64], x0: &[f64], f: impl FnOnce(&mut RowWriter<'_>) -> R) -> R {
+        let (first_row, rows) = (self.first_row + self.next, self.rows.saturating_sub(self.next));
+        let done = self.next.min(self.rows);
+        let sink = match &mut self.sink {
+            Sink::Block(a) => Sink::Block(a.reborrow(done)),
+            Sink::Local(a) => Sink::Local(a.reborrow(done)),
+            Sink::Record(out) => Sink::Record(out),
+        };
+        let mut view = RowWriter {
+            order: Order::Gradient,
+            first_row,
+            rows,
+            next: 0,
+            error: None,
+            sink,
+            freeze: Some((x, x0)),
+        };
+        let out = f(&mut view);
+        let (next, error) = (view.next, view.error);
+        let sums = match &view.sink {
+            Sink::Block(v) => Some((v.f, 0.0)),
+            Sink::Local(v) => Some((v.f, v.check)),
+            Sink::Record(_) => None,
+        };
+        drop(view);
+        match (&mut self.sink, sums) {
+            (Sink::Block(a), Some((f, _))) => a.f = f,
+            (Sink::Local(a), Some((f, check))) => {
+                a.f = f;
+                a.check = check;
+            }
+            _ => {}
+        }
+        self.next += next;
+        if self.error.is_none() {
+            self.error = error;
+        }
+        out
+    }
+
+    /// The first error a pushed row met.
+    pub(crate) fn error(&self) -> Option<Breakdown> {
+        self.error
+    }
+
+    /// The sink with what it summed, or the first error, or
+    /// [`Breakdown::InvalidRow`] if another number of rows than declared
+    /// was pushed.
+    #[inline(always)]
+    pub(crate) fn into_sink(self) -> Result<Sink<'a>, Breakdown> {
+        match self.error {
+            Some(e) => Err(e),
+            None if self.next != self.rows => Err(Breakdown::InvalidRow {
+                equation: self.first_row + self.next.min(self.rows),
+            }),
+            None => Ok(self.sink),
+        }
+    }
+
+    /// Whether every row was valid and as many as declared were pushed.
+    pub(crate) fn finish(self) -> Result<(), Breakdown> {
+        self.into_sink().map(drop)
+    }
+
+    /// Pushes the next row, with the entries of `∇²rᵢ` (`hess_residual`)
+    /// and `∇²bᵢ` (`hess_perturbation`); both may be empty below
+    /// [`Order::Hessian`].
+    #[inline(always)]
+    pub fn push<const N: usize>(
+        &mut self,
+        row: &Row<N>,
+        hess_residual: &[HessianEntry],
+        hess_perturbation: &[HessianEntry],
+    ) {
+        if let Some((x, x0)) = self.freeze {
+            if row.vars.iter().any(|&v| v >= x.len().min(x0.len())) {
+                self.next += 1;
+                self.error.get_or_insert(Breakdown::InvalidRow {
+                    equation: self.first_row + self.next - 1,
+                });
+                return;
+            }
+            let shift = row
+                .vars
+                .iter()
+                .zip(&row.grad_residual)
+                .map(|(&v, g)| g * (x[v] - x0[v]))
+                .sum::<f64>();
+            let frozen = Row {
+                vars: row.vars,
+                residual: row.residual + shift,
+                perturbation: -1.0,
+                grad_residual: row.grad_residual,
+                grad_perturbation: [0.0; N],
+            };
+            self.take(&frozen, &[], &[]);
+        } else {
+            self.take(row, hess_residual, hess_perturbation);
+        }
+    }
+
+    /// [`push`](Self::push) after any freezing.
+    #[inline(always)]
+    fn take<const N: usize>(&mut self, row: &Row<N>, hess_r: &[HessianEntry], hess_b: &[HessianEntry]) {
+        let k = self.next;
+        self.next += 1;
+        if self.error.is_some() {
+            return;
+        }
+        let equation = self.first_row + k;
+        if k >= self.rows || hess_r.iter().chain(hess_b).any(|e| e.0 >= N || e.1 >= N) {
+            self.error = Some(Breakdown::InvalidRow { equation });
+            return;
+        }
+        let terms = assembly::RowTerms {
+            vars: &row.vars,
+            residual: row.residual,
+            perturbation: row.perturbation,
+            grad_r: &row.grad_residual,
+            grad_b: &row.grad_perturbation,
+            hess_r,
+            hess_b,
+        };
+        let outcome = match &mut self.sink {
+            Sink::Block(a) => a.add_row(equation, k, &terms),
+            Sink::Local(a) => a.add_row(equation, k, &terms),
+            Sink::Record(out) => {
+                out.push(&terms);
+                Ok(())
+            }
+        };
+        if let Err(e) = outcome {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// Rows recorded as a problem states them (flat storage, reusable).
+///
+/// What the solver sees of a problem: for checks, for a stage that reads
+/// another problem's rows, for tests.
+#[derive(Debug, Clone, Default)]
+pub struct RowRecords {
+    heads: Vec<Head>,
+    vars: Vec<usize>,
+    grad_r: Vec<f64>,
+    grad_b: Vec<f64>,
+    hess_r: Vec<HessianEntry>,
+    hess_b: Vec<HessianEntry>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Head {
+    vars: usize,
+    n: usize,
+    residual: f64,
+    perturbation: f64,
+    hess_r: (usize, usize),
+    hess_b: (usize, usize),
+}
+
+/// One recorded row: a [`Row`] and its second-derivative entries.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordedRow<'a> {
+    /// The parameters the row touches.
+    pub vars: &'a [usize],
+    /// The residual `rᵢ`.
+    pub residual: f64,
+    /// The perturbation coefficient `bᵢ`.
+    pub perturbation: f64,
+    /// `∂rᵢ/∂x_{vars[k]}`.
+    pub grad_r: &'a [f64],
+    /// `∂bᵢ/∂x_{vars[k]}`.
+    pub grad_b: &'a [f64],
+    /// Entries of `∇²rᵢ`.
+    pub hess_r: &'a [HessianEntry],
+    /// Entries of `∇²bᵢ`.
+    pub hess_b: &'a [HessianEntry],
+}
+
+impl RowRecords {
+    /// Forgets every row, keeping the storage.
+    pub fn clear(&mut self) {
+        self.heads.clear();
+        self.vars.clear();
+        self.grad_r.clear();
+        self.grad_b.clear();
+        self.hess_r.clear();
+        self.hess_b.clear();
+    }
+
+    /// The number of rows recorded.
+    pub fn len(&self) -> usize {
+        self.heads.len()
+    }
+
+    /// Whether no row is recorded.
+    pub fn is_empty(&self) -> bool {
+        self.heads.is_empty()
+    }
+
+    fn push<const N: usize>(&mut self, t: &assembly::RowTerms<'_, N>) {
+        self.heads.push(Head {
+            vars: self.vars.len(),
+            n: t.vars.len(),
+            residual: t.residual,
+            perturbation: t.perturbation,
+            hess_r: (self.hess_r.len(), t.hess_r.len()),
+            hess_b: (self.hess_b.len(), t.hess_b.len()),
+        });
+        self.vars.extend_from_slice(t.vars);
+        self.grad_r.extend_from_slice(t.grad_r);
+        self.grad_b.extend_from_slice(t.grad_b);
+        self.hess_r.extend_from_slice(t.hess_r);
+        self.hess_b.extend_from_slice(t.hess_b);
+    }
+
+    /// Row `i` of those recorded.
+    ///
+    /// # Panics
+    /// If `i` is not below [`len`](Self::len).
+    pub fn get(&self, i: usize) -> RecordedRow<'_> {
+        let h = self.heads[i];
+        let v = h.vars..h.vars + h.n;
+        RecordedRow {
+            vars: &self.vars[v.clone()],
+            residual: h.residual,
+            perturbation: h.perturbation,
+            grad_r: &self.grad_r[v.clone()],
+            grad_b: &self.grad_b[v],
+            hess_r: &self.hess_r[h.hess_r.0..h.hess_r.0 + h.hess_r.1],
+            hess_b: &self.hess_b[h.hess_b.0..h.hess_b.0 + h.hess_b.1],
+        }
+    }
+}

@@ -1,0 +1,420 @@
+//! The consumer side of the row API: what the solver makes of each pushed
+//! row.
+//!
+//! A row's terms (the cost `s r²`, the gradient `2sr a`, the curvature,
+//! the information `s ∇r∇rᵀ`, with `s = 1/(w b²)`, `t = r/b`,
+//! `a = ∇r − t∇b`; docs/ctls-derivation.md §4) are formed by one kernel
+//! for rows of `N` parameters and summed either into one local block's
+//! `D_b`, `C_b` and the shared `S` ([`BlockSums`], the block path) or into a
+//! whole system by global index ([`LocalSums`], the row path). Both sum
+//! every entry from zero in equation order, so the two paths give the
+//! same bits.
+
+use crate::error::Breakdown;
+use crate::solver::arrowhead::ArrowheadSystem;
+use crate::solver::options::Curvature;
+use crate::solver::system::{DenseSystem, NormalSystem};
+
+/// A second-derivative entry `(j, k, v)`.
+type Entry = (usize, usize, f64);
+
+/// One pushed row, as the sums read it.
+pub(crate) struct RowTerms<'a, const N: usize> {
+    pub vars: &'a [usize; N],
+    pub residual: f64,
+    pub perturbation: f64,
+    pub grad_r: &'a [f64; N],
+    pub grad_b: &'a [f64; N],
+    pub hess_r: &'a [Entry],
+    pub hess_b: &'a [Entry],
+}
+
+/// What a pass forms of each row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Terms {
+    /// The cost only.
+    Value,
+    /// The cost and the optimal perturbation `−t` of each row.
+    Perturbation,
+    /// The cost, gradient, `diag(GN)` and the curvature.
+    Curvature(Curvature),
+    /// The information matrix `Σ s ∇r∇rᵀ`.
+    Information,
+}
+
+/// `s = 1/(w b²)` and `t = r/b` of a row, checked: one division (its
+/// latency sits on every row's critical path): `r/b = r·bw·s`.
+#[inline(always)]
+fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakdown> {
+    if !(r.is_finite() && b.is_finite()) {
+        return Err(Breakdown::NonFiniteEvaluation);
+    }
+    let bw = b * w;
+    let sb = b * bw;
+    if !(sb > f64::MIN_POSITIVE && sb.is_finite()) {
+        return Err(Breakdown::SingularPerturbationCovariance {
+            equation: Some(equation),
+        });
+    }
+    let s = 1.0 / sb;
+    Ok((s, r * bw * s))
+}
+
+/// The row kernel: adds the row's gradient and Gauss–Newton diagonal into
+/// `g`, `gn_diag` (by global index) and returns its curvature, lower
+/// triangle `h[k][j]` for `j ≥ k`:
+///
+/// ```text
+/// ∇φ  = 2sr a,     GN = 2s aaᵀ,
+/// ∇²φ = 2s[aaᵀ − t(∇b aᵀ + a ∇bᵀ)] + 2sr(∇²r − t∇²b) = w aᵀ − a vᵀ + …,
+/// v = 2st∇b,  w = 2sa − v.
+/// ```
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn curvature_terms<const N: usize>(
+    row: &RowTerms<'_, N>,
+    s: f64,
+    t: f64,
+    curvature: Curvature,
+    g: &mut [f64],
+    gn_diag: &mut [f64],
+) -> [[f64; N]; N] {
+    let (r, gr, gb) = (row.residual, row.grad_r, row.grad_b);
+    let (s2, s2r) = (2.0 * s, 2.0 * s * r);
+    let mut a = [0.0; N];
+    for k in 0..N {
+        a[k] = gr[k] - t * gb[k];
+        g[row.vars[k]] += s2r * a[k];
+        gn_diag[row.vars[k]] += s2 * a[k] * a[k];
+    }
+    let mut h = [[0.0; N]; N];
+    match curvature {
+        Curvature::GaussNewton => {
+            for k in 0..N {
+                let ak = s2 * a[k];
+                for j in k..N {
+                    h[k][j] = ak * a[j];
+                }
+            }
+        }
+        Curvature::Newton => {
+            let (mut v, mut w) = ([0.0; N], [0.0; N]);
+            for k in 0..N {
+                v[k] = s2 * t * gb[k];
+                w[k] = s2 * a[k] - v[k];
+            }
+            for k in 0..N {
+                for j in k..N {
+                    h[k][j] = w[j] * a[k] - a[j] * v[k];
+                }
+            }
+            for &(j, k, v) in row.hess_r {
+                h[j.min(k)][j.max(k)] += s2r * v;
+            }
+            let s2rt = s2r * t;
+            for &(j, k, v) in row.hess_b {
+                h[j.min(k)][j.max(k)] -= s2rt * v;
+            }
+        }
+    }
+    h
+}
+
+/// A row's share of the information matrix, `s ∇r∇rᵀ` (lower triangle).
+#[inline(always)]
+fn information_terms<const N: usize>(s: f64, gr: &[f64; N]) -> [[f64; N]; N] {
+    let mut h = [[0.0; N]; N];
+    for k in 0..N {
+        let ck = s * gr[k];
+        for j in k..N {
+            h[k][j] = ck * gr[j];
+        }
+    }
+    h
+}
+
+#[inline(always)]
+fn trace<const N: usize>(h: &[[f64; N]; N]) -> f64 {
+    (0..N).map(|k| h[k][k]).sum()
+}
+
+// ---------------------------------------------------------------------------
+// The block path.
+
+/// Where a row's parameter goes: the block's `j`-th or the `i`-th shared.
+#[derive(Debug, Clone, Copy)]
+enum Place {
+    Local(usize),
+    Shared(usize),
+}
+
+/// One local block's sums: its rows' terms into `D_b`, `C_b` and `S`.
+pub(crate) struct BlockSums<'a> {
+    pub terms: Terms,
+    /// `wᵢ` of the block's rows.
+    pub w: &'a [f64],
+    /// The block's first parameter and size, the first shared parameter
+    /// and their number.
+    pub start: usize,
+    pub local: usize,
+    pub shared_start: usize,
+    pub shared: usize,
+    pub g: &'a mut [f64],
+    pub gn_diag: &'a mut [f64],
+    /// `D_b` (`n_b²` column-major), `C_b` (`n_b × s` row-major), `S`
+    /// (`s²` column-major), lower triangles.
+    pub sums: Parts<'a>,
+    /// The cost so far, summed on row by row.
+    pub f: f64,
+    /// Check that no row names a parameter twice (on a first pass).
+    pub validate: bool,
+    /// Also the information matrix of the same rows, into its own parts
+    /// (the pass that the covariance would otherwise repeat at the same
+    /// point).
+    pub info: Option<Parts<'a>>,
+}
+
+/// `D_b`, `C_b` and `S` being summed.
+pub(crate) struct Parts<'a> {
+    pub d: &'a mut [f64],
+    pub c: &'a mut [f64],
+    pub sh: &'a mut [f64],
+}
+
+impl Parts<'_> {
+    fn reborrow(&mut self) -> Parts<'_> {
+        Parts {
+            d: &mut *self.d,
+            c: &mut *self.c,
+            sh: &mut *self.sh,
+        }
+    }
+
+    /// Adds a row's lower triangle `h` by the places of its unknowns.
+    #[inline(always)]
+    fn scatter<const N: usize>(&mut self, nl: usize, s_count: usize, place: &[Place; N], h: &[[f64; N]; N]) {
+        // (Every entry lands in D_b, C_b or S, whose finiteness the solver
+        // checks after each block.)
+        for (kk, hk) in h.iter().enumerate() {
+            for j in kk..N {
+                let v = hk[j];
+                match (place[j], place[kk]) {
+                    (Place::Local(a), Place::Local(b)) => self.d[a.max(b) + a.min(b) * nl] += v,
+                    (Place::Shared(i), Place::Local(a)) | (Place::Local(a), Place::Shared(i)) => {
+                        self.c[a * s_count + i] += v
+                    }
+                    (Place::Shared(i), Place::Shared(i2)) => self.sh[i.max(i2) + i.min(i2) * s_count] += v,
+                }
+            }
+        }
+    }
+}
+
+impl<'a> BlockSums<'a> {
+    /// The same sums for the rows from `done` on.
+    pub(crate) fn reborrow(&mut self, done: usize) -> BlockSums<'_> {
+        BlockSums {
+            terms: self.terms,
+            w: &self.w[done.min(self.w.len())..],
+            start: self.start,
+            local: self.local,
+            shared_start: self.shared_start,
+            shared: self.shared,
+            g: &mut *self.g,
+            gn_diag: &mut *self.gn_diag,
+            sums: self.sums.reborrow(),
+            f: self.f,
+            validate: self.validate,
+            info: self.info.as_mut().map(Parts::reborrow),
+        }
+    }
+
+    /// Row `k` of the block (equation `equation`).
+    #[inline(always)]
+    pub(crate) fn add_row<const N: usize>(
+        &mut self,
+        equation: usize,
+        k: usize,
+        row: &RowTerms<'_, N>,
+    ) -> Result<(), Breakdown> {
+        let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
+        let mut place = [Place::Local(0); N];
+        for (p, &v) in place.iter_mut().zip(row.vars) {
+            *p = if v.wrapping_sub(o) < nl {
+                Place::Local(v - o)
+            } else if v.wrapping_sub(ss) < s_count {
+                Place::Shared(v - ss)
+            } else {
+                return Err(Breakdown::InvalidRow { equation });
+            };
+        }
+        if self.validate && (1..N).any(|j| row.vars[..j].contains(&row.vars[j])) {
+            return Err(Breakdown::InvalidRow { equation });
+        }
+        let (s, t) = weights(equation, row.residual, row.perturbation, self.w[k])?;
+        self.f += s * row.residual * row.residual;
+        let h = match self.terms {
+            Terms::Value | Terms::Perturbation => return Ok(()),
+            Terms::Information => information_terms(s, row.grad_r),
+            Terms::Curvature(c) => curvature_terms(row, s, t, c, self.g, self.gn_diag),
+        };
+        if let Some(info) = self.info.as_mut() {
+            info.scatter(nl, s_count, &place, &information_terms(s, row.grad_r));
+        }
+        self.sums.scatter(nl, s_count, &place, &h);
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The row path.
+
+/// A system that takes rows by global index.
+pub(crate) enum LocalTarget<'a> {
+    Dense(&'a mut DenseSystem),
+    Arrowhead(&'a mut ArrowheadSystem),
+}
+
+impl LocalTarget<'_> {
+    #[inline(always)]
+    fn add<const N: usize>(&mut self, vars: &[usize; N], h: &[[f64; N]; N]) {
+        match self {
+            Self::Dense(s) => s.add_local_array(vars, h),
+            Self::Arrowhead(s) => s.add_local_array(vars, h),
+        }
+    }
+
+    fn reborrow(&mut self) -> LocalTarget<'_> {
+        match self {
+            Self::Dense(s) => LocalTarget::Dense(s),
+            Self::Arrowhead(s) => LocalTarget::Arrowhead(s),
+        }
+    }
+}
+
+/// Rows summed into whole systems (and the cost, gradient, perturbation)
+/// one at a time.
+pub(crate) struct LocalSums<'a> {
+    pub terms: Terms,
+    /// `wᵢ` of the rows.
+    pub w: &'a [f64],
+    pub g: &'a mut [f64],
+    pub gn_diag: &'a mut [f64],
+    /// The curvature or information matrix.
+    pub target: Option<LocalTarget<'a>>,
+    /// The sandwich middle `JᵀΣ_W⁻¹ B Q Bᵀ Σ_W⁻¹ J` and `Qᵢᵢ` of the rows.
+    pub middle: Option<(LocalTarget<'a>, &'a [f64])>,
+    /// The local block of each parameter (`u32::MAX` if shared), to check
+    /// each row's parameters (on a first pass).
+    pub owner: Option<&'a [u32]>,
+    /// `E*` of the rows.
+    pub perturbation: Option<&'a mut Vec<f64>>,
+    /// The cost so far.
+    pub f: f64,
+    /// The sum of the curvatures' traces, for the finiteness check.
+    pub check: f64,
+}
+
+impl<'a> LocalSums<'a> {
+    /// The same sums for the rows from `done` on.
+    pub(crate) fn reborrow(&mut self, done: usize) -> LocalSums<'_> {
+        LocalSums {
+            terms: self.terms,
+            w: &self.w[done.min(self.w.len())..],
+            g: &mut *self.g,
+            gn_diag: &mut *self.gn_diag,
+            target: self.target.as_mut().map(LocalTarget::reborrow),
+            middle: self
+                .middle
+                .as_mut()
+                .map(|(m, q)| (m.reborrow(), &q[done.min(q.len())..])),
+            owner: self.owner,
+            perturbation: self.perturbation.as_deref_mut(),
+            f: self.f,
+            check: self.check,
+        }
+    }
+
+    /// Row `k` (equation `equation`).
+    #[inline(always)]
+    pub(crate) fn add_row<const N: usize>(
+        &mut self,
+        equation: usize,
+        k: usize,
+        row: &RowTerms<'_, N>,
+    ) -> Result<(), Breakdown> {
+        if let Some(owner) = self.owner {
+            check_row(owner, row.vars, equation)?;
+        }
+        let (r, b) = (row.residual, row.perturbation);
+        let (s, t) = weights(equation, r, b, self.w[k])?;
+        self.f += s * r * r;
+        match self.terms {
+            Terms::Value => {}
+            Terms::Perturbation => {
+                if let Some(e) = self.perturbation.as_mut() {
+                    e.push(-t);
+                }
+            }
+            Terms::Curvature(c) => {
+                let h = curvature_terms(row, s, t, c, self.g, self.gn_diag);
+                self.check += trace(&h);
+                if let Some(sys) = self.target.as_mut() {
+                    sys.add(row.vars, &h);
+                }
+            }
+            Terms::Information => {
+                let h = information_terms(s, row.grad_r);
+                self.check += trace(&h);
+                if let Some(sys) = self.target.as_mut() {
+                    sys.add(row.vars, &h);
+                }
+                if let Some((m, q)) = self.middle.as_mut() {
+                    // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
+                    let c = q[k] * b * b * s * s;
+                    let gr = row.grad_r;
+                    let mut hm = [[0.0; N]; N];
+                    for kk in 0..N {
+                        for j in kk..N {
+                            hm[kk][j] = c * gr[j] * gr[kk];
+                        }
+                    }
+                    m.add(row.vars, &hm);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A row's parameters exist and touch one local block at most.
+#[inline(always)]
+fn check_row(owner: &[u32], vars: &[usize], equation: usize) -> Result<(), Breakdown> {
+    let mut block = u32::MAX;
+    for &v in vars {
+        match owner.get(v) {
+            None => return Err(Breakdown::InvalidRow { equation }),
+            Some(&u32::MAX) => {}
+            Some(&b) if block == u32::MAX || block == b => block = b,
+            Some(_) => return Err(Breakdown::InvalidRow { equation }),
+        }
+    }
+    Ok(())
+}
+
+/// A system that can take rows by global index.
+pub(crate) trait RowTarget: NormalSystem {
+    fn row_target(&mut self) -> LocalTarget<'_>;
+}
+
+impl RowTarget for DenseSystem {
+    fn row_target(&mut self) -> LocalTarget<'_> {
+        LocalTarget::Dense(self)
+    }
+}
+
+impl RowTarget for ArrowheadSystem {
+    fn row_target(&mut self) -> LocalTarget<'_> {
+        LocalTarget::Arrowhead(self)
+    }
+}
