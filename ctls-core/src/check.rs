@@ -5,11 +5,12 @@ use faer::Mat;
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::Weighting;
 use crate::problem::CtlsProblem;
-use crate::rows::{HessianEntry, Order, RecordedRow, RowRecords, RowWriter, Sink};
+use crate::row::{HessianEntry, Order};
 use crate::separable::{SeparableProblem, record_row, validate_rows};
 use crate::solver::objective::Objective;
 use crate::solver::system::DenseSystem;
 use crate::solver::{Curvature, dense_objective, separable_objective};
+use crate::writer::{RecordedRow, RowRecords, RowWriter, Sink};
 
 /// Agreement of the analytic derivatives of the CTLS cost with central
 /// finite differences at one point.
@@ -229,12 +230,8 @@ pub fn check_block_rows<P: SeparableProblem + ?Sized>(problem: &P, x: &[f64]) ->
         }
         next = rows.end;
         recorded.clear();
-        let mut out = RowWriter::new(
-            Order::Hessian,
-            rows.start,
-            rows.len(),
-            Sink::Record(&mut recorded),
-        );
+        let mut record = |_: usize, row: &RecordedRow<'_>| recorded.push(row);
+        let mut out = RowWriter::new(Order::Hessian, rows.start, rows.len(), Sink::Visit(&mut record));
         blocks.evaluate_block(b, x, &mut out);
         out.finish()
             .map_err(|_| invalid(format!("block {b} did not push its {} rows", rows.len())))?;

@@ -4,8 +4,9 @@ use faer::MatMut;
 
 use crate::noise::NoiseMatrix;
 use crate::problem::{CtlsProblem, Dimensions};
-use crate::rows::{Order, RecordedRow, RowRecords};
+use crate::row::Order;
 use crate::separable::{SeparableProblem, record_row};
+use crate::writer::{RecordedRow, RowRecords};
 
 /// Presents a [`SeparableProblem`] as a general [`CtlsProblem`] with a
 /// diagonal perturbation map, so that it can be solved by the dense

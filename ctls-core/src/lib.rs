@@ -66,9 +66,10 @@ mod linear;
 mod linearized;
 mod noise;
 mod problem;
-mod rows;
+mod row;
 mod separable;
 mod solver;
+mod writer;
 
 pub use check::{
     BlockRowCheck, DerivativeCheck, check_block_rows, check_derivatives, check_separable_derivatives,
@@ -81,9 +82,10 @@ pub use linear::{LinearCtls, StructureMatrix};
 pub use linearized::{LinearWeights, Linearized};
 pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};
-pub use rows::{HessianEntry, Order, RecordedRow, Row, RowRecords, RowWriter};
-pub use separable::{BlockProblem, SeparableProblem};
+pub use row::{HessianEntry, Order, Row};
+pub use separable::{BlockProblem, SeparableProblem, for_each_row};
 pub use solver::{CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
+pub use writer::{RecordedRow, RowRecords, RowWriter};
 
 /// The `faer` version this crate's public API uses.
 pub use faer;

@@ -4,8 +4,9 @@
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
-use crate::rows::{Order, RowRecords, RowWriter};
+use crate::row::Order;
 use crate::separable::{BlockProblem, SeparableProblem, record_row};
+use crate::writer::{RowRecords, RowWriter};
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -21,7 +21,8 @@ use std::ops::Range;
 
 use crate::error::{CtlsError, Result};
 use crate::layout::ParameterLayout;
-use crate::rows::{Order, RowRecords, RowWriter, Sink};
+use crate::row::Order;
+use crate::writer::{RecordedRow, RowRecords, RowWriter, Sink};
 
 /// A CTLS problem in which equation `i` depends on noise component `i`
 /// only (every `Fⱼ` diagonal, `K = N`) and the noise covariance is
@@ -148,14 +149,39 @@ pub(crate) fn record_row<P: SeparableProblem + ?Sized>(
     order: Order,
     records: &mut RowRecords,
 ) -> Result<()> {
-    let before = records.len();
-    let mut out = RowWriter::new(order, i, 1, Sink::Record(records));
+    let mut record = |_: usize, row: &RecordedRow<'_>| records.push(row);
+    let mut out = RowWriter::new(order, i, 1, Sink::Visit(&mut record));
     problem.evaluate_row(i, x, &mut out);
     out.finish().map_err(|_| CtlsError::InvalidLayout {
-        reason: format!("equation {i} was not stated as exactly one row"),
-    })?;
-    debug_assert_eq!(records.len(), before + 1);
-    Ok(())
+        reason: format!("equation {i} was not stated as exactly one valid row"),
+    })
+}
+
+/// Calls `f` with every row of `problem` evaluated at `x` to `order`, in
+/// equation order: what the solver sees of the problem, without copying
+/// it. Errors if an equation is not stated as exactly one valid row.
+pub fn for_each_row<P: SeparableProblem + ?Sized>(
+    problem: &P,
+    x: &[f64],
+    order: Order,
+    mut f: impl FnMut(usize, &RecordedRow<'_>),
+) -> Result<()> {
+    let n = problem.equations();
+    let mut out = RowWriter::new(order, 0, n, Sink::Visit(&mut f));
+    for i in 0..n {
+        problem.evaluate_row(i, x, &mut out);
+        if out.pushed() != i + 1 {
+            break;
+        }
+    }
+    out.finish().map_err(|e| CtlsError::InvalidLayout {
+        reason: match e {
+            crate::Breakdown::InvalidRow { equation } => {
+                format!("equation {equation} was not stated as exactly one valid row")
+            }
+            other => other.to_string(),
+        },
+    })
 }
 
 impl RowRecords {
@@ -169,10 +195,7 @@ impl RowRecords {
         order: Order,
     ) -> Result<()> {
         self.clear();
-        for i in 0..problem.equations() {
-            record_row(problem, i, x, order, self)?;
-        }
-        Ok(())
+        for_each_row(problem, x, order, |_, row| self.push(row))
     }
 }
 

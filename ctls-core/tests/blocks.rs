@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use ctls_core::{
-    BlockRow, BlockRows, Breakdown, CtlsError, LinearSolver, ParameterLayout, RowJet, SeparableProblem,
+    BlockProblem, Breakdown, CtlsError, LinearSolver, ParameterLayout, RowWriter, SeparableProblem,
     Weighting, check_block_rows,
 };
 use proptest::prelude::*;
@@ -37,25 +37,25 @@ impl SeparableProblem for Blocked<'_> {
     fn equations(&self) -> usize {
         self.rows.equations()
     }
-    fn max_row_vars(&self) -> usize {
-        self.rows.max_row_vars()
-    }
     fn noise_variance(&self, row: usize) -> f64 {
         self.rows.noise_variance(row)
     }
     fn frobenius_gram(&self, row: usize) -> Option<f64> {
         self.rows.frobenius_gram(row)
     }
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
-        self.rows.evaluate_row(row, x, jet)
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        self.rows.evaluate_row(row, x, out)
     }
-    fn evaluates_blocks(&self) -> bool {
-        true
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
     }
+}
+
+impl BlockProblem for Blocked<'_> {
     fn block_rows(&self, b: usize) -> std::ops::Range<usize> {
         b * self.rows_per_block..(b + 1) * self.rows_per_block
     }
-    fn evaluate_block(&self, b: usize, x: &[f64], out: &mut BlockRows<'_>) {
+    fn evaluate_block(&self, b: usize, x: &[f64], out: &mut RowWriter<'_>) {
         for i in self.block_rows(b) {
             let first_of_block_1 = b == 1 && i == self.rows_per_block;
             if self.fault == Fault::MissingRow && first_of_block_1 {
@@ -72,30 +72,6 @@ impl SeparableProblem for Blocked<'_> {
                 }
             }
             push(out, &vars, &v);
-        }
-    }
-}
-
-fn push(out: &mut BlockRows<'_>, vars: &[usize], v: &RowValues) {
-    fn fixed<const N: usize>(out: &mut BlockRows<'_>, vars: &[usize], v: &RowValues) {
-        let row = BlockRow::<N> {
-            vars: std::array::from_fn(|k| vars[k]),
-            residual: v.residual,
-            perturbation: v.perturbation,
-            grad_residual: std::array::from_fn(|k| v.grad_r[k]),
-            grad_perturbation: std::array::from_fn(|k| v.grad_b[k]),
-        };
-        out.push(&row, &v.hess_r, &v.hess_b);
-    }
-    match vars.len() {
-        1 => fixed::<1>(out, vars, v),
-        2 => fixed::<2>(out, vars, v),
-        3 => fixed::<3>(out, vars, v),
-        4 => fixed::<4>(out, vars, v),
-        5 => fixed::<5>(out, vars, v),
-        n => {
-            assert_eq!(n, 6, "rows of RandomRows touch at most 6 parameters");
-            fixed::<6>(out, vars, v)
         }
     }
 }
@@ -161,7 +137,7 @@ fn linearized_block_rows_solve_exactly_as_single_rows() {
             ctls_core::Linearized::new(&p, &x0, weights).expect("finite"),
             ctls_core::Linearized::new(&blocked, &x0, weights).expect("finite"),
         );
-        assert!(b.evaluates_blocks() && !a.evaluates_blocks());
+        assert!(b.blocks().is_some() && a.blocks().is_none());
         // Away from x₀ too, where the frozen rows' residuals move.
         let x1: Vec<f64> = x0.iter().map(|v| v + 0.1 * normal(&mut r)).collect();
         for x in [&x0, &x1] {

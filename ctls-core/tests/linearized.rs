@@ -7,17 +7,15 @@ use common::*;
 use ctls_core::faer::Mat;
 use ctls_core::faer::linalg::solvers::Solve;
 use ctls_core::{
-    CtlsSolver, LinearWeights, Linearized, Order, RowJet, SeparableProblem, SolverOptions, Termination,
+    CtlsSolver, LinearWeights, Linearized, Order, RowRecords, SeparableProblem, SolverOptions, Termination,
     Weighting,
 };
 
 fn eval<P: SeparableProblem>(p: &P, row: usize, x: &[f64], order: Order) -> (f64, f64, Vec<usize>, Vec<f64>) {
-    let mut jet = RowJet::new(p.max_row_vars());
-    jet.reset(order);
-    p.evaluate_row(row, x, &mut jet);
-    let vars = jet.vars().to_vec();
-    let grad = jet.grad_residual().to_vec();
-    (jet.residual, jet.perturbation, vars, grad)
+    let mut rows = RowRecords::default();
+    rows.record(p, x, order).expect("states its rows");
+    let r = rows.get(row);
+    (r.residual, r.perturbation, r.vars.to_vec(), r.grad_r.to_vec())
 }
 
 #[test]

@@ -11,25 +11,21 @@
 //! same bits.
 
 use crate::error::Breakdown;
+use crate::row::{HessianEntry, Row};
 use crate::solver::arrowhead::ArrowheadSystem;
 use crate::solver::options::Curvature;
 use crate::solver::system::{DenseSystem, NormalSystem};
 
-/// A second-derivative entry `(j, k, v)`.
-type Entry = (usize, usize, f64);
-
-/// One pushed row, as the sums read it.
-pub(crate) struct RowTerms<'a, const N: usize> {
-    pub vars: &'a [usize; N],
-    pub residual: f64,
-    pub perturbation: f64,
-    pub grad_r: &'a [f64; N],
-    pub grad_b: &'a [f64; N],
-    pub hess_r: &'a [Entry],
-    pub hess_b: &'a [Entry],
+/// What a block pass forms of each row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum BlockTerms {
+    /// The cost, gradient, `diag(GN)` and the curvature.
+    Curvature(Curvature),
+    /// The information matrix `Σ s ∇r∇rᵀ`.
+    Information,
 }
 
-/// What a pass forms of each row.
+/// What a row-by-row pass forms of each row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Terms {
     /// The cost only.
@@ -62,7 +58,8 @@ fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakd
 
 /// The row kernel: adds the row's gradient and Gauss–Newton diagonal into
 /// `g`, `gn_diag` (by global index) and returns its curvature, lower
-/// triangle `h[k][j]` for `j ≥ k`:
+/// triangle `h[k][j]` for `j ≥ k`, into `h` (`false` if a
+/// second-derivative entry indexes beyond `N`):
 ///
 /// ```text
 /// ∇φ  = 2sr a,     GN = 2s aaᵀ,
@@ -72,14 +69,17 @@ fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakd
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn curvature_terms<const N: usize>(
-    row: &RowTerms<'_, N>,
+    row: &Row<N>,
+    hess_r: &[HessianEntry],
+    hess_b: &[HessianEntry],
     s: f64,
     t: f64,
     curvature: Curvature,
     g: &mut [f64],
     gn_diag: &mut [f64],
-) -> [[f64; N]; N] {
-    let (r, gr, gb) = (row.residual, row.grad_r, row.grad_b);
+    h: &mut [[f64; N]; N],
+) -> bool {
+    let (r, gr, gb) = (row.residual, &row.grad_residual, &row.grad_perturbation);
     let (s2, s2r) = (2.0 * s, 2.0 * s * r);
     let mut a = [0.0; N];
     for k in 0..N {
@@ -87,7 +87,6 @@ fn curvature_terms<const N: usize>(
         g[row.vars[k]] += s2r * a[k];
         gn_diag[row.vars[k]] += s2 * a[k] * a[k];
     }
-    let mut h = [[0.0; N]; N];
     match curvature {
         Curvature::GaussNewton => {
             for k in 0..N {
@@ -108,16 +107,26 @@ fn curvature_terms<const N: usize>(
                     h[k][j] = w[j] * a[k] - a[j] * v[k];
                 }
             }
-            for &(j, k, v) in row.hess_r {
-                h[j.min(k)][j.max(k)] += s2r * v;
+            // An entry beyond the row's size is the problem's error,
+            // reported, not a panic.
+            let mut valid = true;
+            for &(j, k, v) in hess_r {
+                match h.get_mut(j.min(k)).and_then(|hk| hk.get_mut(j.max(k))) {
+                    Some(e) => *e += s2r * v,
+                    None => valid = false,
+                }
             }
             let s2rt = s2r * t;
-            for &(j, k, v) in row.hess_b {
-                h[j.min(k)][j.max(k)] -= s2rt * v;
+            for &(j, k, v) in hess_b {
+                match h.get_mut(j.min(k)).and_then(|hk| hk.get_mut(j.max(k))) {
+                    Some(e) => *e -= s2rt * v,
+                    None => valid = false,
+                }
             }
+            return valid;
         }
     }
-    h
+    true
 }
 
 /// A row's share of the information matrix, `s ∇r∇rᵀ` (lower triangle).
@@ -150,7 +159,7 @@ enum Place {
 
 /// One local block's sums: its rows' terms into `D_b`, `C_b` and `S`.
 pub(crate) struct BlockSums<'a> {
-    pub terms: Terms,
+    pub terms: BlockTerms,
     /// `wᵢ` of the block's rows.
     pub w: &'a [f64],
     /// The block's first parameter and size, the first shared parameter
@@ -194,16 +203,19 @@ impl Parts<'_> {
     #[inline(always)]
     fn scatter<const N: usize>(&mut self, nl: usize, s_count: usize, place: &[Place; N], h: &[[f64; N]; N]) {
         // (Every entry lands in D_b, C_b or S, whose finiteness the solver
-        // checks after each block.)
+        // checks after each block.) The slices are taken out of `self`
+        // first so that they stay in registers across the stores.
+        let Parts { d, c, sh } = self;
+        let (d, c, sh): (&mut [f64], &mut [f64], &mut [f64]) = (d, c, sh);
         for (kk, hk) in h.iter().enumerate() {
             for j in kk..N {
                 let v = hk[j];
                 match (place[j], place[kk]) {
-                    (Place::Local(a), Place::Local(b)) => self.d[a.max(b) + a.min(b) * nl] += v,
+                    (Place::Local(a), Place::Local(b)) => d[a.max(b) + a.min(b) * nl] += v,
                     (Place::Shared(i), Place::Local(a)) | (Place::Local(a), Place::Shared(i)) => {
-                        self.c[a * s_count + i] += v
+                        c[a * s_count + i] += v
                     }
-                    (Place::Shared(i), Place::Shared(i2)) => self.sh[i.max(i2) + i.min(i2) * s_count] += v,
+                    (Place::Shared(i), Place::Shared(i2)) => sh[i.max(i2) + i.min(i2) * s_count] += v,
                 }
             }
         }
@@ -235,11 +247,13 @@ impl<'a> BlockSums<'a> {
         &mut self,
         equation: usize,
         k: usize,
-        row: &RowTerms<'_, N>,
+        row: &Row<N>,
+        hess_r: &[HessianEntry],
+        hess_b: &[HessianEntry],
     ) -> Result<(), Breakdown> {
         let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
         let mut place = [Place::Local(0); N];
-        for (p, &v) in place.iter_mut().zip(row.vars) {
+        for (p, &v) in place.iter_mut().zip(&row.vars) {
             *p = if v.wrapping_sub(o) < nl {
                 Place::Local(v - o)
             } else if v.wrapping_sub(ss) < s_count {
@@ -253,13 +267,17 @@ impl<'a> BlockSums<'a> {
         }
         let (s, t) = weights(equation, row.residual, row.perturbation, self.w[k])?;
         self.f += s * row.residual * row.residual;
-        let h = match self.terms {
-            Terms::Value | Terms::Perturbation => return Ok(()),
-            Terms::Information => information_terms(s, row.grad_r),
-            Terms::Curvature(c) => curvature_terms(row, s, t, c, self.g, self.gn_diag),
-        };
+        let mut h = [[0.0; N]; N];
+        match self.terms {
+            BlockTerms::Information => h = information_terms(s, &row.grad_residual),
+            BlockTerms::Curvature(c) => {
+                if !curvature_terms(row, hess_r, hess_b, s, t, c, self.g, self.gn_diag, &mut h) {
+                    return Err(Breakdown::InvalidRow { equation });
+                }
+            }
+        }
         if let Some(info) = self.info.as_mut() {
-            info.scatter(nl, s_count, &place, &information_terms(s, row.grad_r));
+            info.scatter(nl, s_count, &place, &information_terms(s, &row.grad_residual));
         }
         self.sums.scatter(nl, s_count, &place, &h);
         Ok(())
@@ -335,16 +353,19 @@ impl<'a> LocalSums<'a> {
         }
     }
 
-    /// Row `k` (equation `equation`).
-    #[inline(always)]
-    pub(crate) fn add_row<const N: usize>(
+    /// Row `k` (equation `equation`), not inlined into the problem's
+    /// statement (the block path is the hot one).
+    #[inline(never)]
+    pub(crate) fn add_row_out_of_line<const N: usize>(
         &mut self,
         equation: usize,
         k: usize,
-        row: &RowTerms<'_, N>,
+        row: &Row<N>,
+        hess_r: &[HessianEntry],
+        hess_b: &[HessianEntry],
     ) -> Result<(), Breakdown> {
         if let Some(owner) = self.owner {
-            check_row(owner, row.vars, equation)?;
+            check_row(owner, &row.vars, equation)?;
         }
         let (r, b) = (row.residual, row.perturbation);
         let (s, t) = weights(equation, r, b, self.w[k])?;
@@ -357,29 +378,32 @@ impl<'a> LocalSums<'a> {
                 }
             }
             Terms::Curvature(c) => {
-                let h = curvature_terms(row, s, t, c, self.g, self.gn_diag);
+                let mut h = [[0.0; N]; N];
+                if !curvature_terms(row, hess_r, hess_b, s, t, c, self.g, self.gn_diag, &mut h) {
+                    return Err(Breakdown::InvalidRow { equation });
+                }
                 self.check += trace(&h);
                 if let Some(sys) = self.target.as_mut() {
-                    sys.add(row.vars, &h);
+                    sys.add(&row.vars, &h);
                 }
             }
             Terms::Information => {
-                let h = information_terms(s, row.grad_r);
+                let h = information_terms(s, &row.grad_residual);
                 self.check += trace(&h);
                 if let Some(sys) = self.target.as_mut() {
-                    sys.add(row.vars, &h);
+                    sys.add(&row.vars, &h);
                 }
                 if let Some((m, q)) = self.middle.as_mut() {
                     // Σ_W⁻¹ (b q b) Σ_W⁻¹ = q b² s².
                     let c = q[k] * b * b * s * s;
-                    let gr = row.grad_r;
+                    let gr = &row.grad_residual;
                     let mut hm = [[0.0; N]; N];
                     for kk in 0..N {
                         for j in kk..N {
                             hm[kk][j] = c * gr[j] * gr[kk];
                         }
                     }
-                    m.add(row.vars, &hm);
+                    m.add(&row.vars, &hm);
                 }
             }
         }

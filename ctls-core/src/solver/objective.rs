@@ -17,11 +17,12 @@ use crate::error::Breakdown;
 use crate::layout::ParameterLayout;
 use crate::noise::WeightOp;
 use crate::problem::CtlsProblem;
-use crate::rows::{Order, RowWriter, Sink};
+use crate::row::Order;
 use crate::separable::{BlockProblem, SeparableProblem};
-use crate::solver::assembly::{BlockSums, LocalSums, Parts, RowTarget, Terms};
+use crate::solver::assembly::{BlockSums, BlockTerms, LocalSums, Parts, RowTarget, Terms};
 use crate::solver::options::Curvature;
 use crate::solver::system::{BlockPlace, DenseSystem, NormalSystem};
+use crate::writer::{RowWriter, Sink};
 
 /// What the Newton iteration needs of a cost function.
 pub(crate) trait Objective {
@@ -368,7 +369,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: RowTarget> SeparableObjective<'p, P, S
         &mut self,
         blocks: &dyn BlockProblem,
         x: &[f64],
-        terms: Terms,
+        terms: BlockTerms,
         g: &mut [f64],
         gn_diag: &mut [f64],
         sys: &mut S,
@@ -377,7 +378,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: RowTarget> SeparableObjective<'p, P, S
         let layout = self.problem.layout();
         let (s, ss) = (layout.shared(), layout.shared_start());
         let order = match terms {
-            Terms::Curvature(Curvature::Newton) => Order::Hessian,
+            BlockTerms::Curvature(Curvature::Newton) => Order::Hessian,
             _ => Order::Gradient,
         };
         // A system that lends its storage is summed into in place: each
@@ -542,7 +543,7 @@ impl<'p, P: SeparableProblem + ?Sized, S: RowTarget> SeparableObjective<'p, P, S
     ) -> Result<f64, Breakdown> {
         g.fill(0.0);
         gn_diag.fill(0.0);
-        let f = self.block_pass(blocks, x, Terms::Curvature(curvature), g, gn_diag, sys, info)?;
+        let f = self.block_pass(blocks, x, BlockTerms::Curvature(curvature), g, gn_diag, sys, info)?;
         if !g.iter().all(|v| v.is_finite()) {
             return Err(Breakdown::NonFiniteEvaluation);
         }
@@ -621,7 +622,7 @@ impl<P: SeparableProblem + ?Sized, S: RowTarget> Objective for SeparableObjectiv
 
     fn information(&mut self, x: &[f64], info: &mut S, mut middle: Option<&mut S>) -> Result<(), Breakdown> {
         if let (None, Some(blocks)) = (middle.as_ref(), self.blocks) {
-            self.block_pass(blocks, x, Terms::Information, &mut [], &mut [], info, None)?;
+            self.block_pass(blocks, x, BlockTerms::Information, &mut [], &mut [], info, None)?;
             self.validated = true;
             return Ok(());
         }

@@ -3,8 +3,8 @@
 
 use ctls_core::faer::{Mat, MatMut};
 use ctls_core::{
-    CtlsProblem, Dimensions, LinearCtls, NoiseMatrix, Order, ParameterLayout, RowJet, SeparableProblem,
-    StructureMatrix,
+    CtlsProblem, Dimensions, LinearCtls, NoiseMatrix, Order, ParameterLayout, Row as FixedRow, RowWriter,
+    SeparableProblem, StructureMatrix,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -278,10 +278,6 @@ impl SeparableProblem for RandomRows {
         self.rows.len()
     }
 
-    fn max_row_vars(&self) -> usize {
-        self.rows.iter().map(|r| r.vars.len()).max().unwrap_or(0)
-    }
-
     fn noise_variance(&self, row: usize) -> f64 {
         self.rows[row].variance
     }
@@ -290,21 +286,34 @@ impl SeparableProblem for RandomRows {
         Some(self.rows[row].gram)
     }
 
-    fn evaluate_row(&self, row: usize, x: &[f64], jet: &mut RowJet) {
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let rw = &self.rows[row];
-        let v = rw.values(x, jet.order());
-        jet.set_vars(&rw.vars);
-        jet.residual = v.residual;
-        jet.perturbation = v.perturbation;
-        if jet.order() >= Order::Gradient {
-            jet.grad_residual().copy_from_slice(&v.grad_r);
-            jet.grad_perturbation().copy_from_slice(&v.grad_b);
-        }
-        for &(j, k, h) in &v.hess_r {
-            jet.add_hess_residual(j, k, h);
-        }
-        for &(j, k, h) in &v.hess_b {
-            jet.add_hess_perturbation(j, k, h);
+        let v = rw.values(x, out.order());
+        push(out, &rw.vars, &v);
+    }
+}
+
+/// Pushes a row of [`RandomRows`] at its size.
+pub fn push(out: &mut RowWriter<'_>, vars: &[usize], v: &RowValues) {
+    fn fixed<const N: usize>(out: &mut RowWriter<'_>, vars: &[usize], v: &RowValues) {
+        let row = FixedRow::<N> {
+            vars: std::array::from_fn(|k| vars[k]),
+            residual: v.residual,
+            perturbation: v.perturbation,
+            grad_residual: std::array::from_fn(|k| v.grad_r.get(k).copied().unwrap_or(0.0)),
+            grad_perturbation: std::array::from_fn(|k| v.grad_b.get(k).copied().unwrap_or(0.0)),
+        };
+        out.push(&row, &v.hess_r, &v.hess_b);
+    }
+    match vars.len() {
+        1 => fixed::<1>(out, vars, v),
+        2 => fixed::<2>(out, vars, v),
+        3 => fixed::<3>(out, vars, v),
+        4 => fixed::<4>(out, vars, v),
+        5 => fixed::<5>(out, vars, v),
+        n => {
+            assert_eq!(n, 6, "rows of RandomRows touch at most 6 parameters");
+            fixed::<6>(out, vars, v)
         }
     }
 }

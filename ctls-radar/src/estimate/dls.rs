@@ -3,7 +3,7 @@
 //! the equations with `R_p` eliminated.
 
 use ctls_core::{
-    BlockProblem, Order, ParameterLayout, RowRecords, RowWriter, SeparableProblem, SolverOptions, Weighting,
+    BlockProblem, Order, ParameterLayout, RowWriter, SeparableProblem, SolverOptions, Weighting,
 };
 
 use super::ctls::CtlsEstimate;
@@ -31,6 +31,26 @@ impl Row {
     #[inline(always)]
     fn residual(&self, x: &[f64]) -> f64 {
         (0..self.n).map(|k| self.coef[k] * x[self.vars[k]]).sum::<f64>() - self.d
+    }
+
+    /// States the row at its size.
+    #[inline(always)]
+    fn push(&self, x: &[f64], out: &mut RowWriter<'_>) {
+        fn fixed<const N: usize>(r: &Row, x: &[f64], out: &mut RowWriter<'_>) {
+            let row = ctls_core::Row::<N> {
+                vars: std::array::from_fn(|k| r.vars[k]),
+                residual: r.residual(x),
+                perturbation: -1.0,
+                grad_residual: std::array::from_fn(|k| r.coef[k]),
+                grad_perturbation: [0.0; N],
+            };
+            out.push(&row, &[], &[]);
+        }
+        match self.n {
+            1 => fixed::<1>(self, x, out),
+            2 => fixed::<2>(self, x, out),
+            _ => fixed::<3>(self, x, out),
+        }
     }
 
     fn add(&mut self, var: usize, c: f64) {
@@ -89,22 +109,7 @@ impl SeparableProblem for DependentRows {
     }
 
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        fn push<const N: usize>(out: &mut RowWriter<'_>, r: &Row, x: &[f64]) {
-            let row = ctls_core::Row::<N> {
-                vars: std::array::from_fn(|k| r.vars[k]),
-                residual: r.residual(x),
-                perturbation: -1.0,
-                grad_residual: std::array::from_fn(|k| r.coef[k]),
-                grad_perturbation: [0.0; N],
-            };
-            out.push(&row, &[], &[]);
-        }
-        let r = &self.rows[row];
-        match r.n {
-            1 => push::<1>(out, r, x),
-            2 => push::<2>(out, r, x),
-            _ => push::<3>(out, r, x),
-        }
+        self.rows[row].push(x, out);
     }
 
     fn blocks(&self) -> Option<&dyn BlockProblem> {
@@ -115,6 +120,12 @@ impl SeparableProblem for DependentRows {
 impl BlockProblem for DependentRows {
     fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
         p * self.rows_per_target..(p + 1) * self.rows_per_target
+    }
+
+    fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        for r in &self.rows[self.block_rows(p)] {
+            r.push(x, out);
+        }
     }
 }
 
@@ -132,18 +143,44 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     let aux = &ctls.unknowns;
     let model = PseudoLinear::new(frame, aux.clone(), ctls.form, &ctls.x);
     let x = &ctls.x;
-    let mut records = RowRecords::default();
-    records
-        .record(&model, x, Order::Gradient)
-        .map_err(|source| RadarError::Stage {
-            stage: "the dependent LS",
-            source,
-        })?;
     let mut rows = Vec::with_capacity(model.equations());
+    let mut failed = None;
+    let stated = ctls_core::for_each_row(&model, x, Order::Gradient, |i, jet| {
+        if failed.is_none() {
+            match dependent_row(&model, ctls, exact, i, jet) {
+                Ok(row) => rows.push(row),
+                Err(e) => failed = Some(e),
+            }
+        }
+    });
+    stated.map_err(|source| RadarError::Stage {
+        stage: "the dependent LS",
+        source,
+    })?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    Ok(DependentRows {
+        layout: exact.layout(),
+        rows,
+        rows_per_target: model.rows_per_target(),
+    })
+}
+
+/// Row `i` of the dependent LS from the CTLS step's row `jet` at its
+/// estimate.
+#[inline(always)]
+fn dependent_row(
+    model: &PseudoLinear<'_>,
+    ctls: &CtlsEstimate,
+    exact: &Unknowns,
+    i: usize,
+    jet: &ctls_core::RecordedRow<'_>,
+) -> Result<Row> {
+    let (aux, x) = (&ctls.unknowns, &ctls.x);
     // Which target owns each local unknown, and what it is.
     let bs = aux.block_size();
-    for i in 0..model.equations() {
-        let jet = records.get(i);
+    {
         let (b, r) = (jet.perturbation, jet.residual);
         let w = match ctls.weighting {
             Weighting::MaximumLikelihood => model.noise_variance(i),
@@ -203,13 +240,8 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
                 row.d += g * x[v];
             }
         }
-        rows.push(row);
+        Ok(row)
     }
-    Ok(DependentRows {
-        layout: exact.layout(),
-        rows,
-        rows_per_target: model.rows_per_target(),
-    })
 }
 
 /// The whitened exact-model misfit of one target at `pos` (receiver

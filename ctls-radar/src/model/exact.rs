@@ -95,20 +95,19 @@ impl<'a> Exact<'a> {
         }
     }
 
-    /// Target `p`'s range sum of transmitter `m` (eq. 3), the range bias
-    /// (if any) being parameter `id`.
+    /// A range sum (eq. 3) of the target at `at` (unknowns `ix`, `iy`):
+    /// transmitter at `q`, measured `u`, the range bias (if any)
+    /// parameter `id`.
     #[inline(always)]
     fn push_tdoa(
-        &self,
-        p: usize,
-        m: usize,
+        (ix, iy): (usize, usize),
         at: &TargetPoint,
+        (q, u): (Point, f64),
         id: Option<usize>,
         x: &[f64],
         out: &mut RowWriter<'_>,
     ) {
-        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
-        let t = Self::tdoa_terms(self.frame.q[m], self.frame.u(p)[m], at, id.map_or(0.0, |i| x[i]));
+        let t = Self::tdoa_terms(q, u, at, id.map_or(0.0, |i| x[i]));
         match id {
             Some(id) => push_row(out, [ix, iy, id], &t),
             None => push_row(out, [ix, iy], &t),
@@ -191,27 +190,15 @@ impl SeparableProblem for Exact<'_> {
 
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let (p, j) = (row / self.rows_per_target(), row % self.rows_per_target());
-        let (px, py) = (x[self.unknowns.x(p)], x[self.unknowns.y(p)]);
-        if !self.unknowns.doa_rows {
-            self.push_tdoa(
-                p,
-                j,
-                &TargetPoint::new(px, py),
-                self.unknowns.range_bias(j),
-                x,
-                out,
-            );
-        } else if j == 0 {
+        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        let (px, py) = (x[ix], x[iy]);
+        if self.unknowns.doa_rows && j == 0 {
             self.push_doa(p, px, py, x, out);
         } else {
-            self.push_tdoa(
-                p,
-                j - 1,
-                &TargetPoint::new(px, py),
-                self.unknowns.range_bias(j - 1),
-                x,
-                out,
-            );
+            let m = j - usize::from(self.unknowns.doa_rows);
+            let measured = (self.frame.q[m], self.frame.u(p)[m]);
+            let id = self.unknowns.range_bias(m);
+            Self::push_tdoa((ix, iy), &TargetPoint::new(px, py), measured, id, x, out);
         }
     }
 
@@ -229,14 +216,15 @@ impl BlockProblem for Exact<'_> {
     /// A target's rows: the azimuth (if kept), then one range sum per
     /// transmitter, with `‖r_p‖` computed once.
     fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        let at = TargetPoint::new(x[self.unknowns.x(p)], x[self.unknowns.y(p)]);
+        let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        let at = TargetPoint::new(x[ix], x[iy]);
         if self.unknowns.doa_rows {
             self.push_doa(p, at.x, at.y, x, out);
         }
         // The range biases are consecutive parameters.
         let first_bias = self.unknowns.range_bias(0);
-        for m in 0..self.frame.transmitters() {
-            self.push_tdoa(p, m, &at, first_bias.map(|i| i + m), x, out);
+        for (m, (&q, &u)) in self.frame.q.iter().zip(self.frame.u(p)).enumerate() {
+            Self::push_tdoa((ix, iy), &at, (q, u), first_bias.map(|i| i + m), x, out);
         }
     }
 }

@@ -22,9 +22,9 @@
 //! step); without it `R_p = ‖p‖` is substituted (the dependency imposed
 //! exactly — the alternative to the dependent LS of §3.2).
 
-use ctls_core::{BlockProblem, HessianEntry, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
+use ctls_core::{BlockProblem, HessianEntry, ParameterLayout, Row, RowWriter, SeparableProblem};
 
-use crate::geometry::{Frame, norm2};
+use crate::geometry::{Frame, Point, norm2};
 use crate::state::Unknowns;
 
 /// Which form of the DOA equation the pseudo-linear model uses.
@@ -89,10 +89,6 @@ impl<'a> PseudoLinear<'a> {
 
     fn azimuth_bias(&self, x: &[f64], p: usize) -> f64 {
         self.unknowns.azimuth_bias(p).map_or(0.0, |i| x[i])
-    }
-
-    fn range_bias(&self, x: &[f64], m: usize) -> f64 {
-        self.unknowns.range_bias(m).map_or(0.0, |i| x[i])
     }
 
     /// `Σⱼ Fⱼ(i, i)²` of row `i` at `x`: the squared sensitivities of the
@@ -171,19 +167,38 @@ impl<'a> PseudoLinear<'a> {
         }
     }
 
-    /// Target `p`'s range-sum row of transmitter `m`.
+    /// Target `p`'s unknowns and their values, loaded once for its rows.
     #[inline(always)]
-    fn tdoa_row(&self, p: usize, m: usize, x: &[f64], out: &mut RowWriter<'_>) {
+    fn target(&self, p: usize, x: &[f64]) -> TargetVars {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
+        TargetVars {
+            ix,
+            iy,
+            px: x[ix],
+            py: x[iy],
+            range: self.unknowns.auxiliary_range.then(|| {
+                let ir = self.unknowns.range(p);
+                (ir, x[ir])
+            }),
+        }
+    }
+
+    /// The range-sum row of the target `t` and transmitter `m`, which is at
+    /// `q` with `‖q‖² = d2` and measured `u`.
+    #[inline(always)]
+    fn tdoa_row(
+        &self,
+        t: &TargetVars,
+        m: usize,
+        (q, u, d2): (Point, f64, f64),
+        x: &[f64],
+        out: &mut RowWriter<'_>,
+    ) {
+        let (ix, iy, px, py) = (t.ix, t.iy, t.px, t.py);
         let id = self.unknowns.range_bias(m);
-        let q = self.frame.q[m];
-        let u = self.frame.u(p)[m];
-        let (px, py) = (x[ix], x[iy]);
-        let dl = self.range_bias(x, m);
-        let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - self.frame.d2[m]);
-        if self.unknowns.auxiliary_range {
-            let ir = self.unknowns.range(p);
-            let rr = x[ir];
+        let dl = id.map_or(0.0, |i| x[i]);
+        let base = -2.0 * (q.x * px + q.y * py) + 2.0 * u * dl - dl * dl - (u * u - d2);
+        if let Some((ir, rr)) = t.range {
             let (r, b) = (base + 2.0 * rr * (u - dl), 2.0 * (u - rr - dl));
             let gr = [-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl), 2.0 * (u - rr - dl)];
             let gb = [0.0, 0.0, -2.0, -2.0];
@@ -226,9 +241,18 @@ impl<'a> PseudoLinear<'a> {
     }
 }
 
-/// Pushes a row over `vars` from the first `N` gradient entries (zero
-/// below [`Order::Gradient`]) and the Hessian entries (none below
-/// [`Order::Hessian`]).
+/// A target's unknowns (position, auxiliary range) and their values.
+struct TargetVars {
+    ix: usize,
+    iy: usize,
+    px: f64,
+    py: f64,
+    /// `(index, value)` of the auxiliary range, when it is an unknown.
+    range: Option<(usize, f64)>,
+}
+
+/// Pushes a row over `vars` with the first `N` gradient entries and the
+/// Hessian entries (which the solver reads only when it asks for them).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn push<const N: usize, const M: usize>(
@@ -241,19 +265,14 @@ fn push<const N: usize, const M: usize>(
     hr: &[HessianEntry],
     hb: &[HessianEntry],
 ) {
-    let mut row = Row::new(vars);
-    row.residual = residual;
-    row.perturbation = perturbation;
-    let order = out.order();
-    if order >= Order::Gradient {
-        row.grad_residual = std::array::from_fn(|k| gr[k]);
-        row.grad_perturbation = std::array::from_fn(|k| gb[k]);
-    }
-    if order >= Order::Hessian {
-        out.push(&row, hr, hb);
-    } else {
-        out.push(&row, &[], &[]);
-    }
+    let row = Row {
+        vars,
+        residual,
+        perturbation,
+        grad_residual: std::array::from_fn(|k| gr[k]),
+        grad_perturbation: std::array::from_fn(|k| gb[k]),
+    };
+    out.push(&row, hr, hb);
 }
 
 impl SeparableProblem for PseudoLinear<'_> {
@@ -283,7 +302,10 @@ impl SeparableProblem for PseudoLinear<'_> {
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         match self.locate_row(row) {
             (p, None) => self.doa_row(p, x, out),
-            (p, Some(m)) => self.tdoa_row(p, m, x, out),
+            (p, Some(m)) => {
+                let measured = (self.frame.q[m], self.frame.u(p)[m], self.frame.d2[m]);
+                self.tdoa_row(&self.target(p, x), m, measured, x, out)
+            }
         }
     }
 
@@ -303,8 +325,10 @@ impl BlockProblem for PseudoLinear<'_> {
         if self.unknowns.doa_rows {
             self.doa_row(p, x, out);
         }
-        for m in 0..self.frame.transmitters() {
-            self.tdoa_row(p, m, x, out);
+        let t = self.target(p, x);
+        let (q, d2) = (&self.frame.q, &self.frame.d2);
+        for (m, ((&q, &u), &d2)) in q.iter().zip(self.frame.u(p)).zip(d2).enumerate() {
+            self.tdoa_row(&t, m, (q, u, d2), x, out);
         }
     }
 }

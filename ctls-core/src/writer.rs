@@ -1,86 +1,9 @@
-//! How a problem states its equations: one [`Row`] at a time, pushed into
-//! a [`RowWriter`].
-//!
-//! A separable problem's equation `i` is described by its residual `rᵢ`,
-//! its perturbation coefficient `bᵢ = ∂rᵢ/∂eᵢ`, their gradients with
-//! respect to the few parameters the equation touches and, for the exact
-//! Newton step, the non-zero entries of their Hessians. The problem writes
-//! this once, as a fixed-size [`Row`], whatever the solver does with it:
-//! one row at a time ([`SeparableProblem::evaluate_row`](crate::SeparableProblem::evaluate_row))
-//! or a local block at a time
-//! ([`BlockProblem::evaluate_block`](crate::BlockProblem::evaluate_block)),
-//! summed into the normal equations, recorded for a check, or frozen into
-//! a linearisation. The row's size `N` is a constant, so the solver's
-//! kernels unroll for it.
-//!
-//! ```
-//! use ctls_core::{Order, Row, RowWriter};
-//! // rᵢ = a·xᵢ + c − yᵢ over the unknowns [a, c] (indices 0 and 1): a
-//! // straight-line fit with noise on yᵢ only (bᵢ = −1).
-//! fn line_row(out: &mut RowWriter<'_>, x: &[f64], xi: f64, yi: f64) {
-//!     let mut row = Row::new([0, 1]);
-//!     row.residual = x[0] * xi + x[1] - yi;
-//!     row.perturbation = -1.0;
-//!     if out.order() >= Order::Gradient {
-//!         row.grad_residual = [xi, 1.0];
-//!     }
-//!     out.push(&row, &[], &[]);
-//! }
-//! # let _ = line_row;
-//! ```
+//! Where the rows go: the [`RowWriter`] a problem pushes its rows into,
+//! and the records of rows as stated.
 
 use crate::error::Breakdown;
-use crate::solver::assembly::{self, BlockSums, LocalSums};
-
-/// How much of a row the solver needs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Order {
-    /// `rᵢ` and `bᵢ` only.
-    Value,
-    /// Also their gradients.
-    Gradient,
-    /// Also their Hessians.
-    Hessian,
-}
-
-/// One equation touching exactly `N` parameters: its residual, its
-/// perturbation coefficient and their gradients.
-///
-/// `vars` are global parameter indices (a local block's own and shared
-/// ones, in any order); the gradients are indexed like `vars`. Entries the
-/// writer's [`order`](RowWriter::order) does not ask for may be left zero.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Row<const N: usize> {
-    /// The parameters the row touches.
-    pub vars: [usize; N],
-    /// The residual `rᵢ(X)`.
-    pub residual: f64,
-    /// The perturbation coefficient `bᵢ(X) = ∂rᵢ/∂eᵢ`.
-    pub perturbation: f64,
-    /// `∂rᵢ/∂x_{vars[k]}`.
-    pub grad_residual: [f64; N],
-    /// `∂bᵢ/∂x_{vars[k]}`.
-    pub grad_perturbation: [f64; N],
-}
-
-impl<const N: usize> Row<N> {
-    /// A row over `vars` with every value and derivative zero.
-    #[inline(always)]
-    pub fn new(vars: [usize; N]) -> Self {
-        Self {
-            vars,
-            residual: 0.0,
-            perturbation: 0.0,
-            grad_residual: [0.0; N],
-            grad_perturbation: [0.0; N],
-        }
-    }
-}
-
-/// A second-derivative entry `(j, k, v)` of a row: `j`, `k` index its
-/// `vars` (either order; one entry stands for both triangles; entries given
-/// twice are summed).
-pub type HessianEntry = (usize, usize, f64);
+use crate::row::{HessianEntry, Order, Row};
+use crate::solver::assembly::{BlockSums, LocalSums};
 
 /// Where a problem pushes its rows, in equation order.
 ///
@@ -109,8 +32,8 @@ pub(crate) enum Sink<'a> {
     Block(BlockSums<'a>),
     /// Summed into a system row by row, by global index.
     Local(LocalSums<'a>),
-    /// Recorded as stated.
-    Record(&'a mut RowRecords),
+    /// Handed as stated to a visitor, with its equation.
+    Visit(&'a mut dyn FnMut(usize, &RecordedRow<'_>)),
 }
 
 impl std::fmt::Debug for RowWriter<'_> {
@@ -161,7 +84,7 @@ impl<'a> RowWriter<'a> {
         let sink = match &mut self.sink {
             Sink::Block(a) => Sink::Block(a.reborrow(done)),
             Sink::Local(a) => Sink::Local(a.reborrow(done)),
-            Sink::Record(out) => Sink::Record(out),
+            Sink::Visit(f) => Sink::Visit(&mut **f),
         };
         let mut view = RowWriter {
             order: Order::Gradient,
@@ -177,7 +100,7 @@ impl<'a> RowWriter<'a> {
         let sums = match &view.sink {
             Sink::Block(v) => Some((v.f, 0.0)),
             Sink::Local(v) => Some((v.f, v.check)),
-            Sink::Record(_) => None,
+            Sink::Visit(_) => None,
         };
         drop(view);
         match (&mut self.sink, sums) {
@@ -265,11 +188,40 @@ impl<'a> RowWriter<'a> {
             return;
         }
         let equation = self.first_row + k;
-        if k >= self.rows || hess_r.iter().chain(hess_b).any(|e| e.0 >= N || e.1 >= N) {
+        if k >= self.rows {
             self.error = Some(Breakdown::InvalidRow { equation });
             return;
         }
-        let terms = assembly::RowTerms {
+        // The block path is the hot one: a problem's block statement should
+        // compile to it alone, the other sinks out of line.
+        let outcome = match &mut self.sink {
+            Sink::Block(a) => a.add_row(equation, k, row, hess_r, hess_b),
+            Sink::Local(a) => a.add_row_out_of_line(equation, k, row, hess_r, hess_b),
+            Sink::Visit(f) => visit(&mut **f, equation, row, hess_r, hess_b),
+        };
+        if let Err(e) = outcome {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// Hands a row to a visitor (its second-derivative entries checked: the
+/// sums check theirs as they index with them).
+#[inline(never)]
+fn visit<const N: usize>(
+    f: &mut dyn FnMut(usize, &RecordedRow<'_>),
+    equation: usize,
+    row: &Row<N>,
+    hess_r: &[HessianEntry],
+    hess_b: &[HessianEntry],
+) -> Result<(), Breakdown> {
+    let outside = |e: &HessianEntry| e.0 >= N || e.1 >= N;
+    if hess_r.iter().any(outside) || hess_b.iter().any(outside) {
+        return Err(Breakdown::InvalidRow { equation });
+    }
+    f(
+        equation,
+        &RecordedRow {
             vars: &row.vars,
             residual: row.residual,
             perturbation: row.perturbation,
@@ -277,19 +229,9 @@ impl<'a> RowWriter<'a> {
             grad_b: &row.grad_perturbation,
             hess_r,
             hess_b,
-        };
-        let outcome = match &mut self.sink {
-            Sink::Block(a) => a.add_row(equation, k, &terms),
-            Sink::Local(a) => a.add_row(equation, k, &terms),
-            Sink::Record(out) => {
-                out.push(&terms);
-                Ok(())
-            }
-        };
-        if let Err(e) = outcome {
-            self.error = Some(e);
-        }
-    }
+        },
+    );
+    Ok(())
 }
 
 /// Rows recorded as a problem states them (flat storage, reusable).
@@ -356,7 +298,8 @@ impl RowRecords {
         self.heads.is_empty()
     }
 
-    fn push<const N: usize>(&mut self, t: &assembly::RowTerms<'_, N>) {
+    /// Appends a row.
+    pub fn push(&mut self, t: &RecordedRow<'_>) {
         self.heads.push(Head {
             vars: self.vars.len(),
             n: t.vars.len(),
