@@ -5,8 +5,8 @@ use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
 use crate::row::Order;
-use crate::separable::{BlockProblem, SeparableProblem, record_row};
-use crate::writer::{RowRecords, RowWriter};
+use crate::separable::{BlockProblem, SeparableProblem, for_each_row};
+use crate::writer::{RecordedRow, RowWriter};
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,36 +42,18 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
         check_finite("linearisation point", x0)?;
         let n = inner.equations();
         let layout = inner.layout();
-        let mut records = RowRecords::default();
         let mut variance = Vec::with_capacity(n);
-        for i in 0..n {
-            records.clear();
-            record_row(inner, i, x0, Order::Value, &mut records)?;
-            let row = records.get(0);
-            let w = match weights {
-                LinearWeights::Unit => 1.0,
-                LinearWeights::Ctls(Weighting::MaximumLikelihood) => {
-                    row.perturbation.powi(2) * inner.noise_variance(i)
+        let mut failed = None;
+        for_each_row(inner, x0, Order::Value, |i, row| {
+            if failed.is_none() {
+                match linear_weight(inner, weights, layout, i, row) {
+                    Ok(w) => variance.push(w),
+                    Err(e) => failed = Some(e),
                 }
-                LinearWeights::Ctls(Weighting::Frobenius) => {
-                    let g = inner.frobenius_gram(i).ok_or(CtlsError::WeightingUnavailable {
-                        weighting: "frobenius",
-                    })?;
-                    row.perturbation.powi(2) / g
-                }
-            };
-            if !(w.is_finite() && w > 0.0 && row.residual.is_finite()) {
-                return Err(CtlsError::BadStart {
-                    reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
-                });
             }
-            variance.push(w);
-            // (The solver checks the blocks on its first pass.)
-            if let Some(&v) = row.vars.iter().find(|&&v| v >= layout.len()) {
-                return Err(CtlsError::InvalidLayout {
-                    reason: format!("equation {i} touches parameter {v} outside its layout"),
-                });
-            }
+        })?;
+        if let Some(e) = failed {
+            return Err(e);
         }
         Ok(Self {
             inner,
@@ -84,6 +66,40 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
     pub fn point(&self) -> &[f64] {
         &self.x0
     }
+}
+
+/// The frozen variance of row `i` of `inner`, stated as `row` at `x₀`.
+fn linear_weight<P: SeparableProblem + ?Sized>(
+    inner: &P,
+    weights: LinearWeights,
+    layout: &ParameterLayout,
+    i: usize,
+    row: &RecordedRow<'_>,
+) -> Result<f64> {
+    let w = match weights {
+        LinearWeights::Unit => 1.0,
+        LinearWeights::Ctls(Weighting::MaximumLikelihood) => {
+            row.perturbation.powi(2) * inner.noise_variance(i)
+        }
+        LinearWeights::Ctls(Weighting::Frobenius) => {
+            let g = inner.frobenius_gram(i).ok_or(CtlsError::WeightingUnavailable {
+                weighting: "frobenius",
+            })?;
+            row.perturbation.powi(2) / g
+        }
+    };
+    if !(w.is_finite() && w > 0.0 && row.residual.is_finite()) {
+        return Err(CtlsError::BadStart {
+            reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
+        });
+    }
+    // (The solver checks the blocks on its first pass.)
+    if let Some(&v) = row.vars.iter().find(|&&v| v >= layout.len()) {
+        return Err(CtlsError::InvalidLayout {
+            reason: format!("equation {i} touches parameter {v} outside its layout"),
+        });
+    }
+    Ok(w)
 }
 
 impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {

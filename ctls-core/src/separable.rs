@@ -159,7 +159,8 @@ pub(crate) fn record_row<P: SeparableProblem + ?Sized>(
 
 /// Calls `f` with every row of `problem` evaluated at `x` to `order`, in
 /// equation order: what the solver sees of the problem, without copying
-/// it. Errors if an equation is not stated as exactly one valid row.
+/// it (by blocks when the problem states its rows by blocks). Errors if an
+/// equation is not stated as exactly one valid row.
 pub fn for_each_row<P: SeparableProblem + ?Sized>(
     problem: &P,
     x: &[f64],
@@ -167,14 +168,38 @@ pub fn for_each_row<P: SeparableProblem + ?Sized>(
     mut f: impl FnMut(usize, &RecordedRow<'_>),
 ) -> Result<()> {
     let n = problem.equations();
-    let mut out = RowWriter::new(order, 0, n, Sink::Visit(&mut f));
-    for i in 0..n {
-        problem.evaluate_row(i, x, &mut out);
-        if out.pushed() != i + 1 {
-            break;
+    let layout = problem.layout();
+    let outcome = match problem.blocks().filter(|_| layout.blocks() > 0) {
+        Some(blocks) => (|| {
+            let mut next = 0;
+            for b in 0..layout.blocks() {
+                let rows = blocks.block_rows(b);
+                if rows.start != next || rows.end < rows.start || rows.end > n {
+                    return Err(crate::Breakdown::InvalidRow { equation: next });
+                }
+                let mut out = RowWriter::new(order, rows.start, rows.len(), Sink::Visit(&mut f));
+                blocks.evaluate_block(b, x, &mut out);
+                out.finish()?;
+                next = rows.end;
+            }
+            if next == n {
+                Ok(())
+            } else {
+                Err(crate::Breakdown::InvalidRow { equation: next })
+            }
+        })(),
+        None => {
+            let mut out = RowWriter::new(order, 0, n, Sink::Visit(&mut f));
+            for i in 0..n {
+                problem.evaluate_row(i, x, &mut out);
+                if out.pushed() != i + 1 {
+                    break;
+                }
+            }
+            out.finish()
         }
-    }
-    out.finish().map_err(|e| CtlsError::InvalidLayout {
+    };
+    outcome.map_err(|e| CtlsError::InvalidLayout {
         reason: match e {
             crate::Breakdown::InvalidRow { equation } => {
                 format!("equation {equation} was not stated as exactly one valid row")

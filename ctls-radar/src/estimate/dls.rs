@@ -36,6 +36,7 @@ impl Row {
     /// States the row at its size.
     #[inline(always)]
     fn push(&self, x: &[f64], out: &mut RowWriter<'_>) {
+        #[inline(always)]
         fn fixed<const N: usize>(r: &Row, x: &[f64], out: &mut RowWriter<'_>) {
             let row = ctls_core::Row::<N> {
                 vars: std::array::from_fn(|k| r.vars[k]),
@@ -148,8 +149,8 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     let stated = ctls_core::for_each_row(&model, x, Order::Gradient, |i, jet| {
         if failed.is_none() {
             match dependent_row(&model, ctls, exact, i, jet) {
-                Ok(row) => rows.push(row),
-                Err(e) => failed = Some(e),
+                Some(row) => rows.push(row),
+                None => failed = Some(i),
             }
         }
     });
@@ -157,8 +158,13 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
         stage: "the dependent LS",
         source,
     })?;
-    if let Some(e) = failed {
-        return Err(e);
+    if let Some(i) = failed {
+        return Err(RadarError::Stage {
+            stage: "the dependent LS",
+            source: ctls_core::CtlsError::BadStart {
+                reason: ctls_core::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
+            },
+        });
     }
     Ok(DependentRows {
         layout: exact.layout(),
@@ -168,7 +174,7 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
 }
 
 /// Row `i` of the dependent LS from the CTLS step's row `jet` at its
-/// estimate.
+/// estimate (`None` if its weight is not finite and positive).
 #[inline(always)]
 fn dependent_row(
     model: &PseudoLinear<'_>,
@@ -176,7 +182,7 @@ fn dependent_row(
     exact: &Unknowns,
     i: usize,
     jet: &ctls_core::RecordedRow<'_>,
-) -> Result<Row> {
+) -> Option<Row> {
     let (aux, x) = (&ctls.unknowns, &ctls.x);
     // Which target owns each local unknown, and what it is.
     let bs = aux.block_size();
@@ -189,12 +195,7 @@ fn dependent_row(
         let variance = model.noise_variance(i) * b * b;
         let weight = 1.0 / (w * b * b);
         if !(variance.is_finite() && variance > 0.0 && weight.is_finite() && weight > 0.0 && r.is_finite()) {
-            return Err(RadarError::Stage {
-                stage: "the dependent LS",
-                source: ctls_core::CtlsError::BadStart {
-                    reason: ctls_core::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
-                },
-            });
+            return None;
         }
         let mut row = Row {
             vars: [0; 3],
@@ -240,7 +241,7 @@ fn dependent_row(
                 row.d += g * x[v];
             }
         }
-        Ok(row)
+        Some(row)
     }
 }
 
