@@ -1,9 +1,10 @@
 //! The estimators the study compares, by name.
 
 use ctls_core::Weighting;
+use ctls_radar::baselines::{dependent_posterior_ils, ignore_biases, two_step_wls};
 use ctls_radar::{
-    DoaForm, Estimate, LocateOptions, Observations, PipelineOptions, Refinement, Result,
-    dependent_posterior_ils, ignore_biases, locate, paper_pipeline, two_step_wls,
+    DoaForm, Estimate, LocateOptions, Observations, PipelineOptions, Refinement, Result, locate,
+    paper_pipeline,
 };
 
 /// A named estimator.

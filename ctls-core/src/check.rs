@@ -268,7 +268,7 @@ fn compare_row(rec: &RecordedRow<'_>, p: &RecordedRow<'_>, i: usize, note: &mut 
         _ => 0.0,
     };
     for (jj, &vj) in all.iter().enumerate() {
-        let (bj, rj) = (at(&rec.vars, vj), at(p.vars, vj));
+        let (bj, rj) = (at(rec.vars, vj), at(p.vars, vj));
         note(
             bj.map_or(0.0, |q| rec.grad_r[q]),
             rj.map_or(0.0, |q| p.grad_r[q]),
@@ -280,9 +280,9 @@ fn compare_row(rec: &RecordedRow<'_>, p: &RecordedRow<'_>, i: usize, note: &mut 
             i,
         );
         for &vk in &all[..=jj] {
-            let (bk, rk) = (at(&rec.vars, vk), at(p.vars, vk));
-            note(hess(&rec.hess_r, bj, bk), hess(p.hess_r, rj, rk), i);
-            note(hess(&rec.hess_b, bj, bk), hess(p.hess_b, rj, rk), i);
+            let (bk, rk) = (at(rec.vars, vk), at(p.vars, vk));
+            note(hess(rec.hess_r, bj, bk), hess(p.hess_r, rj, rk), i);
+            note(hess(rec.hess_b, bj, bk), hess(p.hess_b, rj, rk), i);
         }
     }
 }

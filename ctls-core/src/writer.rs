@@ -102,7 +102,6 @@ impl<'a> RowWriter<'a> {
             Sink::Local(v) => Some((v.f, v.check)),
             Sink::Visit(_) => None,
         };
-        drop(view);
         match (&mut self.sink, sums) {
             (Sink::Block(a), Some((f, _))) => a.f = f,
             (Sink::Local(a), Some((f, check))) => {

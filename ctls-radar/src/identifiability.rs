@@ -41,7 +41,7 @@ pub fn pseudo_linear_solvable(obs: &Observations) -> bool {
 ///
 /// Local rank deficiencies that only show at the estimate are reported by
 /// the estimators (a singular information matrix).
-pub fn check(obs: &Observations) -> Result<()> {
+pub fn check(obs: &Observations) -> Result<Checked<'_>> {
     let (measurements, unknowns) = exact_model_counts(obs);
     if measurements < unknowns {
         return Err(RadarError::TooFewMeasurements {
@@ -62,7 +62,33 @@ pub fn check(obs: &Observations) -> Result<()> {
                 .into(),
         });
     }
-    Ok(())
+    Ok(Checked { obs })
+}
+
+/// Observations that passed [`check`]: what the estimators' plans run on,
+/// so that a case is checked once however many stages it goes through.
+#[derive(Debug, Clone, Copy)]
+pub struct Checked<'a> {
+    obs: &'a Observations,
+}
+
+impl<'a> Checked<'a> {
+    /// The observations.
+    pub fn observations(&self) -> &'a Observations {
+        self.obs
+    }
+
+    /// Whether the pseudo-linear CTLS step can run on this case.
+    pub fn pseudo_linear_solvable(&self) -> bool {
+        pseudo_linear_solvable(self.obs)
+    }
+
+    /// Degrees of freedom of the exact model's χ²: measurements less
+    /// unknowns.
+    pub fn degrees_of_freedom(&self) -> usize {
+        let (measurements, unknowns) = exact_model_counts(self.obs);
+        measurements - unknowns
+    }
 }
 
 /// Whether all transmitters lie on one line through the receiver (to a

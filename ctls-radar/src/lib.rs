@@ -52,15 +52,15 @@ pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use error::{RadarError, Result};
 pub use estimate::{
     CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, PipelineOptions, Refinement, Stage,
-    StageReport, ctls_step, dependent_ls, dependent_posterior_ils, eliminate_range, exact_cost,
-    ignore_biases, initial_guess, locate, ls_start, ml_refine, paper_pipeline, two_step_wls,
+    StageReport, baselines, ctls_step, dependent_ls, eliminate_range, exact_cost, initial_guess, locate,
+    ls_start, ml_refine, paper_pipeline,
 };
 pub use geometry::{
     AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,
     wrap_angle,
 };
 pub use identifiability::{
-    check as check_identifiable, exact_model_counts, pseudo_linear_counts, pseudo_linear_solvable,
+    Checked, check as check_identifiable, exact_model_counts, pseudo_linear_counts, pseudo_linear_solvable,
     transmitters_collinear_with_receiver,
 };
 pub use model::DoaForm;

@@ -2,14 +2,13 @@
 //! measurement model; `docs/baselines.md` says what each one is and why it
 //! is a fair rendering.
 
-use ctls_core::{LinearWeights, Report, SolverOptions, Termination, Weighting};
+use ctls_core::{LinearWeights, SolverOptions, Weighting};
 
-use super::ctls::CtlsEstimate;
+use super::Estimate;
 use super::dls::dependent_ls;
 use super::locate::{LocateOptions, locate};
-use super::pipeline::{CoreStep, PipelineOptions, posterior_pipeline};
-use super::start::{InitialGuess, initial_guess, ls_start, weighted_ls_step};
-use super::{Estimate, Stage, StageReport};
+use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
+use super::start::{InitialGuess, initial_guess, iterated_ls, ls_start};
 use crate::error::{RadarError, Result};
 use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias};
 use crate::identifiability;
@@ -72,7 +71,9 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
 /// coefficient matrix.
 pub fn dependent_posterior_ils(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
     require_pseudo_linear(obs)?;
-    posterior_pipeline(obs, options, CoreStep::IteratedLs, false)
+    options.validate()?;
+    let checked = identifiability::check(obs)?;
+    PipelinePlan::new(&checked, options, CoreStep::IteratedLs, Successor::Nothing)?.run(&checked)
 }
 
 fn require_pseudo_linear(obs: &Observations) -> Result<()> {
@@ -86,71 +87,4 @@ fn require_pseudo_linear(obs: &Observations) -> Result<()> {
             model: "pseudo-linear system",
         })
     }
-}
-
-/// Iterated weighted LS from `start` until the largest change of an unknown
-/// is below 1e-10 of its magnitude (plus 1e-9) or 50 iterations.
-pub(crate) fn iterated_ls(
-    obs: &Observations,
-    start: CtlsEstimate,
-    weights: LinearWeights,
-    solver: &SolverOptions,
-) -> Result<CtlsEstimate> {
-    let max_iterations = 50.min(solver.max_iterations.max(1));
-    let initial_cost = pseudo_linear_cost(obs, &start);
-    let mut current = start;
-    let mut termination = Termination::MaxIterations;
-    let mut iterations = 0;
-    for _ in 0..max_iterations {
-        iterations += 1;
-        let next = weighted_ls_step(
-            obs,
-            current.form,
-            current.weighting,
-            weights,
-            solver.linear_solver,
-            &current,
-        )?;
-        let moved = next
-            .x
-            .iter()
-            .zip(&current.x)
-            .map(|(a, b)| (a - b).abs() / (1e-9 + 1e-10 * b.abs()))
-            .fold(0.0, f64::max);
-        let mut next = next;
-        next.stages.truncate(current.stages.len());
-        current = next;
-        if moved <= 1.0 {
-            termination = Termination::StepTolerance;
-            break;
-        }
-    }
-    current.stages.push(StageReport {
-        stage: Stage::Baseline,
-        pass: 0,
-        report: Report {
-            termination,
-            iterations,
-            accepted_steps: iterations,
-            evaluations: iterations,
-            initial_cost,
-            cost: pseudo_linear_cost(obs, &current),
-            gradient_norm: 0.0,
-            damping: 0.0,
-        },
-    });
-    Ok(current)
-}
-
-/// The CTLS cost of the pseudo-linear equations at `est` (`∞` if it cannot
-/// be evaluated).
-fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
-    let frame = obs.frame();
-    let model = crate::model::pseudo_linear::PseudoLinear::new(frame, est.unknowns.clone(), est.form, &est.x);
-    ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: est.weighting,
-        ..Default::default()
-    })
-    .and_then(|s| s.cost_separable(&model, &est.x))
-    .unwrap_or(f64::INFINITY)
 }

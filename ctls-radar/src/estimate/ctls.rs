@@ -3,7 +3,6 @@
 
 use ctls_core::{CovarianceError, SolverOptions, Weighting};
 
-use super::start::check_tan;
 use super::{Stage, StageReport};
 use crate::covariance::RadarCovariance;
 use crate::error::{RadarError, Result};
@@ -145,4 +144,20 @@ fn keep_without_range(u: &Unknowns) -> Vec<usize> {
 
 fn subset(c: &ctls_core::Covariance, keep: &[usize]) -> ctls_core::Covariance {
     c.restrict(keep)
+}
+
+/// The tan form cannot represent a target due north or south.
+pub(crate) fn check_tan(obs: &Observations, form: DoaForm) -> Result<()> {
+    if form == DoaForm::Tan {
+        let frame = obs.frame();
+        for (p, th) in frame.theta.iter().enumerate() {
+            if th.cos().abs() < 1e-6 {
+                return Err(RadarError::TanSingularity {
+                    target: p,
+                    azimuth: *th,
+                });
+            }
+        }
+    }
+    Ok(())
 }

@@ -271,108 +271,119 @@ fn misfit(frame: &Frame, p: usize, pos: Point, phi: f64, azimuth_bias: f64, rang
 /// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
 /// singularity.
 pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
-    dependent_ls_with(obs, ctls, true, ctls_core::LinearSolver::Auto, true)
+    let stage = DependentLs {
+        covariance: true,
+        linear_solver: ctls_core::LinearSolver::Auto,
+    };
+    let mut est = stage.run(obs, ctls)?;
+    est.report.cost = exact_cost(obs, &est.state);
+    Ok(est)
 }
 
-pub(crate) fn dependent_ls_with(
-    obs: &Observations,
-    ctls: &CtlsEstimate,
-    covariance: bool,
-    linear_solver: ctls_core::LinearSolver,
-    // Inside the pipeline the exact-model cost is computed once, at the end.
-    with_cost: bool,
-) -> Result<Estimate> {
-    let frame = obs.frame();
-    let aux = &ctls.unknowns;
-    let exact = Unknowns {
-        auxiliary_range: false,
-        ..aux.clone()
-    };
-    let problem = build_rows(frame, ctls, &exact)?;
-    // X'₀ = the CTLS estimate, squared where eq. 17 squares it.
-    let mut x0 = vec![0.0; exact.len()];
-    for p in 0..aux.targets {
-        x0[exact.x(p)] = ctls.x[aux.x(p)].powi(2);
-        x0[exact.y(p)] = ctls.x[aux.y(p)].powi(2);
-        if let (Some(i), Some(j)) = (exact.azimuth_bias(p), aux.azimuth_bias(p))
-            && aux.model.azimuth == AzimuthBias::PerTarget
-        {
-            x0[i] = ctls.x[j];
-        }
-    }
-    for k in 0..exact.shared() {
-        x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
-    }
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: ctls.weighting,
-        covariance,
-        linear_solver,
-        perturbation: false,
-        ..Default::default()
-    })?;
-    let solution = solver
-        .solve_separable(&problem, &x0)
-        .map_err(|source| RadarError::Stage {
-            stage: "the dependent LS",
-            source,
-        })?;
-    let xs = &solution.x;
-    let mut state = exact.unpack(xs, &frame.receiver);
-    // Without the azimuth rows the sign choice judges the candidates by the
-    // bearing of the CTLS estimate (its azimuth residual zeroed), and each
-    // bias is recovered from the position chosen.
-    let recover = !aux.doa_rows;
-    if recover {
-        state.azimuth_bias = vec![0.0; aux.targets];
-    }
-    let mut scale = vec![1.0; exact.len()];
-    for p in 0..aux.targets {
-        let (ax, ay) = (xs[exact.x(p)].max(0.0).sqrt(), xs[exact.y(p)].max(0.0).sqrt());
-        let azb = if recover {
-            wrap_angle(frame.theta[p] - ctls.x[aux.y(p)].atan2(ctls.x[aux.x(p)]))
-        } else {
-            state.azimuth_bias_of(p)
+/// The dependent LS as a stage of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct DependentLs {
+    /// Whether the covariance of eq. 22 is wanted.
+    pub covariance: bool,
+    pub linear_solver: ctls_core::LinearSolver,
+}
+
+impl DependentLs {
+    /// The estimate from the CTLS step's `ctls`; its report's cost is left
+    /// for the plan to evaluate once, at the end (0 here).
+    pub(crate) fn run(&self, obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
+        let (covariance, linear_solver) = (self.covariance, self.linear_solver);
+        let frame = obs.frame();
+        let aux = &ctls.unknowns;
+        let exact = Unknowns {
+            auxiliary_range: false,
+            ..aux.clone()
         };
-        // atan2 of the four sign choices, from the first quadrant's.
-        let phi = ay.atan2(ax);
-        let pi = std::f64::consts::PI;
-        let best = [
-            (ax, ay, phi),
-            (-ax, ay, pi - phi),
-            (ax, -ay, -phi),
-            (-ax, -ay, phi - pi),
-        ]
-        .into_iter()
-        .map(|(cx, cy, phi)| {
-            let c = Point::new(cx, cy);
-            (misfit(frame, p, c, phi, azb, &state.range_bias), c)
-        })
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, c)| c)
-        .unwrap_or_default();
-        state.positions[p] = best + frame.receiver;
-        if recover {
-            state.azimuth_bias[p] = wrap_angle(frame.theta[p] - best.y.atan2(best.x));
+        let problem = build_rows(frame, ctls, &exact)?;
+        // X'₀ = the CTLS estimate, squared where eq. 17 squares it.
+        let mut x0 = vec![0.0; exact.len()];
+        for p in 0..aux.targets {
+            x0[exact.x(p)] = ctls.x[aux.x(p)].powi(2);
+            x0[exact.y(p)] = ctls.x[aux.y(p)].powi(2);
+            if let (Some(i), Some(j)) = (exact.azimuth_bias(p), aux.azimuth_bias(p))
+                && aux.model.azimuth == AzimuthBias::PerTarget
+            {
+                x0[i] = ctls.x[j];
+            }
         }
-        let floor = 1e-9 * best.norm().max(1.0);
-        scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));
-        scale[exact.y(p)] = 1.0 / (2.0 * away_from_zero(best.y, floor));
+        for k in 0..exact.shared() {
+            x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
+        }
+        let solver = ctls_core::CtlsSolver::new(SolverOptions {
+            weighting: ctls.weighting,
+            covariance,
+            linear_solver,
+            perturbation: false,
+            ..Default::default()
+        })?;
+        let solution = solver
+            .solve_separable(&problem, &x0)
+            .map_err(|source| RadarError::Stage {
+                stage: "the dependent LS",
+                source,
+            })?;
+        let xs = &solution.x;
+        let mut state = exact.unpack(xs, &frame.receiver);
+        // Without the azimuth rows the sign choice judges the candidates by the
+        // bearing of the CTLS estimate (its azimuth residual zeroed), and each
+        // bias is recovered from the position chosen.
+        let recover = !aux.doa_rows;
+        if recover {
+            state.azimuth_bias = vec![0.0; aux.targets];
+        }
+        let mut scale = vec![1.0; exact.len()];
+        for p in 0..aux.targets {
+            let (ax, ay) = (xs[exact.x(p)].max(0.0).sqrt(), xs[exact.y(p)].max(0.0).sqrt());
+            let azb = if recover {
+                wrap_angle(frame.theta[p] - ctls.x[aux.y(p)].atan2(ctls.x[aux.x(p)]))
+            } else {
+                state.azimuth_bias_of(p)
+            };
+            // atan2 of the four sign choices, from the first quadrant's.
+            let phi = ay.atan2(ax);
+            let pi = std::f64::consts::PI;
+            let best = [
+                (ax, ay, phi),
+                (-ax, ay, pi - phi),
+                (ax, -ay, -phi),
+                (-ax, -ay, phi - pi),
+            ]
+            .into_iter()
+            .map(|(cx, cy, phi)| {
+                let c = Point::new(cx, cy);
+                (misfit(frame, p, c, phi, azb, &state.range_bias), c)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, c)| c)
+            .unwrap_or_default();
+            state.positions[p] = best + frame.receiver;
+            if recover {
+                state.azimuth_bias[p] = wrap_angle(frame.theta[p] - best.y.atan2(best.x));
+            }
+            let floor = 1e-9 * best.norm().max(1.0);
+            scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));
+            scale[exact.y(p)] = 1.0 / (2.0 * away_from_zero(best.y, floor));
+        }
+        let covariance = solution
+            .covariance
+            .map(|c| RadarCovariance::new(c, exact.clone(), Some(scale)));
+        let mut stages = ctls.stages.clone();
+        stages.push(StageReport {
+            stage: Stage::DependentLs,
+            pass: 0,
+            report: solution.report,
+        });
+        Ok(Estimate {
+            state,
+            covariance,
+            report: EstimateReport::from_stages(stages, true, 1, 0.0),
+        })
     }
-    let covariance = solution
-        .covariance
-        .map(|c| RadarCovariance::new(c, exact.clone(), Some(scale)));
-    let mut stages = ctls.stages.clone();
-    stages.push(StageReport {
-        stage: Stage::DependentLs,
-        pass: 0,
-        report: solution.report,
-    });
-    let cost = if with_cost { exact_cost(obs, &state) } else { 0.0 };
-    Ok(Estimate {
-        state,
-        covariance,
-        report: EstimateReport::from_stages(stages, true, 1, cost),
-    })
 }
 
 /// CTLS on the pseudo-linear equations with `R_p = ‖r_p‖` substituted,
@@ -417,7 +428,7 @@ pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &Solver
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimate::{InitialGuess, initial_guess, ls_start};
+    use crate::estimate::{InitialGuess, initial_guess};
     use crate::geometry::{BiasModel, RangeBias};
     use crate::model::DoaForm;
     use crate::simulate::{RandomScenario, Scenario};
@@ -441,25 +452,19 @@ mod tests {
                     };
                     let obs = Scenario::random(&scenario, 9).observe(9).expect("valid");
                     let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
-                    let start = if doa_rows {
-                        ls_start(
-                            &obs,
-                            DoaForm::Robust,
-                            Weighting::MaximumLikelihood,
-                            ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
-                            &guess,
-                        )
+                    let rows = if doa_rows {
+                        crate::estimate::start::Rows::All
                     } else {
-                        crate::estimate::start::ls_start_with(
-                            &obs,
-                            DoaForm::Robust,
-                            Weighting::MaximumLikelihood,
-                            ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
-                            &guess,
-                            ctls_core::LinearSolver::Auto,
-                            false,
-                        )
+                        crate::estimate::start::Rows::WithoutAzimuth
+                    };
+                    let start = crate::estimate::start::LsStart {
+                        form: DoaForm::Robust,
+                        weighting: Weighting::MaximumLikelihood,
+                        weights: ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
+                        linear_solver: ctls_core::LinearSolver::Auto,
+                        rows,
                     }
+                    .run(&obs, &guess)
                     .expect("solvable");
                     let exact = if doa_rows {
                         Unknowns::new(4, 5, model, false)

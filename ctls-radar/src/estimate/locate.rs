@@ -1,15 +1,15 @@
 //! The default estimator: the paper's pipeline, then the ML refinement,
 //! with a fallback start that does not need the pseudo-linear system.
 
-use ctls_core::CovarianceError;
+use ctls_core::{CovarianceError, SolverOptions};
 
 use super::ml::ml_refine;
-use super::pipeline::{CoreStep, PipelineOptions, paper_pipeline, posterior_pipeline};
+use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
 use super::start::{InitialGuess, initial_guess};
 use super::{Estimate, EstimateReport};
 use crate::error::{RadarError, Result};
 use crate::geometry::Observations;
-use crate::identifiability;
+use crate::identifiability::{self, Checked};
 
 /// Configuration of [`locate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -89,98 +89,146 @@ fn better(a: &Estimate, b: &Estimate) -> bool {
     }
 }
 
+/// The default estimator as a plan: every choice made once from the
+/// options, for one case.
+struct Plan {
+    /// The pipeline, when it runs (and can, on this case).
+    pipeline: Option<PipelinePlan>,
+    /// The ML refinement's solver options, when it runs.
+    ml: Option<SolverOptions>,
+    /// Whether to try the azimuth-ray start when the first estimate is
+    /// missing or poor.
+    fallback: bool,
+    /// The pipeline options of a fallback without the ML refinement.
+    fallback_pipeline: PipelineOptions,
+}
+
+impl Plan {
+    fn new(checked: &Checked<'_>, options: &LocateOptions) -> Result<Self> {
+        if !options.use_pipeline && !options.ml_refinement {
+            return Err(crate::error::invalid(
+                "estimator",
+                "with the pipeline off, the ML refinement must be on",
+            ));
+        }
+        if let Some(t) = options.handoff_tolerance
+            && !(t.is_finite() && t > 0.0)
+        {
+            return Err(crate::error::invalid(
+                "handoff_tolerance",
+                "must be finite and positive",
+            ));
+        }
+        options.pipeline.validate()?;
+        // With the ML refinement after it, the pipeline's covariance would
+        // be thrown away: it computes none, and hands over once the
+        // refinement can finish.
+        let mut pipeline = options.pipeline.clone();
+        pipeline.solver.covariance &= !options.ml_refinement;
+        if let (true, Some(t)) = (options.ml_refinement, options.handoff_tolerance) {
+            let own = &mut pipeline.solver.gradient_tolerance;
+            *own = own.max(t);
+        }
+        let then = if options.ml_refinement {
+            Successor::MlRefinement
+        } else {
+            Successor::Nothing
+        };
+        let pipeline_plan = if options.use_pipeline && checked.pseudo_linear_solvable() {
+            Some(PipelinePlan::new(checked, &pipeline, CoreStep::Ctls, then)?)
+        } else {
+            None
+        };
+        Ok(Self {
+            pipeline: pipeline_plan,
+            ml: options.ml_refinement.then(|| options.pipeline.solver.clone()),
+            fallback: options.fallback || !options.use_pipeline,
+            fallback_pipeline: PipelineOptions {
+                initial_guess: InitialGuess::AzimuthRay,
+                ..pipeline
+            },
+        })
+    }
+
+    fn run(&self, checked: &Checked<'_>) -> Result<Estimate> {
+        let obs = checked.observations();
+        let dof = checked.degrees_of_freedom();
+        let refine = |est: Estimate| -> Result<Estimate> {
+            match &self.ml {
+                Some(solver) => Ok(chain(&est, ml_refine(obs, &est.state, solver)?)),
+                None => Ok(est),
+            }
+        };
+        let mut first_error = None;
+        let mut best: Option<Estimate> = None;
+        if let Some(pipeline) = &self.pipeline {
+            match pipeline.run(checked).and_then(refine) {
+                Ok(est) => best = Some(est),
+                Err(e) => first_error = Some(e),
+            }
+        }
+        let needs_fallback = best
+            .as_ref()
+            .is_none_or(|b| !b.report.converged || implausible(b.report.cost, dof) || !b.state.is_finite());
+        if self.fallback && needs_fallback {
+            let guess = initial_guess(obs, InitialGuess::AzimuthRay);
+            let alternative = match &self.ml {
+                Some(solver) => ml_refine(obs, &guess, solver),
+                None => PipelinePlan::new(
+                    checked,
+                    &self.fallback_pipeline,
+                    CoreStep::Ctls,
+                    Successor::Nothing,
+                )
+                .and_then(|plan| plan.run(checked)),
+            };
+            match alternative {
+                Ok(alt) if best.as_ref().is_none_or(|b| better(&alt, b)) => best = Some(alt),
+                Ok(_) => {}
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        let best = match best {
+            Some(b) => b,
+            None => {
+                return Err(first_error.unwrap_or_else(|| {
+                    let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+                    RadarError::TooFewMeasurements {
+                        measurements,
+                        unknowns,
+                        model: "pseudo-linear system (enable the ML refinement or the fallback)",
+                    }
+                }));
+            }
+        };
+        if !best.state.is_finite() {
+            return Err(RadarError::DegenerateGeometry {
+                reason: "no finite estimate was found".into(),
+            });
+        }
+        if let Err(CovarianceError::Singular) = best.covariance {
+            return Err(RadarError::DegenerateGeometry {
+                reason: "the Fisher information is singular at the estimate: the measurements do not \
+                         determine every position and bias"
+                    .into(),
+            });
+        }
+        Ok(best)
+    }
+}
+
 /// The best estimate the library has: the paper's pipeline (robust DOA
 /// form, ML weighting, dependent LS) followed by the exact-model ML
 /// refinement, with the azimuth-ray fallback; see [`LocateOptions`].
 ///
+/// The case is checked once ([`identifiability::check`]), the plan of
+/// stages made once from the options, and then run.
+///
 /// Returns a typed error for cases the measurements cannot determine,
 /// including a singular Fisher information at the estimate.
 pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
-    identifiability::check(obs)?;
-    if !options.use_pipeline && !options.ml_refinement {
-        return Err(crate::error::invalid(
-            "estimator",
-            "with the pipeline off, the ML refinement must be on",
-        ));
-    }
-    if let Some(t) = options.handoff_tolerance
-        && !(t.is_finite() && t > 0.0)
-    {
-        return Err(crate::error::invalid(
-            "handoff_tolerance",
-            "must be finite and positive",
-        ));
-    }
-    let (measurements, unknowns) = identifiability::exact_model_counts(obs);
-    let dof = measurements - unknowns;
-    let refine = |est: Estimate| -> Result<Estimate> {
-        if options.ml_refinement {
-            Ok(chain(&est, ml_refine(obs, &est.state, &options.pipeline.solver)?))
-        } else {
-            Ok(est)
-        }
-    };
-    let mut first_error = None;
-    let mut best: Option<Estimate> = None;
-    // With the ML refinement after it, the pipeline's covariance would be
-    // thrown away: do not compute it.
-    let mut pipeline_options = options.pipeline.clone();
-    pipeline_options.solver.covariance &= !options.ml_refinement;
-    if let (true, Some(t)) = (options.ml_refinement, options.handoff_tolerance) {
-        let own = &mut pipeline_options.solver.gradient_tolerance;
-        *own = own.max(t);
-    }
-    if options.use_pipeline && identifiability::pseudo_linear_solvable(obs) {
-        let pipeline = posterior_pipeline(obs, &pipeline_options, CoreStep::Ctls, options.ml_refinement);
-        match pipeline.and_then(refine) {
-            Ok(est) => best = Some(est),
-            Err(e) => first_error = Some(e),
-        }
-    }
-    let needs_fallback = best
-        .as_ref()
-        .is_none_or(|b| !b.report.converged || implausible(b.report.cost, dof) || !b.state.is_finite());
-    if (options.fallback || !options.use_pipeline) && needs_fallback {
-        let guess = initial_guess(obs, InitialGuess::AzimuthRay);
-        let alternative = if options.ml_refinement {
-            ml_refine(obs, &guess, &options.pipeline.solver)
-        } else {
-            let mut pipeline = pipeline_options.clone();
-            pipeline.initial_guess = InitialGuess::AzimuthRay;
-            paper_pipeline(obs, &pipeline)
-        };
-        match alternative {
-            Ok(alt) if best.as_ref().is_none_or(|b| better(&alt, b)) => best = Some(alt),
-            Ok(_) => {}
-            Err(e) => {
-                first_error.get_or_insert(e);
-            }
-        }
-    }
-    let best = match best {
-        Some(b) => b,
-        None => {
-            return Err(first_error.unwrap_or_else(|| {
-                let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
-                RadarError::TooFewMeasurements {
-                    measurements,
-                    unknowns,
-                    model: "pseudo-linear system (enable the ML refinement or the fallback)",
-                }
-            }));
-        }
-    };
-    if !best.state.is_finite() {
-        return Err(RadarError::DegenerateGeometry {
-            reason: "no finite estimate was found".into(),
-        });
-    }
-    if let Err(CovarianceError::Singular) = best.covariance {
-        return Err(RadarError::DegenerateGeometry {
-            reason: "the Fisher information is singular at the estimate: the measurements do not determine \
-                     every position and bias"
-                .into(),
-        });
-    }
-    Ok(best)
+    let checked = identifiability::check(obs)?;
+    Plan::new(&checked, options)?.run(&checked)
 }

@@ -1,7 +1,7 @@
 //! The estimators: the seed paper's pipeline stage by stage, the
 //! exact-model ML refinement, and the default estimator that combines them.
 
-mod baselines;
+pub mod baselines;
 mod ctls;
 mod dls;
 mod locate;
@@ -9,7 +9,6 @@ mod ml;
 mod pipeline;
 mod start;
 
-pub use baselines::{dependent_posterior_ils, ignore_biases, two_step_wls};
 pub use ctls::{CtlsEstimate, ctls_step};
 pub use dls::{dependent_ls, eliminate_range};
 pub use locate::{LocateOptions, locate};

@@ -3,16 +3,15 @@
 
 use ctls_core::{LinearWeights, SolverOptions, Termination, Weighting};
 
-use super::ctls::CtlsEstimate;
-use super::ctls::ctls_step;
-use super::dls::{dependent_ls_with, eliminate_range};
-use super::start::{InitialGuess, initial_guess, ls_start_with};
+use super::ctls::{CtlsEstimate, ctls_step};
+use super::dls::{DependentLs, eliminate_range};
+use super::start::{InitialGuess, LsStart, Rows, initial_guess, iterated_ls};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
 use crate::error::{RadarError, Result};
 use crate::geometry::{AzimuthBias, Observations};
-use crate::identifiability;
+use crate::identifiability::{self, Checked};
 use crate::model::DoaForm;
-use crate::state::{RadarState, Unknowns};
+use crate::state::RadarState;
 
 /// How the dependency `R_p = ‖r_p‖` is re-imposed after the CTLS step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -126,7 +125,7 @@ impl PipelineOptions {
         }
     }
 
-    fn validate(&self) -> Result<()> {
+    pub(crate) fn validate(&self) -> Result<()> {
         let (e3, e4) = self.posterior_tolerance;
         if !(e3 >= 0.0 && e4 >= 0.0) {
             return Err(crate::error::invalid(
@@ -166,7 +165,9 @@ fn max_abs(v: &[f64]) -> f64 {
 /// corrections; to first order it is the covariance of the accumulated
 /// estimate.
 pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
-    posterior_pipeline(obs, options, CoreStep::Ctls, false)
+    options.validate()?;
+    let checked = identifiability::check(obs)?;
+    PipelinePlan::new(&checked, options, CoreStep::Ctls, Successor::Nothing)?.run(&checked)
 }
 
 /// What solves the pseudo-linear system in each pass.
@@ -179,193 +180,258 @@ pub(crate) enum CoreStep {
     IteratedLs,
 }
 
-/// `before_ml`: the ML refinement follows, and re-estimates every unknown
-/// from the positions and range biases alone under per-target azimuth
-/// biases (it evaluates and checks the exact-model cost itself). The
-/// pipeline then skips that cost, and — when it computes no covariance —
-/// leaves per-target azimuth biases and their rows out of its solves: each
-/// azimuth is the only equation of its bias, so the positions and range
-/// biases are those of the full system (docs/radar.md §6), and the biases
-/// are recovered from the positions.
-pub(crate) fn posterior_pipeline(
-    obs: &Observations,
-    options: &PipelineOptions,
+/// What follows the pipeline in the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Successor {
+    /// Nothing: the pipeline's estimate is the result, with its exact-model
+    /// cost.
+    Nothing,
+    /// The ML refinement, which re-estimates every unknown from the
+    /// positions and range biases alone under per-target azimuth biases and
+    /// evaluates and checks the exact-model cost itself.
+    MlRefinement,
+}
+
+/// How the dependency `R_p = ‖r_p‖` is re-imposed in each pass.
+#[derive(Debug, Clone, PartialEq)]
+enum RefinementStep {
+    DependentLs(DependentLs),
+    EliminateRange(SolverOptions),
+}
+
+/// The pipeline with every choice made once: which rows, which core step,
+/// which refinement, whether a covariance and the exact-model cost are
+/// wanted, whether a pass may end the iteration early.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct PipelinePlan {
+    options: PipelineOptions,
     core: CoreStep,
-    before_ml: bool,
-) -> Result<Estimate> {
-    let with_cost = !before_ml;
-    options.validate()?;
-    identifiability::check(obs)?;
-    if !identifiability::pseudo_linear_solvable(obs) {
-        let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
-        return Err(RadarError::TooFewMeasurements {
-            measurements,
-            unknowns,
-            model: "pseudo-linear system of the CTLS step, (M + 1)P ≥ 3P + #biases",
-        });
-    }
-    let model = obs.bias_model();
-    let (np, nm) = (obs.target_count(), obs.transmitter_count());
-    let weights = options
-        .ls_weights
-        .unwrap_or(LinearWeights::Ctls(options.weighting));
-    let mut solver = SolverOptions {
-        weighting: options.weighting,
-        ..options.solver.clone()
-    };
-    let doa_rows = !(before_ml
-        && model.azimuth == AzimuthBias::PerTarget
-        && core == CoreStep::Ctls
-        && options.refinement == Refinement::DependentLs
-        && !solver.covariance);
-    if let Some((e1, e2)) = options.newton_bias_tolerance {
-        let aux = if doa_rows {
-            Unknowns::new(np, nm, model, true)
+    ls_start: LsStart,
+    refinement: RefinementStep,
+    /// The Newton solves' options (no covariance: the CTLS step's is never
+    /// used by the pipeline).
+    solver: SolverOptions,
+    /// Evaluate the exact-model cost at the end.
+    exact_cost: bool,
+    /// A pass that reached a certified minimum ends the iteration (see
+    /// `PipelineOptions::skip_idempotent_passes`).
+    idempotent: bool,
+}
+
+impl PipelinePlan {
+    /// The plan for `obs` (whose bias model decides which rows the solves
+    /// need when the ML refinement follows). `options` must be valid.
+    ///
+    /// Before the ML refinement with no covariance wanted, per-target
+    /// azimuth biases and their rows are left out of the solves: each
+    /// azimuth is the only equation of its bias, so the positions and range
+    /// biases are those of the full system (docs/radar.md §6), and the
+    /// biases are recovered from the positions.
+    pub(crate) fn new(
+        checked: &Checked<'_>,
+        options: &PipelineOptions,
+        core: CoreStep,
+        then: Successor,
+    ) -> Result<Self> {
+        let obs = checked.observations();
+        if !checked.pseudo_linear_solvable() {
+            let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+            return Err(RadarError::TooFewMeasurements {
+                measurements,
+                unknowns,
+                model: "pseudo-linear system of the CTLS step, (M + 1)P ≥ 3P + #biases",
+            });
+        }
+        let model = obs.bias_model();
+        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+        let weights = options
+            .ls_weights
+            .unwrap_or(LinearWeights::Ctls(options.weighting));
+        let mut solver = SolverOptions {
+            weighting: options.weighting,
+            ..options.solver.clone()
+        };
+        let want_covariance = solver.covariance;
+        let rows = if then == Successor::MlRefinement
+            && model.azimuth == AzimuthBias::PerTarget
+            && core == CoreStep::Ctls
+            && options.refinement == Refinement::DependentLs
+            && !want_covariance
+        {
+            Rows::WithoutAzimuth
         } else {
-            Unknowns::without_azimuth_rows(np, nm, model, true)
+            Rows::All
         };
-        let mut tol = vec![f64::INFINITY; aux.len()];
-        for p in 0..np {
-            if let Some(i) = aux.azimuth_bias(p) {
-                tol[i] = e2;
+        if let Some((e1, e2)) = options.newton_bias_tolerance {
+            let aux = rows.unknowns(obs);
+            let mut tol = vec![f64::INFINITY; aux.len()];
+            for p in 0..np {
+                if let Some(i) = aux.azimuth_bias(p) {
+                    tol[i] = e2;
+                }
             }
-        }
-        for m in 0..nm {
-            if let Some(i) = aux.range_bias(m) {
-                tol[i] = e1;
+            for m in 0..nm {
+                if let Some(i) = aux.range_bias(m) {
+                    tol[i] = e1;
+                }
             }
+            solver.absolute_step_tolerance = Some(tol);
         }
-        solver.absolute_step_tolerance = Some(tol);
+        solver.covariance = false;
+        let refinement = match options.refinement {
+            Refinement::DependentLs => RefinementStep::DependentLs(DependentLs {
+                covariance: want_covariance,
+                linear_solver: solver.linear_solver,
+            }),
+            Refinement::EliminateRange => RefinementStep::EliminateRange(SolverOptions {
+                covariance: want_covariance,
+                ..solver.clone()
+            }),
+        };
+        Ok(Self {
+            ls_start: LsStart {
+                form: options.doa_form,
+                weighting: options.weighting,
+                weights,
+                linear_solver: solver.linear_solver,
+                rows,
+            },
+            idempotent: options.skip_idempotent_passes
+                && options.warm_start
+                && core == CoreStep::Ctls
+                && options.doa_form == DoaForm::Robust
+                && options.weighting == Weighting::MaximumLikelihood,
+            exact_cost: then == Successor::Nothing,
+            options: options.clone(),
+            core,
+            refinement,
+            solver,
+        })
     }
-    // The data corrected by the biases found so far (borrowed until a pass
-    // is followed by another).
-    let mut current = std::borrow::Cow::Borrowed(obs);
-    let mut range_bias = vec![0.0; model.range_bias_count(nm)];
-    let mut azimuth_bias = vec![0.0; model.azimuth_bias_count(np)];
-    let mut stages: Vec<StageReport> = Vec::new();
-    let mut converged = false;
-    let mut passes = 0;
-    let want_covariance = solver.covariance;
-    // The CTLS step's own covariance is never used by the pipeline.
-    solver.covariance = false;
-    let idempotent = options.skip_idempotent_passes
-        && options.warm_start
-        && core == CoreStep::Ctls
-        && options.doa_form == DoaForm::Robust
-        && options.weighting == Weighting::MaximumLikelihood;
-    let mut last = None;
-    let mut previous: Option<(CtlsEstimate, Vec<f64>, Vec<f64>)> = None;
-    for pass in 0..options.max_posterior_iterations {
-        passes = pass + 1;
-        let start = match previous.take() {
-            Some((prev, dr, da)) if options.warm_start => {
-                // The previous CTLS minimum, seen from the corrected data:
-                // its biases less the correction just applied.
-                let mut x = prev.x.clone();
-                for m in 0..nm {
-                    if let Some(i) = prev.unknowns.range_bias(m) {
-                        x[i] -= dr[m];
+
+    /// The LS start's weights.
+    fn weights(&self) -> LinearWeights {
+        self.ls_start.weights
+    }
+
+    /// Runs the plan on the observations it was made for.
+    pub(crate) fn run(&self, checked: &Checked<'_>) -> Result<Estimate> {
+        let obs = checked.observations();
+        let options = &self.options;
+        let model = obs.bias_model();
+        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+        // The data corrected by the biases found so far (borrowed until a
+        // pass is followed by another).
+        let mut current = std::borrow::Cow::Borrowed(obs);
+        let mut range_bias = vec![0.0; model.range_bias_count(nm)];
+        let mut azimuth_bias = vec![0.0; model.azimuth_bias_count(np)];
+        let mut stages: Vec<StageReport> = Vec::new();
+        let mut converged = false;
+        let mut passes = 0;
+        let mut last = None;
+        let mut previous: Option<(CtlsEstimate, Vec<f64>, Vec<f64>)> = None;
+        for pass in 0..options.max_posterior_iterations {
+            passes = pass + 1;
+            let start = match previous.take() {
+                Some((prev, dr, da)) if options.warm_start => {
+                    // The previous CTLS minimum, seen from the corrected
+                    // data: its biases less the correction just applied.
+                    let mut x = prev.x.clone();
+                    for m in 0..nm {
+                        if let Some(i) = prev.unknowns.range_bias(m) {
+                            x[i] -= dr[m];
+                        }
                     }
-                }
-                // One entry per target, or one common entry: each once.
-                for (k, inc) in da.iter().enumerate() {
-                    if let Some(i) = prev.unknowns.azimuth_bias(k) {
-                        x[i] -= inc;
+                    // One entry per target, or one common entry: each once.
+                    for (k, inc) in da.iter().enumerate() {
+                        if let Some(i) = prev.unknowns.azimuth_bias(k) {
+                            x[i] -= inc;
+                        }
                     }
+                    CtlsEstimate::new(
+                        &current,
+                        prev.unknowns.clone(),
+                        prev.form,
+                        prev.weighting,
+                        x,
+                        Vec::new(),
+                        Err(ctls_core::CovarianceError::NotRequested),
+                    )
                 }
-                CtlsEstimate::new(
-                    &current,
-                    prev.unknowns.clone(),
-                    prev.form,
-                    prev.weighting,
-                    x,
-                    Vec::new(),
-                    Err(ctls_core::CovarianceError::NotRequested),
+                _ => {
+                    let guess = initial_guess(&current, options.initial_guess);
+                    self.ls_start.run(&current, &guess)?
+                }
+            };
+            let ctls = match self.core {
+                CoreStep::Ctls => ctls_step(&current, &start, &self.solver)?,
+                CoreStep::IteratedLs => iterated_ls(&current, start, self.weights(), &self.solver)?,
+            };
+            let est = match &self.refinement {
+                RefinementStep::DependentLs(dls) => dls.run(&current, &ctls)?,
+                RefinementStep::EliminateRange(solver) => eliminate_range(&current, &ctls, solver)?,
+            };
+            previous = Some((ctls, est.state.range_bias.clone(), est.state.azimuth_bias.clone()));
+            stages.extend(est.report.stages.iter().cloned().map(|mut s| {
+                s.pass = pass;
+                s
+            }));
+            let (dr, da) = (&est.state.range_bias, &est.state.azimuth_bias);
+            for (acc, inc) in range_bias.iter_mut().zip(dr) {
+                *acc += inc;
+            }
+            for (acc, inc) in azimuth_bias.iter_mut().zip(da) {
+                *acc += inc;
+            }
+            // After an equivariant pass that reached the CTLS minimum (not a
+            // stalled iterate, which the next pass would carry on from) the
+            // next pass would return zero corrections (see
+            // `skip_idempotent_passes`).
+            let at_minimum = est.report.stages.iter().all(|s| {
+                matches!(
+                    s.report.termination,
+                    Termination::GradientTolerance | Termination::LinearSolve
                 )
+            });
+            converged = (self.idempotent && at_minimum)
+                || (max_abs(dr) <= options.posterior_tolerance.0
+                    && max_abs(da) <= options.posterior_tolerance.1);
+            // A pass whose own solves failed cannot be corrected by more
+            // passes: report it rather than iterate on garbage.
+            let pass_failed = !est.report.converged || !est.state.is_finite();
+            let stop = converged || pass_failed;
+            if !stop {
+                current = std::borrow::Cow::Owned(current.corrected(dr, da));
             }
-            _ => {
-                let guess = initial_guess(&current, options.initial_guess);
-                ls_start_with(
-                    &current,
-                    options.doa_form,
-                    options.weighting,
-                    weights,
-                    &guess,
-                    solver.linear_solver,
-                    doa_rows,
-                )?
+            last = Some(est);
+            if stop {
+                converged &= !pass_failed;
+                break;
             }
+        }
+        let last =
+            last.ok_or_else(|| crate::error::invalid("max_posterior_iterations", "must be at least 1"))?;
+        let state = RadarState {
+            positions: last.state.positions,
+            azimuth_bias,
+            range_bias,
         };
-        let ctls = match core {
-            CoreStep::Ctls => ctls_step(&current, &start, &solver)?,
-            CoreStep::IteratedLs => super::baselines::iterated_ls(&current, start, weights, &solver)?,
+        let cost = if self.exact_cost {
+            exact_cost(obs, &state)
+        } else {
+            0.0
         };
-        let est = match options.refinement {
-            Refinement::DependentLs => {
-                dependent_ls_with(&current, &ctls, want_covariance, solver.linear_solver, false)?
-            }
-            Refinement::EliminateRange => eliminate_range(
-                &current,
-                &ctls,
-                &SolverOptions {
-                    covariance: want_covariance,
-                    ..solver.clone()
-                },
-            )?,
-        };
-        previous = Some((ctls, est.state.range_bias.clone(), est.state.azimuth_bias.clone()));
-        stages.extend(est.report.stages.iter().cloned().map(|mut s| {
-            s.pass = pass;
-            s
-        }));
-        let (dr, da) = (&est.state.range_bias, &est.state.azimuth_bias);
-        for (acc, inc) in range_bias.iter_mut().zip(dr) {
-            *acc += inc;
+        if !(cost.is_finite() && state.is_finite()) {
+            return Err(RadarError::DegenerateGeometry {
+                reason: "the estimate puts a target on the receiver or on a transmitter".into(),
+            });
         }
-        for (acc, inc) in azimuth_bias.iter_mut().zip(da) {
-            *acc += inc;
-        }
-        // After an equivariant pass that reached the CTLS minimum (not a
-        // stalled iterate, which the next pass would carry on from) the next
-        // pass would return zero corrections (see `skip_idempotent_passes`).
-        let at_minimum = est.report.stages.iter().all(|s| {
-            matches!(
-                s.report.termination,
-                Termination::GradientTolerance | Termination::LinearSolve
-            )
-        });
-        converged = (idempotent && at_minimum)
-            || (max_abs(dr) <= options.posterior_tolerance.0 && max_abs(da) <= options.posterior_tolerance.1);
-        // A pass whose own solves failed cannot be corrected by more passes:
-        // report it rather than iterate on garbage.
-        let pass_failed = !est.report.converged || !est.state.is_finite();
-        let stop = converged || pass_failed;
-        if !stop {
-            current = std::borrow::Cow::Owned(current.corrected(dr, da));
-        }
-        last = Some(est);
-        if stop {
-            converged &= !pass_failed;
-            break;
-        }
+        Ok(Estimate {
+            state,
+            covariance: last.covariance,
+            report: EstimateReport::from_stages(stages, converged, passes, cost),
+        })
     }
-    let last = last.ok_or_else(|| crate::error::invalid("max_posterior_iterations", "must be at least 1"))?;
-    let state = RadarState {
-        positions: last.state.positions,
-        azimuth_bias,
-        range_bias,
-    };
-    let cost = if with_cost { exact_cost(obs, &state) } else { 0.0 };
-    if !(cost.is_finite() && state.is_finite()) {
-        return Err(RadarError::DegenerateGeometry {
-            reason: "the estimate puts a target on the receiver or on a transmitter".into(),
-        });
-    }
-    Ok(Estimate {
-        state,
-        covariance: last.covariance,
-        report: EstimateReport::from_stages(stages, converged, passes, cost),
-    })
 }
 
 #[cfg(test)]
@@ -394,8 +460,11 @@ mod tests {
             let mut worst = 0.0f64;
             for seed in 1..=10 {
                 let obs = sc.observe(seed).expect("valid scenario");
-                let reduced = posterior_pipeline(&obs, &options, CoreStep::Ctls, true).expect("solvable");
-                let full = posterior_pipeline(&obs, &options, CoreStep::Ctls, false).expect("solvable");
+                let checked = identifiability::check(&obs).expect("identifiable");
+                let plan =
+                    |then| PipelinePlan::new(&checked, &options, CoreStep::Ctls, then).expect("solvable");
+                let reduced = plan(Successor::MlRefinement).run(&checked).expect("solvable");
+                let full = plan(Successor::Nothing).run(&checked).expect("solvable");
                 assert!(reduced.report.converged && full.report.converged);
                 // Rows per target in the CTLS stage: M without, M + 1 with.
                 assert!(reduced.report.stages.len() <= full.report.stages.len());

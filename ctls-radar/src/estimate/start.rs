@@ -1,9 +1,9 @@
 //! First guesses and the plain LS start (the seed paper's steps 1 and
 //! 2(1)).
 
-use ctls_core::{LinearSolver, LinearWeights, Linearized, SolverOptions, Weighting};
+use ctls_core::{LinearSolver, LinearWeights, Linearized, Report, SolverOptions, Termination, Weighting};
 
-use super::ctls::CtlsEstimate;
+use super::ctls::{CtlsEstimate, check_tan};
 use super::{Stage, StageReport};
 use crate::error::{RadarError, Result};
 use crate::geometry::{Observations, Point};
@@ -91,6 +91,56 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
     }
 }
 
+/// Which equations of the pseudo-linear system a stage solves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Rows {
+    /// Every equation, every bias.
+    All,
+    /// Per-target azimuth biases and their rows left out (each azimuth is
+    /// the only equation of its bias; see `Unknowns::doa_rows`).
+    WithoutAzimuth,
+}
+
+impl Rows {
+    /// The unknowns of the pseudo-linear system (auxiliary ranges free).
+    pub(crate) fn unknowns(self, obs: &Observations) -> Unknowns {
+        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+        match self {
+            Self::All => Unknowns::new(np, nm, obs.bias_model(), true),
+            Self::WithoutAzimuth => Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), true),
+        }
+    }
+}
+
+/// The plain LS start as a stage: the pseudo-linear equations with their
+/// coefficients evaluated at a guess, solved once by weighted LS.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct LsStart {
+    pub form: DoaForm,
+    pub weighting: Weighting,
+    pub weights: LinearWeights,
+    pub linear_solver: LinearSolver,
+    pub rows: Rows,
+}
+
+impl LsStart {
+    /// The start from `guess` (`R_p = ‖r_p‖` there).
+    pub(crate) fn run(&self, obs: &Observations, guess: &RadarState) -> Result<CtlsEstimate> {
+        let unknowns = self.rows.unknowns(obs);
+        let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &obs.geometry().receiver);
+        let at = CtlsEstimate::new(
+            obs,
+            unknowns,
+            self.form,
+            self.weighting,
+            x0,
+            Vec::new(),
+            Err(ctls_core::CovarianceError::NotRequested),
+        );
+        weighted_ls_step(obs, self.weights, self.linear_solver, &at)
+    }
+}
+
 /// The plain LS start: the pseudo-linear equations with their coefficients
 /// evaluated at `guess` (`R_p = ‖r_p‖` there), solved by least squares —
 /// one Gauss–Newton step from `guess`. The paper's step 2(1) solves it
@@ -103,55 +153,25 @@ pub fn ls_start(
     weights: LinearWeights,
     guess: &RadarState,
 ) -> Result<CtlsEstimate> {
-    ls_start_with(obs, form, weighting, weights, guess, LinearSolver::Auto, true)
-}
-
-pub(crate) fn ls_start_with(
-    obs: &Observations,
-    form: DoaForm,
-    weighting: Weighting,
-    weights: LinearWeights,
-    guess: &RadarState,
-    linear_solver: LinearSolver,
-    // Off: per-target azimuth biases and their rows left out (see
-    // `Unknowns::doa_rows`).
-    doa_rows: bool,
-) -> Result<CtlsEstimate> {
-    let (np, nm) = (obs.target_count(), obs.transmitter_count());
-    let unknowns = if doa_rows {
-        Unknowns::new(np, nm, obs.bias_model(), true)
-    } else {
-        Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), true)
-    };
-    let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &obs.geometry().receiver);
-    weighted_ls_step(
-        obs,
+    LsStart {
         form,
         weighting,
         weights,
-        linear_solver,
-        &CtlsEstimate::new(
-            obs,
-            unknowns,
-            form,
-            weighting,
-            x0,
-            Vec::new(),
-            Err(ctls_core::CovarianceError::NotRequested),
-        ),
-    )
+        linear_solver: LinearSolver::Auto,
+        rows: Rows::All,
+    }
+    .run(obs, guess)
 }
 
 /// One weighted LS solve of the pseudo-linear equations linearised at
 /// `at` (its auxiliary ranges included), with weights frozen there.
 pub(crate) fn weighted_ls_step(
     obs: &Observations,
-    form: DoaForm,
-    weighting: Weighting,
     weights: LinearWeights,
     linear_solver: LinearSolver,
     at: &CtlsEstimate,
 ) -> Result<CtlsEstimate> {
+    let (form, weighting) = (at.form, at.weighting);
     check_tan(obs, form)?;
     let frame = obs.frame();
     let unknowns = at.unknowns.clone();
@@ -186,20 +206,64 @@ pub(crate) fn weighted_ls_step(
     ))
 }
 
-/// The tan form cannot represent a target due north or south.
-pub(crate) fn check_tan(obs: &Observations, form: DoaForm) -> Result<()> {
-    if form == DoaForm::Tan {
-        let frame = obs.frame();
-        for (p, th) in frame.theta.iter().enumerate() {
-            if th.cos().abs() < 1e-6 {
-                return Err(RadarError::TanSingularity {
-                    target: p,
-                    azimuth: *th,
-                });
-            }
+/// Iterated weighted LS from `start` until the largest change of an unknown
+/// is below 1e-10 of its magnitude (plus 1e-9) or 50 iterations.
+pub(crate) fn iterated_ls(
+    obs: &Observations,
+    start: CtlsEstimate,
+    weights: LinearWeights,
+    solver: &SolverOptions,
+) -> Result<CtlsEstimate> {
+    let max_iterations = 50.min(solver.max_iterations.max(1));
+    let initial_cost = pseudo_linear_cost(obs, &start);
+    let mut current = start;
+    let mut termination = Termination::MaxIterations;
+    let mut iterations = 0;
+    for _ in 0..max_iterations {
+        iterations += 1;
+        let next = weighted_ls_step(obs, weights, solver.linear_solver, &current)?;
+        let moved = next
+            .x
+            .iter()
+            .zip(&current.x)
+            .map(|(a, b)| (a - b).abs() / (1e-9 + 1e-10 * b.abs()))
+            .fold(0.0, f64::max);
+        let mut next = next;
+        next.stages.truncate(current.stages.len());
+        current = next;
+        if moved <= 1.0 {
+            termination = Termination::StepTolerance;
+            break;
         }
     }
-    Ok(())
+    current.stages.push(StageReport {
+        stage: Stage::Baseline,
+        pass: 0,
+        report: Report {
+            termination,
+            iterations,
+            accepted_steps: iterations,
+            evaluations: iterations,
+            initial_cost,
+            cost: pseudo_linear_cost(obs, &current),
+            gradient_norm: 0.0,
+            damping: 0.0,
+        },
+    });
+    Ok(current)
+}
+
+/// The CTLS cost of the pseudo-linear equations at `est` (`∞` if it cannot
+/// be evaluated).
+fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
+    let frame = obs.frame();
+    let model = crate::model::pseudo_linear::PseudoLinear::new(frame, est.unknowns.clone(), est.form, &est.x);
+    ctls_core::CtlsSolver::new(SolverOptions {
+        weighting: est.weighting,
+        ..Default::default()
+    })
+    .and_then(|s| s.cost_separable(&model, &est.x))
+    .unwrap_or(f64::INFINITY)
 }
 
 #[cfg(test)]
