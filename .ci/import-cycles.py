@@ -22,6 +22,26 @@ def strip_comments(text):
     return re.sub(r"//[^\n]*", "", text)
 
 
+def split_inline_modules(text):
+    """The text without its inline `mod name { … }` blocks, and the blocks."""
+    inner, out, pos = [], [], 0
+    for mt in re.finditer(r"\bmod\s+[a-z_][a-z0-9_]*\s*\{", text):
+        if mt.start() < pos:
+            continue
+        depth, k = 0, mt.end() - 1
+        while k < len(text):
+            depth += text[k] == "{"
+            depth -= text[k] == "}"
+            if depth == 0:
+                break
+            k += 1
+        out.append(text[pos : mt.start()])
+        inner.append(text[mt.end() : k])
+        pos = k + 1
+    out.append(text[pos:])
+    return "".join(out), inner
+
+
 def expand_use(tree):
     """`a::{b, c::{d, e}}` -> ['a::b', 'a::c::d', 'a::c::e']."""
     tree = re.sub(r"\s+", "", tree)
@@ -101,6 +121,8 @@ class Crate:
                 cur = cur + (s,)
                 continue
             re_ = self.reexports.get(cur, {}).get(s)
+            if re_ and re_[0] not in ("crate", "super", "self") and cur + (re_[0],) in self.files:
+                re_ = ["self"] + re_
             if re_ and depth < 20 and re_[0] in ("crate", "super", "self"):
                 return self.resolve(cur, re_, depth + 1)
             return cur
@@ -109,21 +131,33 @@ class Crate:
     def graph(self):
         edges = {m: set() for m in self.files}
         for m, f in self.files.items():
-            text = strip_comments(f.read_text())
+            # An inline module (`mod tests { … }`) is scanned as a child of
+            # the file's module: its `super` is the file.
+            outer, inner = split_inline_modules(strip_comments(f.read_text()))
+            for text, module in [(outer, m)] + [(t, m + ("<inline>",)) for t in inner]:
+                self.scan(m, module, text, edges)
+        return edges
+
+    def scan(self, m, module, text, edges):
+        if True:
             for u in USE_RE.findall(text):
                 for p in expand_use(u):
-                    segs = p.split("::")
+                    segs = [s for s in p.split("::") if s != "*"]
+                    if not segs:
+                        continue
+                    # A path from a child module (`use child::Item`) is
+                    # relative to this one.
+                    if segs[0] not in ("crate", "super", "self") and module + (segs[0],) in self.files:
+                        segs = ["self"] + segs
                     if segs[0] in ("crate", "super", "self"):
-                        t = self.resolve(m, [s for s in segs if s != "*"])
+                        t = self.resolve(module, segs)
                         if t != m:
                             edges[m].add(t)
-            for head, tail in PATH_RE.findall(text):
+            for head, tail in PATH_RE.findall(USE_RE.sub("", text)):
                 segs = [head] + tail.strip(":").split("::")
-                t = self.resolve(m, segs)
+                t = self.resolve(module, segs)
                 if t != m:
                     edges[m].add(t)
-        # A module's own children are not imports of it.
-        return edges
 
 
 def sccs(edges):

@@ -84,7 +84,9 @@ pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};
 pub use row::{HessianEntry, Order, Row};
 pub use separable::{BlockProblem, SeparableProblem, for_each_row};
-pub use solver::{CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
+pub use solver::{
+    CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Termination, Workspace,
+};
 pub use writer::{RecordedRow, RowRecords, RowWriter};
 
 /// The `faer` version this crate's public API uses.

@@ -53,7 +53,7 @@ pub use error::{RadarError, Result};
 pub use estimate::{
     CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, PipelineOptions, Refinement, Stage,
     StageReport, baselines, ctls_step, dependent_ls, eliminate_range, exact_cost, initial_guess, locate,
-    ls_start, ml_refine, paper_pipeline,
+    locate_in, ls_start, ml_refine, paper_pipeline,
 };
 pub use geometry::{
     AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,

@@ -60,6 +60,7 @@ use crate::noise::{WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
+pub use arrowhead::Workspace;
 use assembly::RowTarget;
 use objective::{DenseObjective, Objective, SeparableObjective};
 pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
@@ -92,19 +93,32 @@ impl CtlsSolver {
     /// Minimises the CTLS cost of a general problem from `x0`.
     pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
         let mut obj = dense_objective(problem, self.options.weighting, true)?;
-        minimize(&mut obj, x0, &self.options)
+        minimize(&mut obj, x0, &self.options, &mut Workspace::new())
     }
 
-    /// Minimises the CTLS cost of a separable problem from `x0`.
+    /// Minimises the CTLS cost of a separable problem from `x0` (with a
+    /// fresh [`Workspace`]).
     pub fn solve_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
+        self.solve_separable_in(problem, x0, &mut Workspace::new())
+    }
+
+    /// [`solve_separable`](Self::solve_separable) with the memory of
+    /// earlier solves: a caller that runs many solves passes them one
+    /// workspace (one per thread). The result does not depend on it.
+    pub fn solve_separable_in<P: SeparableProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x0: &[f64],
+        workspace: &mut Workspace,
+    ) -> Result<Solution> {
         check_len("starting point", problem.layout().len(), x0.len())?;
         check_finite("starting point", x0)?;
         let result = if self.options.linear_solver.schur_for(problem.layout()) {
             let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, true)?;
-            minimize(&mut obj, x0, &self.options)
+            minimize(&mut obj, x0, &self.options, workspace)
         } else {
             let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
-            minimize(&mut obj, x0, &self.options)
+            minimize(&mut obj, x0, &self.options, workspace)
         };
         result.map_err(layout_error)
     }
@@ -121,7 +135,13 @@ impl CtlsSolver {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
         let mut obj = dense_objective(problem, self.options.weighting, false)?;
-        Ok(covariance_at(&mut obj, x, self.options.weighting, None))
+        Ok(covariance_at(
+            &mut obj,
+            x,
+            self.options.weighting,
+            None,
+            &mut Workspace::new(),
+        ))
     }
 
     /// The first-order covariance at `x` for a separable problem. For a
@@ -136,12 +156,13 @@ impl CtlsSolver {
         check_len("point", problem.layout().len(), x.len())?;
         check_finite("point", x)?;
         validate_rows(problem, x)?;
+        let ws = &mut Workspace::new();
         if self.options.linear_solver.schur_for(problem.layout()) {
             let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting, None))
+            Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws))
         } else {
             let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting, None))
+            Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws))
         }
     }
 
@@ -266,7 +287,12 @@ const DAMPING_LIMIT: f64 = 1e32;
 
 /// Levenberg–Marquardt-safeguarded Newton iteration (Nielsen's damping
 /// update) on the scaled system `(S H S + μ I) z = −S g`, `s = S z`.
-pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
+pub(crate) fn minimize<O: Objective>(
+    obj: &mut O,
+    x0: &[f64],
+    opts: &SolverOptions,
+    ws: &mut Workspace,
+) -> Result<Solution> {
     let n = obj.layout().len();
     check_len("starting point", n, x0.len())?;
     check_finite("starting point", x0)?;
@@ -281,7 +307,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     let mut step = vec![0.0; n];
     // `H s`, for the predicted decrease.
     let mut hs = vec![0.0; n];
-    let mut sys = O::System::for_layout(obj.layout());
+    let mut sys = O::System::for_layout(obj.layout(), ws);
     // Only for steps judged by their gradient (see below).
     let mut spare_system: Option<O::System> = None;
     let (mut g2, mut gn2) = (vec![0.0; n], vec![0.0; n]);
@@ -369,12 +395,12 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
         let mut linearized_trial = None;
         let mut trial_info = false;
         let f_trial = if last_rho > 0.75 {
-            let spare = spare_system.get_or_insert_with(|| sys.like());
+            let spare = spare_system.get_or_insert_with(|| sys.like(ws));
             // (Newton's quadratic rate: from a scaled gradient within 100×
             // of √tol the next is typically below tol; on the paper's case
             // the ML refinement goes ≈ 0.9 → 3·10⁻³ → 3·10⁻¹⁰ relative.)
             let linearized = if want_info && gnorm <= 100.0 * opts.gradient_tolerance.sqrt() * f_scale {
-                let info = info_sys.get_or_insert_with(|| spare.like());
+                let info = info_sys.get_or_insert_with(|| spare.like(ws));
                 trial_info = true;
                 obj.linearize_with_information(&x_trial, opts.curvature, &mut g2, spare, &mut gn2, info)
             } else {
@@ -412,7 +438,7 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
             // differences this small are rounding. Judge the step by the
             // gradient, which Newton's method drives to zero.
             if linearized_trial.is_none() {
-                let spare = spare_system.get_or_insert_with(|| sys.like());
+                let spare = spare_system.get_or_insert_with(|| sys.like(ws));
                 trial_info = false;
                 if let Ok(v) = obj.linearize(&x_trial, opts.curvature, &mut g2, spare, &mut gn2) {
                     evaluations += 1;
@@ -494,19 +520,35 @@ pub(crate) fn minimize<O: Objective>(obj: &mut O, x0: &[f64], opts: &SolverOptio
     } else {
         Vec::new()
     };
-    let covariance = if opts.covariance {
-        match info_sys {
-            Some(info) if info_at_x => {
-                // The iteration's two systems are done with: free them
-                // before the covariance works (a dense system is L × L).
-                drop(spare_system);
-                drop(sys);
-                info.into_covariance(None)
+    // The iteration's systems are given back before the covariance works
+    // (a dense system is L × L), but for one it may reuse.
+    let covariance = match (opts.covariance, info_sys) {
+        (true, Some(info)) if info_at_x => {
+            if let Some(spare) = spare_system {
+                spare.recycle(ws);
             }
-            _ => covariance_at(obj, &x, opts.weighting, Some(spare_system.unwrap_or(sys))),
+            sys.recycle(ws);
+            info.into_covariance(None)
         }
-    } else {
-        Err(CovarianceError::NotRequested)
+        (true, info) => {
+            if let Some(info) = info {
+                info.recycle(ws);
+            }
+            let keep = match spare_system {
+                Some(spare) => {
+                    sys.recycle(ws);
+                    spare
+                }
+                None => sys,
+            };
+            covariance_at(obj, &x, opts.weighting, Some(keep), ws)
+        }
+        (false, info) => {
+            for s in [Some(sys), spare_system, info].into_iter().flatten() {
+                s.recycle(ws);
+            }
+            Err(CovarianceError::NotRequested)
+        }
     };
     Ok(Solution {
         cost: f,
@@ -533,11 +575,12 @@ pub(crate) fn covariance_at<O: Objective>(
     x: &[f64],
     weighting: Weighting,
     spare: Option<O::System>,
+    ws: &mut Workspace,
 ) -> std::result::Result<Covariance, CovarianceError> {
-    let mut info = spare.unwrap_or_else(|| O::System::for_layout(obj.layout()));
+    let mut info = spare.unwrap_or_else(|| O::System::for_layout(obj.layout(), ws));
     let mut middle = match weighting {
         Weighting::MaximumLikelihood => None,
-        Weighting::Frobenius => Some(info.like()),
+        Weighting::Frobenius => Some(info.like(ws)),
     };
     obj.information(x, &mut info, middle.as_mut())
         .map_err(|_| CovarianceError::Breakdown)?;

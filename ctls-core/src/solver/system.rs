@@ -6,17 +6,25 @@ use faer::{Mat, MatMut, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::layout::ParameterLayout;
+use crate::solver::arrowhead::Workspace;
 
 /// The linear algebra behind one Newton iteration: a symmetric `L × L`
 /// matrix `A` (a Hessian, a Gauss–Newton matrix or an information matrix)
 /// assembled from local contributions, factored as `S A S + μ I` with a
 /// diagonal scaling `S`, and solved.
 pub(crate) trait NormalSystem: Sized {
-    /// A zero system for the given layout.
-    fn for_layout(layout: &ParameterLayout) -> Self;
+    /// A zero system for the given layout (storage from `ws` where it has
+    /// some; not necessarily zero: every pass clears or writes what it
+    /// reads).
+    fn for_layout(layout: &ParameterLayout, ws: &mut Workspace) -> Self;
 
-    /// A zero system of the same structure (sharing what it can).
-    fn like(&self) -> Self;
+    /// A system of the same structure (sharing what it can).
+    fn like(&self, ws: &mut Workspace) -> Self;
+
+    /// Gives the system's storage back to `ws` for a later system.
+    fn recycle(self, ws: &mut Workspace) {
+        let _ = ws;
+    }
 
     /// The order `L`.
     fn dim(&self) -> usize;
@@ -129,11 +137,11 @@ impl DenseSystem {
 }
 
 impl NormalSystem for DenseSystem {
-    fn for_layout(layout: &ParameterLayout) -> Self {
+    fn for_layout(layout: &ParameterLayout, _ws: &mut Workspace) -> Self {
         Self::new(layout.len())
     }
 
-    fn like(&self) -> Self {
+    fn like(&self, _ws: &mut Workspace) -> Self {
         Self::new(self.n)
     }
 

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ctls_radar::ctls_core::Weighting;
+use ctls_radar::ctls_core::{Weighting, Workspace};
 use ctls_radar::json::{self, CaseJson};
 use ctls_radar::{
     DoaForm, LocateOptions, NoiseLevels, PipelineOptions, RadarError, RandomScenario, Refinement, Scenario,
-    locate,
+    locate_in,
 };
 use rayon::prelude::*;
 use serde::Serialize;
@@ -199,9 +199,14 @@ fn estimator_name(args: &LocateArgs) -> &'static str {
 }
 
 /// Solves one case; the error is the one-line message.
-fn solve(text: &str, options: &LocateOptions, name: &str) -> Result<(json::ResultJson, Outcome), String> {
+fn solve(
+    text: &str,
+    options: &LocateOptions,
+    name: &str,
+    workspace: &mut Workspace,
+) -> Result<(json::ResultJson, Outcome), String> {
     let (obs, ids) = json::parse_case(text).map_err(|e| e.to_string())?;
-    let est = locate(&obs, options).map_err(|e: RadarError| e.to_string())?;
+    let est = locate_in(&obs, options, workspace).map_err(|e: RadarError| e.to_string())?;
     let out = json::result_json(&obs, &ids, &est, name);
     let outcome = if out.diagnostics.converged {
         Outcome::Converged
@@ -243,7 +248,7 @@ fn run_locate(args: &LocateArgs) -> Outcome {
             return Outcome::Invalid;
         }
     };
-    match solve(&text, &options, name) {
+    match solve(&text, &options, name, &mut Workspace::new()) {
         Ok((out, outcome)) => {
             let written = if args.pretty {
                 serde_json::to_string_pretty(&out)
@@ -354,21 +359,24 @@ fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome 
         // Each worker also writes its result line: serialising afterwards on
         // one thread would leave the other cores idle for a tenth of the run.
         let mut work = || {
-            slots[..filled].par_iter_mut().for_each(|slot| {
-                slot.output.clear();
-                let output = &mut slot.output;
-                slot.outcome = batch_line(&slot.input)
-                    .and_then(|line| solve(line, options, name))
-                    .map(|(res, outcome)| {
-                        if let Err(e) = serde_json::to_writer(&mut *output, &res) {
-                            output.clear();
-                            output.extend_from_slice(
-                                error_line(&format!("cannot write the result: {e}")).as_bytes(),
-                            );
-                        }
-                        outcome
-                    });
-            })
+            // One workspace per worker: the solves of its cases share it.
+            slots[..filled]
+                .par_iter_mut()
+                .for_each_init(Workspace::new, |workspace, slot| {
+                    slot.output.clear();
+                    let output = &mut slot.output;
+                    slot.outcome = batch_line(&slot.input)
+                        .and_then(|line| solve(line, options, name, workspace))
+                        .map(|(res, outcome)| {
+                            if let Err(e) = serde_json::to_writer(&mut *output, &res) {
+                                output.clear();
+                                output.extend_from_slice(
+                                    error_line(&format!("cannot write the result: {e}")).as_bytes(),
+                                );
+                            }
+                            outcome
+                        });
+                })
         };
         match &pool {
             Some(pool) => pool.install(work),

@@ -57,7 +57,7 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
         max_iterations: max_reweights.max(1),
         ..Default::default()
     };
-    let stage1 = iterated_ls(obs, stage0, weights, &solver)?;
+    let stage1 = iterated_ls(obs, stage0, weights, &solver, &mut ctls_core::Workspace::new())?;
     dependent_ls(obs, &stage1)
 }
 
@@ -73,7 +73,8 @@ pub fn dependent_posterior_ils(obs: &Observations, options: &PipelineOptions) ->
     require_pseudo_linear(obs)?;
     options.validate()?;
     let checked = identifiability::check(obs)?;
-    PipelinePlan::new(&checked, options, CoreStep::IteratedLs, Successor::Nothing)?.run(&checked)
+    PipelinePlan::new(&checked, options, CoreStep::IteratedLs, Successor::Nothing)?
+        .run(&checked, &mut ctls_core::Workspace::new())
 }
 
 fn require_pseudo_linear(obs: &Observations) -> Result<()> {

@@ -1,7 +1,7 @@
 //! The CTLS step: Newton on the pseudo-linear equations (the seed paper's
 //! §3.1, eq. 14).
 
-use ctls_core::{CovarianceError, SolverOptions, Weighting};
+use ctls_core::{CovarianceError, SolverOptions, Weighting, Workspace};
 
 use super::{Stage, StageReport};
 use crate::covariance::RadarCovariance;
@@ -84,47 +84,64 @@ impl CtlsEstimate {
 /// weighting of `start`. The Frobenius Gram matrix, where it depends on the
 /// unknowns (tan form), is evaluated at `start`.
 pub fn ctls_step(obs: &Observations, start: &CtlsEstimate, options: &SolverOptions) -> Result<CtlsEstimate> {
-    check_tan(obs, start.form)?;
-    let frame = obs.frame();
-    let unknowns = start.unknowns.clone();
-    let model = PseudoLinear::new(frame, unknowns.clone(), start.form, &start.x);
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: start.weighting,
-        // The estimated noise is not part of a radar estimate.
-        perturbation: false,
-        ..options.clone()
-    })?;
-    let solution = solver
-        .solve_separable(&model, &start.x)
-        .map_err(|source| RadarError::Stage {
-            stage: "the CTLS step",
-            source,
+    CtlsStep { solver: options }.run(obs, start, &mut Workspace::new())
+}
+
+/// The CTLS step as a stage of a plan.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CtlsStep<'a> {
+    pub solver: &'a SolverOptions,
+}
+
+impl CtlsStep<'_> {
+    pub(crate) fn run(
+        &self,
+        obs: &Observations,
+        start: &CtlsEstimate,
+        ws: &mut Workspace,
+    ) -> Result<CtlsEstimate> {
+        check_tan(obs, start.form)?;
+        let frame = obs.frame();
+        let unknowns = start.unknowns.clone();
+        let model = PseudoLinear::new(frame, unknowns.clone(), start.form, &start.x);
+        let solver = ctls_core::CtlsSolver::new(SolverOptions {
+            weighting: start.weighting,
+            // The estimated noise is not part of a radar estimate.
+            perturbation: false,
+            ..self.solver.clone()
         })?;
-    let exact_layout = Unknowns {
-        auxiliary_range: false,
-        ..unknowns.clone()
-    };
-    let covariance = solution.covariance.map(|c| {
-        // Report positions and biases only: re-index the covariance of the
-        // pseudo-linear unknowns into the exact layout.
-        let keep = keep_without_range(&unknowns);
-        RadarCovariance::new(subset(&c, &keep), exact_layout, None)
-    });
-    let mut stages = start.stages.clone();
-    stages.push(StageReport {
-        stage: Stage::Ctls,
-        pass: 0,
-        report: solution.report,
-    });
-    Ok(CtlsEstimate::new(
-        obs,
-        unknowns,
-        start.form,
-        start.weighting,
-        solution.x,
-        stages,
-        covariance,
-    ))
+        let solution = solver
+            .solve_separable_in(&model, &start.x, ws)
+            .map_err(|source| RadarError::Stage {
+                stage: "the CTLS step",
+                source,
+            })?;
+        let exact_layout = Unknowns {
+            auxiliary_range: false,
+            ..unknowns.clone()
+        };
+        let covariance = solution.covariance.map(|c| {
+            // Report positions and biases only: re-index the covariance of the
+            // pseudo-linear unknowns into the exact layout.
+            let keep = keep_without_range(&unknowns);
+            RadarCovariance::new(subset(&c, &keep), exact_layout, None)
+        });
+        let mut stages = start.stages.clone();
+        stages.push(StageReport {
+            stage: Stage::Ctls,
+            pass: 0,
+            report: solution.report,
+        });
+        Ok(CtlsEstimate::new(
+            obs,
+            unknowns,
+            start.form,
+            start.weighting,
+            solution.x,
+            stages,
+            covariance,
+        ))
+    }
 }
 
 /// The indices of the pseudo-linear unknowns other than the `R_p`, in the

@@ -3,7 +3,7 @@
 //! the equations with `R_p` eliminated.
 
 use ctls_core::{
-    BlockProblem, Order, ParameterLayout, RowWriter, SeparableProblem, SolverOptions, Weighting,
+    BlockProblem, Order, ParameterLayout, RowWriter, SeparableProblem, SolverOptions, Weighting, Workspace,
 };
 
 use super::ctls::CtlsEstimate;
@@ -275,7 +275,7 @@ pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate>
         covariance: true,
         linear_solver: ctls_core::LinearSolver::Auto,
     };
-    let mut est = stage.run(obs, ctls)?;
+    let mut est = stage.run(obs, ctls, &mut Workspace::new())?;
     est.report.cost = exact_cost(obs, &est.state);
     Ok(est)
 }
@@ -291,7 +291,12 @@ pub(crate) struct DependentLs {
 impl DependentLs {
     /// The estimate from the CTLS step's `ctls`; its report's cost is left
     /// for the plan to evaluate once, at the end (0 here).
-    pub(crate) fn run(&self, obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
+    pub(crate) fn run(
+        &self,
+        obs: &Observations,
+        ctls: &CtlsEstimate,
+        ws: &mut Workspace,
+    ) -> Result<Estimate> {
         let (covariance, linear_solver) = (self.covariance, self.linear_solver);
         let frame = obs.frame();
         let aux = &ctls.unknowns;
@@ -322,7 +327,7 @@ impl DependentLs {
             ..Default::default()
         })?;
         let solution = solver
-            .solve_separable(&problem, &x0)
+            .solve_separable_in(&problem, &x0, ws)
             .map_err(|source| RadarError::Stage {
                 stage: "the dependent LS",
                 source,
@@ -391,38 +396,55 @@ impl DependentLs {
 /// the same weighting and DOA form as `ctls`, and no singularity on the
 /// axes.
 pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &SolverOptions) -> Result<Estimate> {
-    let frame = obs.frame();
-    let exact = Unknowns {
-        auxiliary_range: false,
-        ..ctls.unknowns.clone()
-    };
-    let x0 = exact.pack(&ctls.state, &frame.receiver);
-    let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: ctls.weighting,
-        perturbation: false,
-        ..options.clone()
-    })?;
-    let solution = solver
-        .solve_separable(&model, &x0)
-        .map_err(|source| RadarError::Stage {
-            stage: "the range-eliminated CTLS",
-            source,
+    EliminateRange { solver: options }.run(obs, ctls, &mut Workspace::new())
+}
+
+/// The range-eliminated CTLS as a stage of a plan.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct EliminateRange<'a> {
+    pub solver: &'a SolverOptions,
+}
+
+impl EliminateRange<'_> {
+    pub(crate) fn run(
+        &self,
+        obs: &Observations,
+        ctls: &CtlsEstimate,
+        ws: &mut Workspace,
+    ) -> Result<Estimate> {
+        let frame = obs.frame();
+        let exact = Unknowns {
+            auxiliary_range: false,
+            ..ctls.unknowns.clone()
+        };
+        let x0 = exact.pack(&ctls.state, &frame.receiver);
+        let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
+        let solver = ctls_core::CtlsSolver::new(SolverOptions {
+            weighting: ctls.weighting,
+            perturbation: false,
+            ..self.solver.clone()
         })?;
-    let state: RadarState = exact.unpack(&solution.x, &frame.receiver);
-    let covariance = solution.covariance.map(|c| RadarCovariance::new(c, exact, None));
-    let mut stages = ctls.stages.clone();
-    stages.push(StageReport {
-        stage: Stage::EliminateRange,
-        pass: 0,
-        report: solution.report,
-    });
-    let cost = exact_cost(obs, &state);
-    Ok(Estimate {
-        state,
-        covariance,
-        report: EstimateReport::from_stages(stages, true, 1, cost),
-    })
+        let solution = solver
+            .solve_separable_in(&model, &x0, ws)
+            .map_err(|source| RadarError::Stage {
+                stage: "the range-eliminated CTLS",
+                source,
+            })?;
+        let state: RadarState = exact.unpack(&solution.x, &frame.receiver);
+        let covariance = solution.covariance.map(|c| RadarCovariance::new(c, exact, None));
+        let mut stages = ctls.stages.clone();
+        stages.push(StageReport {
+            stage: Stage::EliminateRange,
+            pass: 0,
+            report: solution.report,
+        });
+        let cost = exact_cost(obs, &state);
+        Ok(Estimate {
+            state,
+            covariance,
+            report: EstimateReport::from_stages(stages, true, 1, cost),
+        })
+    }
 }
 
 #[cfg(test)]
@@ -464,7 +486,7 @@ mod tests {
                         linear_solver: ctls_core::LinearSolver::Auto,
                         rows,
                     }
-                    .run(&obs, &guess)
+                    .run(&obs, &guess, &mut Workspace::new())
                     .expect("solvable");
                     let exact = if doa_rows {
                         Unknowns::new(4, 5, model, false)

@@ -1,9 +1,9 @@
 //! The default estimator: the paper's pipeline, then the ML refinement,
 //! with a fallback start that does not need the pseudo-linear system.
 
-use ctls_core::{CovarianceError, SolverOptions};
+use ctls_core::{CovarianceError, SolverOptions, Workspace};
 
-use super::ml::ml_refine;
+use super::ml::MlRefinement;
 use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
 use super::start::{InitialGuess, initial_guess};
 use super::{Estimate, EstimateReport};
@@ -150,19 +150,18 @@ impl Plan {
         })
     }
 
-    fn run(&self, checked: &Checked<'_>) -> Result<Estimate> {
+    /// Runs the plan; its solves share `ws`.
+    fn run(&self, checked: &Checked<'_>, ws: &mut Workspace) -> Result<Estimate> {
         let obs = checked.observations();
         let dof = checked.degrees_of_freedom();
-        let refine = |est: Estimate| -> Result<Estimate> {
-            match &self.ml {
-                Some(solver) => Ok(chain(&est, ml_refine(obs, &est.state, solver)?)),
-                None => Ok(est),
-            }
-        };
         let mut first_error = None;
         let mut best: Option<Estimate> = None;
         if let Some(pipeline) = &self.pipeline {
-            match pipeline.run(checked).and_then(refine) {
+            let refined = pipeline.run(checked, ws).and_then(|est| match &self.ml {
+                Some(solver) => Ok(chain(&est, MlRefinement { solver }.run(obs, &est.state, ws)?)),
+                None => Ok(est),
+            });
+            match refined {
                 Ok(est) => best = Some(est),
                 Err(e) => first_error = Some(e),
             }
@@ -173,14 +172,14 @@ impl Plan {
         if self.fallback && needs_fallback {
             let guess = initial_guess(obs, InitialGuess::AzimuthRay);
             let alternative = match &self.ml {
-                Some(solver) => ml_refine(obs, &guess, solver),
+                Some(solver) => MlRefinement { solver }.run(obs, &guess, ws),
                 None => PipelinePlan::new(
                     checked,
                     &self.fallback_pipeline,
                     CoreStep::Ctls,
                     Successor::Nothing,
                 )
-                .and_then(|plan| plan.run(checked)),
+                .and_then(|plan| plan.run(checked, ws)),
             };
             match alternative {
                 Ok(alt) if best.as_ref().is_none_or(|b| better(&alt, b)) => best = Some(alt),
@@ -229,6 +228,14 @@ impl Plan {
 /// Returns a typed error for cases the measurements cannot determine,
 /// including a singular Fisher information at the estimate.
 pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
+    locate_in(obs, options, &mut Workspace::new())
+}
+
+/// [`locate`] with the memory of earlier solves: a caller that solves many
+/// cases keeps one [`Workspace`] per thread and passes it to every call
+/// (the structures and storage of a case's five solves are then built once
+/// per thread, not once per case). The result does not depend on it.
+pub fn locate_in(obs: &Observations, options: &LocateOptions, workspace: &mut Workspace) -> Result<Estimate> {
     let checked = identifiability::check(obs)?;
-    Plan::new(&checked, options)?.run(&checked)
+    Plan::new(&checked, options)?.run(&checked, workspace)
 }

@@ -1,6 +1,6 @@
 //! Maximum-likelihood refinement on the exact measurement equations.
 
-use ctls_core::{SolverOptions, Weighting};
+use ctls_core::{SolverOptions, Weighting, Workspace};
 
 use super::{Estimate, EstimateReport, Stage, StageReport};
 use crate::covariance::{RadarCovariance, RecoveredAzimuth};
@@ -23,18 +23,35 @@ use crate::state::{RadarState, Unknowns};
 /// rows per target instead of `M + 1`) and recovers the azimuth biases and
 /// their variances from the positions: the same minimum and covariance.
 pub fn ml_refine(obs: &Observations, start: &RadarState, options: &SolverOptions) -> Result<Estimate> {
-    if obs.bias_model().azimuth == AzimuthBias::PerTarget {
-        ml_refine_recovering_azimuth(obs, start, options)
-    } else {
-        ml_refine_full(obs, start, options)
+    MlRefinement { solver: options }.run(obs, start, &mut Workspace::new())
+}
+
+/// The ML refinement as a stage of a plan.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MlRefinement<'a> {
+    pub solver: &'a SolverOptions,
+}
+
+impl MlRefinement<'_> {
+    pub(crate) fn run(&self, obs: &Observations, start: &RadarState, ws: &mut Workspace) -> Result<Estimate> {
+        if obs.bias_model().azimuth == AzimuthBias::PerTarget {
+            ml_refine_recovering_azimuth(obs, start, self.solver, ws)
+        } else {
+            ml_refine_full(obs, start, self.solver, ws)
+        }
     }
 }
 
 /// [`ml_refine`] on every equation and unknown.
-fn ml_refine_full(obs: &Observations, start: &RadarState, options: &SolverOptions) -> Result<Estimate> {
+fn ml_refine_full(
+    obs: &Observations,
+    start: &RadarState,
+    options: &SolverOptions,
+    ws: &mut Workspace,
+) -> Result<Estimate> {
     let (model, x0) = super::exact_problem(obs, start);
     let unknowns = model.unknowns.clone();
-    let solution = solve(&model, &x0, options)?;
+    let solution = solve(&model, &x0, options, ws)?;
     let state = unknowns.unpack(&solution.x, &obs.geometry().receiver);
     Ok(Estimate {
         state,
@@ -46,14 +63,19 @@ fn ml_refine_full(obs: &Observations, start: &RadarState, options: &SolverOption
 }
 
 /// Newton on the exact model's negative log-likelihood.
-fn solve(model: &Exact<'_>, x0: &[f64], options: &SolverOptions) -> Result<ctls_core::Solution> {
+fn solve(
+    model: &Exact<'_>,
+    x0: &[f64],
+    options: &SolverOptions,
+    ws: &mut Workspace,
+) -> Result<ctls_core::Solution> {
     let solver = ctls_core::CtlsSolver::new(SolverOptions {
         weighting: Weighting::MaximumLikelihood,
         perturbation: false,
         ..options.clone()
     })?;
     solver
-        .solve_separable(model, x0)
+        .solve_separable_in(model, x0, ws)
         .map_err(|source| RadarError::Stage {
             stage: "the ML refinement",
             source,
@@ -76,6 +98,7 @@ fn ml_refine_recovering_azimuth(
     obs: &Observations,
     start: &RadarState,
     options: &SolverOptions,
+    ws: &mut Workspace,
 ) -> Result<Estimate> {
     let frame = obs.frame();
     let unknowns = Unknowns::without_azimuth_rows(
@@ -86,7 +109,7 @@ fn ml_refine_recovering_azimuth(
     );
     let x0 = unknowns.pack(&start.restricted_to(unknowns.model), &frame.receiver);
     let model = Exact::new(frame, unknowns.clone());
-    let solution = solve(&model, &x0, options)?;
+    let solution = solve(&model, &x0, options, ws)?;
     let mut state = unknowns.unpack(&solution.x, &frame.receiver);
     let mut bearing_gradient = Vec::with_capacity(obs.target_count());
     state.azimuth_bias = (0..obs.target_count())
@@ -134,7 +157,7 @@ mod tests {
                 let obs = sc.observe(seed).expect("valid scenario");
                 let start = crate::estimate::initial_guess(&obs, crate::estimate::InitialGuess::AzimuthRay);
                 let reduced = ml_refine(&obs, &start, &options).expect("solvable");
-                let full = ml_refine_full(&obs, &start, &options).expect("solvable");
+                let full = ml_refine_full(&obs, &start, &options, &mut Workspace::new()).expect("solvable");
                 assert!(reduced.report.converged && full.report.converged);
                 assert!((reduced.report.cost - full.report.cost).abs() <= 1e-8 * (1.0 + full.report.cost));
                 let (cr, cf) = (

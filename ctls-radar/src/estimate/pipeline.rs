@@ -1,10 +1,10 @@
 //! The seed paper's whole algorithm (§3.3, steps 1–5): LS start, CTLS,
 //! dependent LS, and the posterior bias iteration.
 
-use ctls_core::{LinearWeights, SolverOptions, Termination, Weighting};
+use ctls_core::{LinearWeights, SolverOptions, Termination, Weighting, Workspace};
 
-use super::ctls::{CtlsEstimate, ctls_step};
-use super::dls::{DependentLs, eliminate_range};
+use super::ctls::{CtlsEstimate, CtlsStep};
+use super::dls::{DependentLs, EliminateRange};
 use super::start::{InitialGuess, LsStart, Rows, initial_guess, iterated_ls};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
 use crate::error::{RadarError, Result};
@@ -167,7 +167,8 @@ fn max_abs(v: &[f64]) -> f64 {
 pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
     options.validate()?;
     let checked = identifiability::check(obs)?;
-    PipelinePlan::new(&checked, options, CoreStep::Ctls, Successor::Nothing)?.run(&checked)
+    PipelinePlan::new(&checked, options, CoreStep::Ctls, Successor::Nothing)?
+        .run(&checked, &mut Workspace::new())
 }
 
 /// What solves the pseudo-linear system in each pass.
@@ -315,7 +316,7 @@ impl PipelinePlan {
     }
 
     /// Runs the plan on the observations it was made for.
-    pub(crate) fn run(&self, checked: &Checked<'_>) -> Result<Estimate> {
+    pub(crate) fn run(&self, checked: &Checked<'_>, ws: &mut Workspace) -> Result<Estimate> {
         let obs = checked.observations();
         let options = &self.options;
         let model = obs.bias_model();
@@ -360,16 +361,18 @@ impl PipelinePlan {
                 }
                 _ => {
                     let guess = initial_guess(&current, options.initial_guess);
-                    self.ls_start.run(&current, &guess)?
+                    self.ls_start.run(&current, &guess, ws)?
                 }
             };
             let ctls = match self.core {
-                CoreStep::Ctls => ctls_step(&current, &start, &self.solver)?,
-                CoreStep::IteratedLs => iterated_ls(&current, start, self.weights(), &self.solver)?,
+                CoreStep::Ctls => CtlsStep { solver: &self.solver }.run(&current, &start, ws)?,
+                CoreStep::IteratedLs => iterated_ls(&current, start, self.weights(), &self.solver, ws)?,
             };
             let est = match &self.refinement {
-                RefinementStep::DependentLs(dls) => dls.run(&current, &ctls)?,
-                RefinementStep::EliminateRange(solver) => eliminate_range(&current, &ctls, solver)?,
+                RefinementStep::DependentLs(dls) => dls.run(&current, &ctls, ws)?,
+                RefinementStep::EliminateRange(solver) => {
+                    EliminateRange { solver }.run(&current, &ctls, ws)?
+                }
             };
             previous = Some((ctls, est.state.range_bias.clone(), est.state.azimuth_bias.clone()));
             stages.extend(est.report.stages.iter().cloned().map(|mut s| {
@@ -463,8 +466,9 @@ mod tests {
                 let checked = identifiability::check(&obs).expect("identifiable");
                 let plan =
                     |then| PipelinePlan::new(&checked, &options, CoreStep::Ctls, then).expect("solvable");
-                let reduced = plan(Successor::MlRefinement).run(&checked).expect("solvable");
-                let full = plan(Successor::Nothing).run(&checked).expect("solvable");
+                let ws = &mut Workspace::new();
+                let reduced = plan(Successor::MlRefinement).run(&checked, ws).expect("solvable");
+                let full = plan(Successor::Nothing).run(&checked, ws).expect("solvable");
                 assert!(reduced.report.converged && full.report.converged);
                 // Rows per target in the CTLS stage: M without, M + 1 with.
                 assert!(reduced.report.stages.len() <= full.report.stages.len());

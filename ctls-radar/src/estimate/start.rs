@@ -1,7 +1,9 @@
 //! First guesses and the plain LS start (the seed paper's steps 1 and
 //! 2(1)).
 
-use ctls_core::{LinearSolver, LinearWeights, Linearized, Report, SolverOptions, Termination, Weighting};
+use ctls_core::{
+    LinearSolver, LinearWeights, Linearized, Report, SolverOptions, Termination, Weighting, Workspace,
+};
 
 use super::ctls::{CtlsEstimate, check_tan};
 use super::{Stage, StageReport};
@@ -125,7 +127,12 @@ pub(crate) struct LsStart {
 
 impl LsStart {
     /// The start from `guess` (`R_p = ‖r_p‖` there).
-    pub(crate) fn run(&self, obs: &Observations, guess: &RadarState) -> Result<CtlsEstimate> {
+    pub(crate) fn run(
+        &self,
+        obs: &Observations,
+        guess: &RadarState,
+        ws: &mut Workspace,
+    ) -> Result<CtlsEstimate> {
         let unknowns = self.rows.unknowns(obs);
         let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &obs.geometry().receiver);
         let at = CtlsEstimate::new(
@@ -137,7 +144,7 @@ impl LsStart {
             Vec::new(),
             Err(ctls_core::CovarianceError::NotRequested),
         );
-        weighted_ls_step(obs, self.weights, self.linear_solver, &at)
+        weighted_ls_step(obs, self.weights, self.linear_solver, &at, ws)
     }
 }
 
@@ -160,7 +167,7 @@ pub fn ls_start(
         linear_solver: LinearSolver::Auto,
         rows: Rows::All,
     }
-    .run(obs, guess)
+    .run(obs, guess, &mut Workspace::new())
 }
 
 /// One weighted LS solve of the pseudo-linear equations linearised at
@@ -170,6 +177,7 @@ pub(crate) fn weighted_ls_step(
     weights: LinearWeights,
     linear_solver: LinearSolver,
     at: &CtlsEstimate,
+    ws: &mut Workspace,
 ) -> Result<CtlsEstimate> {
     let (form, weighting) = (at.form, at.weighting);
     check_tan(obs, form)?;
@@ -188,7 +196,7 @@ pub(crate) fn weighted_ls_step(
         perturbation: false,
         ..Default::default()
     })?;
-    let solution = solver.solve_separable(&linear, x0).map_err(stage)?;
+    let solution = solver.solve_separable_in(&linear, x0, ws).map_err(stage)?;
     let mut stages = at.stages.clone();
     stages.push(StageReport {
         stage: Stage::LsStart,
@@ -213,6 +221,7 @@ pub(crate) fn iterated_ls(
     start: CtlsEstimate,
     weights: LinearWeights,
     solver: &SolverOptions,
+    ws: &mut Workspace,
 ) -> Result<CtlsEstimate> {
     let max_iterations = 50.min(solver.max_iterations.max(1));
     let initial_cost = pseudo_linear_cost(obs, &start);
@@ -221,7 +230,7 @@ pub(crate) fn iterated_ls(
     let mut iterations = 0;
     for _ in 0..max_iterations {
         iterations += 1;
-        let next = weighted_ls_step(obs, weights, solver.linear_solver, &current)?;
+        let next = weighted_ls_step(obs, weights, solver.linear_solver, &current, ws)?;
         let moved = next
             .x
             .iter()
