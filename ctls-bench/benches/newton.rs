@@ -46,9 +46,10 @@ fn start(obs: &Observations) -> CtlsEstimate {
 fn ctls(c: &mut Criterion) {
     let mut group = c.benchmark_group("ctls_step");
     group.sample_size(10);
-    let options = SolverOptions {
-        covariance: false,
-        ..Default::default()
+    let options = {
+        let mut o = SolverOptions::default();
+        o.covariance = false;
+        o
     };
     for (name, obs) in cases() {
         let s = start(&obs);

@@ -19,10 +19,11 @@ pub struct Estimator {
 }
 
 fn pipeline(form: DoaForm, weighting: Weighting) -> PipelineOptions {
-    PipelineOptions {
-        doa_form: form,
-        weighting,
-        ..Default::default()
+    {
+        let mut o = PipelineOptions::default();
+        o.doa_form = form;
+        o.weighting = weighting;
+        o
     }
 }
 
@@ -53,13 +54,11 @@ pub fn all() -> Vec<Estimator> {
             key: "proposed_eliminate_range",
             label: "proposed with R eliminated instead of dependent LS",
             run: |o| {
-                paper_pipeline(
-                    o,
-                    &PipelineOptions {
-                        refinement: Refinement::EliminateRange,
-                        ..Default::default()
-                    },
-                )
+                paper_pipeline(o, &{
+                    let mut o = PipelineOptions::default();
+                    o.refinement = Refinement::EliminateRange;
+                    o
+                })
             },
         },
         Estimator {

@@ -27,6 +27,7 @@ use crate::writer::{RecordedRow, RowRecords, RowWriter, Sink};
 /// gradient and for the Hessian; `rel = 1e-4` is a good centre. A wrong
 /// term disagrees at every step.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct DerivativeCheck {
     /// The cost at the point.
     pub cost: f64,
@@ -174,6 +175,7 @@ fn differences<O: Objective<System = DenseSystem>>(
 /// ([`BlockProblem::evaluate_block`](crate::BlockProblem::evaluate_block)) with its row evaluation
 /// ([`SeparableProblem::evaluate_row`]) at one point.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct BlockRowCheck {
     /// The largest difference between the two over every residual,
     /// perturbation coefficient and their first and second derivatives,

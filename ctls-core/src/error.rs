@@ -53,6 +53,8 @@ impl fmt::Display for Breakdown {
     }
 }
 
+impl std::error::Error for Breakdown {}
+
 /// Errors returned for unusable input or an unusable starting point.
 ///
 /// Non-convergence is *not* an error: it is reported in the
@@ -118,6 +120,11 @@ pub enum CtlsError {
         /// What is inconsistent.
         reason: String,
     },
+    /// A covariance asked for on its own
+    /// ([`CtlsSolver::covariance`](crate::CtlsSolver::covariance)) is not
+    /// available at the point.
+    #[error("no covariance: {0}")]
+    Covariance(#[from] crate::CovarianceError),
 }
 
 /// Shorthand for results of this crate.

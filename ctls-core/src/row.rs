@@ -45,7 +45,7 @@ pub enum Order {
 ///
 /// `vars` are global parameter indices (a local block's own and shared
 /// ones, in any order); the gradients are indexed like `vars`. Entries the
-/// writer's [`order`](RowWriter::order) does not ask for may be left zero.
+/// writer's [`order`](crate::RowWriter::order) does not ask for may be left zero.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Row<const N: usize> {
     /// The parameters the row touches.

@@ -109,7 +109,7 @@ proptest! {
         // The solve's covariance (its information assembled with the last
         // linearisation when that was expected to be the last) is the one a
         // separate information pass at the solution gives.
-        let separate = solver(ls, w).covariance_separable(&blocked, &b.x).expect("valid point");
+        let separate = solver(ls, w).covariance_separable(&blocked, &b.x);
         match (&b.covariance, &separate) {
             (Ok(cb), Ok(cs)) => prop_assert_eq!(cb.to_dense(), cs.to_dense()),
             (cb, cs) => prop_assert_eq!(cb.is_ok(), cs.is_ok()),

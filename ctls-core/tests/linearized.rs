@@ -61,9 +61,10 @@ fn one_step_solves_the_weighted_normal_equations() {
     let x0: Vec<f64> = (0..l).map(|_| 0.2 * normal(&mut rng)).collect();
     let lin =
         Linearized::new(&problem, &x0, LinearWeights::Ctls(Weighting::MaximumLikelihood)).expect("valid");
-    let solver = CtlsSolver::new(SolverOptions {
-        covariance: false,
-        ..Default::default()
+    let solver = CtlsSolver::new({
+        let mut o = SolverOptions::default();
+        o.covariance = false;
+        o
     })
     .expect("valid options");
     let solution = solver.solve_separable(&lin, &x0).expect("solves");

@@ -8,19 +8,17 @@ use ctls_core::{CtlsSolver, LinearSolver, SolverOptions, Weighting};
 use proptest::prelude::*;
 
 fn tight(linear_solver: LinearSolver, weighting: Weighting, max_iterations: usize) -> CtlsSolver {
-    CtlsSolver::new(SolverOptions {
-        linear_solver,
-        weighting,
-        max_iterations,
-        // The cost rule fires once the decrease (≈ g²) is negligible, which
-        // leaves x accurate to only ~√ε; to compare minima to 1e-9 the
-        // gradient rule must decide.
-        gradient_tolerance: 1e-14,
-        step_tolerance: 1e-15,
-        cost_tolerance: 1e-30,
-        ..Default::default()
-    })
-    .expect("valid options")
+    let mut options = SolverOptions::default();
+    options.linear_solver = linear_solver;
+    options.weighting = weighting;
+    options.max_iterations = max_iterations;
+    // The cost rule fires once the decrease (≈ g²) is negligible, which
+    // leaves x accurate to only ~√ε; to compare minima to 1e-9 the
+    // gradient rule must decide.
+    options.gradient_tolerance = 1e-14;
+    options.step_tolerance = 1e-15;
+    options.cost_tolerance = 1e-30;
+    CtlsSolver::new(options).expect("valid options")
 }
 
 proptest! {
@@ -56,8 +54,8 @@ proptest! {
             prop_assert!((dense.cost - schur.cost).abs() <= 1e-9 * dense.cost.max(1.0));
         }
         // The covariance at one point, from either factorisation.
-        let cd = tight(LinearSolver::Dense, w, 1).covariance_separable(&p, &dense.x).expect("valid");
-        let cs = tight(LinearSolver::Schur, w, 1).covariance_separable(&p, &dense.x).expect("valid");
+        let cd = tight(LinearSolver::Dense, w, 1).covariance_separable(&p, &dense.x);
+        let cs = tight(LinearSolver::Schur, w, 1).covariance_separable(&p, &dense.x);
         prop_assert_eq!(cd.is_ok(), cs.is_ok());
         if let (Ok(cd), Ok(cs)) = (cd, cs) {
             let (md, ms) = (cd.to_dense(), cs.to_dense());

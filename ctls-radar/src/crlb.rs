@@ -1,7 +1,7 @@
 //! The Cramér–Rao bound of the exact measurement model, biases as nuisance
 //! parameters.
 
-use ctls_core::{CovarianceError, SolverOptions};
+use ctls_core::{CovarianceError, CtlsError, SolverOptions};
 
 use crate::covariance::RadarCovariance;
 use crate::error::{RadarError, Result};
@@ -39,18 +39,23 @@ fn bound(obs: &Observations, truth: &RadarState, tdoa_only: bool) -> Result<Rada
     };
     let x = unknowns.pack(&truth.restricted_to(model), &frame.receiver);
     let problem = Exact::new(frame, unknowns.clone());
-    let solver = ctls_core::CtlsSolver::new(SolverOptions::default())?;
-    match solver.covariance_separable(&problem, &x)? {
+    let stage = |source| RadarError::Stage {
+        stage: "the Cramér–Rao bound",
+        source,
+    };
+    let solver = ctls_core::CtlsSolver::new(SolverOptions::default()).map_err(stage)?;
+    match solver.covariance_separable(&problem, &x) {
         Ok(c) => Ok(RadarCovariance::new(c, unknowns, None)),
-        Err(CovarianceError::Singular) => Err(RadarError::DegenerateGeometry {
+        Err(CtlsError::Covariance(CovarianceError::Singular)) => Err(RadarError::DegenerateGeometry {
             reason: "the Fisher information is singular: the measurements do not determine every unknown"
                 .into(),
         }),
-        Err(_) => Err(RadarError::DegenerateGeometry {
+        Err(CtlsError::Covariance(_)) => Err(RadarError::DegenerateGeometry {
             reason:
                 "the Fisher information cannot be evaluated (a target on the receiver or on a transmitter)"
                     .into(),
         }),
+        Err(e) => Err(stage(e)),
     }
 }
 

@@ -46,7 +46,8 @@ pub enum RadarError {
     },
     /// A stage could not produce an estimate (a numerical breakdown of the
     /// solver at its start, typically a target on a transmitter or on the
-    /// receiver).
+    /// receiver, or options the solver rejects): the one way a core error
+    /// reaches the caller, with the stage it happened in.
     #[error("{stage} failed: {source}")]
     Stage {
         /// The stage.
@@ -55,9 +56,6 @@ pub enum RadarError {
         #[source]
         source: CtlsError,
     },
-    /// An error of the core solver.
-    #[error(transparent)]
-    Core(#[from] CtlsError),
 }
 
 /// Shorthand for results of this crate.

@@ -108,8 +108,14 @@ proptest! {
         for options in [
             PipelineOptions::default(),
             PipelineOptions::paper(),
-            PipelineOptions { refinement: Refinement::EliminateRange, weighting: Weighting::Frobenius,
-                              doa_form: DoaForm::Robust, max_posterior_iterations: 3, ..Default::default() },
+            {
+                let mut o = PipelineOptions::default();
+                o.refinement = Refinement::EliminateRange;
+                o.weighting = Weighting::Frobenius;
+                o.doa_form = DoaForm::Robust;
+                o.max_posterior_iterations = 3;
+                o
+            },
         ] {
             if let Ok(est) = paper_pipeline(&obs, &options) {
                 assert_finite(&est);

@@ -100,11 +100,12 @@ fn every_estimator_recovers_noise_free_truth() {
                     // The tan form cannot represent targets due north/south.
                     let sc = scenario(form == DoaForm::Robust).with_bias_model(model);
                     let obs = sc.noise_free().expect("valid");
-                    let options = PipelineOptions {
-                        doa_form: form,
-                        weighting,
-                        refinement,
-                        ..Default::default()
+                    let options = {
+                        let mut o = PipelineOptions::default();
+                        o.doa_form = form;
+                        o.weighting = weighting;
+                        o.refinement = refinement;
+                        o
                     };
                     let est = paper_pipeline(&obs, &options)
                         .unwrap_or_else(|e| panic!("{model:?} {form:?} {weighting:?} {refinement:?}: {e}"));
@@ -144,9 +145,10 @@ fn every_estimator_recovers_noise_free_truth() {
 
 #[test]
 fn tan_form_refuses_targets_due_north_or_south() {
-    let options = PipelineOptions {
-        doa_form: DoaForm::Tan,
-        ..Default::default()
+    let options = {
+        let mut o = PipelineOptions::default();
+        o.doa_form = DoaForm::Tan;
+        o
     };
     // Without azimuth bias the measured azimuths of targets 6 and 7 are
     // exactly ±π/2: the tan form cannot even be written down.

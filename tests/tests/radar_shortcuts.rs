@@ -47,9 +47,10 @@ fn cases() -> Vec<ctls_radar::Observations> {
 
 #[test]
 fn verifying_pass_returns_rounding_corrections() {
-    let verify = PipelineOptions {
-        skip_idempotent_passes: false,
-        ..PipelineOptions::default()
+    let verify = {
+        let mut o = PipelineOptions::default();
+        o.skip_idempotent_passes = false;
+        o
     };
     let mut skipped = 0;
     for (k, obs) in cases().iter().enumerate() {
@@ -101,9 +102,10 @@ fn verifying_pass_returns_rounding_corrections() {
 #[test]
 fn a_stalled_pass_is_followed_by_another() {
     let sc = paper_at(2997.9);
-    let verify = PipelineOptions {
-        skip_idempotent_passes: false,
-        ..PipelineOptions::default()
+    let verify = {
+        let mut o = PipelineOptions::default();
+        o.skip_idempotent_passes = false;
+        o
     };
     let (mut stalled, mut limited) = (0, 0);
     for seed in 140..200 {
@@ -145,9 +147,10 @@ fn a_stalled_pass_is_followed_by_another() {
 
 #[test]
 fn the_tan_form_still_iterates() {
-    let tan = PipelineOptions {
-        doa_form: ctls_radar::DoaForm::Tan,
-        ..PipelineOptions::default()
+    let tan = {
+        let mut o = PipelineOptions::default();
+        o.doa_form = ctls_radar::DoaForm::Tan;
+        o
     };
     let obs = Scenario::paper().observe(3).expect("valid scenario");
     let est = paper_pipeline(&obs, &tan).expect("solvable");
@@ -158,9 +161,10 @@ fn the_tan_form_still_iterates() {
 
 #[test]
 fn handoff_tolerance_moves_the_estimate_by_a_negligible_fraction_of_its_spread() {
-    let tight = LocateOptions {
-        handoff_tolerance: None,
-        ..LocateOptions::default()
+    let tight = {
+        let mut o = LocateOptions::default();
+        o.handoff_tolerance = None;
+        o
     };
     let mut saved = 0i64;
     for (k, obs) in cases().iter().enumerate() {
@@ -182,9 +186,10 @@ fn handoff_tolerance_moves_the_estimate_by_a_negligible_fraction_of_its_spread()
 #[test]
 fn handoff_at_high_noise_saves_most_iterations() {
     let sc = paper_at(2997.9);
-    let tight = LocateOptions {
-        handoff_tolerance: None,
-        ..LocateOptions::default()
+    let tight = {
+        let mut o = LocateOptions::default();
+        o.handoff_tolerance = None;
+        o
     };
     let (mut fast_iterations, mut slow_iterations) = (0, 0);
     for seed in 1..=20 {
@@ -213,9 +218,10 @@ fn handoff_at_high_noise_saves_most_iterations() {
 /// CTLS step.
 #[test]
 fn handoff_on_many_targets_keeps_the_estimate() {
-    let tight = LocateOptions {
-        handoff_tolerance: None,
-        ..LocateOptions::default()
+    let tight = {
+        let mut o = LocateOptions::default();
+        o.handoff_tolerance = None;
+        o
     };
     for (sigma, seed) in [(0.03, 1), (300.0, 3)] {
         let config = ctls_radar::RandomScenario {

@@ -70,7 +70,9 @@ use system::{DenseSystem, NormalSystem};
 ///
 /// ```
 /// use ctls_core::{CtlsSolver, SolverOptions, Curvature};
-/// let solver = CtlsSolver::new(SolverOptions { curvature: Curvature::GaussNewton, ..Default::default() });
+/// let mut options = SolverOptions::default();
+/// options.curvature = Curvature::GaussNewton;
+/// let solver = CtlsSolver::new(options);
 /// assert!(solver.is_ok());
 /// ```
 #[derive(Debug, Clone)]
@@ -126,22 +128,15 @@ impl CtlsSolver {
 
 impl CtlsSolver {
     /// The first-order covariance of the estimate at `x` for a general
-    /// problem, under this solver's weighting (see [`Covariance`]).
-    pub fn covariance<P: CtlsProblem + ?Sized>(
-        &self,
-        problem: &P,
-        x: &[f64],
-    ) -> Result<std::result::Result<Covariance, CovarianceError>> {
+    /// problem, under this solver's weighting (see [`Covariance`]). A
+    /// covariance that is not available there (a singular information
+    /// matrix) is [`CtlsError::Covariance`].
+    pub fn covariance<P: CtlsProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<Covariance> {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
         let mut obj = dense_objective(problem, self.options.weighting, false)?;
-        Ok(covariance_at(
-            &mut obj,
-            x,
-            self.options.weighting,
-            None,
-            &mut Workspace::new(),
-        ))
+        let ws = &mut Workspace::new();
+        Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws)?)
     }
 
     /// The first-order covariance at `x` for a separable problem. For a
@@ -152,18 +147,19 @@ impl CtlsSolver {
         &self,
         problem: &P,
         x: &[f64],
-    ) -> Result<std::result::Result<Covariance, CovarianceError>> {
+    ) -> Result<Covariance> {
         check_len("point", problem.layout().len(), x.len())?;
         check_finite("point", x)?;
         validate_rows(problem, x)?;
         let ws = &mut Workspace::new();
-        if self.options.linear_solver.schur_for(problem.layout()) {
+        let covariance = if self.options.linear_solver.schur_for(problem.layout()) {
             let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws))
+            covariance_at(&mut obj, x, self.options.weighting, None, ws)
         } else {
             let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
-            Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws))
-        }
+            covariance_at(&mut obj, x, self.options.weighting, None, ws)
+        };
+        Ok(covariance?)
     }
 
     /// The CTLS cost `f(x)` of a separable problem under this solver's

@@ -49,7 +49,7 @@ impl LinearSolver {
     }
 }
 
-/// Configuration of [`CtlsSolver`], checked once by [`CtlsSolver::new`].
+/// Configuration of [`CtlsSolver`](crate::CtlsSolver), checked once by [`CtlsSolver::new`](crate::CtlsSolver::new).
 ///
 /// | field | default | meaning |
 /// |---|---|---|
@@ -71,6 +71,7 @@ impl LinearSolver {
 /// of the unknowns. In these units a step of 1 is about one standard
 /// deviation of the estimate.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct SolverOptions {
     /// Exact Hessian or Gauss–Newton.
     pub curvature: Curvature,
@@ -199,6 +200,7 @@ impl Termination {
 
 /// What happened during a solve.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct Report {
     /// Why it stopped.
     pub termination: Termination,
@@ -218,9 +220,28 @@ pub struct Report {
     pub damping: f64,
 }
 
+impl Report {
+    /// The report of an iteration run outside this solver (a baseline's
+    /// own loop, say): its termination, iterations (each one accepted and
+    /// one evaluation) and costs; no gradient norm or damping.
+    pub fn of_iteration(termination: Termination, iterations: usize, initial_cost: f64, cost: f64) -> Self {
+        Self {
+            termination,
+            iterations,
+            accepted_steps: iterations,
+            evaluations: iterations,
+            initial_cost,
+            cost,
+            gradient_norm: 0.0,
+            damping: 0.0,
+        }
+    }
+}
+
 /// The result of a solve: the estimate, the optimal perturbation, the
 /// report and the covariance.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct Solution {
     /// The estimate `X̂`.
     pub x: Vec<f64>,

@@ -423,10 +423,11 @@ pub fn solver(
     linear_solver: ctls_core::LinearSolver,
     weighting: ctls_core::Weighting,
 ) -> ctls_core::CtlsSolver {
-    ctls_core::CtlsSolver::new(ctls_core::SolverOptions {
-        linear_solver,
-        weighting,
-        ..Default::default()
+    ctls_core::CtlsSolver::new({
+        let mut o = ctls_core::SolverOptions::default();
+        o.linear_solver = linear_solver;
+        o.weighting = weighting;
+        o
     })
     .expect("valid options")
 }

@@ -159,34 +159,32 @@ fn options(args: &LocateArgs) -> LocateOptions {
     let pipeline = if args.paper {
         PipelineOptions::paper()
     } else {
-        PipelineOptions {
-            doa_form: match args.doa_form {
-                DoaFormArg::Robust => DoaForm::Robust,
-                DoaFormArg::Tan => DoaForm::Tan,
-            },
-            weighting: match args.weighting {
-                WeightingArg::Ml => Weighting::MaximumLikelihood,
-                WeightingArg::Frobenius => Weighting::Frobenius,
-            },
-            refinement: match args.refinement {
-                RefinementArg::DependentLs => Refinement::DependentLs,
-                RefinementArg::EliminateRange => Refinement::EliminateRange,
-            },
-            ..Default::default()
-        }
+        let mut pipeline = PipelineOptions::default();
+        pipeline.doa_form = match args.doa_form {
+            DoaFormArg::Robust => DoaForm::Robust,
+            DoaFormArg::Tan => DoaForm::Tan,
+        };
+        pipeline.weighting = match args.weighting {
+            WeightingArg::Ml => Weighting::MaximumLikelihood,
+            WeightingArg::Frobenius => Weighting::Frobenius,
+        };
+        pipeline.refinement = match args.refinement {
+            RefinementArg::DependentLs => Refinement::DependentLs,
+            RefinementArg::EliminateRange => Refinement::EliminateRange,
+        };
+        pipeline
     };
     let (use_pipeline, ml_refinement) = match (args.estimator, args.paper) {
         (_, true) | (Estimator::Pipeline, _) => (true, false),
         (Estimator::Default, false) => (true, true),
         (Estimator::Ml, false) => (false, true),
     };
-    LocateOptions {
-        pipeline,
-        use_pipeline,
-        ml_refinement,
-        fallback: !args.no_fallback,
-        ..Default::default()
-    }
+    let mut options = LocateOptions::default();
+    options.pipeline = pipeline;
+    options.use_pipeline = use_pipeline;
+    options.ml_refinement = ml_refinement;
+    options.fallback = !args.no_fallback;
+    options
 }
 
 fn estimator_name(args: &LocateArgs) -> &'static str {

@@ -53,9 +53,10 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
         weights,
         &guess,
     )?;
-    let solver = SolverOptions {
-        max_iterations: max_reweights.max(1),
-        ..Default::default()
+    let solver = {
+        let mut o = SolverOptions::default();
+        o.max_iterations = max_reweights.max(1);
+        o
     };
     let stage1 = iterated_ls(obs, stage0, weights, &solver, &mut ctls_core::Workspace::new())?;
     dependent_ls(obs, &stage1)

@@ -104,11 +104,13 @@ impl CtlsStep<'_> {
         let frame = obs.frame();
         let unknowns = start.unknowns.clone();
         let model = PseudoLinear::new(frame, unknowns.clone(), start.form, &start.x);
-        let solver = ctls_core::CtlsSolver::new(SolverOptions {
-            weighting: start.weighting,
-            // The estimated noise is not part of a radar estimate.
-            perturbation: false,
-            ..self.solver.clone()
+        let mut options = self.solver.clone();
+        options.weighting = start.weighting;
+        // The estimated noise is not part of a radar estimate.
+        options.perturbation = false;
+        let solver = ctls_core::CtlsSolver::new(options).map_err(|source| RadarError::Stage {
+            stage: "the CTLS step",
+            source,
         })?;
         let solution = solver
             .solve_separable_in(&model, &start.x, ws)

@@ -319,12 +319,17 @@ impl DependentLs {
         for k in 0..exact.shared() {
             x0[exact.shared_start() + k] = ctls.x[aux.shared_start() + k];
         }
-        let solver = ctls_core::CtlsSolver::new(SolverOptions {
-            weighting: ctls.weighting,
-            covariance,
-            linear_solver,
-            perturbation: false,
-            ..Default::default()
+        let solver = ctls_core::CtlsSolver::new({
+            let mut o = SolverOptions::default();
+            o.weighting = ctls.weighting;
+            o.covariance = covariance;
+            o.linear_solver = linear_solver;
+            o.perturbation = false;
+            o
+        })
+        .map_err(|source| RadarError::Stage {
+            stage: "the dependent LS",
+            source,
         })?;
         let solution = solver
             .solve_separable_in(&problem, &x0, ws)
@@ -419,10 +424,15 @@ impl EliminateRange<'_> {
         };
         let x0 = exact.pack(&ctls.state, &frame.receiver);
         let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
-        let solver = ctls_core::CtlsSolver::new(SolverOptions {
-            weighting: ctls.weighting,
-            perturbation: false,
-            ..self.solver.clone()
+        let solver = ctls_core::CtlsSolver::new({
+            let mut o = self.solver.clone();
+            o.weighting = ctls.weighting;
+            o.perturbation = false;
+            o
+        })
+        .map_err(|source| RadarError::Stage {
+            stage: "the range-eliminated CTLS",
+            source,
         })?;
         let solution = solver
             .solve_separable_in(&model, &x0, ws)

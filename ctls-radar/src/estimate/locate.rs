@@ -13,6 +13,7 @@ use crate::identifiability::{self, Checked};
 
 /// Configuration of [`locate`].
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct LocateOptions {
     /// The pipeline's options.
     pub pipeline: PipelineOptions,

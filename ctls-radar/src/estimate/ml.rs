@@ -69,10 +69,15 @@ fn solve(
     options: &SolverOptions,
     ws: &mut Workspace,
 ) -> Result<ctls_core::Solution> {
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: Weighting::MaximumLikelihood,
-        perturbation: false,
-        ..options.clone()
+    let solver = ctls_core::CtlsSolver::new({
+        let mut o = options.clone();
+        o.weighting = Weighting::MaximumLikelihood;
+        o.perturbation = false;
+        o
+    })
+    .map_err(|source| RadarError::Stage {
+        stage: "the ML refinement",
+        source,
     })?;
     solver
         .solve_separable_in(model, x0, ws)
@@ -144,9 +149,10 @@ mod tests {
     /// the same minimum and the same covariance, to the solvers' tolerance.
     #[test]
     fn recovering_the_azimuth_biases_changes_nothing() {
-        let options = SolverOptions {
-            gradient_tolerance: 1e-10,
-            ..SolverOptions::default()
+        let options = {
+            let mut o = SolverOptions::default();
+            o.gradient_tolerance = 1e-10;
+            o
         };
         for sigma in [0.03, 30.0, 300.0] {
             let sc = Scenario::paper().with_noise(NoiseLevels {

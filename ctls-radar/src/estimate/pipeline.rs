@@ -40,6 +40,7 @@ pub enum Refinement {
 /// | `skip_idempotent_passes` | true: one pass when a second provably repeats it (see the field) | — |
 /// | `solver` | core defaults with `gradient_tolerance = 1e-8` | — |
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct PipelineOptions {
     /// Form of the DOA equation.
     pub doa_form: DoaForm,
@@ -103,9 +104,10 @@ impl Default for PipelineOptions {
             // verification iteration per solve is saved (mean iterations of
             // the default estimator on the paper case 9.5 → 8.0, positions
             // unchanged to 1e-11 m).
-            solver: SolverOptions {
-                gradient_tolerance: 1e-8,
-                ..SolverOptions::default()
+            solver: {
+                let mut solver = SolverOptions::default();
+                solver.gradient_tolerance = 1e-8;
+                solver
             },
         }
     }
@@ -248,10 +250,8 @@ impl PipelinePlan {
         let weights = options
             .ls_weights
             .unwrap_or(LinearWeights::Ctls(options.weighting));
-        let mut solver = SolverOptions {
-            weighting: options.weighting,
-            ..options.solver.clone()
-        };
+        let mut solver = options.solver.clone();
+        solver.weighting = options.weighting;
         let want_covariance = solver.covariance;
         let rows = if then == Successor::MlRefinement
             && model.azimuth == AzimuthBias::PerTarget
@@ -284,9 +284,10 @@ impl PipelinePlan {
                 covariance: want_covariance,
                 linear_solver: solver.linear_solver,
             }),
-            Refinement::EliminateRange => RefinementStep::EliminateRange(SolverOptions {
-                covariance: want_covariance,
-                ..solver.clone()
+            Refinement::EliminateRange => RefinementStep::EliminateRange({
+                let mut solver = solver.clone();
+                solver.covariance = want_covariance;
+                solver
             }),
         };
         Ok(Self {
@@ -448,13 +449,8 @@ mod tests {
     /// of the full system: each azimuth only fixes its own bias.
     #[test]
     fn leaving_the_azimuth_rows_out_keeps_positions_and_range_biases() {
-        let options = PipelineOptions {
-            solver: SolverOptions {
-                covariance: false,
-                ..PipelineOptions::default().solver
-            },
-            ..PipelineOptions::default()
-        };
+        let mut options = PipelineOptions::default();
+        options.solver.covariance = false;
         for sigma in [0.03, 30.0, 300.0] {
             let sc = Scenario::paper().with_noise(NoiseLevels {
                 azimuth_std: 0.02,

@@ -29,6 +29,7 @@ pub enum Stage {
 
 /// One solver run within an estimator.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct StageReport {
     /// Which stage.
     pub stage: Stage,
@@ -40,6 +41,7 @@ pub struct StageReport {
 
 /// How an estimator ran.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct EstimateReport {
     /// Whether every stage met its stopping rule (and, for the pipeline,
     /// the posterior iteration met ε₃, ε₄).
@@ -74,6 +76,7 @@ impl EstimateReport {
 
 /// An estimate of positions and biases with its first-order covariance.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct Estimate {
     /// Positions (input frame) and biases.
     pub state: RadarState,

@@ -190,12 +190,14 @@ pub(crate) fn weighted_ls_step(
         source,
     };
     let linear = Linearized::new(&model, x0, weights).map_err(stage)?;
-    let solver = ctls_core::CtlsSolver::new(SolverOptions {
-        covariance: false,
-        linear_solver,
-        perturbation: false,
-        ..Default::default()
-    })?;
+    let solver = ctls_core::CtlsSolver::new({
+        let mut o = SolverOptions::default();
+        o.covariance = false;
+        o.linear_solver = linear_solver;
+        o.perturbation = false;
+        o
+    })
+    .map_err(stage)?;
     let solution = solver.solve_separable_in(&linear, x0, ws).map_err(stage)?;
     let mut stages = at.stages.clone();
     stages.push(StageReport {
@@ -248,16 +250,12 @@ pub(crate) fn iterated_ls(
     current.stages.push(StageReport {
         stage: Stage::Baseline,
         pass: 0,
-        report: Report {
+        report: Report::of_iteration(
             termination,
             iterations,
-            accepted_steps: iterations,
-            evaluations: iterations,
             initial_cost,
-            cost: pseudo_linear_cost(obs, &current),
-            gradient_norm: 0.0,
-            damping: 0.0,
-        },
+            pseudo_linear_cost(obs, &current),
+        ),
     });
     Ok(current)
 }
@@ -267,9 +265,10 @@ pub(crate) fn iterated_ls(
 fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
     let frame = obs.frame();
     let model = crate::model::pseudo_linear::PseudoLinear::new(frame, est.unknowns.clone(), est.form, &est.x);
-    ctls_core::CtlsSolver::new(SolverOptions {
-        weighting: est.weighting,
-        ..Default::default()
+    ctls_core::CtlsSolver::new({
+        let mut o = SolverOptions::default();
+        o.weighting = est.weighting;
+        o
     })
     .and_then(|s| s.cost_separable(&model, &est.x))
     .unwrap_or(f64::INFINITY)
