@@ -40,7 +40,13 @@ pub fn write_cases(path: &Path, cases: usize) -> BoxResult<()> {
         let ids: Vec<Option<String>> = (0..obs.target_count())
             .map(|p| Some(format!("t{}", p + 1)))
             .collect();
-        let case = json::case_json(&obs, &ids, true, scenario.speed_of_light);
+        let case = json::case_json(
+            &obs,
+            &ids,
+            json::RangeForm::Delays {
+                speed_of_light: scenario.speed_of_light,
+            },
+        );
         serde_json::to_writer(&mut out, &case)?;
         out.write_all(b"\n")?;
     }

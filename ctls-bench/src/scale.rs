@@ -73,7 +73,7 @@ pub fn measure_one(
         LinearSolver::Schur
     };
     let ids: Vec<Option<String>> = (0..targets).map(|p| Some(format!("t{p}"))).collect();
-    let text = serde_json::to_string(&json::case_json(&obs, &ids, false, scenario.speed_of_light))?;
+    let text = serde_json::to_string(&json::case_json(&obs, &ids, json::RangeForm::RangeSums))?;
     let baseline_kb = status_kb("VmRSS:");
     let solve = || -> BoxResult<(usize, bool, usize)> {
         if with_json {

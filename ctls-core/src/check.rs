@@ -9,7 +9,7 @@ use crate::row::{HessianEntry, Order};
 use crate::separable::{SeparableProblem, record_row, validate_rows};
 use crate::solver::objective::Objective;
 use crate::solver::system::DenseSystem;
-use crate::solver::{Curvature, dense_objective, separable_objective};
+use crate::solver::{Curvature, Use, dense_objective, separable_objective};
 use crate::writer::{RecordedRow, RowRecords, RowWriter, Sink};
 
 /// Agreement of the analytic derivatives of the CTLS cost with central
@@ -53,7 +53,7 @@ pub fn check_derivatives<P: CtlsProblem + ?Sized>(
     relative_step: f64,
 ) -> Result<DerivativeCheck> {
     check_len("point", problem.dimensions().parameters, x.len())?;
-    let mut obj = dense_objective(problem, weighting, false)?;
+    let mut obj = dense_objective(problem, weighting, Use::Evaluate)?;
     run(&mut obj, x, relative_step)
 }
 
@@ -67,7 +67,7 @@ pub fn check_separable_derivatives<P: SeparableProblem + ?Sized>(
     check_len("point", problem.layout().len(), x.len())?;
     check_finite("point", x)?;
     validate_rows(problem, x)?;
-    let mut obj = separable_objective::<P, DenseSystem>(problem, weighting, false)?;
+    let mut obj = separable_objective::<P, DenseSystem>(problem, weighting, Use::Evaluate)?;
     run(&mut obj, x, relative_step)
 }
 

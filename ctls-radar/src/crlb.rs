@@ -7,7 +7,7 @@ use crate::covariance::RadarCovariance;
 use crate::error::{RadarError, Result};
 use crate::geometry::{AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, TargetObservation};
 use crate::model::exact::Exact;
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// The noise-free measurements of `truth` (biases included).
 pub fn noise_free_observations(
@@ -30,12 +30,24 @@ pub fn noise_free_observations(
     Observations::new(geometry.clone(), targets, noise, model)
 }
 
-fn bound(obs: &Observations, truth: &RadarState, tdoa_only: bool) -> Result<RadarCovariance> {
+/// Which measurements a bound counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Measurements {
+    All,
+    RangeSumsOnly,
+}
+
+fn bound(obs: &Observations, truth: &RadarState, measurements: Measurements) -> Result<RadarCovariance> {
     let model = obs.bias_model();
     let frame = obs.frame();
     let unknowns = Unknowns {
-        doa_rows: !tdoa_only,
-        ..Unknowns::new(obs.target_count(), obs.transmitter_count(), model, false)
+        doa_rows: measurements == Measurements::All,
+        ..Unknowns::new(
+            obs.target_count(),
+            obs.transmitter_count(),
+            model,
+            TargetRange::Norm,
+        )
     };
     let x = unknowns.pack(&truth.restricted_to(model), &frame.receiver);
     let problem = Exact::new(frame, unknowns.clone());
@@ -70,7 +82,7 @@ pub fn cramer_rao_bound(
     model: BiasModel,
 ) -> Result<RadarCovariance> {
     let obs = noise_free_observations(geometry, truth, noise, model)?;
-    bound(&obs, &truth.restricted_to(model), false)
+    bound(&obs, &truth.restricted_to(model), Measurements::All)
 }
 
 /// The bound from the range sums alone (no azimuths, hence no azimuth
@@ -87,5 +99,5 @@ pub fn tdoa_only_bound(
         range: range_model,
     };
     let obs = noise_free_observations(geometry, truth, noise, model)?;
-    bound(&obs, &truth.restricted_to(model), true)
+    bound(&obs, &truth.restricted_to(model), Measurements::RangeSumsOnly)
 }

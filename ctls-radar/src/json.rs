@@ -499,9 +499,24 @@ pub fn result_json(
     }
 }
 
-/// A `locate` input document for observations (range sums, or delays if
-/// `as_tdoa`).
-pub fn case_json(obs: &Observations, ids: &[Option<String>], as_tdoa: bool, speed_of_light: f64) -> CaseJson {
+/// How a written case gives its range measurements.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RangeForm {
+    /// Bistatic range sums in metres (`bistatic_range`).
+    RangeSums,
+    /// Delays `(u − d)/c` in seconds (`tdoa`), at this speed of light.
+    Delays {
+        /// The speed of light, m/s.
+        speed_of_light: f64,
+    },
+}
+
+/// A `locate` input document for observations, with the ranges in `form`.
+pub fn case_json(obs: &Observations, ids: &[Option<String>], form: RangeForm) -> CaseJson {
+    let (as_tdoa, speed_of_light) = match form {
+        RangeForm::RangeSums => (false, 1.0),
+        RangeForm::Delays { speed_of_light } => (true, speed_of_light),
+    };
     let g = obs.geometry();
     let baselines: Vec<f64> = (0..g.transmitter_count()).map(|m| g.baseline(m)).collect();
     let noise = obs.noise();

@@ -84,13 +84,23 @@ pub(crate) struct Unknowns {
     pub doa_rows: bool,
 }
 
+/// What a target's range `R_p` is in a system of equations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum TargetRange {
+    /// An unknown of its own (the pseudo-linear system of the CTLS step).
+    Auxiliary,
+    /// `‖r_p‖`, a function of the position (the exact model, and the
+    /// range-eliminated pseudo-linear system).
+    Norm,
+}
+
 impl Unknowns {
-    pub fn new(targets: usize, transmitters: usize, model: BiasModel, auxiliary_range: bool) -> Self {
+    pub fn new(targets: usize, transmitters: usize, model: BiasModel, range: TargetRange) -> Self {
         Self {
             targets,
             transmitters,
             model,
-            auxiliary_range,
+            auxiliary_range: range == TargetRange::Auxiliary,
             doa_rows: true,
         }
     }
@@ -101,7 +111,7 @@ impl Unknowns {
         targets: usize,
         transmitters: usize,
         model: BiasModel,
-        auxiliary_range: bool,
+        range: TargetRange,
     ) -> Self {
         debug_assert_eq!(model.azimuth, AzimuthBias::PerTarget);
         Self {
@@ -113,7 +123,7 @@ impl Unknowns {
                     azimuth: AzimuthBias::None,
                     ..model
                 },
-                auxiliary_range,
+                range,
             )
         }
     }
@@ -246,8 +256,8 @@ mod tests {
                     azimuth: az,
                     range: rg,
                 };
-                for aux in [false, true] {
-                    let u = Unknowns::new(3, 4, model, aux);
+                for range in [TargetRange::Norm, TargetRange::Auxiliary] {
+                    let u = Unknowns::new(3, 4, model, range);
                     let state = RadarState {
                         positions: vec![Point::new(1.0, 2.0), Point::new(-3.0, 4.0), Point::new(5.0, -6.0)],
                         azimuth_bias: vec![0.01, 0.02, 0.03],
@@ -260,7 +270,7 @@ mod tests {
                     // Every index is distinct.
                     let mut all: Vec<usize> = (0..3).flat_map(|p| u.position_indices(p)).collect();
                     all.extend(u.bias_indices());
-                    if aux {
+                    if range == TargetRange::Auxiliary {
                         all.extend((0..3).map(|p| u.range(p)));
                     }
                     all.sort_unstable();

@@ -217,7 +217,12 @@ fn a_result_that_did_not_converge_exits_1() {
     let _: &RadarState = &sc.truth;
     let obs = sc.noise_free().expect("valid");
     let ids = vec![None; 8];
-    let case = serde_json::to_string(&ctls_radar::json::case_json(&obs, &ids, false, 3e8)).expect("json");
+    let case = serde_json::to_string(&ctls_radar::json::case_json(
+        &obs,
+        &ids,
+        ctls_radar::json::RangeForm::RangeSums,
+    ))
+    .expect("json");
     let out = run(&["locate", "--paper", "--no-fallback"], &case);
     match out.status.code() {
         Some(1) => {

@@ -94,7 +94,7 @@ impl CtlsSolver {
 
     /// Minimises the CTLS cost of a general problem from `x0`.
     pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
-        let mut obj = dense_objective(problem, self.options.weighting, true)?;
+        let mut obj = dense_objective(problem, self.options.weighting, Use::Minimise)?;
         minimize(&mut obj, x0, &self.options, &mut Workspace::new())
     }
 
@@ -116,10 +116,12 @@ impl CtlsSolver {
         check_len("starting point", problem.layout().len(), x0.len())?;
         check_finite("starting point", x0)?;
         let result = if self.options.linear_solver.schur_for(problem.layout()) {
-            let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, true)?;
+            let mut obj =
+                separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, Use::Minimise)?;
             minimize(&mut obj, x0, &self.options, workspace)
         } else {
-            let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, true)?;
+            let mut obj =
+                separable_objective::<P, DenseSystem>(problem, self.options.weighting, Use::Minimise)?;
             minimize(&mut obj, x0, &self.options, workspace)
         };
         result.map_err(layout_error)
@@ -134,7 +136,7 @@ impl CtlsSolver {
     pub fn covariance<P: CtlsProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<Covariance> {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
-        let mut obj = dense_objective(problem, self.options.weighting, false)?;
+        let mut obj = dense_objective(problem, self.options.weighting, Use::Evaluate)?;
         let ws = &mut Workspace::new();
         Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws)?)
     }
@@ -153,10 +155,12 @@ impl CtlsSolver {
         validate_rows(problem, x)?;
         let ws = &mut Workspace::new();
         let covariance = if self.options.linear_solver.schur_for(problem.layout()) {
-            let mut obj = separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, false)?;
+            let mut obj =
+                separable_objective::<P, ArrowheadSystem>(problem, self.options.weighting, Use::Evaluate)?;
             covariance_at(&mut obj, x, self.options.weighting, None, ws)
         } else {
-            let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
+            let mut obj =
+                separable_objective::<P, DenseSystem>(problem, self.options.weighting, Use::Evaluate)?;
             covariance_at(&mut obj, x, self.options.weighting, None, ws)
         };
         Ok(covariance?)
@@ -167,7 +171,7 @@ impl CtlsSolver {
     pub fn cost_separable<P: SeparableProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<f64> {
         check_len("point", problem.layout().len(), x.len())?;
         check_finite("point", x)?;
-        let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, false)?;
+        let mut obj = separable_objective::<P, DenseSystem>(problem, self.options.weighting, Use::Evaluate)?;
         obj.cost(x).map_err(|reason| CtlsError::BadStart { reason })
     }
 }
@@ -187,13 +191,22 @@ fn layout_error(e: CtlsError) -> CtlsError {
     }
 }
 
+/// What an objective is built for: a minimisation needs at least as many
+/// equations as unknowns, an evaluation (cost, covariance, check) does
+/// not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Use {
+    Minimise,
+    Evaluate,
+}
+
 pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
     problem: &P,
     weighting: Weighting,
-    require_identifiable: bool,
+    purpose: Use,
 ) -> Result<DenseObjective<'_, P>> {
     let d = problem.dimensions();
-    if require_identifiable && d.equations < d.parameters {
+    if purpose == Use::Minimise && d.equations < d.parameters {
         return Err(CtlsError::NotIdentifiable {
             equations: d.equations,
             unknowns: d.parameters,
@@ -220,11 +233,11 @@ pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
 pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: RowTarget>(
     problem: &P,
     weighting: Weighting,
-    require_identifiable: bool,
+    purpose: Use,
 ) -> Result<SeparableObjective<'_, P, S>> {
     let n = problem.equations();
     let l = problem.layout().len();
-    if require_identifiable && n < l {
+    if purpose == Use::Minimise && n < l {
         return Err(CtlsError::NotIdentifiable {
             equations: n,
             unknowns: l,

@@ -485,7 +485,15 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
         .map(|p| Some(format!("t{}", p + 1)))
         .collect();
     let case = SimulatedCase {
-        case: json::case_json(&obs, &ids, !args.ranges, c),
+        case: json::case_json(
+            &obs,
+            &ids,
+            if args.ranges {
+                json::RangeForm::RangeSums
+            } else {
+                json::RangeForm::Delays { speed_of_light: c }
+            },
+        ),
         truth: args.truth.then(|| TruthJson {
             positions: scenario.truth.positions.iter().map(|r| [r.x, r.y]).collect(),
             azimuth_bias: (0..obs.target_count())

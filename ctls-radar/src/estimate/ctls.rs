@@ -9,7 +9,7 @@ use crate::error::{RadarError, Result};
 use crate::geometry::Observations;
 use crate::model::DoaForm;
 use crate::model::pseudo_linear::PseudoLinear;
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// The result of the LS start or of the CTLS step: positions, biases and
 /// the auxiliary ranges `R_p`, which the pseudo-linear system treats as
@@ -59,7 +59,7 @@ impl CtlsEstimate {
             obs.target_count(),
             obs.transmitter_count(),
             obs.bias_model(),
-            true,
+            TargetRange::Auxiliary,
         );
         let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &obs.geometry().receiver);
         Self::new(

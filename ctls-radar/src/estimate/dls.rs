@@ -499,9 +499,9 @@ mod tests {
                     .run(&obs, &guess, &mut Workspace::new())
                     .expect("solvable");
                     let exact = if doa_rows {
-                        Unknowns::new(4, 5, model, false)
+                        Unknowns::new(4, 5, model, crate::state::TargetRange::Norm)
                     } else {
-                        Unknowns::without_azimuth_rows(4, 5, model, false)
+                        Unknowns::without_azimuth_rows(4, 5, model, crate::state::TargetRange::Norm)
                     };
                     let rows = build_rows(obs.frame(), &start, &exact).expect("finite");
                     let x = vec![0.5; exact.len()];

@@ -7,7 +7,7 @@ use crate::covariance::{RadarCovariance, RecoveredAzimuth};
 use crate::error::{RadarError, Result};
 use crate::geometry::{AzimuthBias, Observations, wrap_angle};
 use crate::model::exact::Exact;
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// Refines `start` by safeguarded Newton (exact Hessian, or Gauss–Newton
 /// if `options` asks for it) on the exact model's negative log-likelihood
@@ -110,7 +110,7 @@ fn ml_refine_recovering_azimuth(
         obs.target_count(),
         obs.transmitter_count(),
         obs.bias_model(),
-        false,
+        TargetRange::Norm,
     );
     let x0 = unknowns.pack(&start.restricted_to(unknowns.model), &frame.receiver);
     let model = Exact::new(frame, unknowns.clone());

@@ -7,7 +7,7 @@ use ctls_core::{CovarianceError, Report};
 use crate::covariance::RadarCovariance;
 use crate::geometry::Observations;
 use crate::model::exact::Exact;
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// A stage of an estimator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -94,7 +94,7 @@ pub(crate) fn exact_problem<'a>(obs: &'a Observations, state: &RadarState) -> (E
         obs.target_count(),
         obs.transmitter_count(),
         obs.bias_model(),
-        false,
+        TargetRange::Norm,
     );
     let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &frame.receiver);
     (Exact::new(frame, unknowns), x)

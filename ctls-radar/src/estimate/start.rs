@@ -11,7 +11,7 @@ use crate::error::{RadarError, Result};
 use crate::geometry::{Observations, Point};
 use crate::model::DoaForm;
 use crate::model::pseudo_linear::PseudoLinear;
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// How the first guess of positions and biases is formed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -108,8 +108,10 @@ impl Rows {
     pub(crate) fn unknowns(self, obs: &Observations) -> Unknowns {
         let (np, nm) = (obs.target_count(), obs.transmitter_count());
         match self {
-            Self::All => Unknowns::new(np, nm, obs.bias_model(), true),
-            Self::WithoutAzimuth => Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), true),
+            Self::All => Unknowns::new(np, nm, obs.bias_model(), TargetRange::Auxiliary),
+            Self::WithoutAzimuth => {
+                Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), TargetRange::Auxiliary)
+            }
         }
     }
 }

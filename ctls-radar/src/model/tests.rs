@@ -9,7 +9,7 @@ use super::exact::Exact;
 use super::pseudo_linear::PseudoLinear;
 use crate::geometry::{AzimuthBias, BiasModel, RangeBias};
 use crate::simulate::{RandomScenario, Scenario};
-use crate::state::{RadarState, Unknowns};
+use crate::state::{RadarState, TargetRange, Unknowns};
 
 /// Richardson-extrapolated central differences (ctls-core's checker) are
 /// accurate to ~1e-9 relative on smooth models; 1e-6 leaves margin for the
@@ -71,13 +71,13 @@ proptest! {
         let frame = obs.frame();
         let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
         let form = if tan { DoaForm::Tan } else { DoaForm::Robust };
-        let unknowns = Unknowns::new(p, m, model, !eliminated);
+        let unknowns = Unknowns::new(p, m, model, if eliminated { TargetRange::Norm } else { TargetRange::Auxiliary });
         let x = unknowns.pack(&state, &frame.receiver);
         let pl = PseudoLinear::new(frame, unknowns, form, &x);
         let c = check_separable_derivatives(&pl, &x, w, STEP).expect("evaluable");
         prop_assert!(c.gradient_error < TOL, "pseudo-linear gradient {}", c.gradient_error);
         prop_assert!(c.hessian_error < TOL, "pseudo-linear Hessian {}", c.hessian_error);
-        let unknowns = Unknowns::new(p, m, model, false);
+        let unknowns = Unknowns::new(p, m, model, TargetRange::Norm);
         let x = unknowns.pack(&state, &frame.receiver);
         let ex = Exact::new(frame, unknowns);
         let c = check_separable_derivatives(&ex, &x, Weighting::MaximumLikelihood, STEP).expect("evaluable");
@@ -106,12 +106,12 @@ proptest! {
         } else {
             Unknowns::new(p, m, model, aux)
         };
-        let u = unknowns(!eliminated);
+        let u = unknowns(if eliminated { TargetRange::Norm } else { TargetRange::Auxiliary });
         let x = u.pack(&state.restricted_to(u.model), &frame.receiver);
         let pl = PseudoLinear::new(frame, u, form, &x);
         let c = check_block_rows(&pl, &x).expect("valid statement");
         prop_assert!(c.worst_equation.is_none(), "pseudo-linear: {c:?}");
-        let u = unknowns(false);
+        let u = unknowns(TargetRange::Norm);
         let x = u.pack(&state.restricted_to(u.model), &frame.receiver);
         let ex = Exact::new(frame, u);
         let c = check_block_rows(&ex, &x).expect("valid statement");
@@ -127,8 +127,8 @@ fn residuals_vanish_at_the_truth() {
     let sc = Scenario::paper();
     let obs = sc.noise_free().expect("valid");
     let frame = obs.frame();
-    for aux in [true, false] {
-        let u = Unknowns::new(8, 10, BiasModel::PAPER, aux);
+    for range in [TargetRange::Auxiliary, TargetRange::Norm] {
+        let u = Unknowns::new(8, 10, BiasModel::PAPER, range);
         let x = u.pack(&sc.truth, &frame.receiver);
         let mut rows = RowRecords::default();
         let pl = PseudoLinear::new(frame, u.clone(), DoaForm::Robust, &x);
@@ -139,7 +139,7 @@ fn residuals_vanish_at_the_truth() {
             let r = rows.get(i).residual;
             assert!(r.abs() < 1e-12 * 1e10, "row {i}: {r}");
         }
-        if !aux {
+        if range == TargetRange::Norm {
             let ex = Exact::new(frame, u);
             rows.record(&ex, &x, Order::Value).expect("states its rows");
             assert_eq!(rows.len(), 8 * 11);
