@@ -32,10 +32,10 @@ pub enum LinearSolver {
     /// unknowns): `O(Σ n_b³ + n_b s²) + O(s³)` work and memory linear in the
     /// number of blocks. The covariance comes from the same factorisation.
     ///
-    /// Consecutive solves on one thread share work: each thread keeps the
-    /// block structure of its last four layouts and the storage of up to
-    /// eight dropped small systems (1 MiB each at most) for the next solve
-    /// of the same sizes. Results do not depend on it.
+    /// Solves given one [`Workspace`](crate::Workspace) share work: it
+    /// keeps the block structure of the last four layouts and the storage
+    /// of up to eight finished small systems (1 MiB each at most) for the
+    /// next solve of the same sizes. Results do not depend on it.
     Schur,
 }
 
