@@ -25,7 +25,8 @@ fn cases() -> Vec<(String, Observations)> {
                 ..Default::default()
             },
             1,
-        );
+        )
+        .expect("valid configuration");
         v.push((format!("P{p}_M{m}"), sc.observe(1).expect("valid")));
     }
     v

@@ -64,7 +64,7 @@ pub fn measure_one(
             ..Default::default()
         },
         1,
-    );
+    )?;
     let obs = scenario.observe(1)?;
     let mut options = LocateOptions::default();
     options.pipeline.solver.linear_solver = if dense {

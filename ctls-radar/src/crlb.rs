@@ -16,6 +16,7 @@ pub fn noise_free_observations(
     noise: NoiseLevels,
     model: BiasModel,
 ) -> Result<Observations> {
+    truth.check("truth", truth.positions.len(), geometry.transmitter_count())?;
     let targets = truth
         .positions
         .iter()

@@ -296,20 +296,35 @@ impl Observations {
     /// The same case with corrected measurements: `u − δ_m`, `θ − Δθ_p`
     /// (the seed paper's eqs. 23–24). `azimuth_bias` has one entry per
     /// target, or one common entry, or none.
-    pub fn corrected(&self, range_bias: &[f64], azimuth_bias: &[f64]) -> Self {
+    pub fn corrected(&self, range_bias: &[f64], azimuth_bias: &[f64]) -> Result<Self> {
+        let (np, nm) = (self.target_count(), self.transmitter_count());
+        if !(azimuth_bias.len() <= 1 || azimuth_bias.len() == np) {
+            return Err(invalid(
+                "azimuth_bias",
+                format!("expected 0, 1 or {np} values, got {}", azimuth_bias.len()),
+            ));
+        }
+        if !(range_bias.is_empty() || range_bias.len() == nm) {
+            return Err(invalid(
+                "range_bias",
+                format!(
+                    "expected 0 or {nm} values (one per transmitter), got {}",
+                    range_bias.len()
+                ),
+            ));
+        }
         let mut c = self.clone();
         for (p, t) in c.targets.iter_mut().enumerate() {
             t.azimuth -= match azimuth_bias.len() {
-                0 => 0.0,
                 1 => azimuth_bias[0],
-                _ => azimuth_bias[p],
+                _ => azimuth_bias.get(p).copied().unwrap_or(0.0),
             };
             for (u, d) in t.bistatic_range.iter_mut().zip(range_bias) {
                 *u -= d;
             }
         }
         c.frame = Frame::new(&c.geometry, &c.targets, c.noise);
-        c
+        Ok(c)
     }
 
     pub(crate) fn frame(&self) -> &Frame {

@@ -135,8 +135,28 @@ impl Scenario {
     }
 
     /// A random scenario, reproducible from `seed`. Targets are kept at
-    /// least 2 % of the area's side from the receiver and every transmitter.
-    pub fn random(config: &RandomScenario, seed: u64) -> Self {
+    /// least 2 % of the area's side from the receiver and every transmitter;
+    /// an error if the configuration is invalid (a non-positive area, a
+    /// negative bias bound) or leaves no room for the targets (after
+    /// `1000·(P + 10)` rejected draws).
+    pub fn random(config: &RandomScenario, seed: u64) -> Result<Self> {
+        if !(config.area.is_finite() && config.area > 0.0) {
+            return Err(crate::error::invalid(
+                "area",
+                format!("must be a positive finite length, got {}", config.area),
+            ));
+        }
+        for (field, v) in [
+            ("range_bias_max", config.range_bias_max),
+            ("azimuth_bias_max", config.azimuth_bias_max),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(crate::error::invalid(
+                    field,
+                    format!("must be finite and non-negative, got {v}"),
+                ));
+            }
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let half = 0.5 * config.area;
         let draw =
@@ -144,7 +164,19 @@ impl Scenario {
         let transmitters: Vec<Point> = (0..config.transmitters).map(|_| draw(&mut rng)).collect();
         let min_gap = 0.02 * config.area;
         let mut positions = Vec::with_capacity(config.targets);
+        let mut draws_left = 1000 * (config.targets + 10);
         while positions.len() < config.targets {
+            if draws_left == 0 {
+                return Err(crate::error::invalid(
+                    "transmitters",
+                    format!(
+                        "no room for {} targets at least 2 % of the area from the receiver and {} \
+                         transmitters",
+                        config.targets, config.transmitters
+                    ),
+                ));
+            }
+            draws_left -= 1;
             let t = draw(&mut rng);
             if t.norm() > min_gap && transmitters.iter().all(|q| (t - q).norm() > min_gap) {
                 positions.push(t);
@@ -157,7 +189,7 @@ impl Scenario {
         let range_bias = (0..config.bias_model.range_bias_count(config.transmitters))
             .map(|_| rng.random_range(0.0..=config.range_bias_max))
             .collect();
-        Self {
+        Ok(Self {
             name: format!("random-{seed}"),
             geometry: Geometry {
                 receiver: Point::zeros(),
@@ -172,7 +204,7 @@ impl Scenario {
             bias_model: config.bias_model,
             speed_of_light: 299_792_458.0,
             monte_carlo_runs: 200,
-        }
+        })
     }
 
     /// The same scenario under another bias model (the truth keeps the
@@ -208,6 +240,8 @@ impl Scenario {
     /// `u = ‖r − q‖ + ‖r − rx‖ + δ + σ_u n`.
     pub fn observe_with<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Observations> {
         let g = &self.geometry;
+        self.truth
+            .check("truth", self.truth.positions.len(), g.transmitter_count())?;
         let targets = self
             .truth
             .positions

@@ -17,13 +17,57 @@ pub struct RadarState {
 }
 
 impl RadarState {
-    /// The azimuth bias that applies to target `p` (0 when there is none).
+    /// The azimuth bias that applies to target `p`: the common one, target
+    /// `p`'s own, or 0 when there is none (or the list has no entry `p`:
+    /// [`check`](Self::check) rejects such a state).
     pub fn azimuth_bias_of(&self, p: usize) -> f64 {
         match self.azimuth_bias.len() {
-            0 => 0.0,
             1 => self.azimuth_bias[0],
-            _ => self.azimuth_bias[p],
+            _ => self.azimuth_bias.get(p).copied().unwrap_or(0.0),
         }
+    }
+
+    /// Checks that the state fits a case of `targets` targets and
+    /// `transmitters` transmitters: one position per target, 0, 1 or
+    /// `targets` azimuth biases, 0 or `transmitters` range biases, every
+    /// number finite. The error names the field (`what` is how the caller
+    /// calls the state, e.g. `start`).
+    pub fn check(&self, what: &str, targets: usize, transmitters: usize) -> crate::Result<()> {
+        let invalid = |field: &str, reason: String| {
+            let name = if field.is_empty() {
+                what.to_string()
+            } else {
+                format!("{what}.{field}")
+            };
+            crate::error::invalid(name, reason)
+        };
+        if self.positions.len() != targets {
+            return Err(invalid(
+                "positions",
+                format!(
+                    "expected {targets} positions (one per target), got {}",
+                    self.positions.len()
+                ),
+            ));
+        }
+        let na = self.azimuth_bias.len();
+        if !(na <= 1 || na == targets) {
+            return Err(invalid(
+                "azimuth_bias",
+                format!("expected 0, 1 or {targets} values, got {na}"),
+            ));
+        }
+        let nr = self.range_bias.len();
+        if !(nr == 0 || nr == transmitters) {
+            return Err(invalid(
+                "range_bias",
+                format!("expected 0 or {transmitters} values (one per transmitter), got {nr}"),
+            ));
+        }
+        if !self.is_finite() {
+            return Err(invalid("", "every position and bias must be finite".into()));
+        }
+        Ok(())
     }
 
     /// The range bias of transmitter `m` (0 when there is none).

@@ -183,7 +183,7 @@ proptest! {
         let range = if range_free { RangeBias::PerTransmitter } else { RangeBias::None };
         let model = BiasModel { azimuth: AzimuthBias::PerTarget, range };
         let sc = Scenario::random(&RandomScenario { transmitters: m, targets: p, bias_model: model,
-                                                    ..Default::default() }, seed);
+                                                    ..Default::default() }, seed).expect("valid configuration");
         let (Ok(full), Ok(tdoa)) = (
             cramer_rao_bound(&sc.geometry, &sc.truth, sc.noise, model),
             tdoa_only_bound(&sc.geometry, &sc.truth, sc.noise, range),

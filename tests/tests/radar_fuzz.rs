@@ -4,9 +4,10 @@
 
 use ctls_core::Weighting;
 use ctls_radar::{
-    AzimuthBias, BiasModel, DoaForm, Estimate, Geometry, InitialGuess, LocateOptions, NoiseLevels,
-    Observations, PipelineOptions, Point, RadarState, RangeBias, Refinement, TargetObservation,
-    cramer_rao_bound, initial_guess, locate, ml_refine, paper_pipeline,
+    AzimuthBias, BiasModel, CtlsEstimate, DoaForm, Estimate, Geometry, InitialGuess, LocateOptions,
+    NoiseLevels, Observations, PipelineOptions, Point, RadarError, RadarState, RandomScenario, RangeBias,
+    Refinement, Scenario, TargetObservation, cramer_rao_bound, exact_cost, initial_guess, locate, ml_refine,
+    paper_pipeline,
 };
 use proptest::prelude::*;
 
@@ -311,4 +312,93 @@ fn nearly_collinear_transmitters_are_still_solved() {
         crlb.reciprocal_condition(),
         (0..8).map(|p| crlb.position_rms(p)).fold(0.0, f64::max)
     );
+}
+
+/// A state of any length: positions, azimuth and range biases of random
+/// counts and values (finite or not).
+fn any_state() -> impl Strategy<Value = RadarState> {
+    let value = prop_oneof![8 => -1e4f64..1e4, 1 => Just(f64::NAN), 1 => Just(f64::INFINITY)];
+    (
+        prop::collection::vec(
+            (value.clone(), value.clone()).prop_map(|(x, y)| Point::new(x, y)),
+            0..12,
+        ),
+        prop::collection::vec(value.clone(), 0..12),
+        prop::collection::vec(value, 0..14),
+    )
+        .prop_map(|(positions, azimuth_bias, range_bias)| RadarState {
+            positions,
+            azimuth_bias,
+            range_bias,
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Every public entry point that takes a state checks it against the
+    /// case: a state of the wrong shape is a typed error naming the field
+    /// (or, for the cost, ∞), never a panic.
+    #[test]
+    fn states_of_any_shape_are_checked((obs, _truth) in case(), state in any_state()) {
+        let fits = state.positions.len() == obs.target_count()
+            && (state.azimuth_bias.len() <= 1 || state.azimuth_bias.len() == obs.target_count())
+            && (state.range_bias.is_empty() || state.range_bias.len() == obs.transmitter_count())
+            && state.is_finite();
+        let refined = ml_refine(&obs, &state, &Default::default());
+        prop_assert!(fits || matches!(refined, Err(RadarError::InvalidInput { .. })), "{refined:?}");
+        if let Ok(est) = &refined {
+            prop_assert!(est.state.is_finite());
+        }
+        let start = CtlsEstimate::from_state(&obs, &state, DoaForm::Robust, Weighting::MaximumLikelihood);
+        prop_assert_eq!(start.is_ok(), fits);
+        let cost = exact_cost(&obs, &state);
+        prop_assert!(fits || cost == f64::INFINITY);
+        prop_assert!(!cost.is_nan());
+        let corrected = obs.corrected(&state.range_bias, &state.azimuth_bias);
+        let lengths_fit = (state.azimuth_bias.len() <= 1 || state.azimuth_bias.len() == obs.target_count())
+            && (state.range_bias.is_empty() || state.range_bias.len() == obs.transmitter_count());
+        prop_assert_eq!(corrected.is_ok(), lengths_fit);
+    }
+
+    /// Random scenarios: an invalid configuration is a typed error; a valid
+    /// one gives a scenario whose truth fits it.
+    #[test]
+    fn random_scenarios_check_their_configuration(
+        area in prop_oneof![Just(-1.0), Just(0.0), Just(f64::NAN), 1.0f64..1e6],
+        range_bias_max in prop_oneof![Just(-1.0), Just(f64::INFINITY), 0.0f64..1e4],
+        azimuth_bias_max in prop_oneof![Just(-0.1), 0.0f64..0.1],
+        transmitters in 1usize..40, targets in 1usize..20, seed in any::<u64>(),
+    ) {
+        let config = RandomScenario {
+            transmitters,
+            targets,
+            area,
+            range_bias_max,
+            azimuth_bias_max,
+            ..Default::default()
+        };
+        let valid = area.is_finite() && area > 0.0 && range_bias_max.is_finite() && range_bias_max >= 0.0
+            && azimuth_bias_max >= 0.0;
+        match Scenario::random(&config, seed) {
+            Ok(sc) => {
+                prop_assert!(valid);
+                prop_assert_eq!(sc.truth.positions.len(), targets);
+                prop_assert!(sc.observe(seed).is_ok());
+            }
+            Err(e) => prop_assert!(!valid, "{e}"),
+        }
+    }
+}
+
+/// So many transmitters that no target can keep its distance from all of
+/// them: an error after a bounded number of draws, not an endless loop.
+#[test]
+fn a_scenario_without_room_for_targets_is_an_error() {
+    let config = RandomScenario {
+        transmitters: 100_000,
+        ..Default::default()
+    };
+    let err = Scenario::random(&config, 1).expect_err("no room");
+    assert!(err.to_string().contains("no room for 8 targets"), "{err}");
 }

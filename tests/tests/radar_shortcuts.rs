@@ -233,7 +233,7 @@ fn handoff_on_many_targets_keeps_the_estimate() {
             ..Default::default()
         };
         let obs = Scenario::random(&config, seed)
-            .observe(seed)
+            .and_then(|s| s.observe(seed))
             .expect("valid scenario");
         let fast = locate(&obs, &LocateOptions::default()).expect("solvable");
         let slow = locate(&obs, &tight).expect("solvable");

@@ -470,7 +470,8 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
                     ..Default::default()
                 },
                 args.seed,
-            );
+            )
+            .map_err(|e| e.to_string())?;
             s.speed_of_light = 3e8;
             s
         }

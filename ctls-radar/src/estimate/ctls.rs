@@ -53,8 +53,15 @@ impl CtlsEstimate {
         }
     }
 
-    /// A start for [`ctls_step`] from positions and biases (`R_p = ‖r_p‖`).
-    pub fn from_state(obs: &Observations, state: &RadarState, form: DoaForm, weighting: Weighting) -> Self {
+    /// A start for [`ctls_step`] from positions and biases (`R_p = ‖r_p‖`);
+    /// an error if `state` does not fit `obs` ([`RadarState::check`]).
+    pub fn from_state(
+        obs: &Observations,
+        state: &RadarState,
+        form: DoaForm,
+        weighting: Weighting,
+    ) -> Result<Self> {
+        state.check("state", obs.target_count(), obs.transmitter_count())?;
         let unknowns = Unknowns::new(
             obs.target_count(),
             obs.transmitter_count(),
@@ -62,7 +69,7 @@ impl CtlsEstimate {
             TargetRange::Auxiliary,
         );
         let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &obs.geometry().receiver);
-        Self::new(
+        Ok(Self::new(
             obs,
             unknowns,
             form,
@@ -70,7 +77,7 @@ impl CtlsEstimate {
             x,
             Vec::new(),
             Err(CovarianceError::NotRequested),
-        )
+        ))
     }
 
     /// The DOA form of the equations it was solved with.

@@ -482,7 +482,9 @@ mod tests {
                         bias_model: model,
                         ..Default::default()
                     };
-                    let obs = Scenario::random(&scenario, 9).observe(9).expect("valid");
+                    let obs = Scenario::random(&scenario, 9)
+                        .and_then(|s| s.observe(9))
+                        .expect("valid");
                     let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
                     let rows = if doa_rows {
                         crate::estimate::start::Rows::All

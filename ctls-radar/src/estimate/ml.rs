@@ -34,6 +34,7 @@ pub(crate) struct MlRefinement<'a> {
 
 impl MlRefinement<'_> {
     pub(crate) fn run(&self, obs: &Observations, start: &RadarState, ws: &mut Workspace) -> Result<Estimate> {
+        start.check("start", obs.target_count(), obs.transmitter_count())?;
         if obs.bias_model().azimuth == AzimuthBias::PerTarget {
             ml_refine_recovering_azimuth(obs, start, self.solver, ws)
         } else {

@@ -405,7 +405,7 @@ impl PipelinePlan {
             let pass_failed = !est.report.converged || !est.state.is_finite();
             let stop = converged || pass_failed;
             if !stop {
-                current = std::borrow::Cow::Owned(current.corrected(dr, da));
+                current = std::borrow::Cow::Owned(current.corrected(dr, da)?);
             }
             last = Some(est);
             if stop {

@@ -103,6 +103,12 @@ pub(crate) fn exact_problem<'a>(obs: &'a Observations, state: &RadarState) -> (E
 /// The exact-model cost of `state`, `Σ (z − h)²/σ²` (`∞` if it cannot be
 /// evaluated, e.g. a target on the receiver).
 pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
+    if state
+        .check("state", obs.target_count(), obs.transmitter_count())
+        .is_err()
+    {
+        return f64::INFINITY;
+    }
     let (model, x) = exact_problem(obs, state);
     ctls_core::CtlsSolver::new(ctls_core::SolverOptions::default())
         .and_then(|s| s.cost_separable(&model, &x))

@@ -44,7 +44,7 @@ fn off_truth(seed: u64, m: usize, p: usize, model: BiasModel) -> (crate::geometr
         bias_model: model,
         ..Default::default()
     };
-    let sc = Scenario::random(&scenario, seed);
+    let sc = Scenario::random(&scenario, seed).expect("valid configuration");
     let obs = sc.observe(seed ^ 0x5eed).expect("valid");
     let mut state = sc.truth.clone();
     for (i, r) in state.positions.iter_mut().enumerate() {
