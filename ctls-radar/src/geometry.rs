@@ -393,6 +393,16 @@ mod tests {
         assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
         assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
         assert!((wrap_angle(0.5 - 4.0 * PI) - 0.5).abs() < 1e-12);
-        assert!(wrap_angle(-0.25).abs() - 0.25 < 1e-15);
+        // The sign is kept: −0.25 stays −0.25 (to the rounding of ±2π).
+        assert!((wrap_angle(-0.25) + 0.25).abs() < 1e-15);
+        assert!((wrap_angle(0.25) - 0.25).abs() < 1e-15);
+        // Everywhere: in (−π, π] and a whole number of turns from the input.
+        for k in -2000..=2000 {
+            let a = k as f64 * 0.0137 * PI;
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI, "{a} → {w}");
+            let turns = (a - w) / (2.0 * PI);
+            assert!((turns - turns.round()).abs() < 1e-12, "{a} → {w}");
+        }
     }
 }

@@ -179,8 +179,9 @@ fn long_batches_keep_order_and_line_numbers() {
 
 #[test]
 fn estimators_and_options_are_selectable() {
-    let case = simulate(2, &["--ranges"]);
-    let mut positions = Vec::new();
+    let case = simulate(2, &["--ranges", "--truth"]);
+    let truth: Value = serde_json::from_str(&case).expect("json");
+    let truth_x = truth["truth"]["positions"][0][0].as_f64().expect("x");
     for args in [
         vec!["locate", "--estimator", "default"],
         vec!["locate", "--estimator", "pipeline"],
@@ -197,44 +198,34 @@ fn estimators_and_options_are_selectable() {
             String::from_utf8_lossy(&out.stderr)
         );
         let v: Value = serde_json::from_slice(&out.stdout).expect("json");
-        positions.push(v["targets"][0]["position"][0].as_f64().expect("x"));
-    }
-    // All estimators agree on target 1 to well within its 2 cm bound… but the
-    // paper's weighting is less efficient: allow a few of its σ.
-    for x in &positions {
-        assert!((x - positions[0]).abs() < 0.2, "{positions:?}");
+        let x = v["targets"][0]["position"][0].as_f64().expect("x");
+        let sd = v["targets"][0]["covariance"][0][0].as_f64().expect("var").sqrt();
+        // Each estimator lands within 5 of its own reported standard
+        // deviations of the truth (σ ≈ 2 cm here; a 5σ miss of one of six
+        // estimators has probability 3e-6, and the seed is fixed).
+        assert!(
+            (x - truth_x).abs() < 5.0 * sd,
+            "{args:?}: {x} against {truth_x}, σ {sd}"
+        );
     }
 }
 
 #[test]
 fn a_result_that_did_not_converge_exits_1() {
-    use ctls_radar::{Geometry, Point, RadarState, Scenario};
-    // A target 0.03 rad from north: the paper's tan form breaks down there.
-    let mut sc = Scenario::paper();
-    sc.truth.positions[0] = Point::new(0.0, 20_000.0);
-    sc.truth.azimuth_bias[0] = 0.03;
-    let _: &Geometry = &sc.geometry;
-    let _: &RadarState = &sc.truth;
-    let obs = sc.noise_free().expect("valid");
-    let ids = vec![None; 8];
-    let case = serde_json::to_string(&ctls_radar::json::case_json(
-        &obs,
-        &ids,
-        ctls_radar::json::RangeForm::RangeSums,
-    ))
-    .expect("json");
-    let out = run(&["locate", "--paper", "--no-fallback"], &case);
-    match out.status.code() {
-        Some(1) => {
-            let v: Value = serde_json::from_slice(&out.stdout).expect("a result is still written");
-            assert_eq!(v["diagnostics"]["converged"], Value::Bool(false));
-        }
-        Some(2) => assert!(out.stdout.is_empty()),
-        other => panic!("unexpected exit {other:?}"),
-    }
-    // The default estimator solves the same case.
-    let out = run(&["locate"], &case);
-    assert_eq!(out.status.code(), Some(0));
+    // At σ_τ = 10⁵ ns (30 km of range-sum noise) the pipeline alone does
+    // not converge on this seed (nor on any of the first eight): the result
+    // is still written, marked as not converged, and the exit code is 1.
+    let case = simulate(1, &["--tdoa-std", "1e-4"]);
+    let out = run(&["locate", "--estimator", "pipeline", "--no-fallback"], &case);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).expect("a result is still written");
+    assert_eq!(v["diagnostics"]["converged"], Value::Bool(false));
+    assert_eq!(v["targets"].as_array().expect("targets").len(), 8);
 }
 
 const GOOD: &str = r#"{"receiver": [0, 0], "transmitters": [[12000, -3500], [-20000, 8000], [5000, 15000], [-8000, -12000]],

@@ -8,13 +8,26 @@ use ctls_radar::{
 };
 use nalgebra::Matrix2;
 
-/// 500 independent draws (seeds 0..500). Why this many: the RMSE² of a
-/// target is a mean of squared 2-D Gaussian errors, whose relative
-/// standard deviation is at most √(2/R); over R = 500 runs and 8 targets
-/// (correlated through the shared biases) the standard error of the
-/// aggregate RMSE/√CRLB ratio comes out near 1.5 % (printed below), so the
-/// 10 % and 5 % requirements sit 6 and 3 standard errors away from 1.
+/// 500 independent draws (seeds 0..500). Every statistic below is compared
+/// with its expectation in units of its own standard error, computed from
+/// the same runs (the spread of the per-run values over √R), and allowed
+/// four of them: with some 30 comparisons in the test, a false alarm from
+/// noise alone has probability below 0.2 %. At R = 500 the standard errors
+/// come out near 1.2 % for the RMSE/√CRLB ratios and near 5 % for a
+/// target's variance ratio (printed below), so the test tells a 5 %
+/// inefficiency from none.
 const RUNS: u64 = 500;
+
+/// How many standard errors a statistic may sit from its expectation.
+const TOLERANCE_SE: f64 = 4.0;
+
+/// Mean and standard error of the mean.
+fn mean_se(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
 
 struct Tally {
     sq: Vec<f64>,            // per run: Σ_p ‖e_p‖²
@@ -117,13 +130,12 @@ fn paper_scenario_monte_carlo() {
         paper.failures
     );
     assert_eq!(pipeline.failures + ml.failures, 0);
-    // The Frobenius weighting is not efficient. The paper study measured
-    // 1.115 on its 200 runs; these 500 runs have a standard error of about
-    // 0.013, so 1.115 ± 4 of them: measurably above the bound, and not
-    // worse than the study.
-    assert!((rpp - 1.115).abs() < 4.0 * 0.013, "paper ratio {rpp}");
-    assert!((rp - 1.0).abs() < 0.10, "pipeline ratio {rp}");
-    assert!((rm - 1.0).abs() < 0.05, "ML ratio {rm}");
+    // The ML-weighted pipeline and its refinement reach the bound; the
+    // Frobenius weighting is measurably less efficient (how much less, its
+    // own covariance predicts: checked below).
+    assert!((rp - 1.0).abs() < TOLERANCE_SE * sp, "pipeline ratio {rp} ± {sp}");
+    assert!((rm - 1.0).abs() < TOLERANCE_SE * sm, "ML ratio {rm} ± {sm}");
+    assert!(rpp - 1.0 > TOLERANCE_SE * spp, "paper ratio {rpp} ± {spp}");
 
     // Minimum costs: the exact model's is χ²(P(M+1) − 2P − P − M) = χ²(54),
     // the pseudo-linear CTLS cost's is χ²(P(M+1) − 4P − M) = χ²(46). The
@@ -138,30 +150,36 @@ fn paper_scenario_monte_carlo() {
     assert!((ml.mean_cost() - dof_ml).abs() < 4.0 * (2.0 * dof_ml / RUNS as f64).sqrt());
     assert!((ctls_mean - dof_ctls).abs() < 4.0 * (2.0 * dof_ctls / RUNS as f64).sqrt());
 
-    // Predicted against Monte Carlo covariance, per target. The trace of a
-    // sample covariance of 500 errors has relative standard deviation at
-    // most √(2/500) ≈ 0.063: ±0.2 is over 3 of them. The whitened error
-    // eᵀC⁻¹e has mean 2; pooled over 500 runs its mean has standard
-    // deviation 0.063 per target, 0.3 allows for the correlation between
-    // targets.
+    // Predicted against Monte Carlo covariance, per target: the mean
+    // squared error over the mean predicted variance, and the whitened
+    // error eᵀC⁻¹e (mean 2), averaged over the targets of each run (the
+    // targets share the biases, so the per-run average carries their
+    // correlation into its standard error).
     for (name, t) in [("pipeline", &pipeline), ("ML", &ml), ("paper as printed", &paper)] {
-        let mut whitened = 0.0;
+        let mut whitened_per_run = vec![0.0; RUNS as usize];
         for p in 0..np {
-            let mc: f64 = t.err[p].iter().map(|e| e[0] * e[0] + e[1] * e[1]).sum::<f64>() / RUNS as f64;
-            let ratio = mc / t.cov[p].trace();
-            eprintln!("{name} target {p}: Monte Carlo / predicted position variance {ratio:.3}");
-            assert!((ratio - 1.0).abs() < 0.2, "{name} target {p}: ratio {ratio}");
+            let sq: Vec<f64> = t.err[p].iter().map(|e| e[0] * e[0] + e[1] * e[1]).collect();
+            let (mc, se) = mean_se(&sq);
+            let trace = t.cov[p].trace();
+            let (ratio, ratio_se) = (mc / trace, se / trace);
+            eprintln!(
+                "{name} target {p}: Monte Carlo / predicted position variance {ratio:.3} ± {ratio_se:.3}"
+            );
+            assert!(
+                (ratio - 1.0).abs() < TOLERANCE_SE * ratio_se,
+                "{name} target {p}: ratio {ratio} ± {ratio_se}"
+            );
             let inv = t.cov[p].try_inverse().expect("positive definite");
-            whitened += t.err[p]
-                .iter()
-                .map(|e| {
-                    let v = nalgebra::Vector2::new(e[0], e[1]);
-                    (v.transpose() * inv * v)[(0, 0)]
-                })
-                .sum::<f64>()
-                / (RUNS as f64 * np as f64);
+            for (w, e) in whitened_per_run.iter_mut().zip(&t.err[p]) {
+                let v = nalgebra::Vector2::new(e[0], e[1]);
+                *w += (v.transpose() * inv * v)[(0, 0)] / np as f64;
+            }
         }
-        eprintln!("{name}: mean whitened squared error {whitened:.3} (2 expected)");
-        assert!((whitened - 2.0).abs() < 0.3);
+        let (whitened, se) = mean_se(&whitened_per_run);
+        eprintln!("{name}: mean whitened squared error {whitened:.3} ± {se:.3} (2 expected)");
+        assert!(
+            (whitened - 2.0).abs() < TOLERANCE_SE * se,
+            "{name}: {whitened} ± {se}"
+        );
     }
 }

@@ -86,12 +86,23 @@ fn errors(sc: &Scenario, est: &RadarState) -> (f64, f64, f64) {
     (pos, az, rg)
 }
 
-/// 1e-6 of the range is the requirement; the estimators reach ~1e-11.
-const TOL: f64 = 1e-6;
+/// With exact equations (the robust DOA form, the exact model) noise-free
+/// data are fitted exactly, and what is left is the stopping rule (a last
+/// scaled step below ~1e-8 standard deviations, far below 1e-9 of the
+/// range), rounding, and one deliberate offset: the dependent LS divides
+/// by the coordinates (eq. 22) and keeps each at least 1e-9 of the range
+/// from zero, so a target exactly on an axis (this scenario has four)
+/// comes back 1e-9 of its range off it. Hence twice that. The tan form is a first-order expansion in the
+/// azimuth bias, so its minimum is not the truth; the posterior iteration
+/// corrects the data until the azimuth-bias correction is below
+/// ε₄ = 1e-7 rad, which leaves an error up to ε₄ in angle, ε₄ of the range
+/// in position.
+const TOL_EXACT: f64 = 2e-9;
+const TOL_TAN: f64 = 1e-7;
 
 #[test]
 fn every_estimator_recovers_noise_free_truth() {
-    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut worst = [(0.0f64, 0.0f64, 0.0f64); 2];
     let mut cases = 0;
     for model in all_models() {
         for form in [DoaForm::Robust, DoaForm::Tan] {
@@ -114,11 +125,17 @@ fn every_estimator_recovers_noise_free_truth() {
                         "{model:?} {form:?} {weighting:?} {refinement:?}"
                     );
                     let e = errors(&sc, &est.state);
+                    let (tol, k) = if form == DoaForm::Tan {
+                        (TOL_TAN, 1)
+                    } else {
+                        (TOL_EXACT, 0)
+                    };
                     assert!(
-                        e.0 < TOL && e.1 < TOL && e.2 < TOL,
+                        e.0 < tol && e.1 < tol && e.2 < tol,
                         "{model:?} {form:?} {weighting:?} {refinement:?}: {e:?}"
                     );
-                    worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+                    let w = &mut worst[k];
+                    *w = (w.0.max(e.0), w.1.max(e.1), w.2.max(e.2));
                     cases += 1;
                 }
             }
@@ -131,15 +148,20 @@ fn every_estimator_recovers_noise_free_truth() {
         ] {
             assert!(est.report.converged, "{model:?}");
             let e = errors(&sc, &est.state);
-            assert!(e.0 < TOL && e.1 < TOL && e.2 < TOL, "{model:?}: {e:?}");
-            worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+            assert!(
+                e.0 < TOL_EXACT && e.1 < TOL_EXACT && e.2 < TOL_EXACT,
+                "{model:?}: {e:?}"
+            );
+            let w = &mut worst[0];
+            *w = (w.0.max(e.0), w.1.max(e.1), w.2.max(e.2));
             cases += 1;
         }
     }
     eprintln!(
-        "noise-free recovery over {cases} estimator runs: worst position error {:.1e} of range, \
-         azimuth bias {:.1e} rad, range bias {:.1e} × 100 km",
-        worst.0, worst.1, worst.2
+        "noise-free recovery over {cases} estimator runs, worst errors (position of range, azimuth \
+         bias rad, range bias × 100 km): exact equations {:.1e} {:.1e} {:.1e}, tan form {:.1e} {:.1e} \
+         {:.1e}",
+        worst[0].0, worst[0].1, worst[0].2, worst[1].0, worst[1].1, worst[1].2
     );
 }
 
