@@ -76,35 +76,67 @@ impl BlockProblem for Blocked<'_> {
     }
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(48))]
-
-    /// Both statements give the same solve, bit for bit: iterates, cost,
-    /// report and covariance (the block path sums every term in the row
-    /// path's order), with either linear solver and either weighting.
-    #[test]
-    fn block_rows_solve_exactly_as_single_rows(seed in any::<u64>(), blocks in 2usize..6, bs in 1usize..4,
-                                               shared in 0usize..4, frobenius in any::<bool>(),
-                                               schur in any::<bool>()) {
+/// Both statements give the same solve, bit for bit: iterates, cost,
+/// report and covariance (the block path sums every term in the row path's
+/// order), with either linear solver and either weighting.
+///
+/// A case where both statements fail alike (an error, no covariance)
+/// compares less, so those are counted: the random problems are built
+/// solvable, and more than 5 % of such comparisons fails the test.
+#[test]
+fn block_rows_solve_exactly_as_single_rows() {
+    const CASES: u32 = 48;
+    let skipped = std::cell::Cell::new(0usize);
+    let mut runner = proptest::test_runner::TestRunner::new(common::proptest_config(CASES));
+    let strategy = (
+        any::<u64>(),
+        2usize..6,
+        1usize..4,
+        0usize..4,
+        any::<bool>(),
+        any::<bool>(),
+    );
+    let outcome = runner.run(&strategy, |(seed, blocks, bs, shared, frobenius, schur)| {
         let mut r = rng(seed);
         let rows_per_block = bs + shared + 2;
         let p = RandomRows::random(&mut r, blocks, bs, shared, rows_per_block);
-        let blocked = Blocked { rows: &p, rows_per_block, fault: Fault::None };
+        let blocked = Blocked {
+            rows: &p,
+            rows_per_block,
+            fault: Fault::None,
+        };
         let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
         let check = check_block_rows(&blocked, &x0).expect("valid statement");
         prop_assert!(check.worst_equation.is_none(), "{check:?}");
-        let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
-        let ls = if schur { LinearSolver::Schur } else { LinearSolver::Dense };
-        let (a, b) = (solver(ls, w).solve_separable(&p, &x0), solver(ls, w).solve_separable(&blocked, &x0));
+        let w = if frobenius {
+            Weighting::Frobenius
+        } else {
+            Weighting::MaximumLikelihood
+        };
+        let ls = if schur {
+            LinearSolver::Schur
+        } else {
+            LinearSolver::Dense
+        };
+        let (a, b) = (
+            solver(ls, w).solve_separable(&p, &x0),
+            solver(ls, w).solve_separable(&blocked, &x0),
+        );
         prop_assert_eq!(a.is_ok(), b.is_ok());
-        let (Ok(a), Ok(b)) = (a, b) else { return Ok(()) };
+        let (Ok(a), Ok(b)) = (a, b) else {
+            skipped.set(skipped.get() + 1);
+            return Ok(());
+        };
         prop_assert_eq!(&a.x, &b.x);
         prop_assert_eq!(a.cost.to_bits(), b.cost.to_bits());
         prop_assert_eq!(a.report.iterations, b.report.iterations);
         prop_assert_eq!(a.report.termination, b.report.termination);
         match (&a.covariance, &b.covariance) {
             (Ok(ca), Ok(cb)) => prop_assert_eq!(ca.to_dense(), cb.to_dense()),
-            (ca, cb) => prop_assert_eq!(ca.is_ok(), cb.is_ok()),
+            (ca, cb) => {
+                prop_assert_eq!(ca.is_ok(), cb.is_ok());
+                skipped.set(skipped.get() + 1);
+            }
         }
         // The solve's covariance (its information assembled with the last
         // linearisation when that was expected to be the last) is the one a
@@ -112,9 +144,20 @@ proptest! {
         let separate = solver(ls, w).covariance_separable(&blocked, &b.x);
         match (&b.covariance, &separate) {
             (Ok(cb), Ok(cs)) => prop_assert_eq!(cb.to_dense(), cs.to_dense()),
-            (cb, cs) => prop_assert_eq!(cb.is_ok(), cs.is_ok()),
+            (cb, cs) => {
+                prop_assert_eq!(cb.is_ok(), cs.is_ok());
+                skipped.set(skipped.get() + 1);
+            }
         }
-    }
+        Ok(())
+    });
+    outcome.unwrap_or_else(|e| panic!("{e}"));
+    let skipped = skipped.get();
+    eprintln!("block_rows_solve_exactly_as_single_rows: {skipped} comparisons skipped over {CASES} cases");
+    assert!(
+        skipped * 20 <= CASES as usize,
+        "{skipped} of {CASES} cases compared less"
+    );
 }
 
 /// A linearisation of a problem with a block statement is stated by blocks

@@ -43,7 +43,7 @@ fn sigma_condition(p: &Quadratic, x: &[f64]) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(common::proptest_config(64))]
 
     #[test]
     fn classical_problems(seed in any::<u64>(), n in 3usize..9, l in 1usize..4, extra in 0usize..4,

@@ -21,19 +21,29 @@ fn tight(linear_solver: LinearSolver, weighting: Weighting, max_iterations: usiz
     CtlsSolver::new(options).expect("valid options")
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
-
-    /// The two paths solve the same Newton systems: the same iterates to
-    /// rounding, the same minimum and the same covariance, to 1e-9
-    /// relative.
-    #[test]
-    fn schur_agrees_with_dense(seed in any::<u64>(), blocks in 2usize..7, bs in 1usize..4, shared in 0usize..4,
-                               frobenius in any::<bool>()) {
+/// The two paths solve the same Newton systems: the same iterates to
+/// rounding, the same minimum and the same covariance, to 1e-9 relative.
+///
+/// A case where both paths fail alike (an error, no convergence, no
+/// covariance) compares nothing, so those are counted: the random problems
+/// are built solvable (perturbation coefficients near 3, starts within a
+/// fraction of a unit), and more than 5 % of such comparisons fails the
+/// test.
+#[test]
+fn schur_agrees_with_dense() {
+    const CASES: u32 = 64;
+    let skipped = std::cell::Cell::new(0usize);
+    let mut runner = proptest::test_runner::TestRunner::new(common::proptest_config(CASES));
+    let strategy = (any::<u64>(), 2usize..7, 1usize..4, 0usize..4, any::<bool>());
+    let outcome = runner.run(&strategy, |(seed, blocks, bs, shared, frobenius)| {
         let mut r = rng(seed);
         let p = RandomRows::random(&mut r, blocks, bs, shared, bs + shared + 3);
         let x0: Vec<f64> = (0..p.layout.len()).map(|_| 0.3 * normal(&mut r)).collect();
-        let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
+        let w = if frobenius {
+            Weighting::Frobenius
+        } else {
+            Weighting::MaximumLikelihood
+        };
         let rel = |a: &[f64], b: &[f64]| {
             let scale = a.iter().fold(1.0f64, |m, v| m.max(v.abs()));
             a.iter().zip(b).map(|(u, v)| (u - v).abs()).fold(0.0, f64::max) / scale
@@ -44,28 +54,66 @@ proptest! {
             tight(LinearSolver::Schur, w, 3).solve_separable(&p, &x0),
         );
         prop_assert_eq!(d3.is_ok(), s3.is_ok());
-        let (Ok(d3), Ok(s3)) = (d3, s3) else { return Ok(()) };
-        prop_assert!(rel(&d3.x, &s3.x) <= 1e-9, "after 3 iterations: {:e}", rel(&d3.x, &s3.x));
+        let (Ok(d3), Ok(s3)) = (d3, s3) else {
+            skipped.set(skipped.get() + 1);
+            return Ok(());
+        };
+        prop_assert!(
+            rel(&d3.x, &s3.x) <= 1e-9,
+            "after 3 iterations: {:e}",
+            rel(&d3.x, &s3.x)
+        );
         // Converged with tight tolerances: the same minimum.
-        let dense = tight(LinearSolver::Dense, w, 200).solve_separable(&p, &x0).expect("evaluable");
-        let schur = tight(LinearSolver::Schur, w, 200).solve_separable(&p, &x0).expect("evaluable");
-        if dense.report.termination.converged() && schur.report.termination.converged() {
-            prop_assert!(rel(&dense.x, &schur.x) <= 1e-9, "minimum: {:e}", rel(&dense.x, &schur.x));
+        let dense = tight(LinearSolver::Dense, w, 200)
+            .solve_separable(&p, &x0)
+            .expect("evaluable");
+        let schur = tight(LinearSolver::Schur, w, 200)
+            .solve_separable(&p, &x0)
+            .expect("evaluable");
+        prop_assert_eq!(
+            dense.report.termination.converged(),
+            schur.report.termination.converged()
+        );
+        if dense.report.termination.converged() {
+            prop_assert!(
+                rel(&dense.x, &schur.x) <= 1e-9,
+                "minimum: {:e}",
+                rel(&dense.x, &schur.x)
+            );
             prop_assert!((dense.cost - schur.cost).abs() <= 1e-9 * dense.cost.max(1.0));
+        } else {
+            skipped.set(skipped.get() + 1);
         }
         // The covariance at one point, from either factorisation.
         let cd = tight(LinearSolver::Dense, w, 1).covariance_separable(&p, &dense.x);
         let cs = tight(LinearSolver::Schur, w, 1).covariance_separable(&p, &dense.x);
         prop_assert_eq!(cd.is_ok(), cs.is_ok());
+        if cd.is_err() {
+            skipped.set(skipped.get() + 1);
+        }
         if let (Ok(cd), Ok(cs)) = (cd, cs) {
             let (md, ms) = (cd.to_dense(), cs.to_dense());
-            prop_assert!((&md - &ms).norm_max() <= 1e-9 * md.norm_max(), "covariance differs");
+            prop_assert!(
+                (&md - &ms).norm_max() <= 1e-9 * md.norm_max(),
+                "covariance differs"
+            );
             // Exact 1-norm condition against its estimate: an estimate of
             // ‖A⁻¹‖₁ never exceeds it, and is rarely far below.
             let (rd, rs) = (cd.reciprocal_condition(), cs.reciprocal_condition());
-            prop_assert!(rs >= rd * (1.0 - 1e-9) && rs <= 10.0 * rd, "rcond {rd} vs estimate {rs}");
+            prop_assert!(
+                rs >= rd * (1.0 - 1e-9) && rs <= 10.0 * rd,
+                "rcond {rd} vs estimate {rs}"
+            );
         }
-    }
+        Ok(())
+    });
+    outcome.unwrap_or_else(|e| panic!("{e}"));
+    let skipped = skipped.get();
+    eprintln!("schur_agrees_with_dense: {skipped} comparisons skipped over {CASES} cases");
+    assert!(
+        skipped * 20 <= CASES as usize,
+        "{skipped} of {CASES} cases compared nothing"
+    );
 }
 
 #[test]
@@ -86,8 +134,9 @@ fn schur_handles_a_layout_without_shared_unknowns_and_one_without_blocks() {
     }
 }
 
-/// Systems reuse the storage that earlier solves on the thread left
-/// behind, uncleared: a solve must not depend on what was there before.
+/// Systems reuse the storage that earlier solves given the same workspace
+/// left behind, uncleared: a solve must not depend on what was there
+/// before.
 #[test]
 fn reused_system_storage_does_not_change_a_solve() {
     let mut r = rng(21);
@@ -95,18 +144,20 @@ fn reused_system_storage_does_not_change_a_solve() {
     let b = RandomRows::random(&mut r, 6, 2, 3, 7);
     assert_eq!(a.layout, b.layout);
     let x0 = vec![0.1; a.layout.len()];
-    let solve = |p: &RandomRows| {
+    let solve = |p: &RandomRows, ws: &mut ctls_core::Workspace| {
         let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood)
-            .solve_separable(p, &x0)
+            .solve_separable_in(p, &x0, ws)
             .expect("ok");
         let cov = s.covariance.as_ref().expect("covariance").to_dense();
         (s.x, s.cost, cov)
     };
-    // A fresh thread has nothing to reuse.
-    let fresh_b = std::thread::scope(|sc| sc.spawn(|| solve(&b)).join().expect("thread"));
-    let first_a = solve(&a);
-    let then_b = solve(&b);
-    let again_a = solve(&a);
+    // A fresh workspace has nothing to reuse; a shared one hands each solve
+    // what the last one left.
+    let fresh_b = solve(&b, &mut ctls_core::Workspace::new());
+    let ws = &mut ctls_core::Workspace::new();
+    let first_a = solve(&a, ws);
+    let then_b = solve(&b, ws);
+    let again_a = solve(&a, ws);
     assert_eq!(first_a.0, again_a.0);
     assert_eq!(first_a.1.to_bits(), again_a.1.to_bits());
     assert_eq!(then_b.0, fresh_b.0);

@@ -191,7 +191,7 @@ fn ml_cost_is_chi_squared_and_covariance_matches() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    #![proptest_config(common::proptest_config(200))]
 
     /// From a poor start Newton either converges or says it did not; it
     /// never returns a NaN, never panics, and never increases the cost.

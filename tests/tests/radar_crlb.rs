@@ -173,7 +173,7 @@ fn azimuth_helps_only_without_per_target_biases() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(48))]
+    #![proptest_config(ctls_tests::proptest_config(48))]
 
     /// The §6 property on random geometries: the Schur complement of the
     /// per-target azimuth biases cancels the azimuth information exactly.

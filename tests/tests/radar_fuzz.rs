@@ -99,7 +99,7 @@ fn assert_finite(est: &Estimate) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(192))]
+    #![proptest_config(ctls_tests::proptest_config(192))]
 
     #[test]
     fn estimators_never_panic_or_return_nan((obs, truth) in case()) {
@@ -334,7 +334,7 @@ fn any_state() -> impl Strategy<Value = RadarState> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(ctls_tests::proptest_config(256))]
 
     /// Every public entry point that takes a state checks it against the
     /// case: a state of the wrong shape is a typed error naming the field

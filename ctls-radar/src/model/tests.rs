@@ -60,7 +60,7 @@ fn off_truth(seed: u64, m: usize, p: usize, model: BiasModel) -> (crate::geometr
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(96))]
+    #![proptest_config(proptest_config(96))]
 
     #[test]
     fn model_derivatives_match_finite_differences(
@@ -87,7 +87,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(96))]
+    #![proptest_config(proptest_config(96))]
 
     /// Each model states its rows a target at a time exactly as it states
     /// them one at a time (the solver's two paths then give the same bits),
@@ -149,4 +149,15 @@ fn residuals_vanish_at_the_truth() {
             }
         }
     }
+}
+
+/// The property tests' configuration: `cases` cases from a fixed seed, so
+/// that `cargo test` explores the same cases on every machine; set
+/// `PROPTEST_RNG_SEED` to explore others.
+fn proptest_config(cases: u32) -> proptest::test_runner::Config {
+    let mut config = proptest::test_runner::Config::with_cases(cases);
+    if config.rng_seed == proptest::test_runner::RngSeed::Random {
+        config.rng_seed = proptest::test_runner::RngSeed::Fixed(20_261_213);
+    }
+    config
 }
