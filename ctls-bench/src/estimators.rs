@@ -1,10 +1,10 @@
 //! The estimators the study compares, by name.
 
-use ctls_core::Weighting;
+use ctls_core::{Curvature, LinearWeights, SolverOptions, Weighting};
 use ctls_radar::baselines::{dependent_posterior_ils, ignore_biases, two_step_wls};
 use ctls_radar::{
-    DoaForm, Estimate, LocateOptions, Observations, PipelineOptions, Refinement, Result, locate,
-    paper_pipeline,
+    DoaForm, Estimate, InitialGuess, LocateOptions, Observations, PipelineOptions, Refinement, Result,
+    ctls_step, dependent_ls, initial_guess, locate, ls_start, paper_pipeline,
 };
 
 /// A named estimator.
@@ -80,6 +80,49 @@ pub fn all() -> Vec<Estimator> {
             key: "dp_ils",
             label: "dependent posterior ILS (Yi et al. style)",
             run: |o| dependent_posterior_ils(o, &PipelineOptions::default()),
+        },
+    ]
+}
+
+/// One pass of the pseudo-linear pipeline from the azimuth-ray guess: the
+/// LS start and the CTLS step.
+fn ctls_pass(o: &Observations, curvature: Curvature) -> Result<ctls_radar::CtlsEstimate> {
+    let guess = initial_guess(o, InitialGuess::AzimuthRay);
+    let ml = Weighting::MaximumLikelihood;
+    let start = ls_start(o, DoaForm::Robust, ml, LinearWeights::Ctls(ml), &guess)?;
+    let mut solver = SolverOptions::default();
+    solver.curvature = curvature;
+    solver.gradient_tolerance = PipelineOptions::default().solver.gradient_tolerance;
+    ctls_step(o, &start, &solver)
+}
+
+/// The ablations of the paper's algorithm: its step 3 (the dependent LS)
+/// and the curvature of its Newton step, each from the same starts.
+pub fn ablations() -> Vec<Estimator> {
+    vec![
+        Estimator {
+            key: "ctls_only",
+            label: "one pass: LS start + CTLS (R free, no dependent LS)",
+            run: |o| Ok(ctls_pass(o, Curvature::Newton)?.to_estimate(o)),
+        },
+        Estimator {
+            key: "ctls_dls",
+            label: "one pass: LS start + CTLS + dependent LS",
+            run: |o| dependent_ls(o, &ctls_pass(o, Curvature::Newton)?),
+        },
+        Estimator {
+            key: "proposed_robust_ml",
+            label: "proposed: robust DOA, ML weighting (Newton)",
+            run: |o| paper_pipeline(o, &pipeline(DoaForm::Robust, Weighting::MaximumLikelihood)),
+        },
+        Estimator {
+            key: "proposed_gauss_newton",
+            label: "proposed: robust DOA, ML weighting, Gauss–Newton",
+            run: |o| {
+                let mut options = pipeline(DoaForm::Robust, Weighting::MaximumLikelihood);
+                options.solver.curvature = Curvature::GaussNewton;
+                paper_pipeline(o, &options)
+            },
         },
     ]
 }

@@ -466,6 +466,45 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
     sweep_table(&mut md, "σ_θ (rad)", &s6);
     md.push_str("![fig6](fig6.svg)\n\n");
 
+    // Beyond the paper: the ablations, at the paper's noise and where the
+    // linearisations start to differ.
+    md.push_str(
+        "## Beyond the paper — step 3 and the Newton curvature
+
+One pass of LS start and CTLS without \
+         and with the dependent LS (the paper's step 3), from the same starts; the whole pipeline with \
+         Newton (the paper's eq. 14) and with Gauss–Newton curvature.\n\n",
+    );
+    let ablations = estimators::ablations();
+    let s7 = sweep(
+        "ablations",
+        &base,
+        &[0.1, 1e3, 1e4],
+        |t| NoiseLevels {
+            azimuth_std: base.noise.azimuth_std,
+            bistatic_range_std: c * t * 1e-9,
+        },
+        &ablations,
+        runs,
+        50_000_000,
+    );
+    sweep_table(&mut md, "σ_τ (ns)", &s7);
+    md.push_str("\nMean iterations over all stages:\n\n| σ_τ (ns) |");
+    for e in &ablations {
+        let _ = write!(md, " {} |", e.key);
+    }
+    md.push('\n');
+    md.push_str(&"|---".repeat(ablations.len() + 1));
+    md.push_str("|\n");
+    for (x, p) in s7.x.iter().zip(&s7.points) {
+        let _ = write!(md, "| {x:.0e} |");
+        for e in &p.estimators {
+            let _ = write!(md, " {:.1} |", e.mean_iterations);
+        }
+        md.push('\n');
+    }
+    md.push('\n');
+
     // Beyond the paper: what the azimuth contributes under each bias model,
     // at a TDOA noise where it can matter (σ_τ = 100 ns, σ_u = 30 m).
     let mut series = Vec::new();

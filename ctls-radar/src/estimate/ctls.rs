@@ -80,6 +80,19 @@ impl CtlsEstimate {
         ))
     }
 
+    /// The estimate as it stands, without re-imposing `R_p = ‖r_p‖`:
+    /// positions and biases, the CTLS step's covariance, its stages, and
+    /// the exact-model cost of the state (what the dependent LS is compared
+    /// against).
+    pub fn to_estimate(&self, obs: &Observations) -> super::Estimate {
+        let cost = super::exact_cost(obs, &self.state);
+        super::Estimate {
+            state: self.state.clone(),
+            covariance: self.covariance.clone(),
+            report: super::EstimateReport::from_stages(self.stages.clone(), true, 1, cost),
+        }
+    }
+
     /// The DOA form of the equations it was solved with.
     pub fn doa_form(&self) -> DoaForm {
         self.form
