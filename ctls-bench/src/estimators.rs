@@ -74,7 +74,8 @@ pub fn all() -> Vec<Estimator> {
         Estimator {
             key: "two_step_wls",
             label: "two-step WLS (Wang & Ho style)",
-            run: |o| two_step_wls(o, 20),
+            // The Newton solves' budget (SolverOptions::max_iterations).
+            run: |o| two_step_wls(o, SolverOptions::default().max_iterations),
         },
         Estimator {
             key: "dp_ils",

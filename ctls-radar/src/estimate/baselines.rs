@@ -56,6 +56,8 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
     let solver = {
         let mut o = SolverOptions::default();
         o.max_iterations = max_reweights.max(1);
+        // The proposed pipeline's tolerance: the same stopping rule.
+        o.gradient_tolerance = PipelineOptions::default().solver.gradient_tolerance;
         o
     };
     let stage1 = iterated_ls(obs, stage0, weights, &solver, &mut ctls_core::Workspace::new())?;

@@ -218,8 +218,11 @@ pub(crate) fn weighted_ls_step(
     ))
 }
 
-/// Iterated weighted LS from `start` until the largest change of an unknown
-/// is below 1e-10 of its magnitude (plus 1e-9) or 50 iterations.
+/// Iterated weighted LS from `start`, with the Newton solves' budget
+/// (`solver.max_iterations`) and the same kind of stopping rule: the step in
+/// the solver's scaled units (`dⱼ = √GNⱼⱼ`, so that 1 is about one standard
+/// deviation) below `gradient_tolerance · (1 + √f)`, what the Newton solver's
+/// gradient rule leaves of its last step.
 pub(crate) fn iterated_ls(
     obs: &Observations,
     start: CtlsEstimate,
@@ -227,24 +230,27 @@ pub(crate) fn iterated_ls(
     solver: &SolverOptions,
     ws: &mut Workspace,
 ) -> Result<CtlsEstimate> {
-    let max_iterations = 50.min(solver.max_iterations.max(1));
+    // The same budget as the Newton solves it stands in for.
+    let max_iterations = solver.max_iterations.max(1);
     let initial_cost = pseudo_linear_cost(obs, &start);
     let mut current = start;
     let mut termination = Termination::MaxIterations;
     let mut iterations = 0;
     for _ in 0..max_iterations {
         iterations += 1;
-        let next = weighted_ls_step(obs, weights, solver.linear_solver, &current, ws)?;
-        let moved = next
+        let d = scaling(obs, &current, weights)?;
+        let mut next = weighted_ls_step(obs, weights, solver.linear_solver, &current, ws)?;
+        let step = next
             .x
             .iter()
             .zip(&current.x)
-            .map(|(a, b)| (a - b).abs() / (1e-9 + 1e-10 * b.abs()))
+            .zip(&d)
+            .map(|((a, b), d)| d * (a - b).abs())
             .fold(0.0, f64::max);
-        let mut next = next;
+        let f = pseudo_linear_cost(obs, &next);
         next.stages.truncate(current.stages.len());
         current = next;
-        if moved <= 1.0 {
+        if step <= solver.gradient_tolerance * (1.0 + f.sqrt()) {
             termination = Termination::StepTolerance;
             break;
         }
@@ -260,6 +266,26 @@ pub(crate) fn iterated_ls(
         ),
     });
     Ok(current)
+}
+
+/// The Newton solver's scaling of the unknowns for the weighted LS at `at`:
+/// `dⱼ = √(2 Σᵢ (∂rᵢ/∂xⱼ)² / vᵢ)`, `vᵢ` the rows' frozen variances.
+fn scaling(obs: &Observations, at: &CtlsEstimate, weights: LinearWeights) -> Result<Vec<f64>> {
+    let stage = |source| RadarError::Stage {
+        stage: "the iterated LS",
+        source,
+    };
+    let model = PseudoLinear::new(obs.frame(), at.unknowns.clone(), at.form, &at.x);
+    let linear = Linearized::new(&model, &at.x, weights).map_err(stage)?;
+    let mut d2 = vec![0.0; at.x.len()];
+    ctls_core::for_each_row(&linear, &at.x, ctls_core::Order::Gradient, |i, row| {
+        let v = ctls_core::SeparableProblem::noise_variance(&linear, i);
+        for (&j, g) in row.vars.iter().zip(row.grad_r) {
+            d2[j] += 2.0 * g * g / v;
+        }
+    })
+    .map_err(stage)?;
+    Ok(d2.into_iter().map(f64::sqrt).collect())
 }
 
 /// The CTLS cost of the pseudo-linear equations at `est` (`∞` if it cannot
