@@ -19,9 +19,14 @@
 //!
 //! A problem is stated through [`CtlsProblem`] (general: dense `B`,
 //! `H` may depend on `X`) or [`SeparableProblem`] (each equation carries one
-//! noise term: `O(N)` work, block structure). [`LinearCtls`] is the
-//! classical case with constant `H`, `Z` and explicit `Fⱼ`. The derivation
-//! is in `docs/ctls-derivation.md` of the repository.
+//! noise term: `O(N)` work), which states each equation once as a
+//! fixed-size [`Row`] pushed into a [`RowWriter`]; a separable problem whose
+//! equations group by local blocks also implements [`BlockProblem`], and
+//! the solver then eliminates the blocks (a Schur complement) in time
+//! linear in their number, reusing memory across solves through a
+//! [`Workspace`]. [`LinearCtls`] is the classical case with constant `H`,
+//! `Z` and explicit `Fⱼ`. The derivation is in `docs/ctls-derivation.md` of
+//! the repository; `examples/bearing_only.rs` states a problem of its own.
 //!
 //! # Example: a straight line through points noisy in both coordinates
 //!
