@@ -30,19 +30,15 @@ pub struct LocateOptions {
     /// Gradient tolerance of the pipeline's Newton solves when the ML
     /// refinement follows. The refinement re-converges over positions and
     /// biases jointly to `pipeline.solver.gradient_tolerance`, so the
-    /// pipeline need only hand it a start in the right basin; the local
-    /// steps are left to the refinement, which takes them for every unknown
-    /// at once on a smaller problem. The rule is the solver's relative one
+    /// pipeline need only hand it a start in the right basin and leave the
+    /// local steps to the refinement, which takes them for every unknown at
+    /// once on a smaller problem. The rule is the solver's relative one
     /// (`maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)`), so how much CTLS work it leaves
-    /// depends on the size: on the paper's scenario the CTLS step takes one
-    /// Newton iteration instead of four and the refinement two instead of
-    /// one; from P ≈ 1000 targets on, the LS start already meets it and the
-    /// refinement starts from the dependent LS of the LS start (3–4
-    /// iterations instead of 1–3 after 4–14 CTLS iterations); at high noise
-    /// most iterations go (σ_τ = 10⁴ ns, paper scenario: 56 → 14 per case
-    /// over all stages). The final estimates move by less than 1e-6 of their
-    /// standard deviation in every case measured. `None`: the pipeline's own
-    /// tolerance, which runs the CTLS step to convergence. Default
+    /// depends on the size: on large cases the LS start may already meet it,
+    /// and the refinement then starts from the dependent LS of the LS start.
+    /// The final estimates move by less than 1e-6 of their standard
+    /// deviations (the `radar_shortcuts` test checks it). `None`: the pipeline's
+    /// own tolerance, which runs the CTLS step to convergence. Default
     /// `Some(0.5)`.
     pub handoff_tolerance: Option<f64>,
 }

@@ -74,9 +74,8 @@ pub struct PipelineOptions {
     /// eqs. 23–24: if its Newton solves stopped at a minimum (scaled
     /// gradient below tolerance), that minimum seen from the corrected data
     /// is the next pass's warm start and already its minimum, the dependent
-    /// LS returns the same positions, and the next corrections are rounding
-    /// (≤ 4e-11 m and 1e-14 rad measured, against ε₃ = 1e-3 m,
-    /// ε₄ = 1e-7 rad). A pass whose Newton solve stalled (step tolerance,
+    /// LS returns the same positions, and the next corrections are rounding,
+    /// far below ε₃ and ε₄. A pass whose Newton solve stalled (step tolerance,
     /// iteration limit) is followed by the next pass as usual, which carries
     /// on from it. Off: the verifying pass always runs. The tan form and
     /// the Frobenius weighting are not equivariant and always iterate.
@@ -100,10 +99,9 @@ impl Default for PipelineOptions {
             warm_start: true,
             skip_idempotent_passes: true,
             // 1e-8 instead of the core's 1e-10: the last Newton step then
-            // moves an estimate by ~1e-8 of its standard deviation, and one
-            // verification iteration per solve is saved (mean iterations of
-            // the default estimator on the paper case 9.5 → 8.0, positions
-            // unchanged to 1e-11 m).
+            // moves an estimate by ~1e-8 of its standard deviation, far
+            // below its noise, and a verification iteration per solve is
+            // saved.
             solver: {
                 let mut solver = SolverOptions::default();
                 solver.gradient_tolerance = 1e-8;
