@@ -54,7 +54,7 @@ pub fn write_cases(path: &Path, cases: usize) -> BoxResult<()> {
     Ok(())
 }
 
-fn default_cli() -> BoxResult<PathBuf> {
+pub(crate) fn default_cli() -> BoxResult<PathBuf> {
     let exe = std::env::current_exe()?;
     let cli = exe.with_file_name(format!("ctls-radar{}", std::env::consts::EXE_SUFFIX));
     if cli.is_file() {

@@ -9,6 +9,7 @@ mod montecarlo;
 mod paper;
 mod plot;
 mod scale;
+mod scipy;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -73,6 +74,22 @@ enum Command {
         #[arg(long, default_values_t = [1, 2])]
         jobs: Vec<usize>,
     },
+    /// The command line against scipy `least_squares`, side by side on the
+    /// same cases (installs numpy and scipy into `target/scipy-venv`).
+    Scipy {
+        /// The `ctls-radar` binary (default: the one beside this executable).
+        #[arg(long)]
+        cli: Option<PathBuf>,
+        /// Paper cases (in one batch: the process start is amortised).
+        #[arg(long, default_value_t = 2000)]
+        cases: usize,
+        /// Rounds of each measurement (medians are reported).
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
+        /// Only the paper cases (not P = 1000 and 5000).
+        #[arg(long)]
+        small: bool,
+    },
     /// One configuration of `scale` (run in a child process).
     #[command(hide = true)]
     ScaleOne {
@@ -119,6 +136,17 @@ fn main() -> ExitCode {
             cases,
             rounds,
             jobs,
+        })),
+        Command::Scipy {
+            cli,
+            cases,
+            rounds,
+            small,
+        } => print_or_fail(scipy::run(&scipy::ScipyConfig {
+            cli,
+            cases,
+            rounds,
+            large: !small,
         })),
         Command::ScaleOne {
             targets,
