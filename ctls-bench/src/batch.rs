@@ -86,7 +86,8 @@ fn time_once(cli: &Path, input: &Path, jobs: usize) -> BoxResult<f64> {
     }
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median (sorts `v`).
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n % 2 == 1 {

@@ -13,7 +13,7 @@ use std::time::Instant;
 use ctls_radar::{RandomScenario, Scenario, json};
 
 use crate::BoxResult;
-use crate::batch::{default_cli, write_cases};
+use crate::batch::{default_cli, median, write_cases};
 
 /// The scipy rendering of the ML localisation.
 const SCRIPT: &str = include_str!("../scipy/ml_locate.py");
@@ -51,16 +51,6 @@ fn python(dir: &Path) -> BoxResult<PathBuf> {
         }
     }
     Ok(py)
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Each case's target positions.

@@ -186,63 +186,61 @@ fn dependent_row(
     let (aux, x) = (&ctls.unknowns, &ctls.x);
     // Which target owns each local unknown, and what it is.
     let bs = aux.block_size();
-    {
-        let (b, r) = (jet.perturbation, jet.residual);
-        let w = match ctls.weighting {
-            Weighting::MaximumLikelihood => model.noise_variance(i),
-            Weighting::Frobenius => 1.0 / model.frobenius_gram(i).unwrap_or(1.0),
-        };
-        let variance = model.noise_variance(i) * b * b;
-        let weight = 1.0 / (w * b * b);
-        if !(variance.is_finite() && variance > 0.0 && weight.is_finite() && weight > 0.0 && r.is_finite()) {
-            return None;
-        }
-        let mut row = Row {
-            vars: [0; 3],
-            coef: [0.0; 3],
-            n: 0,
-            d: 0.0,
-            variance,
-            weight,
-        };
-        // (Indexed, not copied: two variable-length copies per row were
-        // two calls to memcpy.)
-        for k in 0..jet.vars.len() {
-            let (v, g) = (jet.vars[k], jet.grad_r[k]);
-            if v < aux.shared_start() {
-                let p = v / bs;
-                let rr = x[aux.range(p)].abs().max(1.0);
-                let floor = 1e-9 * rr;
-                match v % bs {
-                    0 => {
-                        let xh = away_from_zero(x[v], floor);
-                        row.add(exact.x(p), g / (2.0 * xh));
-                        row.d += g * xh / 2.0;
-                    }
-                    1 => {
-                        let yh = away_from_zero(x[v], floor);
-                        row.add(exact.y(p), g / (2.0 * yh));
-                        row.d += g * yh / 2.0;
-                    }
-                    2 => {
-                        let rh = away_from_zero(x[v], floor);
-                        row.add(exact.x(p), g / (2.0 * rh));
-                        row.add(exact.y(p), g / (2.0 * rh));
-                        row.d += g * rh / 2.0;
-                    }
-                    _ => {
-                        let ia = exact.azimuth_bias(p).unwrap_or(0);
-                        row.add(ia, g);
-                        row.d += g * x[v];
-                    }
-                }
-            } else {
-                row.add(exact.shared_start() + (v - aux.shared_start()), g);
-                row.d += g * x[v];
-            }
-        }
-        Some(row)
+    let (b, r) = (jet.perturbation, jet.residual);
+    let w = match ctls.weighting {
+        Weighting::MaximumLikelihood => model.noise_variance(i),
+        Weighting::Frobenius => 1.0 / model.frobenius_gram(i).unwrap_or(1.0),
+    };
+    let variance = model.noise_variance(i) * b * b;
+    let weight = 1.0 / (w * b * b);
+    if !(variance.is_finite() && variance > 0.0 && weight.is_finite() && weight > 0.0 && r.is_finite()) {
+        return None;
     }
+    let mut row = Row {
+        vars: [0; 3],
+        coef: [0.0; 3],
+        n: 0,
+        d: 0.0,
+        variance,
+        weight,
+    };
+    // (Indexed, not copied: two variable-length copies per row were
+    // two calls to memcpy.)
+    for k in 0..jet.vars.len() {
+        let (v, g) = (jet.vars[k], jet.grad_r[k]);
+        if v < aux.shared_start() {
+            let p = v / bs;
+            let rr = x[aux.range(p)].abs().max(1.0);
+            let floor = 1e-9 * rr;
+            match v % bs {
+                0 => {
+                    let xh = away_from_zero(x[v], floor);
+                    row.add(exact.x(p), g / (2.0 * xh));
+                    row.d += g * xh / 2.0;
+                }
+                1 => {
+                    let yh = away_from_zero(x[v], floor);
+                    row.add(exact.y(p), g / (2.0 * yh));
+                    row.d += g * yh / 2.0;
+                }
+                2 => {
+                    let rh = away_from_zero(x[v], floor);
+                    row.add(exact.x(p), g / (2.0 * rh));
+                    row.add(exact.y(p), g / (2.0 * rh));
+                    row.d += g * rh / 2.0;
+                }
+                _ => {
+                    let ia = exact.azimuth_bias(p).unwrap_or(0);
+                    row.add(ia, g);
+                    row.d += g * x[v];
+                }
+            }
+        } else {
+            row.add(exact.shared_start() + (v - aux.shared_start()), g);
+            row.d += g * x[v];
+        }
+    }
+    Some(row)
 }
 
 /// The whitened exact-model misfit of one target at `pos` (receiver
