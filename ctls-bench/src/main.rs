@@ -5,6 +5,7 @@
 
 mod batch;
 mod estimators;
+mod excerpts;
 mod montecarlo;
 mod paper;
 mod plot;

@@ -11,6 +11,7 @@ use ctls_radar::{AzimuthBias, BiasModel, NoiseLevels, Point, RangeBias, Scenario
 
 use crate::BoxResult;
 use crate::estimators::{self, Estimator};
+use crate::excerpts::{self, Excerpts};
 use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
 use crate::plot::{Series, line_chart, track_chart};
 
@@ -340,6 +341,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
     let all = estimators::all();
     let runs = cfg.runs;
     let mut md = String::new();
+    let mut ex = Excerpts::default();
     let _ = writeln!(
         md,
         "# The seed paper's §4 on the canonical scenario\n\n{} Monte Carlo runs per point{}; draw r of point i \
@@ -393,6 +395,25 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         true,
         None,
     )?;
+    ex.add(
+        "fig2",
+        excerpts::point(
+            &at_paper,
+            &[
+                "proposed_robust_ml",
+                "ml_refined",
+                "paper_as_printed",
+                "ignore_biases",
+            ],
+        ),
+    );
+    ex.add(
+        "fig4",
+        excerpts::iterations(
+            &at_paper,
+            &["proposed_robust_ml", "two_step_wls", "dp_ils", "paper_as_printed"],
+        ),
+    );
     md.push_str("## Figs. 2 and 4 — at the paper's noise\n\n");
     point_table(&mut md, &at_paper);
     md.push_str("![fig2](fig2.svg)\n\n![fig4](fig4.svg)\n\n");
@@ -429,6 +450,10 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         true,
         Some(cap(&s5)),
     )?;
+    ex.add(
+        "fig5",
+        excerpts::sweep("σ_τ (ns)", &s5.x, &s5.points, &[1e-5, 1e-1, 1e2, 1e3, 1e4, 1e5]),
+    );
     md.push_str("## Fig. 5 — RMSE against σ_τ\n\n");
     sweep_table(&mut md, "σ_τ (ns)", &s5);
     md.push_str("![fig5](fig5.svg)\n\n");
@@ -462,6 +487,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         true,
         Some(cap(&s6)),
     )?;
+    ex.add("fig6", excerpts::sweep("σ_θ (rad)", &s6.x, &s6.points, &s6.x));
     md.push_str("## Fig. 6 — RMSE against σ_θ\n\n");
     sweep_table(&mut md, "σ_θ (rad)", &s6);
     md.push_str("![fig6](fig6.svg)\n\n");
@@ -488,6 +514,11 @@ One pass of LS start and CTLS without \
         runs,
         50_000_000,
     );
+    ex.add("ablations", excerpts::sweep("σ_τ (ns)", &s7.x, &s7.points, &s7.x));
+    ex.add(
+        "ablation_iterations",
+        excerpts::sweep_iterations("σ_τ (ns)", &s7.x, &s7.points),
+    );
     sweep_table(&mut md, "σ_τ (ns)", &s7);
     md.push_str("\nMean iterations over all stages:\n\n| σ_τ (ns) |");
     for e in &ablations {
@@ -508,6 +539,7 @@ One pass of LS start and CTLS without \
     // Beyond the paper: what the azimuth contributes under each bias model,
     // at a TDOA noise where it can matter (σ_τ = 100 ns, σ_u = 30 m).
     let mut series = Vec::new();
+    let mut az_rows = Vec::new();
     md.push_str(
         "## Beyond the paper — the azimuth under each bias model\n\nσ_τ = 100 ns (σ_u = 30 m), σ_θ swept; \
          default estimator and √CRLB.\n\n| σ_θ (rad) |",
@@ -524,10 +556,10 @@ One pass of LS start and CTLS without \
     md.push_str(&"|---".repeat(theta7.len() + 1));
     md.push_str("|\n");
     let ml = estimators::by_keys(&["ml_refined"]);
-    for (i, (az, name)) in [
-        (AzimuthBias::PerTarget, "per_target"),
-        (AzimuthBias::Common, "common"),
-        (AzimuthBias::None, "none"),
+    for (i, (az, name, doc_name)) in [
+        (AzimuthBias::PerTarget, "per_target", "per-target azimuth bias"),
+        (AzimuthBias::Common, "common", "common azimuth bias"),
+        (AzimuthBias::None, "none", "no azimuth bias"),
     ]
     .into_iter()
     .enumerate()
@@ -554,6 +586,13 @@ One pass of LS start and CTLS without \
             "sigma_theta_rad",
             &s,
         )?;
+        az_rows.push((
+            doc_name,
+            s.points
+                .iter()
+                .map(|p| (p.estimators[0].rmse, p.crlb_rms))
+                .collect(),
+        ));
         let _ = write!(md, "| {name}: RMSE (√CRLB) |");
         for p in &s.points {
             let _ = write!(md, " {:.2} ({:.2}) |", p.estimators[0].rmse, p.crlb_rms);
@@ -586,6 +625,8 @@ One pass of LS start and CTLS without \
         None,
     )?;
     md.push_str("\n![azimuth](azimuth_bias_models.svg)\n\n");
+    ex.add("azimuth", excerpts::pairs("σ_θ (rad)", &theta7, &az_rows));
+    std::fs::write(cfg.out.join("excerpts.md"), ex.render())?;
 
     let _ = writeln!(
         md,

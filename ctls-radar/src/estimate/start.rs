@@ -219,10 +219,13 @@ pub(crate) fn weighted_ls_step(
 }
 
 /// Iterated weighted LS from `start`, with the Newton solves' budget
-/// (`solver.max_iterations`) and the same kind of stopping rule: the step in
-/// the solver's scaled units (`dⱼ = √GNⱼⱼ`, so that 1 is about one standard
-/// deviation) below `gradient_tolerance · (1 + √f)`, what the Newton solver's
-/// gradient rule leaves of its last step.
+/// (`solver.max_iterations`) and the same kind of stopping rule, in the
+/// solver's scaled units (`dⱼ = √GNⱼⱼ`, so that 1 is about one standard
+/// deviation): the largest step below `gradient_tolerance · (1 + √f)`, what
+/// the Newton solver's gradient rule leaves of its last step, or the step
+/// below `step_tolerance · (‖d∘x‖ + step_tolerance)`, the Newton solver's
+/// step rule (which alone is reachable when the noise is so small that
+/// rounding in `x` is many standard deviations).
 pub(crate) fn iterated_ls(
     obs: &Observations,
     start: CtlsEstimate,
@@ -240,17 +243,28 @@ pub(crate) fn iterated_ls(
         iterations += 1;
         let d = scaling(obs, &current, weights)?;
         let mut next = weighted_ls_step(obs, weights, solver.linear_solver, &current, ws)?;
-        let step = next
+        let scaled_steps = || {
+            next.x
+                .iter()
+                .zip(&current.x)
+                .zip(&d)
+                .map(|((a, b), d)| d * (a - b))
+        };
+        let step = scaled_steps().fold(0.0, |m, s| s.abs().max(m));
+        let step_norm = scaled_steps().map(|s| s * s).sum::<f64>().sqrt();
+        let x_norm = next
             .x
             .iter()
-            .zip(&current.x)
             .zip(&d)
-            .map(|((a, b), d)| d * (a - b).abs())
-            .fold(0.0, f64::max);
+            .map(|(x, d)| (d * x).powi(2))
+            .sum::<f64>()
+            .sqrt();
         let f = pseudo_linear_cost(obs, &next);
         next.stages.truncate(current.stages.len());
         current = next;
-        if step <= solver.gradient_tolerance * (1.0 + f.sqrt()) {
+        if step <= solver.gradient_tolerance * (1.0 + f.sqrt())
+            || step_norm <= solver.step_tolerance * (x_norm + solver.step_tolerance)
+        {
             termination = Termination::StepTolerance;
             break;
         }
