@@ -3,6 +3,7 @@
 //!
 //! `cargo run --release -p ctls-bench -- paper [--quick] [--out DIR]`
 
+mod ambiguity;
 mod batch;
 mod estimators;
 mod excerpts;

@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ctls_radar::{AzimuthBias, BiasModel, NoiseLevels, Point, RangeBias, Scenario};
 
 use crate::BoxResult;
+use crate::ambiguity;
 use crate::estimators::{self, Estimator};
 use crate::excerpts::{self, Excerpts};
 use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
@@ -626,6 +627,18 @@ One pass of LS start and CTLS without \
     )?;
     md.push_str("\n![azimuth](azimuth_bias_models.svg)\n\n");
     ex.add("azimuth", excerpts::pairs("σ_θ (rad)", &theta7, &az_rows));
+
+    // Beyond the paper: the near-ambiguity rule (docs/radar.md §8).
+    let offsets = ambiguity::offset_table(runs, &[0.1, 10.0]);
+    let refused = ambiguity::paper_table(&base, &tau_ns, runs, 20_000_000);
+    let _ = write!(
+        md,
+        "## Beyond the paper — near-ambiguity\n\nSix illuminators on a line through the receiver, \
+         alternately `offset` m off it, coordinates rounded to 0.1 m (`Scenario::near_line`); default \
+         estimator, {runs} runs per row.\n\n{offsets}\nThe paper's scenario, on the draws of Fig. 5:\n\n{refused}\n"
+    );
+    ex.add("ambiguity_offsets", offsets);
+    ex.add("ambiguity_paper", refused);
     std::fs::write(cfg.out.join("excerpts.md"), ex.render())?;
 
     let _ = writeln!(

@@ -20,6 +20,9 @@ pub struct RadarCovariance {
     /// Per-target azimuth biases left out of the solve and recovered as
     /// `Δθ_p = θ_p − φ(r̂_p)`: their variances follow from the positions'.
     recovered_azimuth: Option<RecoveredAzimuth>,
+    /// Spread added to a target's position for a second image the data
+    /// cannot rule out (see [`widen_position`](Self::widen_position)).
+    widened: Vec<(usize, Matrix2<f64>)>,
 }
 
 /// `σ_θ²` and the gradient `∇φ(r̂_p)` of each target's bearing, for
@@ -39,6 +42,7 @@ impl RadarCovariance {
             unknowns,
             scale,
             recovered_azimuth: None,
+            widened: Vec::new(),
         }
     }
 
@@ -60,15 +64,26 @@ impl RadarCovariance {
         self.scale[i] * self.inner.get(i, j) * self.scale[j]
     }
 
-    /// The 2×2 covariance of target `p`'s position.
+    /// The 2×2 covariance of target `p`'s position (about the reported
+    /// position, including a second image's spread when there is one).
     pub fn position(&self, p: usize) -> Matrix2<f64> {
         let [ix, iy] = self.unknowns.position_indices(p);
-        Matrix2::new(
+        let local = Matrix2::new(
             self.entry(ix, ix),
             self.entry(ix, iy),
             self.entry(iy, ix),
             self.entry(iy, iy),
-        )
+        );
+        self.widened
+            .iter()
+            .filter(|(q, _)| *q == p)
+            .fold(local, |c, (_, extra)| c + extra)
+    }
+
+    /// Adds `extra` to target `p`'s position covariance: the second moment
+    /// `w·d dᵀ` of a second image at offset `d` with probability `w`.
+    pub(crate) fn widen_position(&mut self, p: usize, extra: Matrix2<f64>) {
+        self.widened.push((p, extra));
     }
 
     /// `√trace` of target `p`'s position covariance: its RMS position

@@ -33,6 +33,30 @@ pub enum RadarError {
         /// The cause, in words.
         reason: String,
     },
+    /// A target's mirror image fits its measurements almost as well as the
+    /// estimate (within [`MIRROR_COST_THRESHOLD`](crate::MIRROR_COST_THRESHOLD)):
+    /// the data do not say which of the two it is.
+    #[error(
+        "not identifiable: targets[{target}]: its mirror image across the sensors' line (through \
+         ({axis_x:.1}, {axis_y:.1}) at bearing {axis_bearing:.6} rad), at ({x:.1}, {y:.1}), fits \
+         within a cost increase of {cost_increase:.3} (< 10.83); pass --allow-ambiguous for both images"
+    )]
+    Ambiguous {
+        /// The target index.
+        target: usize,
+        /// The other image (m).
+        x: f64,
+        /// The other image (m).
+        y: f64,
+        /// Its cost less the estimate's.
+        cost_increase: f64,
+        /// A point of the mirror line (m).
+        axis_x: f64,
+        /// A point of the mirror line (m).
+        axis_y: f64,
+        /// The line's direction (rad).
+        axis_bearing: f64,
+    },
     /// The paper's tan-form DOA equation is singular for this target.
     #[error(
         "the tan-form DOA equation is singular for target {target} (azimuth {azimuth:.6} rad is within \

@@ -401,8 +401,25 @@ pub struct TargetResultJson {
     pub position: [f64; 2],
     /// The azimuth bias that applies to this target (rad).
     pub azimuth_bias: f64,
-    /// First-order 2×2 position covariance (m²).
+    /// First-order 2×2 position covariance (m²); for an ambiguous target
+    /// it includes the spread to the other image.
     pub covariance: [[f64; 2]; 2],
+    /// `true` when the mirror image fits almost as well (only under
+    /// `--allow-ambiguous`; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ambiguous: Option<bool>,
+    /// The other image, when `ambiguous`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alternative: Option<AlternativeJson>,
+}
+
+/// The other image of an ambiguous target, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AlternativeJson {
+    /// Its position `[x, y]` (m), input frame.
+    pub position: [f64; 2],
+    /// Its cost less the estimate's (≥ 0).
+    pub cost_increase: f64,
 }
 
 /// Diagnostics, as written.
@@ -465,11 +482,21 @@ pub fn result_json(
                 }
                 Err(_) => [[1e300, 0.0], [0.0, 1e300]],
             };
+            let alternative = est
+                .ambiguities
+                .iter()
+                .find(|a| a.target == p)
+                .map(|a| AlternativeJson {
+                    position: [a.position.x, a.position.y],
+                    cost_increase: finite_or_zero(a.cost_increase),
+                });
             TargetResultJson {
                 id: ids.get(p).cloned().flatten(),
                 position: [r.x, r.y],
                 azimuth_bias: state.azimuth_bias_of(p),
                 covariance,
+                ambiguous: alternative.is_some().then_some(true),
+                alternative,
             }
         })
         .collect();

@@ -10,7 +10,10 @@
 //! [`paper_pipeline`] — and around it what an engineer needs: bias models
 //! ([`BiasModel`]), a robust DOA equation ([`DoaForm`]), an exact-model ML
 //! refinement ([`ml_refine`]), the Cramér–Rao bound
-//! ([`cramer_rao_bound`]), identifiability checks, and a seeded simulator
+//! ([`cramer_rao_bound`]), identifiability checks — including the
+//! near-ambiguity rule, which refuses (or, under
+//! [`LocateOptions::allow_ambiguous`], flags) a target whose mirror image
+//! fits almost as well ([`mirror_images`]) — and a seeded simulator
 //! ([`Scenario`]). [`locate`] is the default estimator.
 //!
 //! # Example
@@ -51,9 +54,10 @@ pub use covariance::RadarCovariance;
 pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use error::{RadarError, Result};
 pub use estimate::{
-    CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, PipelineOptions, Refinement, Stage,
-    StageReport, baselines, ctls_step, dependent_ls, eliminate_range, exact_cost, initial_guess, locate,
-    locate_in, ls_start, ml_refine, paper_pipeline,
+    Ambiguity, CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, MIRROR_COST_THRESHOLD,
+    MirrorAxis, PipelineOptions, Refinement, Stage, StageReport, baselines, ctls_step, dependent_ls,
+    eliminate_range, exact_cost, initial_guess, locate, locate_in, ls_start, mirror_images, ml_refine,
+    paper_pipeline,
 };
 pub use geometry::{
     AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,

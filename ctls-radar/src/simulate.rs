@@ -134,6 +134,51 @@ impl Scenario {
         })
     }
 
+    /// The near-ambiguity scenario: six illuminators along the line through
+    /// the receiver at 30° (from 26 km on one side to 28 km on the other),
+    /// alternately `offset` metres to either side of it, each coordinate
+    /// rounded to 0.1 m as a survey file would write it; four targets off
+    /// the line, the paper's biases and noise (σ_θ = 0.02 rad, σ_u =
+    /// 0.03 m). At `offset = 0` the line is straight to a few centimetres
+    /// and every target's mirror image fits its range sums (docs/radar.md
+    /// §8).
+    pub fn near_line(offset: f64) -> Self {
+        let (s, c) = 30f64.to_radians().sin_cos();
+        let round = |v: f64| (v * 10.0).round() / 10.0;
+        let transmitters = [-26_000.0, -17_000.0, -6_000.0, 9_000.0, 19_000.0, 28_000.0]
+            .iter()
+            .enumerate()
+            .map(|(m, &d)| {
+                let side = if m % 2 == 0 { offset } else { -offset };
+                Point::new(round(c * d - s * side), round(s * d + c * side))
+            })
+            .collect();
+        Self {
+            name: format!("near_line({offset} m)"),
+            geometry: Geometry {
+                receiver: Point::zeros(),
+                transmitters,
+            },
+            truth: RadarState {
+                positions: vec![
+                    Point::new(-4_000.0, 15_000.0),
+                    Point::new(12_000.0, -9_000.0),
+                    Point::new(-20_000.0, -3_000.0),
+                    Point::new(21_000.0, 20_000.0),
+                ],
+                azimuth_bias: vec![0.04, 0.02, 0.03, 0.01],
+                range_bias: vec![3000.0, 1000.0, 5000.0, 3000.0, 4000.0, 2000.0],
+            },
+            noise: NoiseLevels {
+                azimuth_std: 0.02,
+                bistatic_range_std: 0.03,
+            },
+            bias_model: BiasModel::PAPER,
+            speed_of_light: 3e8,
+            monte_carlo_runs: 200,
+        }
+    }
+
     /// A random scenario, reproducible from `seed`. Targets are kept at
     /// least 2 % of the area's side from the receiver and every transmitter;
     /// an error if the configuration is invalid (a non-positive area, a

@@ -102,6 +102,11 @@ struct LocateArgs {
     /// Do not fall back to the azimuth-ray start when the pipeline fails.
     #[arg(long)]
     no_fallback: bool,
+    /// Answer for a target whose mirror image fits almost as well (the
+    /// better image, `ambiguous` and `alternative` in the output) instead
+    /// of exit 2.
+    #[arg(long)]
+    allow_ambiguous: bool,
     /// Worker threads for `--batch` (default: all cores; each case is
     /// solved on one thread).
     #[arg(long)]
@@ -184,6 +189,7 @@ fn options(args: &LocateArgs) -> LocateOptions {
     options.use_pipeline = use_pipeline;
     options.ml_refinement = ml_refinement;
     options.fallback = !args.no_fallback;
+    options.allow_ambiguous = args.allow_ambiguous;
     options
 }
 

@@ -90,6 +90,7 @@ impl CtlsEstimate {
             state: self.state.clone(),
             covariance: self.covariance.clone(),
             report: super::EstimateReport::from_stages(self.stages.clone(), true, 1, cost),
+            ambiguities: Vec::new(),
         }
     }
 

@@ -390,6 +390,7 @@ impl DependentLs {
             state,
             covariance,
             report: EstimateReport::from_stages(stages, true, 1, 0.0),
+            ambiguities: Vec::new(),
         })
     }
 }
@@ -451,6 +452,7 @@ impl EliminateRange<'_> {
             state,
             covariance,
             report: EstimateReport::from_stages(stages, true, 1, cost),
+            ambiguities: Vec::new(),
         })
     }
 }

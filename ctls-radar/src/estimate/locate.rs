@@ -2,14 +2,20 @@
 //! with a fallback start that does not need the pseudo-linear system.
 
 use ctls_core::{CovarianceError, SolverOptions, Workspace};
+use nalgebra::Matrix2;
 
+use super::ambiguity::{
+    Ambiguity, MIRROR_COST_THRESHOLD, MirrorAxis, REFLECTION_GATE, direct_cost, distinct, mirror_images,
+    mirrored_state, reflections, target_information,
+};
 use super::ml::MlRefinement;
 use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
 use super::start::{InitialGuess, initial_guess};
 use super::{Estimate, EstimateReport};
 use crate::error::{RadarError, Result};
-use crate::geometry::Observations;
+use crate::geometry::{AzimuthBias, Observations, wrap_angle};
 use crate::identifiability::{self, Checked};
+use crate::state::RadarState;
 
 /// Configuration of [`locate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -41,6 +47,11 @@ pub struct LocateOptions {
     /// own tolerance, which runs the CTLS step to convergence. Default
     /// `Some(0.5)`.
     pub handoff_tolerance: Option<f64>,
+    /// Report targets whose mirror image fits within
+    /// [`MIRROR_COST_THRESHOLD`] (in [`Estimate::ambiguities`], the better
+    /// image as the position and a covariance that spans both) instead of
+    /// failing with [`RadarError::Ambiguous`]. Default off.
+    pub allow_ambiguous: bool,
 }
 
 impl Default for LocateOptions {
@@ -51,6 +62,7 @@ impl Default for LocateOptions {
             ml_refinement: true,
             fallback: true,
             handoff_tolerance: Some(0.5),
+            allow_ambiguous: false,
         }
     }
 }
@@ -75,6 +87,7 @@ fn chain(first: &Estimate, second: Estimate) -> Estimate {
             first.report.passes,
             second.report.cost,
         ),
+        ambiguities: second.ambiguities,
     }
 }
 
@@ -145,6 +158,130 @@ impl Plan {
                 ..pipeline
             },
         })
+    }
+
+    /// Applies the near-ambiguity rule to an estimate (docs/radar.md §8).
+    ///
+    /// Candidates for a second configuration are the whole configuration
+    /// mirrored with its biases re-fitted, and each target mirrored alone
+    /// (the rest held, [`mirror_images`]), when they land less than
+    /// [`REFLECTION_GATE`] up the cost. A target whose image fits within
+    /// [`MIRROR_COST_THRESHOLD`] with the rest held is ambiguous (holding
+    /// the rest can only raise the image's cost); the other candidates are
+    /// refined on every unknown, a better configuration replaces the
+    /// estimate, and a different one within the threshold makes its
+    /// targets ambiguous. An ambiguous target is then an error, or, when
+    /// `allow` is set, recorded, its covariance widened by the other
+    /// image's second moment `w·d dᵀ`, `w = 1/(1 + e^{Δ/2})` the other
+    /// image's likelihood share.
+    fn settle_mirrors(
+        &self,
+        obs: &Observations,
+        mut est: Estimate,
+        allow: bool,
+        ws: &mut Workspace,
+    ) -> Result<Estimate> {
+        let solver = self.ml.clone().unwrap_or_default();
+        let axis = MirrorAxis::of(obs.geometry());
+        let mut starts = Vec::new();
+        let mirrored = mirrored_state(obs, &est.state, &axis);
+        if direct_cost(obs, &mirrored) - direct_cost(obs, &est.state) < REFLECTION_GATE {
+            starts.push(mirrored);
+        }
+        let mut candidates = reflections(obs, &est.state, position_covariance(&est), REFLECTION_GATE);
+        for a in candidates
+            .iter()
+            .filter(|a| !(0.0..MIRROR_COST_THRESHOLD).contains(&a.cost_increase))
+        {
+            let mut start = est.state.clone();
+            swap_image(obs, &mut start, a);
+            starts.push(start);
+        }
+        // Other configurations, refined, with their costs.
+        let mut others: Vec<(RadarState, f64)> = Vec::new();
+        for start in &starts {
+            let Some(alt) = MlRefinement { solver: &solver }
+                .run(obs, start, ws)
+                .ok()
+                .filter(|r| r.state.is_finite() && r.report.cost.is_finite())
+            else {
+                continue;
+            };
+            // The same answer in the metric of either is no alternative.
+            if different_targets(obs, &est, &alt.state).is_empty()
+                || different_targets(obs, &alt, &est.state).is_empty()
+            {
+                continue;
+            }
+            // Without the ML refinement in the plan, the estimate is the
+            // pipeline's: replaced only by an image it cannot be told from.
+            let replaces = match self.ml {
+                Some(_) => alt.report.cost < est.report.cost,
+                None => (0.0..MIRROR_COST_THRESHOLD).contains(&(est.report.cost - alt.report.cost)),
+            };
+            if replaces {
+                others.push((est.state.clone(), est.report.cost));
+                est = chain(&est, alt);
+            } else {
+                others.push((alt.state, alt.report.cost));
+            }
+        }
+        let mut images = if others.is_empty() {
+            // The estimate is unchanged: the candidates within the
+            // threshold are its mirror images.
+            candidates.retain(|a| a.cost_increase < MIRROR_COST_THRESHOLD);
+            candidates
+        } else {
+            mirror_images(obs, &est.state, position_covariance(&est))
+        };
+        // The better image first, the other recorded.
+        for a in images.iter_mut().filter(|a| a.cost_increase < 0.0) {
+            let here = est.state.positions[a.target];
+            swap_image(obs, &mut est.state, a);
+            a.position = here;
+            a.cost_increase = -a.cost_increase;
+        }
+        for (state, cost) in &others {
+            let increase = cost - est.report.cost;
+            if !(0.0..MIRROR_COST_THRESHOLD).contains(&increase) {
+                continue;
+            }
+            for p in different_targets(obs, &est, state) {
+                let there = state.positions[p];
+                match images.iter_mut().find(|a| a.target == p) {
+                    Some(a) if a.cost_increase <= increase => {}
+                    Some(a) => {
+                        a.position = there;
+                        a.cost_increase = increase;
+                    }
+                    None => images.push(Ambiguity::new(p, there, increase, axis)),
+                }
+            }
+        }
+        images.sort_by_key(|a| a.target);
+        if images.is_empty() {
+            return Ok(est);
+        }
+        if let (false, Some(a)) = (allow, images.first()) {
+            return Err(RadarError::Ambiguous {
+                target: a.target,
+                x: a.position.x,
+                y: a.position.y,
+                cost_increase: a.cost_increase,
+                axis_x: a.axis.point.x,
+                axis_y: a.axis.point.y,
+                axis_bearing: a.axis.bearing,
+            });
+        }
+        if let Ok(c) = &mut est.covariance {
+            for a in &images {
+                let d = a.position - est.state.positions[a.target];
+                let w = 1.0 / (1.0 + (0.5 * a.cost_increase).exp());
+                c.widen_position(a.target, d * d.transpose() * w);
+            }
+        }
+        est.ambiguities = images;
+        Ok(est)
     }
 
     /// Runs the plan; its solves share `ws`.
@@ -223,7 +360,9 @@ impl Plan {
 /// stages made once from the options, and then run.
 ///
 /// Returns a typed error for cases the measurements cannot determine,
-/// including a singular Fisher information at the estimate.
+/// including a singular Fisher information at the estimate and a target
+/// whose mirror image fits almost as well ([`mirror_images`]; see
+/// [`LocateOptions::allow_ambiguous`]).
 pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
     locate_in(obs, options, &mut Workspace::new())
 }
@@ -234,5 +373,47 @@ pub fn locate(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
 /// per thread, not once per case). The result does not depend on it.
 pub fn locate_in(obs: &Observations, options: &LocateOptions, workspace: &mut Workspace) -> Result<Estimate> {
     let checked = identifiability::check(obs)?;
-    Plan::new(&checked, options)?.run(&checked, workspace)
+    let plan = Plan::new(&checked, options)?;
+    let estimate = plan.run(&checked, workspace)?;
+    plan.settle_mirrors(obs, estimate, options.allow_ambiguous, workspace)
+}
+
+/// The targets whose position in `other` is a different answer from the
+/// estimate's.
+fn different_targets(obs: &Observations, est: &Estimate, other: &RadarState) -> Vec<usize> {
+    let covariance = position_covariance(est);
+    (0..obs.target_count())
+        .filter(|&p| {
+            distinct(
+                est.state.positions[p],
+                other.positions[p],
+                covariance(p),
+                target_information(obs, &est.state, p),
+            )
+        })
+        .collect()
+}
+
+/// The position covariances of an estimate, for [`mirror_images`].
+fn position_covariance(est: &Estimate) -> impl Fn(usize) -> Option<Matrix2<f64>> + '_ {
+    |p| est.covariance.as_ref().ok().map(|c| c.position(p))
+}
+
+/// Moves target `a.target` of `state` to its other image, with the
+/// azimuth bias that image implies when the bias is the target's own.
+fn swap_image(obs: &Observations, state: &mut RadarState, a: &Ambiguity) {
+    let p = a.target;
+    let old = state.positions[p];
+    state.positions[p] = a.position;
+    let g = obs.geometry();
+    let turn = g.azimuth(&old) - g.azimuth(&a.position);
+    match (obs.bias_model().azimuth, state.azimuth_bias.len()) {
+        (AzimuthBias::PerTarget, n) if n > p => {
+            state.azimuth_bias[p] = wrap_angle(state.azimuth_bias[p] + turn)
+        }
+        (AzimuthBias::Common, 1) if obs.target_count() == 1 => {
+            state.azimuth_bias[0] = wrap_angle(state.azimuth_bias[0] + turn)
+        }
+        _ => {}
+    }
 }

@@ -60,6 +60,7 @@ fn ml_refine_full(
             .covariance
             .map(|c| RadarCovariance::new(c, unknowns, None)),
         report: report(solution.report, solution.cost),
+        ambiguities: Vec::new(),
     })
 }
 
@@ -137,6 +138,7 @@ fn ml_refine_recovering_azimuth(
             .map(|c| RadarCovariance::with_recovered_azimuth(c, unknowns, recovered)),
         // The azimuth terms of the likelihood vanish at the minimum.
         report: report(solution.report, solution.cost),
+        ambiguities: Vec::new(),
     })
 }
 

@@ -1,6 +1,7 @@
 //! The estimators: the seed paper's pipeline stage by stage, the
 //! exact-model ML refinement, and the default estimator that combines them.
 
+mod ambiguity;
 pub mod baselines;
 mod ctls;
 mod dls;
@@ -10,6 +11,7 @@ mod pipeline;
 mod report;
 mod start;
 
+pub use ambiguity::{Ambiguity, MIRROR_COST_THRESHOLD, MirrorAxis, mirror_images};
 pub use ctls::{CtlsEstimate, ctls_step};
 pub use dls::{dependent_ls, eliminate_range};
 pub use locate::{LocateOptions, locate, locate_in};

@@ -432,6 +432,7 @@ impl PipelinePlan {
             state,
             covariance: last.covariance,
             report: EstimateReport::from_stages(stages, converged, passes, cost),
+            ambiguities: Vec::new(),
         })
     }
 }

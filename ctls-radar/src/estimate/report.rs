@@ -84,6 +84,10 @@ pub struct Estimate {
     pub covariance: Result<RadarCovariance, CovarianceError>,
     /// How it was obtained.
     pub report: EstimateReport,
+    /// Targets with a second image the data cannot rule out (only when
+    /// [`LocateOptions::allow_ambiguous`](super::LocateOptions) lets them
+    /// through; empty otherwise).
+    pub ambiguities: Vec<super::Ambiguity>,
 }
 
 /// The exact measurement model of `obs` and the parameter vector of
