@@ -184,3 +184,32 @@ fn the_command_line_refuses_or_flags_the_near_collinear_case() {
     let written = String::from_utf8(out.stdout).expect("utf-8");
     assert!(!written.contains("ambiguous") && !written.contains("alternative"));
 }
+
+/// When the azimuth is not spent on a bias of its own — no azimuth bias,
+/// or one common bias for four targets — it tells the images apart (they
+/// are tens of degrees apart in bearing, σ_θ = 0.02 rad): the line is no
+/// ambiguity then.
+#[test]
+fn azimuths_decide_when_their_bias_is_not_per_target() {
+    use ctls_radar::{AzimuthBias, BiasModel, RangeBias};
+    for azimuth in [AzimuthBias::None, AzimuthBias::Common] {
+        let scenario = Scenario::near_line(0.0).with_bias_model(BiasModel {
+            azimuth,
+            range: RangeBias::PerTransmitter,
+        });
+        for seed in 1..=10 {
+            let obs = scenario.observe(seed).expect("valid");
+            let est = locate(&obs, &LocateOptions::default())
+                .unwrap_or_else(|e| panic!("{azimuth:?}, seed {seed}: {e}"));
+            assert!(est.ambiguities.is_empty());
+            for (p, r) in est.state.positions.iter().enumerate() {
+                let error = (r - scenario.truth.positions[p]).norm();
+                let sigma = est.covariance.as_ref().expect("covariance").position_rms(p);
+                assert!(
+                    error < 6.0 * sigma,
+                    "{azimuth:?}, seed {seed}, target {p}: {error} m, σ {sigma} m"
+                );
+            }
+        }
+    }
+}
