@@ -23,10 +23,18 @@ pub struct Counts {
     /// Other errors.
     pub errors: usize,
     /// Mean over answered draws of the mean over targets of
-    /// ‖error‖² / trace(CRLB).
+    /// ‖error‖² / trace(CRLB) (NaN without a CRLB or two answers).
     pub error_over_crlb: f64,
     /// Its standard error (from the spread of the draws).
     pub standard_error: f64,
+}
+
+/// One draw's outcome.
+enum Draw {
+    Flagged,
+    Error,
+    /// Targets on the wrong image, and the mean ‖error‖²/trace(CRLB).
+    Answered(usize, Option<f64>),
 }
 
 /// Runs draw `base_seed + r`, `r < runs`, of `scenario`.
@@ -34,53 +42,54 @@ pub fn count(scenario: &Scenario, runs: usize, base_seed: u64) -> Counts {
     let axis = MirrorAxis::of(&scenario.geometry);
     let crlb = scenario.crlb().ok();
     let truth = &scenario.truth.positions;
-    let per_run: Vec<Counts> = (0..runs)
+    let draws: Vec<Draw> = (0..runs)
         .into_par_iter()
         .map(|r| {
-            let mut c = Counts::default();
             let Ok(obs) = scenario.observe(base_seed + r as u64) else {
-                c.errors = 1;
-                return c;
+                return Draw::Error;
             };
             match locate(&obs, &LocateOptions::default()) {
                 Ok(est) => {
-                    c.answered = 1;
-                    for (p, (e, t)) in est.state.positions.iter().zip(truth).enumerate() {
-                        if (e - axis.reflect(t)).norm() < (e - t).norm() {
-                            c.wrong_image += 1;
-                        }
-                        if let Some(b) = &crlb {
-                            c.error_over_crlb +=
-                                (e - t).norm_squared() / b.position(p).trace() / truth.len() as f64;
-                        }
-                    }
+                    let pairs = || est.state.positions.iter().zip(truth);
+                    let wrong = pairs()
+                        .filter(|(e, t)| (*e - axis.reflect(t)).norm() < (*e - *t).norm())
+                        .count();
+                    let ratio = crlb.as_ref().map(|b| {
+                        pairs()
+                            .enumerate()
+                            .map(|(p, (e, t))| (e - t).norm_squared() / b.position(p).trace())
+                            .sum::<f64>()
+                            / truth.len() as f64
+                    });
+                    Draw::Answered(wrong, ratio)
                 }
-                Err(RadarError::Ambiguous { .. }) => c.flagged = 1,
-                Err(_) => c.errors = 1,
+                Err(RadarError::Ambiguous { .. }) => Draw::Flagged,
+                Err(_) => Draw::Error,
             }
-            c
         })
         .collect();
-    let mut total = per_run.iter().fold(Counts::default(), |mut a, c| {
-        a.flagged += c.flagged;
-        a.answered += c.answered;
-        a.wrong_image += c.wrong_image;
-        a.errors += c.errors;
-        a.error_over_crlb += c.error_over_crlb;
-        a.standard_error += c.error_over_crlb * c.error_over_crlb;
-        a
-    });
-    let n = total.answered as f64;
-    if crlb.is_some() && total.answered > 1 {
-        let mean = total.error_over_crlb / n;
-        let variance = (total.standard_error / n - mean * mean).max(0.0) * n / (n - 1.0);
-        total.error_over_crlb = mean;
-        total.standard_error = (variance / n).sqrt();
-    } else {
-        total.error_over_crlb = f64::NAN;
-        total.standard_error = f64::NAN;
+    let mut c = Counts::default();
+    let mut ratios = Vec::new();
+    for d in &draws {
+        match d {
+            Draw::Flagged => c.flagged += 1,
+            Draw::Error => c.errors += 1,
+            Draw::Answered(wrong, ratio) => {
+                c.answered += 1;
+                c.wrong_image += wrong;
+                ratios.extend(*ratio);
+            }
+        }
     }
-    total
+    let n = ratios.len() as f64;
+    (c.error_over_crlb, c.standard_error) = if ratios.len() > 1 {
+        let mean = ratios.iter().sum::<f64>() / n;
+        let variance = ratios.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (mean, (variance / n).sqrt())
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    c
 }
 
 /// Offsets of the illuminators from the line (m) the study sweeps.

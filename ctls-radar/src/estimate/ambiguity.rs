@@ -171,18 +171,18 @@ pub(crate) fn direct_cost(obs: &Observations, state: &RadarState) -> f64 {
 
 /// Whether the image `there` of target `p` is a different answer from
 /// `here`: outside [`SAME_ANSWER`] in the metric of the position
-/// covariance `covariance`, or of `information` when there is none.
+/// covariance `covariance`, or of `information()` when there is none.
 pub(crate) fn distinct(
     here: Point,
     there: Point,
     covariance: Option<Matrix2<f64>>,
-    information: Matrix2<f64>,
+    information: impl FnOnce() -> Matrix2<f64>,
 ) -> bool {
     let d = there - here;
     let metric = covariance
         .and_then(|c| c.try_inverse())
         .filter(|w| w.iter().all(|v| v.is_finite()))
-        .unwrap_or(information);
+        .unwrap_or_else(information);
     (d.transpose() * metric * d)[(0, 0)] > SAME_ANSWER
 }
 
@@ -242,7 +242,7 @@ pub(crate) fn reflections(
         if !(increase < limit) {
             continue;
         }
-        if !distinct(here, there, position_covariance(p), fit.information(here)) {
+        if !distinct(here, there, position_covariance(p), || fit.information(here)) {
             continue;
         }
         found.push(Ambiguity::new(p, there + rx, increase, axis));
@@ -260,6 +260,16 @@ struct TargetFit<'a> {
     azimuth: Option<f64>,
     inv_std_u: f64,
     inv_std_theta: f64,
+}
+
+/// Whether each target's azimuth bias is its own (per-target, or common
+/// with a single target): it then absorbs the azimuth at either image.
+pub(crate) fn own_azimuth_bias(obs: &Observations) -> bool {
+    match obs.bias_model().azimuth {
+        AzimuthBias::PerTarget => true,
+        AzimuthBias::Common => obs.target_count() == 1,
+        AzimuthBias::None => false,
+    }
 }
 
 /// The `M` range biases of `state`, zeros where none are modelled.
@@ -284,16 +294,11 @@ impl<'a> TargetFit<'a> {
     /// either image.
     fn new(obs: &'a Observations, state: &RadarState, range_bias: &'a [f64], p: usize) -> Self {
         let frame = obs.frame();
-        let own_azimuth_bias = match obs.bias_model().azimuth {
-            AzimuthBias::PerTarget => true,
-            AzimuthBias::Common => obs.target_count() == 1,
-            AzimuthBias::None => false,
-        };
         Self {
             q: &frame.q,
             u: frame.u(p),
             range_bias,
-            azimuth: (!own_azimuth_bias).then(|| frame.theta[p] - state.azimuth_bias_of(p)),
+            azimuth: (!own_azimuth_bias(obs)).then(|| frame.theta[p] - state.azimuth_bias_of(p)),
             inv_std_u: 1.0 / frame.var_u.sqrt(),
             inv_std_theta: 1.0 / frame.var_theta.sqrt(),
         }

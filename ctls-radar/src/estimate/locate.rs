@@ -6,14 +6,14 @@ use nalgebra::Matrix2;
 
 use super::ambiguity::{
     Ambiguity, MIRROR_COST_THRESHOLD, MirrorAxis, REFLECTION_GATE, direct_cost, distinct, mirror_images,
-    mirrored_state, reflections, target_information,
+    mirrored_state, own_azimuth_bias, reflections, target_information,
 };
 use super::ml::MlRefinement;
 use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
 use super::start::{InitialGuess, initial_guess};
 use super::{Estimate, EstimateReport};
 use crate::error::{RadarError, Result};
-use crate::geometry::{AzimuthBias, Observations, wrap_angle};
+use crate::geometry::{Observations, wrap_angle};
 use crate::identifiability::{self, Checked};
 use crate::state::RadarState;
 
@@ -384,12 +384,9 @@ fn different_targets(obs: &Observations, est: &Estimate, other: &RadarState) -> 
     let covariance = position_covariance(est);
     (0..obs.target_count())
         .filter(|&p| {
-            distinct(
-                est.state.positions[p],
-                other.positions[p],
-                covariance(p),
-                target_information(obs, &est.state, p),
-            )
+            distinct(est.state.positions[p], other.positions[p], covariance(p), || {
+                target_information(obs, &est.state, p)
+            })
         })
         .collect()
 }
@@ -405,15 +402,14 @@ fn swap_image(obs: &Observations, state: &mut RadarState, a: &Ambiguity) {
     let p = a.target;
     let old = state.positions[p];
     state.positions[p] = a.position;
+    if !own_azimuth_bias(obs) {
+        return;
+    }
     let g = obs.geometry();
     let turn = g.azimuth(&old) - g.azimuth(&a.position);
-    match (obs.bias_model().azimuth, state.azimuth_bias.len()) {
-        (AzimuthBias::PerTarget, n) if n > p => {
-            state.azimuth_bias[p] = wrap_angle(state.azimuth_bias[p] + turn)
-        }
-        (AzimuthBias::Common, 1) if obs.target_count() == 1 => {
-            state.azimuth_bias[0] = wrap_angle(state.azimuth_bias[0] + turn)
-        }
-        _ => {}
+    // Per-target: bias p; common (with one target): the one bias.
+    let i = if state.azimuth_bias.len() == 1 { 0 } else { p };
+    if let Some(bias) = state.azimuth_bias.get_mut(i) {
+        *bias = wrap_angle(*bias + turn);
     }
 }
