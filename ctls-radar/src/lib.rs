@@ -41,6 +41,7 @@
 
 mod covariance;
 mod crlb;
+mod detections;
 mod error;
 mod estimate;
 mod geometry;
@@ -52,6 +53,11 @@ mod state;
 
 pub use covariance::RadarCovariance;
 pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
+pub use detections::{
+    Altitude, AltitudeMode, DetectionBiases, DetectionCovariance, DetectionEstimate, DetectionOptions,
+    DetectionScenario, DetectionState, Detections, Dimension, Measured, MirrorChoice, Point3,
+    TargetDetections, detection_counts, detections_crlb, locate_detections,
+};
 pub use error::{RadarError, Result};
 pub use estimate::{
     Ambiguity, CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, MIRROR_COST_THRESHOLD,

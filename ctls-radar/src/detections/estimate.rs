@@ -1,0 +1,627 @@
+//! The estimator of a [`Detections`] case: identifiability on what is
+//! present, a block-coordinate start, safeguarded Newton on the exact
+//! model, the mirror rule, and the covariance; the Cramér–Rao bound.
+
+use ctls_core::{CovarianceError, CtlsError, SolverOptions, Weighting, Workspace};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+use super::model::{DetectionModel, DetectionUnknowns, Kind};
+use super::{Altitude, DetectionState, Detections, Dimension, Point3};
+use crate::error::{RadarError, Result};
+use crate::estimate::{EstimateReport, MIRROR_COST_THRESHOLD, Stage, StageReport};
+use crate::geometry::wrap_angle;
+
+/// Options of [`locate_detections`].
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct DetectionOptions {
+    /// The Newton solver's options (the weighting is always maximum
+    /// likelihood).
+    pub solver: SolverOptions,
+    /// Report a 2D target whose mirror image fits within
+    /// [`MIRROR_COST_THRESHOLD`] in [`DetectionEstimate::ambiguities`]
+    /// instead of failing with [`RadarError::Ambiguous`]. (In 3D the
+    /// above-plane image is always reported, with a warning.)
+    pub allow_ambiguous: bool,
+    /// Rounds of the block-coordinate start (each target re-fitted alone,
+    /// then every bias set to the median misfit). Default 4.
+    pub start_rounds: usize,
+}
+
+impl Default for DetectionOptions {
+    fn default() -> Self {
+        Self {
+            solver: SolverOptions::default(),
+            allow_ambiguous: false,
+            start_rounds: 4,
+        }
+    }
+}
+
+/// A target whose mirror image fits almost as well.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct MirrorChoice {
+    /// The target.
+    pub target: usize,
+    /// The other image (case frame, m).
+    pub alternative: Point3,
+    /// The other image's cost less the reported one's (the target's own
+    /// measurements, shared biases held at the estimate). In 3D the
+    /// reported image is the one above the sensors' plane even when the
+    /// other fits marginally better; this is then clamped at 0 and the
+    /// warning gives the signed value.
+    pub cost_increase: f64,
+}
+
+/// The first-order covariance of a [`Detections`] estimate (or its
+/// Cramér–Rao bound), by target and by bias. Positions in m, angle biases
+/// in rad, range biases in m.
+#[derive(Debug, Clone)]
+pub struct DetectionCovariance {
+    inner: ctls_core::Covariance,
+    unknowns: DetectionUnknowns,
+    widened: Vec<(usize, Matrix3<f64>)>,
+}
+
+impl DetectionCovariance {
+    /// The 3×3 covariance of target `p`'s position; the rows of a known
+    /// coordinate (`z` in 2D or under an exact altitude) are zero.
+    pub fn position(&self, p: usize) -> Matrix3<f64> {
+        let idx = self.unknowns.position_indices(p);
+        let mut c = Matrix3::zeros();
+        for (a, i) in idx.clone().enumerate() {
+            for (b, j) in idx.clone().enumerate() {
+                c[(a, b)] = self.inner.get(i, j);
+            }
+        }
+        self.widened
+            .iter()
+            .filter(|(q, _)| *q == p)
+            .fold(c, |c, (_, extra)| c + extra)
+    }
+
+    /// `√trace` of target `p`'s position covariance (m).
+    pub fn position_rms(&self, p: usize) -> f64 {
+        self.position(p).trace().max(0.0).sqrt()
+    }
+
+    /// Standard deviation of the azimuth bias that applies to target `p`
+    /// (0 when there is none).
+    pub fn azimuth_bias_std(&self, p: usize) -> f64 {
+        self.unknowns
+            .azimuth_bias(p)
+            .map_or(0.0, |i| self.inner.std_dev(i))
+    }
+
+    /// Standard deviation of the elevation bias that applies to target `p`.
+    pub fn elevation_bias_std(&self, p: usize) -> f64 {
+        self.unknowns
+            .elevation_bias(p)
+            .map_or(0.0, |i| self.inner.std_dev(i))
+    }
+
+    /// Standard deviation of transmitter `m`'s range bias (`None` when it
+    /// is not an unknown).
+    pub fn range_bias_std(&self, m: usize) -> Option<f64> {
+        self.unknowns.range_bias(m).map(|i| self.inner.std_dev(i))
+    }
+
+    /// The covariance in the solver's unknowns.
+    pub fn core(&self) -> &ctls_core::Covariance {
+        &self.inner
+    }
+}
+
+/// The estimate of a [`Detections`] case.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct DetectionEstimate {
+    /// Positions and biases.
+    pub state: DetectionState,
+    /// The inverse Fisher information at the estimate; an ambiguous 2D
+    /// target's position covariance includes the spread to its other image.
+    pub covariance: std::result::Result<DetectionCovariance, CovarianceError>,
+    /// How the solve ran.
+    pub report: EstimateReport,
+    /// Targets with a second image that fits almost as well.
+    pub ambiguities: Vec<MirrorChoice>,
+    /// What a user should know (an above-plane choice, a transmitter with
+    /// no range sum), one sentence each.
+    pub warnings: Vec<String>,
+    /// `measurements − unknowns`: the χ² degrees of freedom of the cost.
+    pub degrees_of_freedom: usize,
+}
+
+/// The number of present measurements and of unknowns of a case.
+pub fn detection_counts(case: &Detections) -> (usize, usize) {
+    let model = DetectionModel::new(case);
+    (
+        ctls_core::SeparableProblem::equations(&model),
+        model.unknowns.len(),
+    )
+}
+
+/// Checks, target by target, that the measurements present can fix the
+/// position, then the totals. The error names the target and what it
+/// lacks.
+fn check_counts(model: &DetectionModel<'_>) -> Result<()> {
+    let case = model.case();
+    let u = &model.unknowns;
+    for (p, t) in case.targets().iter().enumerate() {
+        let rows = model.target_rows(p);
+        let bearing = rows.iter().filter(|s| !u.own_angle_bias(p, s.kind)).count();
+        let need = u.position_count(p);
+        if bearing < need {
+            let present = t.bistatic_range.iter().filter(|v| v.is_some()).count();
+            let angle = |name: &str, have: bool, own: bool| match (have, own) {
+                (false, _) => format!("no {name}"),
+                (true, true) => format!("an {name} spent on its own bias"),
+                (true, false) => format!("an {name}"),
+            };
+            let mut what = vec![
+                format!("{present} of {} range sums", case.transmitter_count()),
+                angle("azimuth", t.azimuth.is_some(), u.own_angle_bias(p, Kind::Azimuth)),
+            ];
+            if case.dimension() == Dimension::Three {
+                what.push(angle(
+                    "elevation",
+                    t.elevation.is_some(),
+                    u.own_angle_bias(p, Kind::Elevation),
+                ));
+                what.push(
+                    match t.altitude {
+                        None => "no altitude",
+                        Some(Altitude::Exact(_)) => "an exact altitude",
+                        Some(Altitude::Measured(_)) => "a measured altitude",
+                    }
+                    .to_string(),
+                );
+            }
+            return Err(RadarError::DegenerateGeometry {
+                reason: format!(
+                    "targets[{p}]: {bearing} measurement(s) bear on its {need} position unknowns ({}); \
+                     it needs at least {need}",
+                    what.join(", ")
+                ),
+            });
+        }
+    }
+    let (n, l) = (ctls_core::SeparableProblem::equations(model), u.len());
+    if n < l {
+        return Err(RadarError::TooFewMeasurements {
+            measurements: n,
+            unknowns: l,
+            model: "the exact model on the measurements present",
+        });
+    }
+    Ok(())
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Candidate first positions of target `p` (relative): along its measured
+/// direction, or a fan of directions where an angle is missing, each at
+/// the median range where the ray meets the bistatic ellipsoids.
+fn candidates(model: &DetectionModel<'_>, p: usize) -> Vec<Vector3<f64>> {
+    use std::f64::consts::PI;
+    let case = model.case();
+    let t = &case.targets()[p];
+    let rx = *case.receiver();
+    let q: Vec<Vector3<f64>> = case.transmitters().iter().map(|q| q - rx).collect();
+    let azimuths: Vec<f64> = match t.azimuth {
+        Some(a) => vec![a.value],
+        None => (0..8).map(|k| f64::from(k) * PI / 4.0).collect(),
+    };
+    let z_known = model.unknowns.z_fixed[p].or(match t.altitude {
+        Some(Altitude::Measured(a)) => Some(a.value - rx.z),
+        _ => None,
+    });
+    let elevations: Vec<Option<f64>> = match (case.dimension(), t.elevation) {
+        (Dimension::Two, _) => vec![Some(0.0)],
+        (_, Some(e)) => vec![Some(e.value)],
+        // The height fixes the elevation once the range is known.
+        (_, None) if z_known.is_some() => vec![None],
+        // Echoes come from the sky.
+        (_, None) => vec![Some(0.05), Some(0.3), Some(0.8)],
+    };
+    let floor = 10.0 + 0.1 * q.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let mut out = Vec::new();
+    let mut buf = Vec::new();
+    for &az in &azimuths {
+        for &el in &elevations {
+            // A direction with an unknown elevation starts horizontal and is
+            // lifted to the known height below.
+            let e0 = el.unwrap_or(0.0);
+            let e = Vector3::new(az.cos() * e0.cos(), az.sin() * e0.cos(), e0.sin());
+            buf.clear();
+            for (m, u) in t.bistatic_range.iter().enumerate() {
+                if let Some(u) = u {
+                    // ‖t e − q‖ + t = u  ⇔  t = (u² − ‖q‖²) / (2(u − qᵀe)).
+                    let denom = 2.0 * (u.value - q[m].dot(&e));
+                    let s = (u.value * u.value - q[m].norm_squared()) / denom;
+                    if denom > 0.0 && s > 0.0 && s.is_finite() {
+                        buf.push(s);
+                    }
+                }
+            }
+            let range = median(&mut buf).unwrap_or(floor).max(floor);
+            let mut r = e * range;
+            if el.is_none()
+                && let Some(z) = z_known
+            {
+                let h = (range * range - z * z).max(floor * floor).sqrt();
+                r = Vector3::new(az.cos() * h, az.sin() * h, z);
+            }
+            out.push(r);
+        }
+    }
+    out
+}
+
+/// Sets every bias of `x` to the median misfit of the rows it enters,
+/// positions held.
+fn update_biases(model: &DetectionModel<'_>, x: &mut [f64]) {
+    let u = &model.unknowns;
+    let n = u.len();
+    let mut misfits: Vec<Vec<f64>> = vec![Vec::new(); n];
+    let shared = u.layout().shared_start();
+    for p in 0..u.targets() {
+        let r = u.position(p, x);
+        for s in model.target_rows(p) {
+            if let Some(i) = model.bias_of(p, s.kind) {
+                // The residual at zero bias is the misfit the bias explains.
+                let res = model.terms(s, &r, 0.0).residual;
+                misfits[i].push(res);
+            }
+        }
+    }
+    for (i, v) in misfits.iter_mut().enumerate() {
+        if i < shared && v.len() == 1 {
+            x[i] = v[0];
+        } else if let Some(m) = median(v) {
+            x[i] = m;
+        }
+    }
+}
+
+/// The block-coordinate start: each target fitted alone from its
+/// candidates, biases set to their median misfits, repeated.
+fn start(model: &DetectionModel<'_>, rounds: usize) -> Vec<f64> {
+    let u = &model.unknowns;
+    let mut x = vec![0.0; u.len()];
+    let write = |x: &mut [f64], p: usize, r: &Vector3<f64>| {
+        for (k, i) in u.position_indices(p).enumerate() {
+            x[i] = r[k];
+        }
+    };
+    for p in 0..u.targets() {
+        let best = candidates(model, p)
+            .into_iter()
+            .map(|c| model.fit_target(p, c, &x, 30))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((r, _)) = best {
+            write(&mut x, p, &r);
+        }
+    }
+    update_biases(model, &mut x);
+    for _ in 1..rounds.max(1) {
+        for p in 0..u.targets() {
+            let (r, c) = model.fit_target(p, u.position(p, &x), &x, 20);
+            if c.is_finite() {
+                write(&mut x, p, &r);
+            }
+        }
+        update_biases(model, &mut x);
+    }
+    x
+}
+
+fn solve(
+    model: &DetectionModel<'_>,
+    x0: &[f64],
+    options: &SolverOptions,
+    ws: &mut Workspace,
+) -> Result<ctls_core::Solution> {
+    let stage = |source| RadarError::Stage {
+        stage: "the ML solve",
+        source,
+    };
+    let mut o = options.clone();
+    o.weighting = Weighting::MaximumLikelihood;
+    o.perturbation = false;
+    let solver = ctls_core::CtlsSolver::new(o).map_err(stage)?;
+    solver.solve_separable_in(model, x0, ws).map_err(stage)
+}
+
+/// The plane (3D) or line (2D) that best fits the receiver and the
+/// transmitters, as a point and a unit normal (upward in 3D).
+fn sensors_plane(case: &Detections) -> (Point3, Vector3<f64>) {
+    let sensors = || std::iter::once(case.receiver()).chain(case.transmitters());
+    let n = (case.transmitter_count() + 1) as f64;
+    let c = sensors().fold(Point3::zeros(), |a, q| a + q) / n;
+    let mut s = Matrix3::zeros();
+    for q in sensors() {
+        let d = q - c;
+        s += d * d.transpose();
+    }
+    if case.dimension() == Dimension::Two {
+        // The line's normal in the plane: the minor axis of the 2D scatter.
+        s[(2, 2)] = f64::INFINITY;
+        s[(0, 2)] = 0.0;
+        s[(2, 0)] = 0.0;
+        s[(1, 2)] = 0.0;
+        s[(2, 1)] = 0.0;
+        let bearing = 0.5 * (2.0 * s[(0, 1)]).atan2(s[(0, 0)] - s[(1, 1)]);
+        return (c, Vector3::new(-bearing.sin(), bearing.cos(), 0.0));
+    }
+    let eig = SymmetricEigen::new(s);
+    let k = eig.eigenvalues.imin();
+    let mut normal: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
+    if normal.z < 0.0 {
+        normal = -normal;
+    }
+    (c, normal)
+}
+
+/// Whether `b` is another answer than `a` in the metric of `cov` (the
+/// 99.9 % point of χ² with 3 degrees of freedom), or, without a
+/// covariance, more than a millionth of the range apart.
+fn distinct(a: &Vector3<f64>, b: &Vector3<f64>, cov: Option<Matrix3<f64>>) -> bool {
+    let d = b - a;
+    if let Some(c) = cov {
+        let reg = c + Matrix3::identity() * (1e-12 * c.trace().max(1e-300));
+        if let Some(ch) = reg.cholesky() {
+            return d.dot(&ch.solve(&d)) > 16.27;
+        }
+    }
+    d.norm() > 1e-6 * (1.0 + a.norm())
+}
+
+/// The covariance from a solution, or the error a singular one means.
+fn covariance_of(
+    solution: &std::result::Result<ctls_core::Covariance, CovarianceError>,
+    unknowns: &DetectionUnknowns,
+) -> std::result::Result<DetectionCovariance, CovarianceError> {
+    solution.clone().map(|inner| DetectionCovariance {
+        inner,
+        unknowns: unknowns.clone(),
+        widened: Vec::new(),
+    })
+}
+
+/// Estimates the positions and biases of a [`Detections`] case by
+/// maximum likelihood on the exact model (module docs).
+///
+/// # Errors
+/// [`RadarError::DegenerateGeometry`] naming the target when the
+/// measurements present cannot fix its position, or when the Fisher
+/// information at the estimate is singular;
+/// [`RadarError::TooFewMeasurements`]; [`RadarError::Ambiguous`] for a 2D
+/// target whose mirror image fits within [`MIRROR_COST_THRESHOLD`]
+/// (unless `allow_ambiguous`); [`RadarError::Stage`] if the solver cannot
+/// start.
+pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Result<DetectionEstimate> {
+    let model = DetectionModel::new(case);
+    check_counts(&model)?;
+    let mut ws = Workspace::new();
+    let x0 = start(&model, options.start_rounds);
+    let mut solution = solve(&model, &x0, &options.solver, &mut ws)?;
+    let mut stages = vec![StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: 0,
+        report: solution.report.clone(),
+    }];
+    let u = &model.unknowns;
+    let (centre, normal) = sensors_plane(case);
+    let rx = *case.receiver();
+    let mut warnings = Vec::new();
+    let mut ambiguities = Vec::new();
+    let threshold = MIRROR_COST_THRESHOLD;
+    // The mirror rule: each target re-fitted from its reflection.
+    let mirror = |x: &[f64], p: usize, cov: &std::result::Result<ctls_core::Covariance, CovarianceError>| {
+        let r = u.position(p, x);
+        let abs = r + rx;
+        let side = (abs - centre).dot(&normal);
+        let reflected = abs - normal * (2.0 * side) - rx;
+        let here = model.target_cost(p, &r, x);
+        let bare = model.target_cost(p, &reflected, x);
+        if !(bare - here < 1e6) {
+            return None;
+        }
+        let (other, cost) = model.fit_target(p, reflected, x, 50);
+        let pos_cov = covariance_of(cov, u).ok().map(|c| c.position(p));
+        // A known coordinate has zero variance: compare in the free ones.
+        let pos_cov = pos_cov.map(|c| {
+            let mut c = c;
+            for k in 0..3 {
+                if c[(k, k)] == 0.0 {
+                    c[(k, k)] = 1e-18;
+                }
+            }
+            c
+        });
+        (cost - here < threshold && distinct(&r, &other, pos_cov)).then_some((side, other, cost - here))
+    };
+    if case.dimension() == Dimension::Three {
+        // Put every ambiguous target above the plane, then re-solve once.
+        let mut x = solution.x.clone();
+        let mut swapped = false;
+        for p in 0..u.targets() {
+            if let Some((side, other, _)) = mirror(&x, p, &solution.covariance)
+                && side < 0.0
+            {
+                for (k, i) in u.position_indices(p).enumerate() {
+                    x[i] = other[k];
+                }
+                swapped = true;
+            }
+        }
+        if swapped {
+            solution = solve(&model, &x, &options.solver, &mut ws)?;
+            stages.push(StageReport {
+                stage: Stage::MaximumLikelihood,
+                pass: 1,
+                report: solution.report.clone(),
+            });
+        }
+        for p in 0..u.targets() {
+            if let Some((side, other, dc)) = mirror(&solution.x, p, &solution.covariance) {
+                let word = if side >= 0.0 { "below" } else { "above" };
+                warnings.push(format!(
+                    "targets[{p}]: its image {word} the sensors' plane at ({:.1}, {:.1}, {:.1}) fits within a \
+                     cost increase of {dc:.3} (< {threshold}); the image {} the plane is reported",
+                    other.x + rx.x,
+                    other.y + rx.y,
+                    other.z + rx.z,
+                    if side >= 0.0 { "above" } else { "below" },
+                ));
+                if options.allow_ambiguous {
+                    ambiguities.push(MirrorChoice {
+                        target: p,
+                        alternative: other + rx,
+                        cost_increase: dc.max(0.0),
+                    });
+                }
+            }
+        }
+    } else {
+        let mut x = solution.x.clone();
+        let mut found = Vec::new();
+        for p in 0..u.targets() {
+            if let Some((_, other, dc)) = mirror(&solution.x, p, &solution.covariance) {
+                if !options.allow_ambiguous {
+                    let bearing = normal.y.atan2(normal.x) - std::f64::consts::FRAC_PI_2;
+                    let o = other + rx;
+                    return Err(RadarError::Ambiguous {
+                        target: p,
+                        x: o.x,
+                        y: o.y,
+                        cost_increase: dc.max(0.0),
+                        axis_x: centre.x,
+                        axis_y: centre.y,
+                        axis_bearing: wrap_angle(bearing),
+                    });
+                }
+                // The better image first.
+                let here = u.position(p, &x);
+                let (pos, alt, dc) = if dc < 0.0 {
+                    (other, here, -dc)
+                } else {
+                    (here, other, dc)
+                };
+                for (k, i) in u.position_indices(p).enumerate() {
+                    x[i] = pos[k];
+                }
+                found.push((p, alt, dc));
+            }
+        }
+        if found
+            .iter()
+            .any(|f| f.2 > 0.0 && u.position(f.0, &x) != u.position(f.0, &solution.x))
+        {
+            solution = solve(&model, &x, &options.solver, &mut ws)?;
+            stages.push(StageReport {
+                stage: Stage::MaximumLikelihood,
+                pass: 1,
+                report: solution.report.clone(),
+            });
+        }
+        for (p, alt, dc) in found {
+            ambiguities.push(MirrorChoice {
+                target: p,
+                alternative: alt + rx,
+                cost_increase: dc,
+            });
+        }
+    }
+    for m in 0..case.transmitter_count() {
+        if !case.transmitter_seen(m) {
+            warnings.push(format!(
+                "transmitters[{m}] has no range sum in the case: its range bias is not estimated"
+            ));
+        }
+    }
+    let mut covariance = covariance_of(&solution.covariance, u);
+    if let Ok(c) = &mut covariance {
+        for a in ambiguities.iter().filter(|_| case.dimension() == Dimension::Two) {
+            // The second moment w·d dᵀ of the other image, weighted by its
+            // likelihood ratio.
+            let d = a.alternative - (u.position(a.target, &solution.x) + rx);
+            let w = 1.0 / (1.0 + (0.5 * a.cost_increase).exp());
+            c.widened.push((a.target, d * d.transpose() * w));
+        }
+    }
+    if let Err(CovarianceError::Singular) = covariance {
+        return Err(RadarError::DegenerateGeometry {
+            reason: "the Fisher information at the estimate is singular: the measurements present do not \
+                     determine every position and bias"
+                .into(),
+        });
+    }
+    let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
+    let state = u.unpack(&solution.x, &rx);
+    let report = EstimateReport::from_stages(stages, true, 1, solution.cost);
+    Ok(DetectionEstimate {
+        state,
+        covariance,
+        report,
+        ambiguities,
+        warnings,
+        degrees_of_freedom: n - l,
+    })
+}
+
+/// The Cramér–Rao bound at `truth` on the measurement pattern and noise
+/// levels of `case`: the inverse Fisher information of the exact model
+/// over every position and bias unknown.
+pub fn detections_crlb(case: &Detections, truth: &DetectionState) -> Result<DetectionCovariance> {
+    let noise_free = case.noise_free(truth)?;
+    let model = DetectionModel::new(&noise_free);
+    let x = model.unknowns.pack(truth, noise_free.receiver());
+    let stage = |source| RadarError::Stage {
+        stage: "the Cramér–Rao bound",
+        source,
+    };
+    let solver = ctls_core::CtlsSolver::new(SolverOptions::default()).map_err(stage)?;
+    match solver.covariance_separable(&model, &x) {
+        Ok(inner) => Ok(DetectionCovariance {
+            inner,
+            unknowns: model.unknowns.clone(),
+            widened: Vec::new(),
+        }),
+        Err(CtlsError::Covariance(CovarianceError::Singular)) => Err(RadarError::DegenerateGeometry {
+            reason: "the Fisher information is singular: the measurements do not determine every unknown"
+                .into(),
+        }),
+        Err(CtlsError::Covariance(_)) => Err(RadarError::DegenerateGeometry {
+            reason:
+                "the Fisher information cannot be evaluated (a target on the receiver or on a transmitter)"
+                    .into(),
+        }),
+        Err(e) => Err(stage(e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_of_even_and_odd() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), Some(2.5));
+        assert_eq!(median(&mut []), None);
+    }
+}

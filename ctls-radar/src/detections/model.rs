@@ -1,0 +1,565 @@
+//! The exact measurement model of a [`Detections`] case, in 2D or 3D, on
+//! the rows that are present, each with its own variance.
+//!
+//! With `r = (x, y, z)` receiver-relative, `s = ‖(x, y)‖`, `R = ‖r‖`:
+//!
+//! ```text
+//! θ_p  = atan2(y, x)  + Δθ + ε        (azimuth, eq. 2 of the paper)
+//! φ_p  = atan2(z, s)  + Δφ + ε        (elevation)
+//! a_p  = z + ε                        (measured altitude)
+//! u_mp = ‖r − q_m‖ + R + δ_m + e      (range sum, eq. 3)
+//! ```
+//!
+//! An exact altitude fixes `z` (two position unknowns). Each residual is
+//! `measured − model` (angles wrapped) with perturbation coefficient −1, so
+//! the CTLS cost is the negative log-likelihood `Σ (z − h)²/σ²`.
+
+use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
+use nalgebra::{Matrix3, Vector3};
+
+use super::{Altitude, DetectionState, Detections, Dimension, Point3};
+use crate::geometry::{AzimuthBias, RangeBias, wrap_angle};
+
+/// What a row measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Kind {
+    Azimuth,
+    Elevation,
+    Altitude,
+    Range(usize),
+}
+
+/// One present measurement: its kind, value (receiver-relative for the
+/// altitude, wrapped for the azimuth) and noise variance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct RowSpec {
+    pub kind: Kind,
+    pub value: f64,
+    pub variance: f64,
+}
+
+/// Where every unknown of a case lives in the parameter vector: one block
+/// per target — position (`x, y`, and `z` unless 2D or known), then its
+/// own azimuth and elevation biases — then the shared common angle biases
+/// and the range biases of the transmitters that have range sums.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct DetectionUnknowns {
+    pub dimension: Dimension,
+    block_start: Vec<usize>,
+    /// Per target: the relative `z` when known (exact altitude, or 0 in 2D).
+    pub z_fixed: Vec<Option<f64>>,
+    az_own: Vec<Option<usize>>,
+    el_own: Vec<Option<usize>>,
+    az_common: Option<usize>,
+    el_common: Option<usize>,
+    range_bias: Vec<Option<usize>>,
+    /// Whether each transmitter has a range sum in the case.
+    seen: Vec<bool>,
+    layout: ParameterLayout,
+}
+
+impl DetectionUnknowns {
+    pub fn new(case: &Detections) -> Self {
+        let b = case.biases();
+        let rz = case.receiver().z;
+        let mut sizes = Vec::with_capacity(case.target_count());
+        let (mut z_fixed, mut own) = (Vec::new(), Vec::new());
+        for t in case.targets() {
+            let z = match (case.dimension(), t.altitude) {
+                (Dimension::Two, _) => Some(0.0),
+                (Dimension::Three, Some(Altitude::Exact(z))) => Some(z - rz),
+                _ => None,
+            };
+            let npos = if z.is_some() { 2 } else { 3 };
+            let az = b.azimuth == AzimuthBias::PerTarget && t.azimuth.is_some();
+            let el = b.elevation == AzimuthBias::PerTarget && t.elevation.is_some();
+            z_fixed.push(z);
+            own.push((npos, az, el));
+            sizes.push(npos + usize::from(az) + usize::from(el));
+        }
+        let mut block_start = Vec::with_capacity(sizes.len() + 1);
+        let mut next = 0;
+        let (mut az_own, mut el_own) = (Vec::new(), Vec::new());
+        for &(npos, az, el) in &own {
+            block_start.push(next);
+            az_own.push(az.then_some(next + npos));
+            el_own.push(el.then_some(next + npos + usize::from(az)));
+            next += npos + usize::from(az) + usize::from(el);
+        }
+        block_start.push(next);
+        let shared_start = next;
+        let any_az = case.targets().iter().any(|t| t.azimuth.is_some());
+        let any_el = case.targets().iter().any(|t| t.elevation.is_some());
+        let az_common = (b.azimuth == AzimuthBias::Common && any_az).then(|| {
+            next += 1;
+            next - 1
+        });
+        let el_common = (b.elevation == AzimuthBias::Common && any_el).then(|| {
+            next += 1;
+            next - 1
+        });
+        let seen: Vec<bool> = (0..case.transmitter_count())
+            .map(|m| case.transmitter_seen(m))
+            .collect();
+        let range_bias = (0..case.transmitter_count())
+            .map(|m| {
+                (b.range == RangeBias::PerTransmitter && seen[m]).then(|| {
+                    next += 1;
+                    next - 1
+                })
+            })
+            .collect();
+        let layout = ParameterLayout::from_block_sizes(&sizes, next - shared_start);
+        Self {
+            dimension: case.dimension(),
+            block_start,
+            z_fixed,
+            az_own,
+            el_own,
+            az_common,
+            el_common,
+            range_bias,
+            seen,
+            layout,
+        }
+    }
+
+    pub fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    pub fn len(&self) -> usize {
+        self.layout.len()
+    }
+
+    pub fn targets(&self) -> usize {
+        self.z_fixed.len()
+    }
+
+    /// Number of position unknowns of target `p`.
+    pub fn position_count(&self, p: usize) -> usize {
+        if self.z_fixed[p].is_some() { 2 } else { 3 }
+    }
+
+    /// The indices of target `p`'s position unknowns (x, y[, z]).
+    pub fn position_indices(&self, p: usize) -> std::ops::Range<usize> {
+        self.block_start[p]..self.block_start[p] + self.position_count(p)
+    }
+
+    /// The azimuth bias that applies to target `p`, if it is an unknown.
+    pub fn azimuth_bias(&self, p: usize) -> Option<usize> {
+        self.az_own[p].or(self.az_common)
+    }
+
+    /// The elevation bias that applies to target `p`, if it is an unknown.
+    pub fn elevation_bias(&self, p: usize) -> Option<usize> {
+        self.el_own[p].or(self.el_common)
+    }
+
+    /// Whether target `p`'s angle of this kind has a bias of its own (its
+    /// row is then spent on that bias and says nothing about the position).
+    pub fn own_angle_bias(&self, p: usize, kind: Kind) -> bool {
+        match kind {
+            Kind::Azimuth => self.az_own[p].is_some(),
+            Kind::Elevation => self.el_own[p].is_some(),
+            _ => false,
+        }
+    }
+
+    pub fn range_bias(&self, m: usize) -> Option<usize> {
+        self.range_bias[m]
+    }
+
+    /// Target `p`'s relative position in `x`.
+    #[inline]
+    pub fn position(&self, p: usize, x: &[f64]) -> Vector3<f64> {
+        let i = self.block_start[p];
+        Vector3::new(x[i], x[i + 1], self.z_fixed[p].unwrap_or_else(|| x[i + 2]))
+    }
+
+    pub fn pack(&self, state: &DetectionState, receiver: &Point3) -> Vec<f64> {
+        let mut x = vec![0.0; self.len()];
+        for p in 0..self.targets() {
+            let r = state.positions[p] - receiver;
+            for (k, i) in self.position_indices(p).enumerate() {
+                x[i] = r[k];
+            }
+            if let Some(i) = self.azimuth_bias(p) {
+                x[i] = state.azimuth_bias[p];
+            }
+            if let Some(i) = self.elevation_bias(p) {
+                x[i] = state.elevation_bias[p];
+            }
+        }
+        for (m, i) in self.range_bias.iter().enumerate() {
+            if let Some(i) = *i {
+                x[i] = state.range_bias[m].unwrap_or(0.0);
+            }
+        }
+        x
+    }
+
+    pub fn unpack(&self, x: &[f64], receiver: &Point3) -> DetectionState {
+        let np = self.targets();
+        let mut positions: Vec<Point3> = (0..np).map(|p| self.position(p, x) + receiver).collect();
+        if self.dimension == Dimension::Two {
+            for r in &mut positions {
+                r.z = 0.0;
+            }
+        }
+        let bias = |i: Option<usize>| i.map_or(0.0, |i| x[i]);
+        DetectionState {
+            positions,
+            azimuth_bias: (0..np).map(|p| bias(self.azimuth_bias(p))).collect(),
+            elevation_bias: (0..np).map(|p| bias(self.elevation_bias(p))).collect(),
+            // 0 under `none`; no value for a transmitter never seen.
+            range_bias: self
+                .range_bias
+                .iter()
+                .zip(&self.seen)
+                .map(|(i, &seen)| match i {
+                    Some(i) => Some(x[*i]),
+                    None => seen.then_some(0.0),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A row's residual, its gradient in `(x, y, z)` and the residual
+/// Hessian's `(xx, yy, zz, xy, xz, yz)`; the bias, if any, enters with
+/// coefficient −1.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Terms {
+    pub residual: f64,
+    pub grad: [f64; 3],
+    pub hess: [f64; 6],
+}
+
+/// The exact model of a case.
+#[derive(Debug, Clone)]
+pub(crate) struct DetectionModel<'a> {
+    case: &'a Detections,
+    pub unknowns: DetectionUnknowns,
+    /// Transmitters relative to the receiver.
+    q: Vec<Vector3<f64>>,
+    rows: Vec<RowSpec>,
+    /// Target `p`'s rows are `block_rows[p]..block_rows[p + 1]`.
+    block_rows: Vec<usize>,
+}
+
+impl<'a> DetectionModel<'a> {
+    pub fn new(case: &'a Detections) -> Self {
+        let rx = *case.receiver();
+        let mut rows = Vec::new();
+        let mut block_rows = Vec::with_capacity(case.target_count() + 1);
+        for t in case.targets() {
+            block_rows.push(rows.len());
+            if let Some(a) = t.azimuth {
+                rows.push(RowSpec {
+                    kind: Kind::Azimuth,
+                    value: wrap_angle(a.value),
+                    variance: a.std * a.std,
+                });
+            }
+            if let Some(e) = t.elevation {
+                rows.push(RowSpec {
+                    kind: Kind::Elevation,
+                    value: e.value,
+                    variance: e.std * e.std,
+                });
+            }
+            if let Some(Altitude::Measured(a)) = t.altitude {
+                rows.push(RowSpec {
+                    kind: Kind::Altitude,
+                    value: a.value - rx.z,
+                    variance: a.std * a.std,
+                });
+            }
+            for (m, u) in t.bistatic_range.iter().enumerate() {
+                if let Some(u) = u {
+                    rows.push(RowSpec {
+                        kind: Kind::Range(m),
+                        value: u.value,
+                        variance: u.std * u.std,
+                    });
+                }
+            }
+        }
+        block_rows.push(rows.len());
+        Self {
+            case,
+            unknowns: DetectionUnknowns::new(case),
+            q: case.transmitters().iter().map(|q| q - rx).collect(),
+            rows,
+            block_rows,
+        }
+    }
+
+    pub fn case(&self) -> &Detections {
+        self.case
+    }
+
+    /// Target `p`'s rows.
+    pub fn target_rows(&self, p: usize) -> &[RowSpec] {
+        &self.rows[self.block_rows[p]..self.block_rows[p + 1]]
+    }
+
+    fn target_of(&self, row: usize) -> usize {
+        self.block_rows.partition_point(|&s| s <= row) - 1
+    }
+
+    /// The bias unknown of a row, if any.
+    pub fn bias_of(&self, p: usize, kind: Kind) -> Option<usize> {
+        match kind {
+            Kind::Azimuth => self.unknowns.azimuth_bias(p),
+            Kind::Elevation => self.unknowns.elevation_bias(p),
+            Kind::Altitude => None,
+            Kind::Range(m) => self.unknowns.range_bias(m),
+        }
+    }
+
+    /// The row's terms at the relative position `r` with bias `bias`.
+    #[inline]
+    pub fn terms(&self, spec: &RowSpec, r: &Vector3<f64>, bias: f64) -> Terms {
+        let (x, y, z) = (r.x, r.y, r.z);
+        match spec.kind {
+            Kind::Range(m) => {
+                let a = r - self.q[m];
+                let rho = a.norm();
+                let big_r = r.norm();
+                let (ir, iq) = (1.0 / big_r, 1.0 / rho);
+                let (ir3, iq3) = (ir * ir * ir, iq * iq * iq);
+                let g = a * iq + r * ir;
+                // −∇²h = −(I/ρ − aaᵀ/ρ³) − (I/R − rrᵀ/R³).
+                let h = |i: usize, j: usize| {
+                    let d = if i == j { iq + ir } else { 0.0 };
+                    -(d - a[i] * a[j] * iq3 - r[i] * r[j] * ir3)
+                };
+                Terms {
+                    residual: spec.value - rho - big_r - bias,
+                    grad: [-g.x, -g.y, -g.z],
+                    hess: [h(0, 0), h(1, 1), h(2, 2), h(0, 1), h(0, 2), h(1, 2)],
+                }
+            }
+            Kind::Azimuth => {
+                let inv_s2 = 1.0 / (x * x + y * y);
+                let inv_s4 = inv_s2 * inv_s2;
+                Terms {
+                    residual: wrap_angle(spec.value - y.atan2(x) - bias),
+                    grad: [y * inv_s2, -x * inv_s2, 0.0],
+                    hess: [
+                        -2.0 * x * y * inv_s4,
+                        2.0 * x * y * inv_s4,
+                        0.0,
+                        (x * x - y * y) * inv_s4,
+                        0.0,
+                        0.0,
+                    ],
+                }
+            }
+            Kind::Elevation => {
+                let s2 = x * x + y * y;
+                let s = s2.sqrt();
+                let r2 = s2 + z * z;
+                let (inv_r2, inv_s) = (1.0 / r2, 1.0 / s);
+                let inv_r4 = inv_r2 * inv_r2;
+                // φ = atan2(z, s): its derivatives in (s, z), then the chain
+                // rule through s = ‖(x, y)‖.
+                let f_s = -z * inv_r2;
+                let f_ss = 2.0 * s * z * inv_r4;
+                let f_sz = (z * z - s2) * inv_r4;
+                let f_zz = -2.0 * s * z * inv_r4;
+                let (cx, cy) = (x * inv_s, y * inv_s);
+                let inv_s3 = inv_s * inv_s * inv_s;
+                let hxx = f_ss * cx * cx + f_s * y * y * inv_s3;
+                let hyy = f_ss * cy * cy + f_s * x * x * inv_s3;
+                let hxy = f_ss * cx * cy - f_s * x * y * inv_s3;
+                Terms {
+                    residual: wrap_angle(spec.value - z.atan2(s) - bias),
+                    grad: [-f_s * cx, -f_s * cy, -s * inv_r2],
+                    hess: [-hxx, -hyy, -f_zz, -hxy, -f_sz * cx, -f_sz * cy],
+                }
+            }
+            Kind::Altitude => Terms {
+                residual: spec.value - z,
+                grad: [0.0, 0.0, -1.0],
+                hess: [0.0; 6],
+            },
+        }
+    }
+
+    /// Pushes one row of target `p` at `x`.
+    #[inline]
+    fn push(&self, p: usize, spec: &RowSpec, r: &Vector3<f64>, x: &[f64], out: &mut RowWriter<'_>) {
+        let ip = self.unknowns.position_indices(p).start;
+        let bias = self.bias_of(p, spec.kind);
+        let t = self.terms(spec, r, bias.map_or(0.0, |i| x[i]));
+        match (self.unknowns.position_count(p), bias) {
+            (2, None) => push_row(out, [ip, ip + 1], &t, false),
+            (2, Some(b)) => push_row(out, [ip, ip + 1, b], &t, true),
+            (_, None) => push_row(out, [ip, ip + 1, ip + 2], &t, false),
+            (_, Some(b)) => push_row(out, [ip, ip + 1, ip + 2, b], &t, true),
+        }
+    }
+
+    /// Target `p`'s cost `Σ res²/σ²` at relative position `r` with the
+    /// biases of `x`, over the rows that bear on its position (not those
+    /// spent on its own angle biases).
+    pub fn target_cost(&self, p: usize, r: &Vector3<f64>, x: &[f64]) -> f64 {
+        self.target_rows(p)
+            .iter()
+            .filter(|s| !self.unknowns.own_angle_bias(p, s.kind))
+            .map(|s| {
+                let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                let res = self.terms(s, r, b).residual;
+                res * res / s.variance
+            })
+            .sum()
+    }
+
+    /// Levenberg–Marquardt on target `p`'s position alone, every bias
+    /// held at `x`: the rows spent on its own angle biases are left out.
+    /// Returns the relative position and its cost.
+    pub fn fit_target(
+        &self,
+        p: usize,
+        start: Vector3<f64>,
+        x: &[f64],
+        iterations: usize,
+    ) -> (Vector3<f64>, f64) {
+        let n = self.unknowns.position_count(p);
+        let mut r = start;
+        if let Some(z) = self.unknowns.z_fixed[p] {
+            r.z = z;
+        }
+        let mut cost = self.target_cost(p, &r, x);
+        if !cost.is_finite() {
+            return (r, f64::INFINITY);
+        }
+        let mut mu = 1e-3;
+        for _ in 0..iterations {
+            let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+            for s in self.target_rows(p) {
+                if self.unknowns.own_angle_bias(p, s.kind) {
+                    continue;
+                }
+                let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                let t = self.terms(s, &r, b);
+                let g = Vector3::from(t.grad);
+                let w = 1.0 / s.variance;
+                jtj += g * g.transpose() * w;
+                jtr += g * (t.residual * w);
+            }
+            if n == 2 {
+                jtj[(2, 2)] = 1.0;
+                jtj[(0, 2)] = 0.0;
+                jtj[(2, 0)] = 0.0;
+                jtj[(1, 2)] = 0.0;
+                jtj[(2, 1)] = 0.0;
+                jtr.z = 0.0;
+            }
+            let mut improved = false;
+            while mu < 1e12 {
+                let mut a = jtj;
+                for k in 0..3 {
+                    a[(k, k)] += mu * jtj[(k, k)].max(1e-300);
+                }
+                let Some(step) = a.cholesky().map(|c| c.solve(&(-jtr))) else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let trial = r + step;
+                let c = self.target_cost(p, &trial, x);
+                if c.is_finite() && c < cost {
+                    let done = cost - c <= 1e-12 * (1.0 + cost) || step.norm() <= 1e-9 * (1.0 + r.norm());
+                    r = trial;
+                    cost = c;
+                    mu = (mu * 0.3).max(1e-12);
+                    improved = !done;
+                    break;
+                }
+                mu *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        (r, cost)
+    }
+}
+
+/// Pushes `t` as a row over the position unknowns and, if `with_bias`,
+/// the bias as the last variable (coefficient −1).
+#[inline(always)]
+fn push_row<const N: usize>(out: &mut RowWriter<'_>, vars: [usize; N], t: &Terms, with_bias: bool) {
+    let npos = N - usize::from(with_bias);
+    let mut grad = [0.0; N];
+    if out.order() >= Order::Gradient {
+        grad[..npos].copy_from_slice(&t.grad[..npos]);
+        if with_bias {
+            grad[N - 1] = -1.0;
+        }
+    }
+    let row = Row {
+        vars,
+        residual: t.residual,
+        perturbation: -1.0,
+        grad_residual: grad,
+        grad_perturbation: [0.0; N],
+    };
+    let [xx, yy, zz, xy, xz, yz] = t.hess;
+    let full = [
+        (0, 0, xx),
+        (1, 1, yy),
+        (0, 1, xy),
+        (2, 2, zz),
+        (0, 2, xz),
+        (1, 2, yz),
+    ];
+    let hess: &[_] = if out.order() < Order::Hessian {
+        &[]
+    } else if npos == 2 {
+        &full[..3]
+    } else {
+        &full
+    };
+    out.push(&row, hess, &[]);
+}
+
+impl SeparableProblem for DetectionModel<'_> {
+    fn layout(&self) -> &ParameterLayout {
+        self.unknowns.layout()
+    }
+
+    fn equations(&self) -> usize {
+        self.rows.len()
+    }
+
+    fn noise_variance(&self, row: usize) -> f64 {
+        self.rows[row].variance
+    }
+
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        let p = self.target_of(row);
+        let r = self.unknowns.position(p, x);
+        self.push(p, &self.rows[row], &r, x, out);
+    }
+
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
+    }
+}
+
+impl BlockProblem for DetectionModel<'_> {
+    fn block_rows(&self, p: usize) -> std::ops::Range<usize> {
+        self.block_rows[p]..self.block_rows[p + 1]
+    }
+
+    fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        let r = self.unknowns.position(p, x);
+        for spec in self.target_rows(p) {
+            self.push(p, spec, &r, x, out);
+        }
+    }
+}

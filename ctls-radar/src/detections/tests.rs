@@ -1,0 +1,220 @@
+//! Derivative checks of the 3D rows, the bound against a finite-difference
+//! Fisher matrix, and noise-free recovery for every bias model and
+//! measurement combination.
+
+use ctls_core::{SolverOptions, Weighting, check_block_rows, check_separable_derivatives};
+use nalgebra::DMatrix;
+
+use super::model::DetectionModel;
+use super::*;
+use crate::geometry::{AzimuthBias, RangeBias};
+
+const ANGLES: [AzimuthBias; 3] = [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None];
+
+/// Every measurement combination of the 3D scenario: (elevation σ,
+/// altitude).
+fn combinations() -> Vec<(Option<f64>, AltitudeMode)> {
+    let mut v = Vec::new();
+    for el in [Some(0.02), None] {
+        for alt in [
+            AltitudeMode::Absent,
+            AltitudeMode::Exact,
+            AltitudeMode::Measured(30.0),
+        ] {
+            v.push((el, alt));
+        }
+    }
+    v
+}
+
+fn scenarios() -> Vec<(String, DetectionScenario)> {
+    let mut out = Vec::new();
+    for (el, alt) in combinations() {
+        for az in ANGLES {
+            for elb in ANGLES {
+                if el.is_none() && elb != AzimuthBias::None {
+                    continue;
+                }
+                for range in [RangeBias::PerTransmitter, RangeBias::None] {
+                    let biases = DetectionBiases {
+                        azimuth: az,
+                        elevation: elb,
+                        range,
+                    };
+                    let s = DetectionScenario::paper_3d()
+                        .with_heights(el, alt)
+                        .with_biases(biases);
+                    out.push((format!("el {el:?} alt {alt:?} {biases:?}"), s));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// A point near the truth (so every row is away from its singularities).
+fn near_truth(s: &DetectionScenario, case: &Detections) -> Vec<f64> {
+    let model = DetectionModel::new(case);
+    let mut t = s.effective_truth();
+    for (k, r) in t.positions.iter_mut().enumerate() {
+        r.x += 37.0 * (k as f64 + 1.0);
+        r.y -= 23.0;
+        r.z += 11.0;
+    }
+    for b in t.azimuth_bias.iter_mut().chain(&mut t.elevation_bias) {
+        *b += 0.003;
+    }
+    for b in t.range_bias.iter_mut().flatten() {
+        *b += 5.0;
+    }
+    model.unknowns.pack(&t, case.receiver())
+}
+
+#[test]
+fn rows_agree_with_finite_differences_and_blocks_with_rows() {
+    for (name, s) in scenarios().into_iter().step_by(3) {
+        let s = s.with_missing_rate(0.2);
+        let case = s.observe(3).expect("valid");
+        let model = DetectionModel::new(&case);
+        let x = near_truth(&s, &case);
+        let check =
+            check_separable_derivatives(&model, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
+        // Richardson-extrapolated central differences agree to ~1e-8 on a
+        // cost of this size; a wrong term is off by O(1).
+        assert!(
+            check.gradient_error < 1e-6,
+            "{name}: gradient {:.2e}",
+            check.gradient_error
+        );
+        assert!(
+            check.hessian_error < 1e-5,
+            "{name}: Hessian {:.2e}",
+            check.hessian_error
+        );
+        let blocks = check_block_rows(&model, &x).expect("blocks");
+        assert!(blocks.worst_equation.is_none(), "{name}: {blocks:?}");
+    }
+}
+
+/// The residuals of every present row at `x`.
+fn residuals(model: &DetectionModel<'_>, x: &[f64]) -> Vec<f64> {
+    let u = &model.unknowns;
+    let mut out = Vec::new();
+    for p in 0..u.targets() {
+        let r = u.position(p, x);
+        for s in model.target_rows(p) {
+            let b = model.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+            out.push(model.terms(s, &r, b).residual / s.variance.sqrt());
+        }
+    }
+    out
+}
+
+#[test]
+fn bound_is_the_inverse_of_a_finite_difference_fisher_matrix() {
+    for (name, s) in scenarios().into_iter().step_by(5) {
+        let s = s.with_missing_rate(0.3);
+        let Ok(crlb) = s.crlb() else {
+            continue;
+        };
+        let case = s.noise_free().expect("valid");
+        let model = DetectionModel::new(&case);
+        let x = model.unknowns.pack(&s.effective_truth(), case.receiver());
+        let n = x.len();
+        let r0 = residuals(&model, &x);
+        let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
+        for j in 0..n {
+            let h = 1e-5 * x[j].abs().max(1e-2);
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[j] += h;
+            xm[j] -= h;
+            let (rp, rm) = (residuals(&model, &xp), residuals(&model, &xm));
+            for i in 0..r0.len() {
+                jac[(i, j)] = (rp[i] - rm[i]) / (2.0 * h);
+            }
+        }
+        let fisher = jac.transpose() * &jac;
+        let inv = fisher
+            .try_inverse()
+            .expect("the bound exists, so the Fisher matrix is regular");
+        let bound = crlb.core().to_dense();
+        for i in 0..n {
+            let (a, b) = (bound[(i, i)], inv[(i, i)]);
+            assert!(
+                (a - b).abs() <= 1e-4 * b.abs(),
+                "{name}: variance {i}: {a:e} vs {b:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn noise_free_cases_are_recovered_for_every_bias_model_and_combination() {
+    let options = DetectionOptions {
+        solver: {
+            let mut o = SolverOptions::default();
+            o.gradient_tolerance = 1e-12;
+            o
+        },
+        ..DetectionOptions::default()
+    };
+    let mut solved = 0;
+    for (name, s) in scenarios() {
+        for rate in [0.0, 0.3] {
+            let s = s.clone().with_missing_rate(rate);
+            let case = s.noise_free().expect("valid");
+            let est = match locate_detections(&case, &options) {
+                Ok(e) => e,
+                Err(e) => panic!("{name} missing {rate}: {e}"),
+            };
+            let truth = s.effective_truth();
+            for (p, r) in truth.positions.iter().enumerate() {
+                let range = (r - case.receiver()).norm();
+                let d = (est.state.positions[p] - r).norm();
+                assert!(
+                    d <= 1e-9 * range,
+                    "{name} missing {rate}: target {p} off by {d:.3e}"
+                );
+            }
+            for (m, b) in truth.range_bias.iter().enumerate() {
+                match (b, est.state.range_bias[m]) {
+                    (Some(b), Some(e)) => assert!((b - e).abs() < 1e-6, "{name}: range bias {m}"),
+                    (None, None) => {}
+                    other => panic!("{name}: range bias {m}: {other:?}"),
+                }
+            }
+            for p in 0..truth.positions.len() {
+                assert!(
+                    (est.state.azimuth_bias[p] - truth.azimuth_bias[p]).abs() < 1e-9,
+                    "{name}"
+                );
+                assert!(
+                    (est.state.elevation_bias[p] - truth.elevation_bias[p]).abs() < 1e-9,
+                    "{name}"
+                );
+            }
+            solved += 1;
+        }
+    }
+    assert!(solved > 100, "{solved}");
+}
+
+#[test]
+fn planar_noise_free_cases_without_azimuths_are_recovered() {
+    let base = DetectionScenario::from_scenario(&crate::Scenario::paper());
+    for az in [Some(0.02), None] {
+        for rate in [0.0, 0.3] {
+            let mut s = base.clone().with_missing_rate(rate);
+            s.azimuth_std = az;
+            let case = s.noise_free().expect("valid");
+            let est = locate_detections(&case, &DetectionOptions::default()).expect("solvable");
+            for (p, r) in s.truth.positions.iter().enumerate() {
+                let d = (est.state.positions[p] - r).norm();
+                assert!(
+                    d <= 1e-9 * r.norm(),
+                    "az {az:?} rate {rate}: target {p} off by {d:.3e}"
+                );
+            }
+        }
+    }
+}
