@@ -296,36 +296,60 @@ fn update_biases(model: &DetectionModel<'_>, x: &mut [f64]) {
     }
 }
 
-/// The block-coordinate start: each target fitted alone from its
-/// candidates, biases set to their median misfits, repeated.
+/// Re-fits every target alone, the biases of `x` held, from its current
+/// position and from its ray candidates; keeps the best fit.
+fn refit_targets(model: &DetectionModel<'_>, x: &mut [f64], from_candidates: bool, iterations: usize) {
+    let u = &model.unknowns;
+    for p in 0..u.targets() {
+        let here = u.position(p, x);
+        let mut best = model.fit_target(p, here, x, iterations);
+        if from_candidates {
+            for c in candidates(model, p) {
+                let fit = model.fit_target(p, c, x, iterations);
+                if fit.1 < best.1 {
+                    best = fit;
+                }
+            }
+        }
+        if best.1.is_finite() {
+            for (k, i) in u.position_indices(p).enumerate() {
+                x[i] = best.0[k];
+            }
+        }
+    }
+}
+
+/// The block-coordinate start: each target fitted alone from its ray
+/// candidates, biases set to their median misfits, repeated (the
+/// candidates are tried again in each round, against the better biases).
 fn start(model: &DetectionModel<'_>, rounds: usize) -> Vec<f64> {
     let u = &model.unknowns;
     let mut x = vec![0.0; u.len()];
-    let write = |x: &mut [f64], p: usize, r: &Vector3<f64>| {
-        for (k, i) in u.position_indices(p).enumerate() {
-            x[i] = r[k];
-        }
-    };
     for p in 0..u.targets() {
         let best = candidates(model, p)
             .into_iter()
             .map(|c| model.fit_target(p, c, &x, 30))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         if let Some((r, _)) = best {
-            write(&mut x, p, &r);
+            for (k, i) in u.position_indices(p).enumerate() {
+                x[i] = r[k];
+            }
         }
     }
     update_biases(model, &mut x);
     for _ in 1..rounds.max(1) {
-        for p in 0..u.targets() {
-            let (r, c) = model.fit_target(p, u.position(p, &x), &x, 20);
-            if c.is_finite() {
-                write(&mut x, p, &r);
-            }
-        }
+        refit_targets(model, &mut x, true, 20);
         update_biases(model, &mut x);
     }
     x
+}
+
+/// Whether a cost is beyond any plausible χ² draw with `dof` degrees of
+/// freedom (ten standard deviations above the mean, and 25 more for small
+/// `dof`): the solve ended in another basin.
+fn implausible(cost: f64, dof: usize) -> bool {
+    let nu = dof as f64;
+    !(cost <= nu + 10.0 * (2.0 * nu).sqrt() + 25.0)
 }
 
 fn solve(
@@ -424,6 +448,24 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
         report: solution.report.clone(),
     }];
     let u = &model.unknowns;
+    let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
+    if implausible(solution.cost, n - l) {
+        // Another basin: every target re-fitted from its candidates against
+        // the solve's biases, then one more solve; the better one is kept.
+        let mut x = solution.x.clone();
+        refit_targets(&model, &mut x, true, 30);
+        update_biases(&model, &mut x);
+        refit_targets(&model, &mut x, false, 30);
+        let retry = solve(&model, &x, &options.solver, &mut ws)?;
+        stages.push(StageReport {
+            stage: Stage::MaximumLikelihood,
+            pass: 1,
+            report: retry.report.clone(),
+        });
+        if retry.cost < solution.cost {
+            solution = retry;
+        }
+    }
     let (centre, normal) = sensors_plane(case);
     let rx = *case.receiver();
     let mut warnings = Vec::new();
@@ -570,7 +612,6 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
                 .into(),
         });
     }
-    let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
     let state = u.unpack(&solution.x, &rx);
     let report = EstimateReport::from_stages(stages, true, 1, solution.cost);
     Ok(DetectionEstimate {
