@@ -21,6 +21,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::detections::{
+    Altitude, DetectionBiases, DetectionEstimate, Detections, Dimension, Measured, Point3, TargetDetections,
+};
 use crate::error::{Result, invalid};
 use crate::estimate::Estimate;
 use crate::geometry::{
@@ -35,16 +38,17 @@ pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
 /// One case, as read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaseJson {
-    /// Receiver position (m), default `[0, 0]`.
+    /// Receiver position (m), `[x, y]` or `[x, y, z]`; default the origin.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub receiver: Option<[f64; 2]>,
-    /// Transmitter positions (m).
-    pub transmitters: Vec<[f64; 2]>,
+    pub receiver: Option<Vec<f64>>,
+    /// Transmitter positions (m), each `[x, y]` or `[x, y, z]`.
+    pub transmitters: Vec<Vec<f64>>,
     /// The targets' measurements.
     pub targets: Vec<TargetJson>,
     /// Noise levels.
     pub noise: NoiseJson,
-    /// Bias model, default `per_target` / `per_transmitter`.
+    /// Bias model, default `per_target` / `per_transmitter` / no elevation
+    /// bias.
     #[serde(default)]
     pub bias_model: BiasModelJson,
     /// Speed of light for `tdoa` (m/s), default 299 792 458.
@@ -52,28 +56,77 @@ pub struct CaseJson {
     pub speed_of_light: Option<f64>,
 }
 
-/// One target's measurements, as read.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One target's measurements, as read; `null` marks one not made.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct TargetJson {
     /// Echoed back.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
-    /// Azimuth (rad, any branch).
-    pub azimuth: f64,
-    /// `M` range sums (m) …
+    /// Azimuth (rad, any branch); absent or `null`: not measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub azimuth: Option<f64>,
+    /// Elevation (rad, 3D only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation: Option<f64>,
+    /// Height `z` (m, 3D only): exact unless `altitude_std` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude: Option<f64>,
+    /// Standard deviation of a measured `altitude` (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude_std: Option<f64>,
+    /// This target's azimuth noise (rad), overriding `noise.azimuth_std`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub azimuth_std: Option<f64>,
+    /// This target's elevation noise (rad), overriding `noise.elevation_std`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation_std: Option<f64>,
+    /// `M` range sums (m), `null` where missing …
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
         deserialize_with = "optional_values"
     )]
-    pub bistatic_range: Option<Vec<f64>>,
+    pub bistatic_range: Option<Vec<Option<f64>>>,
     /// … or `M` delays after the direct signal (s).
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
         deserialize_with = "optional_values"
     )]
-    pub tdoa: Option<Vec<f64>>,
+    pub tdoa: Option<Vec<Option<f64>>>,
+    /// Per-measurement range-sum noise (m), `null` meaning `noise.*`.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "optional_values"
+    )]
+    pub bistatic_range_std: Option<Vec<Option<f64>>>,
+    /// Per-measurement delay noise (s), `null` meaning `noise.*`.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "optional_values"
+    )]
+    pub tdoa_std: Option<Vec<Option<f64>>>,
+}
+
+impl TargetJson {
+    /// Whether the target uses only what version 1 of the contract has.
+    fn is_version_1(&self) -> bool {
+        self.azimuth.is_some()
+            && self.elevation.is_none()
+            && self.altitude.is_none()
+            && self.altitude_std.is_none()
+            && self.azimuth_std.is_none()
+            && self.elevation_std.is_none()
+            && self.bistatic_range_std.is_none()
+            && self.tdoa_std.is_none()
+            && self
+                .bistatic_range
+                .iter()
+                .chain(&self.tdoa)
+                .all(|v| v.iter().all(Option::is_some))
+    }
 }
 
 /// A JSON array read into a `Vec` reserved for `CAP` elements up front:
@@ -109,15 +162,20 @@ const TYPICAL_TRANSMITTERS: usize = 16;
 
 fn optional_values<'de, D: serde::Deserializer<'de>>(
     d: D,
-) -> std::result::Result<Option<Vec<f64>>, D::Error> {
-    Ok(Option::<Seq<f64, TYPICAL_TRANSMITTERS>>::deserialize(d)?.map(|s| s.0))
+) -> std::result::Result<Option<Vec<Option<f64>>>, D::Error> {
+    Ok(Option::<Seq<Option<f64>, TYPICAL_TRANSMITTERS>>::deserialize(d)?.map(|s| s.0))
 }
 
-/// Noise levels, as read.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Noise levels, as read: each required only where some measurement has
+/// no standard deviation of its own.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct NoiseJson {
     /// Azimuth noise (rad).
-    pub azimuth_std: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub azimuth_std: Option<f64>,
+    /// Elevation noise (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation_std: Option<f64>,
     /// Range-sum noise (m) …
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bistatic_range_std: Option<f64>,
@@ -135,6 +193,9 @@ pub struct BiasModelJson {
     /// `per_transmitter` or `none`.
     #[serde(default)]
     pub range: RangeWord,
+    /// `per_target`, `common` or `none` (the default) for elevations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation: Option<AzimuthWord>,
 }
 
 /// Azimuth bias words.
@@ -161,14 +222,48 @@ pub enum RangeWord {
     None,
 }
 
+impl From<AzimuthWord> for AzimuthBias {
+    fn from(w: AzimuthWord) -> Self {
+        match w {
+            AzimuthWord::PerTarget => Self::PerTarget,
+            AzimuthWord::Common => Self::Common,
+            AzimuthWord::None => Self::None,
+        }
+    }
+}
+
+impl From<AzimuthBias> for AzimuthWord {
+    fn from(b: AzimuthBias) -> Self {
+        match b {
+            AzimuthBias::PerTarget => Self::PerTarget,
+            AzimuthBias::Common => Self::Common,
+            AzimuthBias::None => Self::None,
+        }
+    }
+}
+
+impl From<BiasModelJson> for DetectionBiases {
+    fn from(b: BiasModelJson) -> Self {
+        Self {
+            elevation: b.elevation.unwrap_or(AzimuthWord::None).into(),
+            ..BiasModel::from(b).into()
+        }
+    }
+}
+
+impl From<DetectionBiases> for BiasModelJson {
+    fn from(b: DetectionBiases) -> Self {
+        Self {
+            elevation: (b.elevation != AzimuthBias::None).then(|| b.elevation.into()),
+            ..b.planar().into()
+        }
+    }
+}
+
 impl From<BiasModelJson> for BiasModel {
     fn from(b: BiasModelJson) -> Self {
         Self {
-            azimuth: match b.azimuth {
-                AzimuthWord::PerTarget => AzimuthBias::PerTarget,
-                AzimuthWord::Common => AzimuthBias::Common,
-                AzimuthWord::None => AzimuthBias::None,
-            },
+            azimuth: b.azimuth.into(),
             range: match b.range {
                 RangeWord::PerTransmitter => RangeBias::PerTransmitter,
                 RangeWord::None => RangeBias::None,
@@ -180,15 +275,12 @@ impl From<BiasModelJson> for BiasModel {
 impl From<BiasModel> for BiasModelJson {
     fn from(b: BiasModel) -> Self {
         Self {
-            azimuth: match b.azimuth {
-                AzimuthBias::PerTarget => AzimuthWord::PerTarget,
-                AzimuthBias::Common => AzimuthWord::Common,
-                AzimuthBias::None => AzimuthWord::None,
-            },
+            azimuth: b.azimuth.into(),
             range: match b.range {
                 RangeBias::PerTransmitter => RangeWord::PerTransmitter,
                 RangeBias::None => RangeWord::None,
             },
+            elevation: None,
         }
     }
 }
@@ -227,28 +319,43 @@ struct RawCase {
     speed_of_light: Option<f64>,
 }
 
-/// `field` is named only on failure: formatting it for every transmitter
-/// cost more than the rest of the check.
-fn pair(field: impl FnOnce() -> String, v: &[f64]) -> Result<[f64; 2]> {
-    match v {
-        [x, y] => Ok([*x, *y]),
-        _ => Err(invalid(
-            field(),
-            format!("expected [x, y], got {} values", v.len()),
-        )),
-    }
+/// A validated case of either kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParsedCase {
+    /// The seed paper's kind — 2D, every azimuth and range sum present,
+    /// one noise level per kind — solved by the paper's pipeline and the
+    /// ML refinement ([`locate`](crate::locate)).
+    Planar(Observations),
+    /// Anything else version 2 allows (3D, elevations, altitudes, missing
+    /// or individually weighted measurements), solved by
+    /// [`locate_detections`](crate::locate_detections).
+    Detections(Detections),
 }
 
-/// Parses and validates one case; returns the observations and the
+/// Parses and validates one case of either kind; returns it and the
 /// targets' ids. Errors name the field (`targets[1].azimuth: …`).
-pub fn parse_case(text: &str) -> Result<(Observations, Vec<Option<String>>)> {
+pub fn parse(text: &str) -> Result<(ParsedCase, Vec<Option<String>>)> {
     // Valid input takes the plain parser; only a failure is parsed again
     // with path tracking, to name the field.
     let raw = match serde_json::from_str::<ObjectOnly<RawCase>>(text) {
         Ok(raw) => raw,
         Err(_) => parse_with_path(text)?,
     };
-    finish_case(raw)
+    case_from_raw(raw.0).and_then(classify)
+}
+
+/// Parses and validates one case of the paper's kind (version 1 of the
+/// contract); a case that needs the detections estimator is an error
+/// saying so (use [`parse`]).
+pub fn parse_case(text: &str) -> Result<(Observations, Vec<Option<String>>)> {
+    match parse(text)? {
+        (ParsedCase::Planar(obs), ids) => Ok((obs, ids)),
+        (ParsedCase::Detections(_), _) => Err(invalid(
+            "input",
+            "the case uses version-2 fields (3D, elevation, altitude, missing or per-measurement noise): \
+             parse it with json::parse and solve it with locate_detections",
+        )),
+    }
 }
 
 fn parse_with_path(text: &str) -> Result<ObjectOnly<RawCase>> {
@@ -273,73 +380,130 @@ fn parse_with_path(text: &str) -> Result<ObjectOnly<RawCase>> {
     Ok(raw)
 }
 
-fn finish_case(raw: ObjectOnly<RawCase>) -> Result<(Observations, Vec<Option<String>>)> {
-    let raw = raw.0;
-    let case = CaseJson {
-        receiver: raw
-            .receiver
-            .map(|r| pair(|| "receiver".into(), &r.0))
-            .transpose()?,
-        transmitters: raw
-            .transmitters
-            .0
-            .iter()
-            .enumerate()
-            .map(|(m, q)| pair(|| format!("transmitters[{m}]"), &q.0))
-            .collect::<Result<_>>()?,
+fn case_from_raw(raw: RawCase) -> Result<CaseJson> {
+    Ok(CaseJson {
+        receiver: raw.receiver.map(|r| r.0),
+        transmitters: raw.transmitters.0.into_iter().map(|q| q.0).collect(),
         targets: raw.targets.0.into_iter().map(|t| t.0).collect(),
         noise: raw.noise.0,
         bias_model: raw.bias_model.map(|b| b.0).unwrap_or_default(),
         speed_of_light: raw.speed_of_light,
-    };
-    into_observations(case)
+    })
 }
 
-/// Validates a parsed case.
+/// Whether a case uses only what version 1 of the contract has.
+fn is_version_1(case: &CaseJson) -> bool {
+    case.receiver.as_ref().is_none_or(|r| r.len() == 2)
+        && case.transmitters.iter().all(|q| q.len() == 2)
+        && case.noise.azimuth_std.is_some()
+        && case.bias_model.elevation.is_none_or(|w| w == AzimuthWord::None)
+        && case.targets.iter().all(TargetJson::is_version_1)
+}
+
+fn classify(case: CaseJson) -> Result<(ParsedCase, Vec<Option<String>>)> {
+    if is_version_1(&case) {
+        into_observations(case).map(|(o, ids)| (ParsedCase::Planar(o), ids))
+    } else {
+        into_detections(case).map(|(d, ids)| (ParsedCase::Detections(d), ids))
+    }
+}
+
+/// `field` is named only on failure: formatting it for every transmitter
+/// cost more than the rest of the check.
+fn pair(field: impl FnOnce() -> String, v: &[f64]) -> Result<[f64; 2]> {
+    match v {
+        [x, y] => Ok([*x, *y]),
+        _ => Err(invalid(
+            field(),
+            format!("expected [x, y], got {} values", v.len()),
+        )),
+    }
+}
+
+/// Validates a parsed case of the paper's kind (see [`parse_case`]).
 pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option<String>>)> {
+    if !is_version_1(case) {
+        return Err(invalid(
+            "input",
+            "the case uses version-2 fields: validate it with json::case_to_detections",
+        ));
+    }
     into_observations(case.clone())
+}
+
+/// Validates a parsed case of any kind as [`Detections`].
+pub fn case_to_detections(case: &CaseJson) -> Result<(Detections, Vec<Option<String>>)> {
+    into_detections(case.clone())
+}
+
+fn positive(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            field(),
+            format!("must be a positive finite number, got {v}"),
+        ))
+    }
+}
+
+fn speed_of_light(case: &CaseJson) -> Result<f64> {
+    let c = case.speed_of_light.unwrap_or(SPEED_OF_LIGHT);
+    if c.is_finite() && c > 0.0 {
+        Ok(c)
+    } else {
+        Err(invalid(
+            "speed_of_light",
+            format!("must be a positive finite number, got {c}"),
+        ))
+    }
+}
+
+/// The case-wide range-sum std (m) from `noise`, if given.
+fn global_range_std(noise: &NoiseJson, c: f64) -> Result<Option<f64>> {
+    match (noise.bistatic_range_std, noise.tdoa_std) {
+        (Some(s), None) => Ok(Some(s)),
+        (None, Some(t)) => positive(|| "noise.tdoa_std".into(), t).map(|t| Some(c * t)),
+        (Some(_), Some(_)) => Err(invalid("noise", "give bistatic_range_std or tdoa_std, not both")),
+        (None, None) => Ok(None),
+    }
 }
 
 /// [`case_to_observations`], moving the measurements and ids.
 fn into_observations(case: CaseJson) -> Result<(Observations, Vec<Option<String>>)> {
-    let receiver = case.receiver.map_or(Point::zeros(), |r| Point::new(r[0], r[1]));
+    let receiver = match &case.receiver {
+        Some(r) => pair(|| "receiver".into(), r).map(|r| Point::new(r[0], r[1]))?,
+        None => Point::zeros(),
+    };
     let geometry = Geometry {
         receiver,
-        transmitters: case.transmitters.iter().map(|q| Point::new(q[0], q[1])).collect(),
+        transmitters: case
+            .transmitters
+            .iter()
+            .enumerate()
+            .map(|(m, q)| pair(|| format!("transmitters[{m}]"), q).map(|q| Point::new(q[0], q[1])))
+            .collect::<Result<_>>()?,
     };
-    let c = case.speed_of_light.unwrap_or(SPEED_OF_LIGHT);
-    if !(c.is_finite() && c > 0.0) {
-        return Err(invalid(
-            "speed_of_light",
-            format!("must be a positive finite number, got {c}"),
-        ));
-    }
-    let bistatic_range_std = match (case.noise.bistatic_range_std, case.noise.tdoa_std) {
-        (Some(s), None) => s,
-        (None, Some(t)) if !(t.is_finite() && t > 0.0) => {
-            return Err(invalid(
-                "noise.tdoa_std",
-                format!("must be a positive finite number, got {t}"),
-            ));
-        }
-        (None, Some(t)) => c * t,
-        (Some(_), Some(_)) => {
-            return Err(invalid("noise", "give bistatic_range_std or tdoa_std, not both"));
-        }
-        (None, None) => return Err(invalid("noise", "bistatic_range_std or tdoa_std is required")),
+    let c = speed_of_light(&case)?;
+    let Some(bistatic_range_std) = global_range_std(&case.noise, c)? else {
+        return Err(invalid("noise", "bistatic_range_std or tdoa_std is required"));
     };
     let noise = NoiseLevels {
-        azimuth_std: case.noise.azimuth_std,
+        azimuth_std: case.noise.azimuth_std.unwrap_or(f64::NAN),
         bistatic_range_std,
     };
     let m = geometry.transmitters.len();
     let baselines: Vec<f64> = (0..m).map(|j| geometry.baseline(j)).collect();
     let mut targets = Vec::with_capacity(case.targets.len());
     let mut ids = Vec::with_capacity(case.targets.len());
+    // Every value is present here (`is_version_1`).
+    let present =
+        |v: Vec<Option<f64>>| -> Vec<f64> { v.into_iter().map(|u| u.unwrap_or(f64::NAN)).collect() };
     for (p, t) in case.targets.into_iter().enumerate() {
         let bistatic_range = match (t.bistatic_range, t.tdoa) {
-            (Some(u), None) => u,
-            (None, Some(mut tau)) => {
+            (Some(u), None) => present(u),
+            (None, Some(tau)) => {
+                let mut tau = present(tau);
                 if tau.len() != m {
                     return Err(invalid(
                         format!("targets[{p}].tdoa"),
@@ -371,13 +535,220 @@ fn into_observations(case: CaseJson) -> Result<(Observations, Vec<Option<String>
             }
         };
         targets.push(TargetObservation {
-            azimuth: t.azimuth,
+            azimuth: t.azimuth.unwrap_or(f64::NAN),
             bistatic_range,
         });
         ids.push(t.id);
     }
     let obs = Observations::new(geometry, targets, noise, case.bias_model.into())?;
     Ok((obs, ids))
+}
+
+/// A position of the case's dimension (`z = 0` in 2D).
+fn point(field: impl FnOnce() -> String, v: &[f64], dim: Dimension, like: &str) -> Result<Point3> {
+    match (dim, v) {
+        (Dimension::Two, [x, y]) => Ok(Point3::new(*x, *y, 0.0)),
+        (Dimension::Three, [x, y, z]) => Ok(Point3::new(*x, *y, *z)),
+        _ => Err(invalid(
+            field(),
+            format!(
+                "expected {} like {like}, got {} values",
+                if dim == Dimension::Two {
+                    "[x, y]"
+                } else {
+                    "[x, y, z]"
+                },
+                v.len()
+            ),
+        )),
+    }
+}
+
+fn dimension_of(field: &str, v: &[f64]) -> Result<Dimension> {
+    match v.len() {
+        2 => Ok(Dimension::Two),
+        3 => Ok(Dimension::Three),
+        n => Err(invalid(
+            field,
+            format!("expected [x, y] or [x, y, z], got {n} values"),
+        )),
+    }
+}
+
+/// A list of `M` optional values: the field's length checked.
+fn list_of(
+    field: impl Fn() -> String,
+    v: Option<Vec<Option<f64>>>,
+    m: usize,
+) -> Result<Option<Vec<Option<f64>>>> {
+    match v {
+        Some(v) if v.len() != m => Err(invalid(
+            field(),
+            format!(
+                "expected {m} values (one per transmitter, null where missing), got {}",
+                v.len()
+            ),
+        )),
+        other => Ok(other),
+    }
+}
+
+/// [`case_to_detections`], moving the measurements and ids.
+fn into_detections(case: CaseJson) -> Result<(Detections, Vec<Option<String>>)> {
+    let (dim, like) = match (&case.receiver, case.transmitters.first()) {
+        (Some(r), _) => (dimension_of("receiver", r)?, "the receiver"),
+        (None, Some(q)) => (dimension_of("transmitters[0]", q)?, "transmitters[0]"),
+        (None, None) => return Err(invalid("transmitters", "at least one transmitter is required")),
+    };
+    let receiver = match &case.receiver {
+        Some(r) => point(|| "receiver".into(), r, dim, like)?,
+        None => Point3::zeros(),
+    };
+    let transmitters: Vec<Point3> = case
+        .transmitters
+        .iter()
+        .enumerate()
+        .map(|(m, q)| point(|| format!("transmitters[{m}]"), q, dim, like))
+        .collect::<Result<_>>()?;
+    let c = speed_of_light(&case)?;
+    let noise = &case.noise;
+    let azimuth_std = noise
+        .azimuth_std
+        .map(|s| positive(|| "noise.azimuth_std".into(), s))
+        .transpose()?;
+    let elevation_std = noise
+        .elevation_std
+        .map(|s| positive(|| "noise.elevation_std".into(), s))
+        .transpose()?;
+    let range_std = global_range_std(noise, c)?
+        .map(|s| positive(|| "noise.bistatic_range_std".into(), s))
+        .transpose()?;
+    let biases: DetectionBiases = case.bias_model.into();
+    if dim == Dimension::Two && biases.elevation != AzimuthBias::None {
+        return Err(invalid(
+            "bias_model.elevation",
+            "a 2D case has no elevations (give [x, y, z] positions)",
+        ));
+    }
+    let m = transmitters.len();
+    let baselines: Vec<f64> = transmitters.iter().map(|q| (q - receiver).norm()).collect();
+    let mut targets = Vec::with_capacity(case.targets.len());
+    let mut ids = Vec::with_capacity(case.targets.len());
+    for (p, t) in case.targets.into_iter().enumerate() {
+        let field = |name: &str| format!("targets[{p}].{name}");
+        let angle = |value: Option<f64>,
+                     own: Option<f64>,
+                     global: Option<f64>,
+                     name: &str|
+         -> Result<Option<Measured>> {
+            let std_name = format!("{name}_std");
+            match (value, own) {
+                (None, Some(_)) => Err(invalid(field(&std_name), format!("given without an {name}"))),
+                (None, None) => Ok(None),
+                (Some(v), own) => {
+                    let std = match (own, global) {
+                        (Some(s), _) => positive(|| field(&std_name), s)?,
+                        (None, Some(g)) => g,
+                        (None, None) => {
+                            return Err(invalid(
+                                format!("noise.{std_name}"),
+                                format!("is required: targets[{p}] has an {name} without its own {std_name}"),
+                            ));
+                        }
+                    };
+                    Ok(Some(Measured::new(v, std)))
+                }
+            }
+        };
+        let azimuth = angle(t.azimuth, t.azimuth_std, azimuth_std, "azimuth")?;
+        let elevation = angle(t.elevation, t.elevation_std, elevation_std, "elevation")?;
+        let altitude = match (t.altitude, t.altitude_std) {
+            (None, None) => None,
+            (None, Some(_)) => return Err(invalid(field("altitude_std"), "given without an altitude")),
+            (Some(a), None) => Some(Altitude::Exact(a)),
+            (Some(a), Some(s)) => Some(Altitude::Measured(Measured::new(
+                a,
+                positive(|| field("altitude_std"), s)?,
+            ))),
+        };
+        let values = match (t.bistatic_range, t.tdoa) {
+            (Some(u), None) => list_of(|| field("bistatic_range"), Some(u), m)?.unwrap_or_default(),
+            (None, Some(tau)) => {
+                let mut tau = list_of(|| field("tdoa"), Some(tau), m)?.unwrap_or_default();
+                for (j, (t, d)) in tau.iter_mut().zip(&baselines).enumerate() {
+                    if let Some(v) = t {
+                        if !v.is_finite() {
+                            return Err(invalid(
+                                format!("targets[{p}].tdoa[{j}]"),
+                                "must be a finite number",
+                            ));
+                        }
+                        *v = c * *v + d;
+                    }
+                }
+                tau
+            }
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    format!("targets[{p}]"),
+                    "give bistatic_range or tdoa, not both",
+                ));
+            }
+            (None, None) => {
+                return Err(invalid(
+                    format!("targets[{p}]"),
+                    "bistatic_range or tdoa is required",
+                ));
+            }
+        };
+        let (own_std, unit, std_name) = match (t.bistatic_range_std, t.tdoa_std) {
+            (Some(s), None) => (
+                list_of(|| field("bistatic_range_std"), Some(s), m)?,
+                1.0,
+                "bistatic_range_std",
+            ),
+            (None, Some(s)) => (list_of(|| field("tdoa_std"), Some(s), m)?, c, "tdoa_std"),
+            (None, None) => (None, 1.0, "bistatic_range_std"),
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    format!("targets[{p}]"),
+                    "give bistatic_range_std or tdoa_std, not both",
+                ));
+            }
+        };
+        let mut bistatic_range = Vec::with_capacity(m);
+        for (j, v) in values.into_iter().enumerate() {
+            let own = own_std.as_ref().and_then(|s| s[j]);
+            bistatic_range.push(match v {
+                None => None,
+                Some(v) => {
+                    let std = match (own, range_std) {
+                        (Some(s), _) => unit * positive(|| format!("targets[{p}].{std_name}[{j}]"), s)?,
+                        (None, Some(g)) => g,
+                        (None, None) => {
+                            return Err(invalid(
+                                "noise",
+                                format!(
+                                    "bistatic_range_std or tdoa_std is required: targets[{p}]'s range sum {j} \
+                                     has no standard deviation of its own"
+                                ),
+                            ));
+                        }
+                    };
+                    Some(Measured::new(v, std))
+                }
+            });
+        }
+        targets.push(TargetDetections {
+            azimuth,
+            elevation,
+            altitude,
+            bistatic_range,
+        });
+        ids.push(t.id);
+    }
+    let case = Detections::new(dim, receiver, transmitters, targets, biases)?;
+    Ok((case, ids))
 }
 
 /// One result, as written.
@@ -548,31 +919,275 @@ pub fn case_json(obs: &Observations, ids: &[Option<String>], form: RangeForm) ->
     let baselines: Vec<f64> = (0..g.transmitter_count()).map(|m| g.baseline(m)).collect();
     let noise = obs.noise();
     CaseJson {
-        receiver: Some([g.receiver.x, g.receiver.y]),
-        transmitters: g.transmitters.iter().map(|q| [q.x, q.y]).collect(),
+        receiver: Some(vec![g.receiver.x, g.receiver.y]),
+        transmitters: g.transmitters.iter().map(|q| vec![q.x, q.y]).collect(),
         targets: obs
             .targets()
             .iter()
             .enumerate()
             .map(|(p, t)| TargetJson {
                 id: ids.get(p).cloned().flatten(),
-                azimuth: t.azimuth,
-                bistatic_range: (!as_tdoa).then(|| t.bistatic_range.clone()),
+                azimuth: Some(t.azimuth),
+                bistatic_range: (!as_tdoa).then(|| t.bistatic_range.iter().map(|&u| Some(u)).collect()),
                 tdoa: as_tdoa.then(|| {
                     t.bistatic_range
                         .iter()
                         .zip(&baselines)
-                        .map(|(u, d)| (u - d) / speed_of_light)
+                        .map(|(u, d)| Some((u - d) / speed_of_light))
                         .collect()
                 }),
+                ..TargetJson::default()
             })
             .collect(),
         noise: NoiseJson {
-            azimuth_std: noise.azimuth_std,
+            azimuth_std: Some(noise.azimuth_std),
+            elevation_std: None,
             bistatic_range_std: (!as_tdoa).then_some(noise.bistatic_range_std),
             tdoa_std: as_tdoa.then_some(noise.bistatic_range_std / speed_of_light),
         },
         bias_model: obs.bias_model().into(),
         speed_of_light: as_tdoa.then_some(speed_of_light),
+    }
+}
+
+/// The one value every entry shares, if they all do.
+fn common_value(mut v: impl Iterator<Item = f64>) -> Option<f64> {
+    let first = v.next()?;
+    v.all(|x| x.to_bits() == first.to_bits()).then_some(first)
+}
+
+fn coordinates(r: &Point3, dim: Dimension) -> Vec<f64> {
+    match dim {
+        Dimension::Two => vec![r.x, r.y],
+        Dimension::Three => vec![r.x, r.y, r.z],
+    }
+}
+
+/// A `locate` input document for detections, with the ranges in `form`:
+/// one noise level per kind in `noise` where every measurement shares it,
+/// otherwise a standard deviation per measurement.
+pub fn detections_case_json(case: &Detections, ids: &[Option<String>], form: RangeForm) -> CaseJson {
+    let (as_tdoa, c) = match form {
+        RangeForm::RangeSums => (false, 1.0),
+        RangeForm::Delays { speed_of_light } => (true, speed_of_light),
+    };
+    let dim = case.dimension();
+    let rx = *case.receiver();
+    let baselines: Vec<f64> = case.transmitters().iter().map(|q| (q - rx).norm()).collect();
+    let ts = case.targets();
+    let az = common_value(ts.iter().filter_map(|t| t.azimuth.map(|a| a.std)));
+    let el = common_value(ts.iter().filter_map(|t| t.elevation.map(|a| a.std)));
+    let rg = common_value(
+        ts.iter()
+            .flat_map(|t| t.bistatic_range.iter().flatten().map(|u| u.std)),
+    );
+    let targets = ts
+        .iter()
+        .enumerate()
+        .map(|(p, t)| {
+            let ranges: Vec<Option<f64>> = t
+                .bistatic_range
+                .iter()
+                .zip(&baselines)
+                .map(|(u, d)| u.map(|u| if as_tdoa { (u.value - d) / c } else { u.value }))
+                .collect();
+            let stds: Vec<Option<f64>> = t
+                .bistatic_range
+                .iter()
+                .map(|u| u.map(|u| if as_tdoa { u.std / c } else { u.std }))
+                .collect();
+            let (altitude, altitude_std) = match t.altitude {
+                None => (None, None),
+                Some(Altitude::Exact(z)) => (Some(z), None),
+                Some(Altitude::Measured(a)) => (Some(a.value), Some(a.std)),
+            };
+            TargetJson {
+                id: ids.get(p).cloned().flatten(),
+                azimuth: t.azimuth.map(|a| a.value),
+                azimuth_std: t.azimuth.map(|a| a.std).filter(|_| az.is_none()),
+                elevation: t.elevation.map(|a| a.value),
+                elevation_std: t.elevation.map(|a| a.std).filter(|_| el.is_none()),
+                altitude,
+                altitude_std,
+                bistatic_range: (!as_tdoa).then(|| ranges.clone()),
+                tdoa: as_tdoa.then_some(ranges),
+                bistatic_range_std: (!as_tdoa && rg.is_none()).then(|| stds.clone()),
+                tdoa_std: (as_tdoa && rg.is_none()).then_some(stds),
+            }
+        })
+        .collect();
+    CaseJson {
+        receiver: Some(coordinates(&rx, dim)),
+        transmitters: case.transmitters().iter().map(|q| coordinates(q, dim)).collect(),
+        targets,
+        noise: NoiseJson {
+            azimuth_std: az,
+            elevation_std: el,
+            bistatic_range_std: rg.filter(|_| !as_tdoa),
+            tdoa_std: rg.filter(|_| as_tdoa).map(|s| s / c),
+        },
+        bias_model: case.biases().into(),
+        speed_of_light: as_tdoa.then_some(c),
+    }
+}
+
+/// One result of a [`Detections`] case, as written (version 2 of the
+/// contract): positions and covariances of the case's dimension.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionsResultJson {
+    /// The targets, in input order.
+    pub targets: Vec<DetectionTargetJson>,
+    /// `M` range biases (m): 0 under `none`, `null` for a transmitter with
+    /// no range sum in the case.
+    pub range_bias: Vec<Option<f64>>,
+    /// How the estimate was obtained.
+    pub diagnostics: DetectionDiagnosticsJson,
+}
+
+/// One target's estimate, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionTargetJson {
+    /// The input id, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
+    /// Position `[x, y]` or `[x, y, z]` (m), input frame.
+    pub position: Vec<f64>,
+    /// The azimuth bias that applies to this target (rad).
+    pub azimuth_bias: f64,
+    /// The elevation bias that applies to it (rad; only when elevation
+    /// biases are modelled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation_bias: Option<f64>,
+    /// First-order d×d position covariance (m²); a known coordinate has
+    /// zero variance; for an ambiguous 2D target it includes the spread to
+    /// the other image.
+    pub covariance: Vec<Vec<f64>>,
+    /// `true` when the mirror image fits almost as well (only under
+    /// `--allow-ambiguous`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ambiguous: Option<bool>,
+    /// The other image, when `ambiguous`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alternative: Option<DetectionAlternativeJson>,
+}
+
+/// The other image of an ambiguous target, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionAlternativeJson {
+    /// Its position (m), input frame.
+    pub position: Vec<f64>,
+    /// Its cost less the reported image's (≥ 0).
+    pub cost_increase: f64,
+}
+
+/// Diagnostics of a [`Detections`] result, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionDiagnosticsJson {
+    /// Whether every solve met its stopping rule.
+    pub converged: bool,
+    /// Total solver iterations.
+    pub iterations: usize,
+    /// Exact-model cost `Σ (z − h)²/σ²` over the measurements present.
+    pub cost: f64,
+    /// Its χ² degrees of freedom: measurements present − unknowns.
+    pub degrees_of_freedom: usize,
+    /// Solves run (a re-solve after a mirror choice or a restart counts).
+    pub passes: usize,
+    /// Which estimator produced the result.
+    pub estimator: String,
+    /// Standard deviations of the range biases (m; `null` where there is
+    /// no unknown, 0 under `none`).
+    pub range_bias_std: Vec<Option<f64>>,
+    /// Standard deviations of the azimuth biases, per target (rad).
+    pub azimuth_bias_std: Vec<f64>,
+    /// Standard deviations of the elevation biases, per target (rad; only
+    /// when elevation biases are modelled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation_bias_std: Option<Vec<f64>>,
+    /// What a user should know, one sentence each (empty when nothing).
+    pub warnings: Vec<String>,
+}
+
+/// The result document of a [`Detections`] estimate. Every number written
+/// is finite.
+pub fn detections_result_json(
+    case: &Detections,
+    ids: &[Option<String>],
+    est: &DetectionEstimate,
+    estimator: &str,
+) -> DetectionsResultJson {
+    let dim = case.dimension();
+    let d = dim.count();
+    let clamp = |v: f64| {
+        if v.is_finite() {
+            v
+        } else {
+            1e300f64.copysign(if v.is_nan() { 1.0 } else { v })
+        }
+    };
+    let elevation_modelled = case.biases().elevation != AzimuthBias::None;
+    let cov = est.covariance.as_ref().ok();
+    let targets = est
+        .state
+        .positions
+        .iter()
+        .enumerate()
+        .map(|(p, r)| {
+            let covariance = match cov {
+                Some(c) => {
+                    let a = c.position(p);
+                    (0..d)
+                        .map(|i| (0..d).map(|j| clamp(a[(i, j)])).collect())
+                        .collect()
+                }
+                None => (0..d)
+                    .map(|i| (0..d).map(|j| if i == j { 1e300 } else { 0.0 }).collect())
+                    .collect(),
+            };
+            let alternative =
+                est.ambiguities
+                    .iter()
+                    .find(|a| a.target == p)
+                    .map(|a| DetectionAlternativeJson {
+                        position: coordinates(&a.alternative, dim),
+                        cost_increase: finite_or_zero(a.cost_increase),
+                    });
+            DetectionTargetJson {
+                id: ids.get(p).cloned().flatten(),
+                position: coordinates(r, dim),
+                azimuth_bias: est.state.azimuth_bias[p],
+                elevation_bias: elevation_modelled.then(|| est.state.elevation_bias[p]),
+                covariance,
+                ambiguous: alternative.is_some().then_some(true),
+                alternative,
+            }
+        })
+        .collect();
+    let np = est.state.positions.len();
+    let m = case.transmitter_count();
+    let range_bias_std = (0..m)
+        .map(|j| est.state.range_bias[j].map(|_| cov.and_then(|c| c.range_bias_std(j)).map_or(0.0, clamp)))
+        .collect();
+    DetectionsResultJson {
+        targets,
+        range_bias: est.state.range_bias.clone(),
+        diagnostics: DetectionDiagnosticsJson {
+            converged: est.report.converged,
+            iterations: est.report.iterations,
+            cost: finite_or_zero(est.report.cost),
+            degrees_of_freedom: est.degrees_of_freedom,
+            passes: est.report.stages.len(),
+            estimator: estimator.to_string(),
+            range_bias_std,
+            azimuth_bias_std: (0..np)
+                .map(|p| cov.map_or(0.0, |c| clamp(c.azimuth_bias_std(p))))
+                .collect(),
+            elevation_bias_std: elevation_modelled.then(|| {
+                (0..np)
+                    .map(|p| cov.map_or(0.0, |c| clamp(c.elevation_bias_std(p))))
+                    .collect()
+            }),
+            warnings: est.warnings.clone(),
+        },
     }
 }

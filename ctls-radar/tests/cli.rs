@@ -299,7 +299,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
         ),
         (
             good_with(r#""azimuth_std": 0.02, "#, ""),
-            "missing field `azimuth_std`",
+            "noise.azimuth_std: is required: targets[0] has an azimuth without its own azimuth_std",
         ),
         (
             good_with(r#", "bistatic_range_std": 5.0"#, ""),
@@ -314,7 +314,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
         ),
         (
             good_with("[12000, -3500]", "[12000, -3500, 7]"),
-            "transmitters[0]: expected [x, y], got 3 values",
+            "transmitters[0]: expected [x, y] like the receiver, got 3 values",
         ),
         (
             good_with(
@@ -326,10 +326,6 @@ fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
         (
             good_with(r#""transmitters": "#, r#""transmitters": "many", "x": "#),
             "transmitters: invalid type",
-        ),
-        (
-            good_with(r#""azimuth": 0.7853981633974483, "#, ""),
-            "targets[0]: missing field `azimuth`",
         ),
         (
             good_with(r#", "bistatic_range": [53108.7, 70045.5, 44095.7, 70804.9]"#, ""),
@@ -390,7 +386,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
         ),
         (
             good_with("[0, 0]", "[0]"),
-            "receiver: expected [x, y], got 1 values",
+            "receiver: expected [x, y] or [x, y, z], got 1 values",
         ),
         (
             good_with(r#""bias_model": {"#, r#""bias_model": ["none"], "b": {"#),

@@ -7,9 +7,11 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use ctls_radar::ctls_core::{Weighting, Workspace};
+use ctls_radar::json::ParsedCase;
 use ctls_radar::json::{self, CaseJson};
 use ctls_radar::{
-    DoaForm, LocateOptions, NoiseLevels, PipelineOptions, RadarError, RandomScenario, Refinement, Scenario,
+    AltitudeMode, DetectionOptions, DetectionScenario, Detections, Dimension, DoaForm, LocateOptions,
+    NoiseLevels, PipelineOptions, RadarError, RandomScenario, Refinement, Scenario, locate_detections,
     locate_in,
 };
 use rayon::prelude::*;
@@ -150,6 +152,54 @@ struct SimulateArgs {
     /// Also write the truth (an extra `truth` field `locate` ignores).
     #[arg(long)]
     truth: bool,
+    /// Dimension of the case: 3 puts the illuminators on masts (15–540 m)
+    /// and the targets at 1.5–11 km, with elevations.
+    #[arg(long, default_value_t = 2)]
+    dim: u8,
+    /// Elevation noise σ in 3D (rad; default the azimuth's).
+    #[arg(long)]
+    elevation_std: Option<f64>,
+    /// No elevations in 3D.
+    #[arg(long)]
+    no_elevation: bool,
+    /// No azimuths.
+    #[arg(long)]
+    no_azimuth: bool,
+    /// Heights in 3D: not given, known exactly, or measured with
+    /// `--altitude-std`.
+    #[arg(long, value_enum, default_value = "none")]
+    altitude: AltitudeArg,
+    /// σ of a measured altitude (m).
+    #[arg(long, default_value_t = 30.0)]
+    altitude_std: f64,
+    /// Probability that a range sum is missing (pattern drawn from the seed).
+    #[arg(long, default_value_t = 0.0)]
+    missing_rate: f64,
+    /// Range-sum σ differs by illuminator, from σ/K to σ·K.
+    #[arg(long)]
+    noise_spread: Option<f64>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum AltitudeArg {
+    /// Not given.
+    None,
+    /// Known exactly.
+    Exact,
+    /// Measured with `--altitude-std`.
+    Measured,
+}
+
+impl SimulateArgs {
+    /// Whether the case needs version 2 of the contract.
+    fn version_2(&self) -> bool {
+        self.dim != 2
+            || self.no_azimuth
+            || self.altitude != AltitudeArg::None
+            || self.missing_rate > 0.0
+            || self.noise_spread.is_some()
+            || self.elevation_std.is_some()
+    }
 }
 
 /// Outcome of one case, ordered by severity (the exit code).
@@ -202,22 +252,74 @@ fn estimator_name(args: &LocateArgs) -> &'static str {
     }
 }
 
+/// A result of either kind of case.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Written {
+    Planar(json::ResultJson),
+    Detections(json::DetectionsResultJson),
+}
+
 /// Solves one case; the error is the one-line message.
 fn solve(
     text: &str,
     options: &LocateOptions,
     name: &str,
     workspace: &mut Workspace,
-) -> Result<(json::ResultJson, Outcome), String> {
-    let (obs, ids) = json::parse_case(text).map_err(|e| e.to_string())?;
-    let est = locate_in(&obs, options, workspace).map_err(|e: RadarError| e.to_string())?;
-    let out = json::result_json(&obs, &ids, &est, name);
-    let outcome = if out.diagnostics.converged {
+) -> Result<(Written, Outcome), String> {
+    let (case, ids) = json::parse(text).map_err(|e| e.to_string())?;
+    let (out, converged) = match case {
+        ParsedCase::Planar(obs) => {
+            let est = locate_in(&obs, options, workspace).map_err(|e: RadarError| e.to_string())?;
+            let out = json::result_json(&obs, &ids, &est, name);
+            let converged = out.diagnostics.converged;
+            (Written::Planar(out), converged)
+        }
+        ParsedCase::Detections(case) => {
+            if options.use_pipeline && !options.ml_refinement {
+                return Err(format!(
+                    "the paper's pipeline needs a 2D case with every azimuth and range sum present and one \
+                     noise level per kind; this case has {}: use --estimator default or ml",
+                    version_2_features(&case)
+                ));
+            }
+            let mut o = DetectionOptions::default();
+            o.solver = options.pipeline.solver.clone();
+            o.allow_ambiguous = options.allow_ambiguous;
+            let est = locate_detections(&case, &o).map_err(|e| e.to_string())?;
+            let out = json::detections_result_json(&case, &ids, &est, "ml");
+            let converged = out.diagnostics.converged;
+            (Written::Detections(out), converged)
+        }
+    };
+    let outcome = if converged {
         Outcome::Converged
     } else {
         Outcome::NotConverged
     };
     Ok((out, outcome))
+}
+
+/// What a detections case has that the paper's pipeline cannot take.
+fn version_2_features(case: &Detections) -> String {
+    let mut v = Vec::new();
+    if case.dimension() == Dimension::Three {
+        v.push("3D positions");
+    }
+    let ts = case.targets();
+    if ts.iter().any(|t| t.azimuth.is_none()) {
+        v.push("targets without azimuth");
+    }
+    if ts.iter().any(|t| t.bistatic_range.iter().any(Option::is_none)) {
+        v.push("missing range sums");
+    }
+    if ts.iter().any(|t| t.elevation.is_some() || t.altitude.is_some()) {
+        v.push("elevations or altitudes");
+    }
+    if v.is_empty() {
+        v.push("per-measurement noise");
+    }
+    v.join(", ")
 }
 
 fn read_input(file: Option<&PathBuf>) -> Result<String, String> {
@@ -487,6 +589,9 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
         azimuth_std: azimuth_std.unwrap_or(scenario.noise.azimuth_std),
         bistatic_range_std: tdoa_std.map_or(scenario.noise.bistatic_range_std, |t| c * t),
     });
+    if args.version_2() {
+        return simulate_detections(args, &scenario);
+    }
     let obs = scenario.observe(args.seed).map_err(|e| e.to_string())?;
     let ids: Vec<Option<String>> = (0..obs.target_count())
         .map(|p| Some(format!("t{}", p + 1)))
@@ -511,6 +616,94 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
     };
     let s = serde_json::to_string(&case).map_err(|e| format!("cannot write the case: {e}"))?;
     write_stdout(&s)
+}
+
+#[derive(Serialize)]
+struct DetectionTruthJson {
+    positions: Vec<Vec<f64>>,
+    azimuth_bias: Vec<f64>,
+    elevation_bias: Vec<f64>,
+    range_bias: Vec<Option<f64>>,
+}
+
+#[derive(Serialize)]
+struct SimulatedDetections {
+    #[serde(flatten)]
+    case: CaseJson,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<DetectionTruthJson>,
+}
+
+/// `simulate` for a case with version-2 features.
+fn simulate_detections(args: &SimulateArgs, scenario: &Scenario) -> Result<(), String> {
+    let mut s = DetectionScenario::from_scenario(scenario);
+    match args.dim {
+        2 => {
+            if args.altitude != AltitudeArg::None || args.elevation_std.is_some() || args.no_elevation {
+                return Err("--altitude and --elevation-std need --dim 3".into());
+            }
+        }
+        3 => s = s.lifted_to_3d(),
+        d => return Err(format!("--dim must be 2 or 3, got {d}")),
+    }
+    if !(0.0..1.0).contains(&args.missing_rate) {
+        return Err("--missing-rate must lie in [0, 1)".into());
+    }
+    if let Some(e) = args.elevation_std {
+        if !(e.is_finite() && e > 0.0) {
+            return Err("--elevation-std must be a positive finite number".into());
+        }
+        s.elevation_std = Some(e);
+    }
+    if args.no_elevation {
+        s.elevation_std = None;
+    }
+    if args.no_azimuth {
+        s.azimuth_std = None;
+    }
+    if !(args.altitude_std.is_finite() && args.altitude_std > 0.0) {
+        return Err("--altitude-std must be a positive finite number".into());
+    }
+    s.altitude = match args.altitude {
+        AltitudeArg::None => AltitudeMode::Absent,
+        AltitudeArg::Exact => AltitudeMode::Exact,
+        AltitudeArg::Measured => AltitudeMode::Measured(args.altitude_std),
+    };
+    if let Some(k) = args.noise_spread {
+        if !(k.is_finite() && k >= 1.0) {
+            return Err("--noise-spread must be a finite number >= 1".into());
+        }
+        s = s.with_noise_spread(k);
+    }
+    s = s.with_missing_pattern(args.missing_rate, args.seed);
+    let case = s.observe(args.seed).map_err(|e| e.to_string())?;
+    let ids: Vec<Option<String>> = (0..case.target_count())
+        .map(|p| Some(format!("t{}", p + 1)))
+        .collect();
+    let form = if args.ranges {
+        json::RangeForm::RangeSums
+    } else {
+        json::RangeForm::Delays {
+            speed_of_light: scenario.speed_of_light,
+        }
+    };
+    let dim = case.dimension().count();
+    let truth = s.effective_truth();
+    let out = SimulatedDetections {
+        case: json::detections_case_json(&case, &ids, form),
+        truth: args.truth.then(|| DetectionTruthJson {
+            positions: truth
+                .positions
+                .iter()
+                .map(|r| r.iter().take(dim).copied().collect())
+                .collect(),
+            azimuth_bias: truth.azimuth_bias.clone(),
+            elevation_bias: truth.elevation_bias.clone(),
+            range_bias: truth.range_bias.clone(),
+        }),
+    };
+    let text = serde_json::to_string(&out).map_err(|e| format!("cannot write the case: {e}"))?;
+    write_stdout(&text)
 }
 
 fn main() -> ExitCode {

@@ -425,6 +425,167 @@ fn covariance_of(
     })
 }
 
+/// A target with a second image that fits within the threshold.
+struct MirrorFinding {
+    target: usize,
+    /// The other image, receiver-relative.
+    alternative: Vector3<f64>,
+    /// Its cost less the reported image's (negative in 3D when the
+    /// below-plane image fits better but the above one is reported).
+    cost_increase: f64,
+}
+
+/// The reflection of the relative position `r` through the sensors'
+/// plane (line in 2D), and the signed distance of `r` from it.
+fn reflect(r: &Vector3<f64>, rx: &Point3, (centre, normal): (Point3, Vector3<f64>)) -> (Vector3<f64>, f64) {
+    let side = (r + rx - centre).dot(&normal);
+    (r - normal * (2.0 * side), side)
+}
+
+/// A bare cost of a configuration far beyond this above the estimate's is
+/// not worth a solve: no solve from there reaches a cost within the
+/// threshold of the estimate's.
+const REFLECTION_GATE: f64 = 1e6;
+
+/// The mirror rule (module docs of `crate::estimate::ambiguity` and
+/// docs/radar.md §8): every target reflected at once with the biases
+/// re-solved (the images of a whole configuration, which the biases can
+/// follow), then each remaining target alone with the biases held. In 2D
+/// the better-fitting configuration is kept; in 3D the one with more
+/// targets above the sensors' plane.
+fn settle_mirrors(
+    model: &DetectionModel<'_>,
+    solution: &mut ctls_core::Solution,
+    stages: &mut Vec<StageReport>,
+    plane: (Point3, Vector3<f64>),
+    options: &DetectionOptions,
+    ws: &mut Workspace,
+) -> Result<Vec<MirrorFinding>> {
+    let u = &model.unknowns;
+    let case = model.case();
+    let rx = *case.receiver();
+    let three = case.dimension() == Dimension::Three;
+    let threshold = MIRROR_COST_THRESHOLD;
+    let above = |x: &[f64], p: usize| reflect(&u.position(p, x), &rx, plane).1 >= 0.0;
+    let total = |x: &[f64]| {
+        (0..u.targets())
+            .map(|p| model.target_cost(p, &u.position(p, x), x))
+            .sum::<f64>()
+    };
+    let position_cov = |sol: &ctls_core::Solution, p: usize| {
+        covariance_of(&sol.covariance, u).ok().map(|c| {
+            let mut c = c.position(p);
+            // A known coordinate has zero variance: compare in the free ones.
+            for k in 0..3 {
+                if c[(k, k)] == 0.0 {
+                    c[(k, k)] = 1e-18;
+                }
+            }
+            c
+        })
+    };
+    let mut findings = Vec::new();
+    // The whole configuration mirrored, the biases re-fitted to it.
+    let mut xm = solution.x.clone();
+    for p in 0..u.targets() {
+        let (r, _) = reflect(&u.position(p, &solution.x), &rx, plane);
+        for (k, i) in u.position_indices(p).enumerate() {
+            xm[i] = r[k];
+        }
+    }
+    update_biases(model, &mut xm);
+    if total(&xm) - total(&solution.x) < REFLECTION_GATE {
+        let other = solve(model, &xm, &options.solver, ws)?;
+        let moved: Vec<usize> = (0..u.targets())
+            .filter(|&p| {
+                distinct(
+                    &u.position(p, &solution.x),
+                    &u.position(p, &other.x),
+                    position_cov(solution, p),
+                )
+            })
+            .collect();
+        let d = other.cost - solution.cost;
+        if !moved.is_empty() && d < threshold && other.report.termination.converged() {
+            stages.push(StageReport {
+                stage: Stage::MaximumLikelihood,
+                pass: stages.len(),
+                report: other.report.clone(),
+            });
+            let count_above = |x: &[f64]| moved.iter().filter(|&&p| above(x, p)).count();
+            let keep_other = if three {
+                let (a, b) = (count_above(&other.x), count_above(&solution.x));
+                a > b || (a == b && d < 0.0)
+            } else {
+                d < 0.0
+            };
+            // `alt` is the configuration not reported.
+            let alt = if keep_other {
+                std::mem::replace(solution, other)
+            } else {
+                other
+            };
+            let dc = alt.cost - solution.cost;
+            for &p in &moved {
+                findings.push(MirrorFinding {
+                    target: p,
+                    alternative: u.position(p, &alt.x),
+                    cost_increase: dc,
+                });
+            }
+        }
+    }
+    // Each target alone, the biases held.
+    let mut x = solution.x.clone();
+    let mut swapped = false;
+    let mut single = Vec::new();
+    for p in 0..u.targets() {
+        if findings.iter().any(|f| f.target == p) {
+            continue;
+        }
+        let r = u.position(p, &x);
+        let (reflected, side) = reflect(&r, &rx, plane);
+        let here = model.target_cost(p, &r, &x);
+        if !(model.target_cost(p, &reflected, &x) - here < REFLECTION_GATE) {
+            continue;
+        }
+        let (other, cost) = model.fit_target(p, reflected, &x, 50);
+        let dc = cost - here;
+        if !(dc < threshold && distinct(&r, &other, position_cov(solution, p))) {
+            continue;
+        }
+        let swap = if three { side < 0.0 } else { dc < 0.0 };
+        if swap {
+            for (k, i) in u.position_indices(p).enumerate() {
+                x[i] = other[k];
+            }
+            swapped = true;
+            single.push((p, r, -dc));
+        } else {
+            single.push((p, other, dc));
+        }
+    }
+    if swapped {
+        *solution = solve(model, &x, &options.solver, ws)?;
+        stages.push(StageReport {
+            stage: Stage::MaximumLikelihood,
+            pass: stages.len(),
+            report: solution.report.clone(),
+        });
+    }
+    findings.extend(
+        single
+            .into_iter()
+            .map(|(target, alternative, cost_increase)| MirrorFinding {
+                target,
+                alternative,
+                cost_increase,
+            }),
+    );
+    findings.sort_by_key(|f| f.target);
+    Ok(findings)
+}
+
 /// Estimates the positions and biases of a [`Detections`] case by
 /// maximum likelihood on the exact model (module docs).
 ///
@@ -466,125 +627,58 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             solution = retry;
         }
     }
-    let (centre, normal) = sensors_plane(case);
+    let plane = sensors_plane(case);
     let rx = *case.receiver();
     let mut warnings = Vec::new();
+    let findings = settle_mirrors(&model, &mut solution, &mut stages, plane, options, &mut ws)?;
     let mut ambiguities = Vec::new();
     let threshold = MIRROR_COST_THRESHOLD;
-    // The mirror rule: each target re-fitted from its reflection.
-    let mirror = |x: &[f64], p: usize, cov: &std::result::Result<ctls_core::Covariance, CovarianceError>| {
-        let r = u.position(p, x);
-        let abs = r + rx;
-        let side = (abs - centre).dot(&normal);
-        let reflected = abs - normal * (2.0 * side) - rx;
-        let here = model.target_cost(p, &r, x);
-        let bare = model.target_cost(p, &reflected, x);
-        if !(bare - here < 1e6) {
-            return None;
-        }
-        let (other, cost) = model.fit_target(p, reflected, x, 50);
-        let pos_cov = covariance_of(cov, u).ok().map(|c| c.position(p));
-        // A known coordinate has zero variance: compare in the free ones.
-        let pos_cov = pos_cov.map(|c| {
-            let mut c = c;
-            for k in 0..3 {
-                if c[(k, k)] == 0.0 {
-                    c[(k, k)] = 1e-18;
-                }
+    for f in findings {
+        let p = f.target;
+        let alt = f.alternative + rx;
+        if case.dimension() == Dimension::Three {
+            let above = (u.position(p, &solution.x) + rx - plane.0).dot(&plane.1) >= 0.0;
+            let (this, that) = if above {
+                ("above", "below")
+            } else {
+                ("below", "above")
+            };
+            let signed = if f.cost_increase < 0.0 {
+                format!(" (it fits better, by {:.3})", -f.cost_increase)
+            } else {
+                String::new()
+            };
+            warnings.push(format!(
+                "targets[{p}]: its image {that} the sensors' plane at ({:.1}, {:.1}, {:.1}) fits within a \
+                 cost increase of {:.3} (< {threshold}){signed}; the image {this} the plane is reported",
+                alt.x,
+                alt.y,
+                alt.z,
+                f.cost_increase.max(0.0),
+            ));
+            if options.allow_ambiguous {
+                ambiguities.push(MirrorChoice {
+                    target: p,
+                    alternative: alt,
+                    cost_increase: f.cost_increase.max(0.0),
+                });
             }
-            c
-        });
-        (cost - here < threshold && distinct(&r, &other, pos_cov)).then_some((side, other, cost - here))
-    };
-    if case.dimension() == Dimension::Three {
-        // Put every ambiguous target above the plane, then re-solve once.
-        let mut x = solution.x.clone();
-        let mut swapped = false;
-        for p in 0..u.targets() {
-            if let Some((side, other, _)) = mirror(&x, p, &solution.covariance)
-                && side < 0.0
-            {
-                for (k, i) in u.position_indices(p).enumerate() {
-                    x[i] = other[k];
-                }
-                swapped = true;
-            }
-        }
-        if swapped {
-            solution = solve(&model, &x, &options.solver, &mut ws)?;
-            stages.push(StageReport {
-                stage: Stage::MaximumLikelihood,
-                pass: 1,
-                report: solution.report.clone(),
-            });
-        }
-        for p in 0..u.targets() {
-            if let Some((side, other, dc)) = mirror(&solution.x, p, &solution.covariance) {
-                let word = if side >= 0.0 { "below" } else { "above" };
-                warnings.push(format!(
-                    "targets[{p}]: its image {word} the sensors' plane at ({:.1}, {:.1}, {:.1}) fits within a \
-                     cost increase of {dc:.3} (< {threshold}); the image {} the plane is reported",
-                    other.x + rx.x,
-                    other.y + rx.y,
-                    other.z + rx.z,
-                    if side >= 0.0 { "above" } else { "below" },
-                ));
-                if options.allow_ambiguous {
-                    ambiguities.push(MirrorChoice {
-                        target: p,
-                        alternative: other + rx,
-                        cost_increase: dc.max(0.0),
-                    });
-                }
-            }
-        }
-    } else {
-        let mut x = solution.x.clone();
-        let mut found = Vec::new();
-        for p in 0..u.targets() {
-            if let Some((_, other, dc)) = mirror(&solution.x, p, &solution.covariance) {
-                if !options.allow_ambiguous {
-                    let bearing = normal.y.atan2(normal.x) - std::f64::consts::FRAC_PI_2;
-                    let o = other + rx;
-                    return Err(RadarError::Ambiguous {
-                        target: p,
-                        x: o.x,
-                        y: o.y,
-                        cost_increase: dc.max(0.0),
-                        axis_x: centre.x,
-                        axis_y: centre.y,
-                        axis_bearing: wrap_angle(bearing),
-                    });
-                }
-                // The better image first.
-                let here = u.position(p, &x);
-                let (pos, alt, dc) = if dc < 0.0 {
-                    (other, here, -dc)
-                } else {
-                    (here, other, dc)
-                };
-                for (k, i) in u.position_indices(p).enumerate() {
-                    x[i] = pos[k];
-                }
-                found.push((p, alt, dc));
-            }
-        }
-        if found
-            .iter()
-            .any(|f| f.2 > 0.0 && u.position(f.0, &x) != u.position(f.0, &solution.x))
-        {
-            solution = solve(&model, &x, &options.solver, &mut ws)?;
-            stages.push(StageReport {
-                stage: Stage::MaximumLikelihood,
-                pass: 1,
-                report: solution.report.clone(),
-            });
-        }
-        for (p, alt, dc) in found {
+        } else if options.allow_ambiguous {
             ambiguities.push(MirrorChoice {
                 target: p,
-                alternative: alt + rx,
-                cost_increase: dc,
+                alternative: alt,
+                cost_increase: f.cost_increase.max(0.0),
+            });
+        } else {
+            let bearing = plane.1.y.atan2(plane.1.x) - std::f64::consts::FRAC_PI_2;
+            return Err(RadarError::Ambiguous {
+                target: p,
+                x: alt.x,
+                y: alt.y,
+                cost_increase: f.cost_increase.max(0.0),
+                axis_x: plane.0.x,
+                axis_y: plane.0.y,
+                axis_bearing: wrap_angle(bearing),
             });
         }
     }

@@ -85,7 +85,14 @@ impl DetectionScenario {
     /// up, targets at 1.5–11 km, elevations measured with σ = 0.02 rad
     /// (as the azimuths), no altitude, no elevation bias.
     pub fn paper_3d() -> Self {
-        let mut s = Self::from_scenario(&Scenario::paper());
+        Self::from_scenario(&Scenario::paper()).lifted_to_3d()
+    }
+
+    /// The same scenario in 3D: illuminators 15–540 m up, targets at
+    /// 1.5–11 km (fixed patterns, cycled), elevations measured with the
+    /// azimuths' σ.
+    pub fn lifted_to_3d(self) -> Self {
+        let mut s = self;
         s.dimension = Dimension::Three;
         for (q, h) in s.transmitters.iter_mut().zip(TRANSMITTER_HEIGHTS.iter().cycle()) {
             q.z = *h;
@@ -128,6 +135,22 @@ impl DetectionScenario {
     pub fn with_heights(mut self, elevation_std: Option<f64>, altitude: AltitudeMode) -> Self {
         self.elevation_std = elevation_std;
         self.altitude = altitude;
+        self
+    }
+
+    /// With illuminator `m`'s range-sum σ scaled by `spread^(2m/(M−1) − 1)`:
+    /// a geometric ramp from σ/spread to σ·spread (power and bandwidth
+    /// differ by illuminator).
+    pub fn with_noise_spread(mut self, spread: f64) -> Self {
+        let n = self.range_std.len();
+        for (m, s) in self.range_std.iter_mut().enumerate() {
+            let t = if n > 1 {
+                2.0 * m as f64 / (n - 1) as f64 - 1.0
+            } else {
+                0.0
+            };
+            *s *= spread.powf(t);
+        }
         self
     }
 
