@@ -55,7 +55,7 @@ fn failures(e: &EstimatorStats) -> usize {
 }
 
 /// A length in the unit that gives it one to three integer digits.
-fn length(metres: f64) -> String {
+pub(crate) fn length(metres: f64) -> String {
     let (v, unit) = match metres.abs() {
         m if m >= 1e3 => (metres / 1e3, "km"),
         m if m >= 1.0 => (metres, "m"),

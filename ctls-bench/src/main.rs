@@ -5,6 +5,7 @@
 
 mod ambiguity;
 mod batch;
+mod detections;
 mod estimators;
 mod excerpts;
 mod montecarlo;

@@ -11,6 +11,7 @@ use ctls_radar::{AzimuthBias, BiasModel, NoiseLevels, Point, RangeBias, Scenario
 
 use crate::BoxResult;
 use crate::ambiguity;
+use crate::detections;
 use crate::estimators::{self, Estimator};
 use crate::excerpts::{self, Excerpts};
 use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
@@ -639,6 +640,22 @@ One pass of LS start and CTLS without \
     );
     ex.add("ambiguity_offsets", offsets);
     ex.add("ambiguity_paper", refused);
+
+    // Beyond the paper: 3D detections (docs/radar.md §9).
+    let combos = detections::combinations_table(runs, &[0.1, 10.0], 90_000_000);
+    let missing = detections::missing_table(runs, 10.0, 95_000_000, &cfg.out.join("detections_missing.svg"))?;
+    let flat = detections::flat_model_table(runs, 10.0, 97_000_000);
+    let _ = write!(
+        md,
+        "## Beyond the paper — 3D detections\n\nThe paper's geometry in 3D (`DetectionScenario::paper_3d`: \
+         illuminators 15–540 m up, targets at 1.5–11 km), the paper's biases, σ_θ = σ_φ = 0.02 rad; \
+         detections estimator, {runs} runs per cell.\n\n{combos}\nAgainst missed detections (σ_τ = 10 ns, a new \
+         pattern per draw):\n\n{missing}\n![missing](detections_missing.svg)\n\nIgnoring the altitude (the same \
+         3D data solved as a 2D case, σ_τ = 10 ns):\n\n{flat}\n"
+    );
+    ex.add("detections_combinations", combos);
+    ex.add("detections_missing", missing);
+    ex.add("detections_flat", flat);
     std::fs::write(cfg.out.join("excerpts.md"), ex.render())?;
 
     let _ = writeln!(

@@ -2,7 +2,7 @@
 //! present, a block-coordinate start, safeguarded Newton on the exact
 //! model, the mirror rule, and the covariance; the Cramér–Rao bound.
 
-use ctls_core::{CovarianceError, CtlsError, SolverOptions, Weighting, Workspace};
+use ctls_core::{CovarianceError, CtlsError, Curvature, SolverOptions, Termination, Weighting, Workspace};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::model::{DetectionModel, DetectionUnknowns, Kind};
@@ -365,8 +365,25 @@ fn solve(
     let mut o = options.clone();
     o.weighting = Weighting::MaximumLikelihood;
     o.perturbation = false;
-    let solver = ctls_core::CtlsSolver::new(o).map_err(stage)?;
-    solver.solve_separable_in(model, x0, ws).map_err(stage)
+    let solver = ctls_core::CtlsSolver::new(o.clone()).map_err(stage)?;
+    let first = solver.solve_separable_in(model, x0, ws).map_err(stage)?;
+    if first.report.termination != Termination::MaxIterations || o.curvature == Curvature::GaussNewton {
+        return Ok(first);
+    }
+    // A long curved valley (a barely determined direction, typically many
+    // measurements missing) where the damped Newton steps stay short:
+    // Gauss–Newton, whose curvature is never indefinite, walks it, and
+    // Newton finishes from there.
+    let mut gn = o.clone();
+    gn.curvature = Curvature::GaussNewton;
+    let walked = ctls_core::CtlsSolver::new(gn)
+        .map_err(stage)?
+        .solve_separable_in(model, &first.x, ws)
+        .map_err(stage)?;
+    let last = solver.solve_separable_in(model, &walked.x, ws).map_err(stage)?;
+    let mut best = if last.cost <= first.cost { last } else { first };
+    best.report.iterations += walked.report.iterations;
+    Ok(best)
 }
 
 /// The plane (3D) or line (2D) that best fits the receiver and the
@@ -442,10 +459,16 @@ fn reflect(r: &Vector3<f64>, rx: &Point3, (centre, normal): (Point3, Vector3<f64
     (r - normal * (2.0 * side), side)
 }
 
-/// A bare cost of a configuration far beyond this above the estimate's is
-/// not worth a solve: no solve from there reaches a cost within the
-/// threshold of the estimate's.
-const REFLECTION_GATE: f64 = 1e6;
+/// A target's bare reflection further than this above its cost is not
+/// re-fitted (about 300σ per range sum: no fit from there comes back
+/// within the threshold).
+const BARE_REFLECTION_GATE: f64 = 1e6;
+
+/// A whole reflected configuration, its biases re-fitted in closed form,
+/// further than this above the estimate is not solved again (the gate of
+/// the 2D rule, docs/radar.md §8: images that turned out within the
+/// threshold started at most 58 up).
+const REFLECTION_GATE: f64 = 1e3;
 
 /// The mirror rule (module docs of `crate::estimate::ambiguity` and
 /// docs/radar.md §8): every target reflected at once with the biases
@@ -546,7 +569,7 @@ fn settle_mirrors(
         let r = u.position(p, &x);
         let (reflected, side) = reflect(&r, &rx, plane);
         let here = model.target_cost(p, &r, &x);
-        if !(model.target_cost(p, &reflected, &x) - here < REFLECTION_GATE) {
+        if !(model.target_cost(p, &reflected, &x) - here < BARE_REFLECTION_GATE) {
             continue;
         }
         let (other, cost) = model.fit_target(p, reflected, &x, 50);
@@ -586,6 +609,62 @@ fn settle_mirrors(
     Ok(findings)
 }
 
+/// Solves again from other starts while the cost is implausible (another
+/// basin): every target re-fitted from its ray candidates against the
+/// solve's biases; then the target that fits worst, reflected through the
+/// sensors' plane with the biases free to follow (a target that crossed
+/// the plane drags the biases with it, so that alone it no longer fits
+/// better on the right side). The best solve is kept; at most four more.
+fn restart(
+    model: &DetectionModel<'_>,
+    mut best: ctls_core::Solution,
+    stages: &mut Vec<StageReport>,
+    options: &DetectionOptions,
+    ws: &mut Workspace,
+) -> Result<ctls_core::Solution> {
+    let u = &model.unknowns;
+    let dof = ctls_core::SeparableProblem::equations(model) - u.len();
+    let plane = sensors_plane(model.case());
+    let rx = *model.case().receiver();
+    let mut tried = Vec::new();
+    for attempt in 0..4 {
+        if !implausible(best.cost, dof) {
+            break;
+        }
+        let mut x = best.x.clone();
+        if attempt == 0 {
+            refit_targets(model, &mut x, true, 30);
+            update_biases(model, &mut x);
+            refit_targets(model, &mut x, false, 30);
+        } else {
+            // The worst-fitting target not yet tried, per row.
+            let worst = (0..u.targets())
+                .filter(|p| !tried.contains(p))
+                .map(|p| {
+                    let rows = model.target_rows(p).len().max(1) as f64;
+                    (model.target_cost(p, &u.position(p, &x), &x) / rows, p)
+                })
+                .max_by(|a, b| a.0.total_cmp(&b.0));
+            let Some((_, p)) = worst else { break };
+            tried.push(p);
+            let (r, _) = reflect(&u.position(p, &x), &rx, plane);
+            for (k, i) in u.position_indices(p).enumerate() {
+                x[i] = r[k];
+            }
+        }
+        let trial = solve(model, &x, &options.solver, ws)?;
+        stages.push(StageReport {
+            stage: Stage::MaximumLikelihood,
+            pass: stages.len(),
+            report: trial.report.clone(),
+        });
+        if trial.cost < best.cost {
+            best = trial;
+        }
+    }
+    Ok(best)
+}
+
 /// Estimates the positions and biases of a [`Detections`] case by
 /// maximum likelihood on the exact model (module docs).
 ///
@@ -611,21 +690,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let u = &model.unknowns;
     let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
     if implausible(solution.cost, n - l) {
-        // Another basin: every target re-fitted from its candidates against
-        // the solve's biases, then one more solve; the better one is kept.
-        let mut x = solution.x.clone();
-        refit_targets(&model, &mut x, true, 30);
-        update_biases(&model, &mut x);
-        refit_targets(&model, &mut x, false, 30);
-        let retry = solve(&model, &x, &options.solver, &mut ws)?;
-        stages.push(StageReport {
-            stage: Stage::MaximumLikelihood,
-            pass: 1,
-            report: retry.report.clone(),
-        });
-        if retry.cost < solution.cost {
-            solution = retry;
-        }
+        solution = restart(&model, solution, &mut stages, options, &mut ws)?;
     }
     let plane = sensors_plane(case);
     let rx = *case.receiver();
@@ -707,7 +772,10 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
         });
     }
     let state = u.unpack(&solution.x, &rx);
-    let report = EstimateReport::from_stages(stages, true, 1, solution.cost);
+    // Converged means the reported solve met its stopping rule; the
+    // attempts it was chosen over are in `stages`.
+    let mut report = EstimateReport::from_stages(stages, true, 1, solution.cost);
+    report.converged = solution.report.termination.converged();
     Ok(DetectionEstimate {
         state,
         covariance,

@@ -1,0 +1,314 @@
+//! Detections in 3D measured: RMSE against √CRLB for every combination of
+//! elevation and altitude, against the fraction of missed detections, and
+//! what a 2D model costs a user who ignores the altitude.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use ctls_radar::{
+    AltitudeMode, BiasModel, DetectionOptions, DetectionScenario, Geometry, LocateOptions, NoiseLevels,
+    Observations, Point, RadarError, TargetObservation, locate, locate_detections,
+};
+
+use crate::BoxResult;
+use crate::plot::{Series, line_chart};
+
+/// Estimates further than this many √CRLB from the truth are counted as
+/// failures (another basin), not averaged in.
+const FAILURE_SIGMAS: f64 = 10.0;
+
+/// Pooled outcomes of seeded draws of one configuration.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    /// Draws answered and within [`FAILURE_SIGMAS`].
+    pub answered: usize,
+    /// Draws refused (not identifiable) or failed.
+    pub refused: usize,
+    /// Draws answered but beyond [`FAILURE_SIGMAS`], or not converged.
+    pub failed: usize,
+    /// RMSE over answered draws and targets (m).
+    pub rmse: f64,
+    /// √(mean trace of the per-draw bound) (m).
+    pub crlb_rms: f64,
+    /// Horizontal and vertical RMSE (m).
+    pub horizontal: f64,
+    /// Vertical RMSE (m).
+    pub vertical: f64,
+    /// `√(mean over answered draws and targets of ‖e‖² / tr CRLB)`: the
+    /// RMSE in units of the bound, each draw against its own (a pooled
+    /// ratio would be one unlucky pattern's).
+    pub ratio: f64,
+}
+
+enum Draw {
+    Refused,
+    Failed,
+    /// `(‖e‖², horizontal², vertical², tr CRLB, ‖e‖²/tr CRLB)` summed
+    /// over targets.
+    Answered([f64; 5]),
+}
+
+/// Runs draws `seed + r`, `r < runs`; with `missing_rate`, each draw has
+/// its own pattern of missed range sums (and its own bound).
+pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f64>) -> Outcome {
+    let draws: Vec<Draw> = (0..runs as u64)
+        .into_par_iter()
+        .map(|r| {
+            let scenario = match missing_rate {
+                Some(rate) => s.clone().with_missing_pattern(rate, seed + r),
+                None => s.clone(),
+            };
+            let Ok(crlb) = scenario.crlb() else {
+                return Draw::Refused;
+            };
+            let Ok(case) = scenario.observe(seed + r) else {
+                return Draw::Refused;
+            };
+            let est = match locate_detections(&case, &DetectionOptions::default()) {
+                Ok(e) => e,
+                Err(RadarError::Stage { .. }) => return Draw::Failed,
+                Err(_) => return Draw::Refused,
+            };
+            let truth = scenario.effective_truth();
+            let mut sums = [0.0; 5];
+            for (p, t) in truth.positions.iter().enumerate() {
+                let e = est.state.positions[p] - t;
+                let bound = crlb.position(p).trace();
+                if !est.report.converged || e.norm_squared() > FAILURE_SIGMAS.powi(2) * bound {
+                    return Draw::Failed;
+                }
+                sums[0] += e.norm_squared();
+                sums[1] += e.x * e.x + e.y * e.y;
+                sums[2] += e.z * e.z;
+                sums[3] += bound;
+                sums[4] += e.norm_squared() / bound;
+            }
+            Draw::Answered(sums)
+        })
+        .collect();
+    let mut o = Outcome::default();
+    let mut total = [0.0; 5];
+    for d in &draws {
+        match d {
+            Draw::Refused => o.refused += 1,
+            Draw::Failed => o.failed += 1,
+            Draw::Answered(v) => {
+                o.answered += 1;
+                for (t, x) in total.iter_mut().zip(v) {
+                    *t += x;
+                }
+            }
+        }
+    }
+    let n = (o.answered * s.truth.positions.len()).max(1) as f64;
+    o.rmse = (total[0] / n).sqrt();
+    o.horizontal = (total[1] / n).sqrt();
+    o.vertical = (total[2] / n).sqrt();
+    o.crlb_rms = (total[3] / n).sqrt();
+    o.ratio = (total[4] / n).sqrt();
+    o
+}
+
+/// The 3D scene at range-sum noise `c·σ_τ`.
+fn scene(tau_ns: f64) -> DetectionScenario {
+    let mut s = DetectionScenario::paper_3d();
+    let sigma = 3e8 * tau_ns * 1e-9;
+    for v in &mut s.range_std {
+        *v = sigma;
+    }
+    s
+}
+
+/// The measurement combinations of the table.
+fn combinations() -> Vec<(&'static str, Option<f64>, AltitudeMode)> {
+    vec![
+        ("elevation", Some(0.02), AltitudeMode::Absent),
+        ("elevation + exact altitude", Some(0.02), AltitudeMode::Exact),
+        (
+            "elevation + altitude (σ 30 m)",
+            Some(0.02),
+            AltitudeMode::Measured(30.0),
+        ),
+        ("no elevation", None, AltitudeMode::Absent),
+        ("exact altitude", None, AltitudeMode::Exact),
+        ("altitude (σ 30 m)", None, AltitudeMode::Measured(30.0)),
+    ]
+}
+
+fn cell(o: &Outcome) -> String {
+    format!(
+        "{} ({}) | {:.3} | {}",
+        crate::excerpts::length(o.rmse),
+        crate::excerpts::length(o.crlb_rms),
+        o.ratio,
+        o.refused + o.failed
+    )
+}
+
+/// RMSE (√CRLB), their ratio and the failures for every combination at
+/// each σ_τ.
+pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
+    let mut s = String::from("| measurements |");
+    for t in tau_ns {
+        let _ = write!(s, " σ_τ {t} ns: RMSE (√CRLB) | RMSE/√CRLB | failures |");
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---|---|---|".repeat(tau_ns.len()));
+    s.push('\n');
+    for (i, (name, el, alt)) in combinations().into_iter().enumerate() {
+        let _ = write!(s, "| {name} |");
+        for (k, &t) in tau_ns.iter().enumerate() {
+            let sc = scene(t).with_heights(el, alt);
+            let o = run(&sc, runs, seed + 1_000_000 * (10 * i + k) as u64, None);
+            let _ = write!(s, " {} |", cell(&o));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Missing fractions of the sweep.
+pub const MISSING: [f64; 6] = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+
+/// RMSE against the fraction of range sums missing (a new pattern per
+/// draw), and the figure.
+pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxResult<String> {
+    let mut s = String::from(
+        "| missing | RMSE | √CRLB | RMSE/√CRLB | horizontal RMSE | vertical RMSE | not identifiable | failed |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    let sc = scene(tau_ns);
+    let mut rmse = Vec::new();
+    let mut bound = Vec::new();
+    for (i, &rate) in MISSING.iter().enumerate() {
+        let o = run(&sc, runs, seed + 1_000_000 * i as u64, Some(rate));
+        let _ = writeln!(
+            s,
+            "| {:.0} % | {} | {} | {:.3} | {} | {} | {} | {} |",
+            100.0 * rate,
+            crate::excerpts::length(o.rmse),
+            crate::excerpts::length(o.crlb_rms),
+            o.ratio,
+            crate::excerpts::length(o.horizontal),
+            crate::excerpts::length(o.vertical),
+            o.refused,
+            o.failed
+        );
+        rmse.push((100.0 * rate, o.rmse));
+        bound.push((100.0 * rate, o.crlb_rms));
+    }
+    line_chart(
+        figure,
+        &format!("3D, elevation, σ_τ = {tau_ns} ns: RMSE against missed detections"),
+        "range sums missing (%)",
+        "RMSE (m)",
+        &[
+            Series {
+                label: "detections estimator".into(),
+                points: rmse,
+                dashed: false,
+            },
+            Series {
+                label: "√CRLB".into(),
+                points: bound,
+                dashed: true,
+            },
+        ],
+        false,
+        true,
+        None,
+    )?;
+    Ok(s)
+}
+
+/// The same measurements as a user who ignores the altitude would state
+/// them: every position projected to the plane, the 3D range sums and
+/// azimuths kept, one noise level.
+fn flattened(
+    case: &ctls_radar::Detections,
+    noise: NoiseLevels,
+    model: BiasModel,
+) -> ctls_radar::Result<Observations> {
+    let flat = |p: &ctls_radar::Point3| Point::new(p.x, p.y);
+    let geometry = Geometry {
+        receiver: flat(case.receiver()),
+        transmitters: case.transmitters().iter().map(flat).collect(),
+    };
+    let targets = case
+        .targets()
+        .iter()
+        .map(|t| TargetObservation {
+            azimuth: t.azimuth.map_or(0.0, |a| a.value),
+            bistatic_range: t
+                .bistatic_range
+                .iter()
+                .map(|u| u.map_or(0.0, |u| u.value))
+                .collect(),
+        })
+        .collect();
+    Observations::new(geometry, targets, noise, model)
+}
+
+/// Per target: the horizontal error of the 2D model on 3D data against
+/// the 3D estimator's, and the 2D model's cost against its degrees of
+/// freedom.
+pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64) -> String {
+    let sc = scene(tau_ns);
+    let np = sc.truth.positions.len();
+    let noise = NoiseLevels {
+        azimuth_std: sc.azimuth_std.unwrap_or(0.02),
+        bistatic_range_std: sc.range_std[0],
+    };
+    let per_draw: Vec<Option<(Vec<f64>, Vec<f64>, f64, usize)>> = (0..runs as u64)
+        .into_par_iter()
+        .map(|r| {
+            let case = sc.observe(seed + r).ok()?;
+            let est3 = locate_detections(&case, &DetectionOptions::default()).ok()?;
+            let obs = flattened(&case, noise, sc.biases.planar()).ok()?;
+            let est2 = locate(&obs, &LocateOptions::default()).ok()?;
+            let (m, u) = ctls_radar::exact_model_counts(&obs);
+            let h = |a: f64, b: f64| a * a + b * b;
+            let e2 = (0..np)
+                .map(|p| {
+                    let t = sc.truth.positions[p];
+                    h(est2.state.positions[p].x - t.x, est2.state.positions[p].y - t.y)
+                })
+                .collect();
+            let e3 = (0..np)
+                .map(|p| {
+                    let t = sc.truth.positions[p];
+                    h(est3.state.positions[p].x - t.x, est3.state.positions[p].y - t.y)
+                })
+                .collect();
+            Some((e2, e3, est2.report.cost, m - u))
+        })
+        .collect();
+    let ok: Vec<_> = per_draw.iter().flatten().collect();
+    let n = ok.len().max(1) as f64;
+    let mut s = String::from(
+        "| target | altitude | horizontal RMSE, 2D model | horizontal RMSE, 3D estimator | ratio |\n|---|---|---|---|---|\n",
+    );
+    for p in 0..np {
+        let r2 = (ok.iter().map(|d| d.0[p]).sum::<f64>() / n).sqrt();
+        let r3 = (ok.iter().map(|d| d.1[p]).sum::<f64>() / n).sqrt();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.0} |",
+            p + 1,
+            crate::excerpts::length(sc.truth.positions[p].z),
+            crate::excerpts::length(r2),
+            crate::excerpts::length(r3),
+            r2 / r3
+        );
+    }
+    let cost = ok.iter().map(|d| d.2).sum::<f64>() / n;
+    let dof = ok.first().map_or(0, |d| d.3);
+    let _ = writeln!(
+        s,
+        "\nThe 2D model's mean cost is {cost:.3e} for {dof} degrees of freedom ({} of {runs} draws solved by both).",
+        ok.len()
+    );
+    s
+}
