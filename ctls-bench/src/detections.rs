@@ -251,6 +251,11 @@ fn flattened(
     Observations::new(geometry, targets, noise, model)
 }
 
+/// One draw of the flat-model comparison: squared horizontal errors per
+/// target of the 2D model and of the 3D estimator, the 2D model's cost and
+/// degrees of freedom.
+type FlatDraw = (Vec<f64>, Vec<f64>, f64, usize);
+
 /// Per target: the horizontal error of the 2D model on 3D data against
 /// the 3D estimator's, and the 2D model's cost against its degrees of
 /// freedom.
@@ -261,7 +266,7 @@ pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64) -> String {
         azimuth_std: sc.azimuth_std.unwrap_or(0.02),
         bistatic_range_std: sc.range_std[0],
     };
-    let per_draw: Vec<Option<(Vec<f64>, Vec<f64>, f64, usize)>> = (0..runs as u64)
+    let per_draw: Vec<Option<FlatDraw>> = (0..runs as u64)
         .into_par_iter()
         .map(|r| {
             let case = sc.observe(seed + r).ok()?;

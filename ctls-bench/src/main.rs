@@ -104,6 +104,8 @@ enum Command {
         solver: String,
         #[arg(long)]
         json: bool,
+        #[arg(long, default_value_t = 2)]
+        dim: usize,
     },
 }
 
@@ -156,9 +158,14 @@ fn main() -> ExitCode {
             transmitters,
             solver,
             json,
+            dim,
         } => print_or_fail(
-            scale::measure_one(targets, transmitters, solver == "dense", json)
-                .and_then(|m| Ok(serde_json::to_string(&m)?)),
+            if dim == 3 {
+                scale::measure_one_3d(targets, transmitters)
+            } else {
+                scale::measure_one(targets, transmitters, solver == "dense", json)
+            }
+            .and_then(|m| Ok(serde_json::to_string(&m)?)),
         ),
     }
 }

@@ -9,7 +9,10 @@ use std::process::Command;
 use std::time::Instant;
 
 use ctls_core::LinearSolver;
-use ctls_radar::{LocateOptions, RandomScenario, Scenario, json, locate};
+use ctls_radar::{
+    DetectionOptions, DetectionScenario, LocateOptions, RandomScenario, Scenario, json, locate,
+    locate_detections,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::BoxResult;
@@ -37,6 +40,53 @@ pub struct Measurement {
     pub peak_kb: u64,
     /// Resident memory before the first solve (kB).
     pub baseline_kb: u64,
+    /// 2, or 3 for the detections estimator on the scene lifted to 3D.
+    #[serde(default = "two")]
+    pub dimension: usize,
+}
+
+fn two() -> usize {
+    2
+}
+
+/// Measures the detections estimator on a random scenario lifted to 3D
+/// (illuminators on masts, targets at 1.5–11 km, elevations).
+pub fn measure_one_3d(targets: usize, transmitters: usize) -> BoxResult<Measurement> {
+    let scenario = Scenario::random(
+        &RandomScenario {
+            transmitters,
+            targets,
+            ..Default::default()
+        },
+        1,
+    )?;
+    let lifted = DetectionScenario::from_scenario(&scenario).lifted_to_3d();
+    let case = lifted.observe(1)?;
+    let options = DetectionOptions::default();
+    let baseline_kb = status_kb("VmRSS:");
+    let solve = || -> BoxResult<(usize, bool)> {
+        let est = locate_detections(&case, &options)?;
+        Ok((est.report.iterations, est.report.converged))
+    };
+    let (iterations, converged) = solve()?;
+    let (mut reps, t0) = (0usize, Instant::now());
+    while reps < 3 || (t0.elapsed().as_secs_f64() < 0.5 && reps < 2000) {
+        std::hint::black_box(solve()?);
+        reps += 1;
+    }
+    Ok(Measurement {
+        targets,
+        transmitters,
+        solver: "schur".into(),
+        json: false,
+        seconds: t0.elapsed().as_secs_f64() / reps as f64,
+        repetitions: reps,
+        iterations,
+        converged,
+        peak_kb: status_kb("VmHWM:"),
+        baseline_kb,
+        dimension: 3,
+    })
 }
 
 fn status_kb(field: &str) -> u64 {
@@ -107,10 +157,21 @@ pub fn measure_one(
         converged,
         peak_kb: status_kb("VmHWM:"),
         baseline_kb,
+        dimension: 2,
     })
 }
 
 fn child(targets: usize, transmitters: usize, dense: bool, with_json: bool) -> BoxResult<Measurement> {
+    child_of(targets, transmitters, dense, with_json, 2)
+}
+
+fn child_of(
+    targets: usize,
+    transmitters: usize,
+    dense: bool,
+    with_json: bool,
+    dimension: usize,
+) -> BoxResult<Measurement> {
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
     cmd.args([
@@ -125,6 +186,7 @@ fn child(targets: usize, transmitters: usize, dense: bool, with_json: bool) -> B
     if with_json {
         cmd.arg("--json");
     }
+    cmd.args(["--dim", &dimension.to_string()]);
     let out = cmd.output()?;
     if !out.status.success() {
         return Err(format!("scale-one failed: {}", String::from_utf8_lossy(&out.stderr)).into());
@@ -170,6 +232,14 @@ pub fn run(quick: bool) -> BoxResult<String> {
         }
     }
     let json_rows = [child(5000, 10, false, true)?, child(8, 10, false, true)?];
+    let three: Vec<Measurement> = [8, 100, 1000, 10_000]
+        .iter()
+        .filter(|&&p| !quick || p <= 1000)
+        .map(|&p| {
+            eprintln!("measuring P = {p}, M = 10, 3D");
+            child_of(p, 10, false, false, 3)
+        })
+        .collect::<BoxResult<_>>()?;
     let mut md = String::new();
     let _ = writeln!(
         md,
@@ -189,6 +259,24 @@ pub fn run(quick: bool) -> BoxResult<String> {
             r.targets,
             r.transmitters,
             r.solver,
+            1e3 * r.seconds,
+            1e6 * r.seconds / r.targets as f64,
+            r.iterations,
+            r.converged,
+            r.peak_kb as f64 / 1024.0
+        );
+    }
+    md.push_str(
+        "\nThe detections estimator on the same scenarios lifted to 3D (illuminators on masts, targets at \
+         1.5–11 km, elevations):\n\n| P | M | time per solve | per target | iterations | converged | peak memory (MB) |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in &three {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.3} ms | {:.2} µs | {} | {} | {:.1} |",
+            r.targets,
+            r.transmitters,
             1e3 * r.seconds,
             1e6 * r.seconds / r.targets as f64,
             r.iterations,

@@ -178,6 +178,9 @@ struct SimulateArgs {
     /// Range-sum σ differs by illuminator, from σ/K to σ·K.
     #[arg(long)]
     noise_spread: Option<f64>,
+    /// In 3D, every sensor on the ground plane z = 0.
+    #[arg(long)]
+    coplanar: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -199,6 +202,7 @@ impl SimulateArgs {
             || self.missing_rate > 0.0
             || self.noise_spread.is_some()
             || self.elevation_std.is_some()
+            || self.coplanar
     }
 }
 
@@ -639,11 +643,20 @@ fn simulate_detections(args: &SimulateArgs, scenario: &Scenario) -> Result<(), S
     let mut s = DetectionScenario::from_scenario(scenario);
     match args.dim {
         2 => {
-            if args.altitude != AltitudeArg::None || args.elevation_std.is_some() || args.no_elevation {
-                return Err("--altitude and --elevation-std need --dim 3".into());
+            if args.altitude != AltitudeArg::None
+                || args.elevation_std.is_some()
+                || args.no_elevation
+                || args.coplanar
+            {
+                return Err("--altitude, --elevation-std, --no-elevation and --coplanar need --dim 3".into());
             }
         }
-        3 => s = s.lifted_to_3d(),
+        3 => {
+            s = s.lifted_to_3d();
+            if args.coplanar {
+                s = s.with_coplanar_sensors();
+            }
+        }
         d => return Err(format!("--dim must be 2 or 3, got {d}")),
     }
     if !(0.0..1.0).contains(&args.missing_rate) {

@@ -6,6 +6,7 @@ use ctls_core::{CovarianceError, CtlsError, Curvature, SolverOptions, Terminatio
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::model::{DetectionModel, DetectionUnknowns, Kind};
+use super::pseudo_linear::linear_start;
 use super::{Altitude, DetectionState, Detections, Dimension, Point3};
 use crate::error::{RadarError, Result};
 use crate::estimate::{EstimateReport, MIRROR_COST_THRESHOLD, Stage, StageReport};
@@ -62,7 +63,14 @@ pub struct DetectionCovariance {
     inner: ctls_core::Covariance,
     unknowns: DetectionUnknowns,
     widened: Vec<(usize, Matrix3<f64>)>,
+    /// Per target, for a spent azimuth and elevation: `σ²` and the angle's
+    /// gradient in the position, for `Var(bias) = σ² + ∇ᵀ Σ_p ∇` (the
+    /// angle's noise is independent of the rows that fix the position).
+    recovered: Vec<[Option<SpentAngle>; 2]>,
 }
+
+/// A spent angle's noise variance and its gradient in the position.
+type SpentAngle = (f64, Vector3<f64>);
 
 impl DetectionCovariance {
     /// The 3×3 covariance of target `p`'s position; the rows of a known
@@ -89,16 +97,19 @@ impl DetectionCovariance {
     /// Standard deviation of the azimuth bias that applies to target `p`
     /// (0 when there is none).
     pub fn azimuth_bias_std(&self, p: usize) -> f64 {
-        self.unknowns
-            .azimuth_bias(p)
-            .map_or(0.0, |i| self.inner.std_dev(i))
+        self.angle_bias_std(p, 0, self.unknowns.azimuth_bias(p))
     }
 
     /// Standard deviation of the elevation bias that applies to target `p`.
     pub fn elevation_bias_std(&self, p: usize) -> f64 {
-        self.unknowns
-            .elevation_bias(p)
-            .map_or(0.0, |i| self.inner.std_dev(i))
+        self.angle_bias_std(p, 1, self.unknowns.elevation_bias(p))
+    }
+
+    fn angle_bias_std(&self, p: usize, k: usize, unknown: Option<usize>) -> f64 {
+        if let Some((var, g)) = self.recovered.get(p).and_then(|r| r[k]) {
+            return (var + g.dot(&(self.position(p) * g))).max(0.0).sqrt();
+        }
+        unknown.map_or(0.0, |i| self.inner.std_dev(i))
     }
 
     /// Standard deviation of transmitter `m`'s range bias (`None` when it
@@ -161,13 +172,13 @@ fn check_counts(model: &DetectionModel<'_>) -> Result<()> {
             };
             let mut what = vec![
                 format!("{present} of {} range sums", case.transmitter_count()),
-                angle("azimuth", t.azimuth.is_some(), u.own_angle_bias(p, Kind::Azimuth)),
+                angle("azimuth", t.azimuth.is_some(), u.spent(p, Kind::Azimuth)),
             ];
             if case.dimension() == Dimension::Three {
                 what.push(angle(
                     "elevation",
                     t.elevation.is_some(),
-                    u.own_angle_bias(p, Kind::Elevation),
+                    u.spent(p, Kind::Elevation),
                 ));
                 what.push(
                     match t.altitude {
@@ -198,7 +209,7 @@ fn check_counts(model: &DetectionModel<'_>) -> Result<()> {
     Ok(())
 }
 
-fn median(v: &mut [f64]) -> Option<f64> {
+pub(super) fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -319,10 +330,38 @@ fn refit_targets(model: &DetectionModel<'_>, x: &mut [f64], from_candidates: boo
     }
 }
 
+/// The pseudo-linear LS start ([`linear_start`]) from each target's ray,
+/// its angle biases then set to their misfits; `None` where that system is
+/// too small or singular for the rows present.
+fn pseudo_linear_start(model: &DetectionModel<'_>, ws: &mut Workspace) -> Option<Vec<f64>> {
+    let u = &model.unknowns;
+    let rays: Vec<Vector3<f64>> = (0..u.targets())
+        .map(|p| {
+            let c = candidates(model, p);
+            c[c.len() / 2]
+        })
+        .collect();
+    let ls = linear_start(model, &rays, ws)?;
+    let mut x = vec![0.0; u.len()];
+    for (p, r) in ls.positions.iter().enumerate() {
+        for (k, i) in u.position_indices(p).enumerate() {
+            x[i] = r[k];
+        }
+    }
+    update_biases(model, &mut x);
+    for (m, d) in ls.range_bias.iter().enumerate() {
+        if let (Some(i), Some(d)) = (u.range_bias(m), d) {
+            x[i] = *d;
+        }
+    }
+    Some(x)
+}
+
 /// The block-coordinate start: each target fitted alone from its ray
-/// candidates, biases set to their median misfits, repeated (the
-/// candidates are tried again in each round, against the better biases).
-fn start(model: &DetectionModel<'_>, rounds: usize) -> Vec<f64> {
+/// candidates, biases set to their median misfits, repeated `rounds`
+/// times (the candidates tried again in each round, against the better
+/// biases).
+fn coordinate_start(model: &DetectionModel<'_>, rounds: usize) -> Vec<f64> {
     let u = &model.unknowns;
     let mut x = vec![0.0; u.len()];
     for p in 0..u.targets() {
@@ -439,7 +478,40 @@ fn covariance_of(
         inner,
         unknowns: unknowns.clone(),
         widened: Vec::new(),
+        recovered: Vec::new(),
     })
+}
+
+/// The spent angle biases of `state` recovered from its positions —
+/// `Δ = measured − model`, which zeroes their rows — and, per target, the
+/// angle variances and gradients their variances need.
+fn recover_spent_biases(
+    model: &DetectionModel<'_>,
+    state: &mut DetectionState,
+) -> Vec<[Option<SpentAngle>; 2]> {
+    let case = model.case();
+    let u = &model.unknowns;
+    let rx = *case.receiver();
+    (0..u.targets())
+        .map(|p| {
+            let t = &case.targets()[p];
+            let r = state.positions[p] - rx;
+            let (x, y, z) = (r.x, r.y, r.z);
+            let s2 = x * x + y * y;
+            let (s, r2) = (s2.sqrt(), s2 + z * z);
+            let mut out = [None, None];
+            if let Some(a) = t.azimuth.filter(|_| u.spent(p, Kind::Azimuth)) {
+                state.azimuth_bias[p] = wrap_angle(a.value - y.atan2(x));
+                out[0] = Some((a.std * a.std, Vector3::new(-y / s2, x / s2, 0.0)));
+            }
+            if let Some(e) = t.elevation.filter(|_| u.spent(p, Kind::Elevation)) {
+                state.elevation_bias[p] = wrap_angle(e.value - z.atan2(s));
+                let g = Vector3::new(-z * x / (s * r2), -z * y / (s * r2), s / r2);
+                out[1] = Some((e.std * e.std, g));
+            }
+            out
+        })
+        .collect()
 }
 
 /// A target with a second image that fits within the threshold.
@@ -680,15 +752,42 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let model = DetectionModel::new(case);
     check_counts(&model)?;
     let mut ws = Workspace::new();
-    let x0 = start(&model, options.start_rounds);
-    let mut solution = solve(&model, &x0, &options.solver, &mut ws)?;
-    let mut stages = vec![StageReport {
-        stage: Stage::MaximumLikelihood,
-        pass: 0,
-        report: solution.report.clone(),
-    }];
     let u = &model.unknowns;
     let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
+    let mut stages = Vec::new();
+    let run = |x0: &[f64], stages: &mut Vec<StageReport>, ws: &mut Workspace| {
+        let solution = solve(&model, x0, &options.solver, ws)?;
+        stages.push(StageReport {
+            stage: Stage::MaximumLikelihood,
+            pass: stages.len(),
+            report: solution.report.clone(),
+        });
+        Ok::<_, RadarError>(solution)
+    };
+    let linear = pseudo_linear_start(&model, &mut ws);
+    let mut solution = match &linear {
+        Some(x0) => run(x0, &mut stages, &mut ws)?,
+        None => run(
+            &coordinate_start(&model, options.start_rounds),
+            &mut stages,
+            &mut ws,
+        )?,
+    };
+    // The pseudo-linear system cannot see what only the angles decide (the
+    // side of a sensors' line or plane): where its start ends singular or
+    // in another basin, the block-coordinate start, which follows each
+    // measured ray, is tried too.
+    let poor = |s: &ctls_core::Solution| s.covariance.is_err() || implausible(s.cost, n - l);
+    if linear.is_some() && poor(&solution) {
+        let other = run(
+            &coordinate_start(&model, options.start_rounds),
+            &mut stages,
+            &mut ws,
+        )?;
+        if !poor(&other) && (poor(&solution) || other.cost < solution.cost) {
+            solution = other;
+        }
+    }
     if implausible(solution.cost, n - l) {
         solution = restart(&model, solution, &mut stages, options, &mut ws)?;
     }
@@ -754,8 +853,11 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             ));
         }
     }
+    let mut state = u.unpack(&solution.x, &rx);
+    let recovered = recover_spent_biases(&model, &mut state);
     let mut covariance = covariance_of(&solution.covariance, u);
     if let Ok(c) = &mut covariance {
+        c.recovered = recovered;
         for a in ambiguities.iter().filter(|_| case.dimension() == Dimension::Two) {
             // The second moment w·d dᵀ of the other image, weighted by its
             // likelihood ratio.
@@ -771,7 +873,6 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
                 .into(),
         });
     }
-    let state = u.unpack(&solution.x, &rx);
     // Converged means the reported solve met its stopping rule; the
     // attempts it was chosen over are in `stages`.
     let mut report = EstimateReport::from_stages(stages, true, 1, solution.cost);
@@ -799,11 +900,16 @@ pub fn detections_crlb(case: &Detections, truth: &DetectionState) -> Result<Dete
     };
     let solver = ctls_core::CtlsSolver::new(SolverOptions::default()).map_err(stage)?;
     match solver.covariance_separable(&model, &x) {
-        Ok(inner) => Ok(DetectionCovariance {
-            inner,
-            unknowns: model.unknowns.clone(),
-            widened: Vec::new(),
-        }),
+        Ok(inner) => {
+            let mut state = truth.clone();
+            let recovered = recover_spent_biases(&model, &mut state);
+            Ok(DetectionCovariance {
+                inner,
+                unknowns: model.unknowns.clone(),
+                widened: Vec::new(),
+                recovered,
+            })
+        }
         Err(CtlsError::Covariance(CovarianceError::Singular)) => Err(RadarError::DegenerateGeometry {
             reason: "the Fisher information is singular: the measurements do not determine every unknown"
                 .into(),

@@ -28,6 +28,7 @@
 
 mod estimate;
 mod model;
+mod pseudo_linear;
 mod simulate;
 #[cfg(test)]
 mod tests;

@@ -42,6 +42,13 @@ pub(crate) struct RowSpec {
 /// per target — position (`x, y`, and `z` unless 2D or known), then its
 /// own azimuth and elevation biases — then the shared common angle biases
 /// and the range biases of the transmitters that have range sums.
+///
+/// An angle with a bias of its own is *spent*: at the minimum the bias
+/// zeroes its residual, and the rest of the problem is the one without
+/// that row and that bias (the Schur complement of the bias block is the
+/// other rows' information: docs/radar.md §6). The estimator's model
+/// leaves both out and recovers the bias and its variance from the
+/// position afterwards (`keep_spent` off); the full model keeps them.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct DetectionUnknowns {
     pub dimension: Dimension,
@@ -50,6 +57,9 @@ pub(crate) struct DetectionUnknowns {
     pub z_fixed: Vec<Option<f64>>,
     az_own: Vec<Option<usize>>,
     el_own: Vec<Option<usize>>,
+    /// Per target: whether its azimuth / elevation is spent on a bias of
+    /// its own (whether or not the model keeps the row).
+    spent: Vec<[bool; 2]>,
     az_common: Option<usize>,
     el_common: Option<usize>,
     range_bias: Vec<Option<usize>>,
@@ -59,11 +69,11 @@ pub(crate) struct DetectionUnknowns {
 }
 
 impl DetectionUnknowns {
-    pub fn new(case: &Detections) -> Self {
+    pub fn new(case: &Detections, keep_spent: bool) -> Self {
         let b = case.biases();
         let rz = case.receiver().z;
         let mut sizes = Vec::with_capacity(case.target_count());
-        let (mut z_fixed, mut own) = (Vec::new(), Vec::new());
+        let (mut z_fixed, mut own, mut spent) = (Vec::new(), Vec::new(), Vec::new());
         for t in case.targets() {
             let z = match (case.dimension(), t.altitude) {
                 (Dimension::Two, _) => Some(0.0),
@@ -73,6 +83,8 @@ impl DetectionUnknowns {
             let npos = if z.is_some() { 2 } else { 3 };
             let az = b.azimuth == AzimuthBias::PerTarget && t.azimuth.is_some();
             let el = b.elevation == AzimuthBias::PerTarget && t.elevation.is_some();
+            spent.push([az, el]);
+            let (az, el) = (az && keep_spent, el && keep_spent);
             z_fixed.push(z);
             own.push((npos, az, el));
             sizes.push(npos + usize::from(az) + usize::from(el));
@@ -116,6 +128,7 @@ impl DetectionUnknowns {
             z_fixed,
             az_own,
             el_own,
+            spent,
             az_common,
             el_common,
             range_bias,
@@ -156,8 +169,18 @@ impl DetectionUnknowns {
         self.el_own[p].or(self.el_common)
     }
 
-    /// Whether target `p`'s angle of this kind has a bias of its own (its
-    /// row is then spent on that bias and says nothing about the position).
+    /// Whether target `p`'s angle of this kind is spent on a bias of its
+    /// own (whether or not the model keeps it).
+    pub fn spent(&self, p: usize, kind: Kind) -> bool {
+        match kind {
+            Kind::Azimuth => self.spent[p][0],
+            Kind::Elevation => self.spent[p][1],
+            _ => false,
+        }
+    }
+
+    /// Whether the model has target `p`'s row of this kind with a bias of
+    /// its own (the row then says nothing about the position).
     pub fn own_angle_bias(&self, p: usize, kind: Kind) -> bool {
         match kind {
             Kind::Azimuth => self.az_own[p].is_some(),
@@ -236,6 +259,29 @@ pub(crate) struct Terms {
     pub hess: [f64; 6],
 }
 
+/// A target's relative position with `‖r‖`, `1/‖r‖` and `1/‖r‖³`,
+/// computed once for all its rows.
+struct TargetAt {
+    r: Vector3<f64>,
+    big_r: f64,
+    inv_r: f64,
+    inv_r3: f64,
+}
+
+impl TargetAt {
+    #[inline]
+    fn new(r: &Vector3<f64>) -> Self {
+        let big_r = r.norm();
+        let inv_r = 1.0 / big_r;
+        Self {
+            r: *r,
+            big_r,
+            inv_r,
+            inv_r3: inv_r * inv_r * inv_r,
+        }
+    }
+}
+
 /// The exact model of a case.
 #[derive(Debug, Clone)]
 pub(crate) struct DetectionModel<'a> {
@@ -249,20 +295,33 @@ pub(crate) struct DetectionModel<'a> {
 }
 
 impl<'a> DetectionModel<'a> {
+    /// The estimator's model: spent angles left out.
     pub fn new(case: &'a Detections) -> Self {
+        Self::build(case, false)
+    }
+
+    /// The full model: every row present, every bias an unknown.
+    #[cfg(test)]
+    pub fn with_spent_rows(case: &'a Detections) -> Self {
+        Self::build(case, true)
+    }
+
+    fn build(case: &'a Detections, keep_spent: bool) -> Self {
+        let unknowns = DetectionUnknowns::new(case, keep_spent);
         let rx = *case.receiver();
         let mut rows = Vec::new();
         let mut block_rows = Vec::with_capacity(case.target_count() + 1);
-        for t in case.targets() {
+        for (p, t) in case.targets().iter().enumerate() {
             block_rows.push(rows.len());
-            if let Some(a) = t.azimuth {
+            let kept = |kind| keep_spent || !unknowns.spent(p, kind);
+            if let Some(a) = t.azimuth.filter(|_| kept(Kind::Azimuth)) {
                 rows.push(RowSpec {
                     kind: Kind::Azimuth,
                     value: wrap_angle(a.value),
                     variance: a.std * a.std,
                 });
             }
-            if let Some(e) = t.elevation {
+            if let Some(e) = t.elevation.filter(|_| kept(Kind::Elevation)) {
                 rows.push(RowSpec {
                     kind: Kind::Elevation,
                     value: e.value,
@@ -289,7 +348,7 @@ impl<'a> DetectionModel<'a> {
         block_rows.push(rows.len());
         Self {
             case,
-            unknowns: DetectionUnknowns::new(case),
+            unknowns,
             q: case.transmitters().iter().map(|q| q - rx).collect(),
             rows,
             block_rows,
@@ -298,6 +357,11 @@ impl<'a> DetectionModel<'a> {
 
     pub fn case(&self) -> &Detections {
         self.case
+    }
+
+    /// Transmitter `m` relative to the receiver.
+    pub fn q(&self, m: usize) -> Vector3<f64> {
+        self.q[m]
     }
 
     /// Target `p`'s rows.
@@ -322,24 +386,37 @@ impl<'a> DetectionModel<'a> {
     /// The row's terms at the relative position `r` with bias `bias`.
     #[inline]
     pub fn terms(&self, spec: &RowSpec, r: &Vector3<f64>, bias: f64) -> Terms {
+        self.terms_at(spec, &TargetAt::new(r), bias)
+    }
+
+    /// [`terms`](Self::terms) with the target's `‖r‖` and its powers
+    /// computed once for all its rows.
+    #[inline]
+    fn terms_at(&self, spec: &RowSpec, at: &TargetAt, bias: f64) -> Terms {
+        let r = &at.r;
         let (x, y, z) = (r.x, r.y, r.z);
         match spec.kind {
             Kind::Range(m) => {
                 let a = r - self.q[m];
                 let rho = a.norm();
-                let big_r = r.norm();
-                let (ir, iq) = (1.0 / big_r, 1.0 / rho);
-                let (ir3, iq3) = (ir * ir * ir, iq * iq * iq);
+                let iq = 1.0 / rho;
+                let iq3 = iq * iq * iq;
+                let (ir, ir3) = (at.inv_r, at.inv_r3);
                 let g = a * iq + r * ir;
                 // −∇²h = −(I/ρ − aaᵀ/ρ³) − (I/R − rrᵀ/R³).
-                let h = |i: usize, j: usize| {
-                    let d = if i == j { iq + ir } else { 0.0 };
-                    -(d - a[i] * a[j] * iq3 - r[i] * r[j] * ir3)
-                };
+                let d = iq + ir;
+                let off = |i: usize, j: usize| a[i] * a[j] * iq3 + r[i] * r[j] * ir3;
                 Terms {
-                    residual: spec.value - rho - big_r - bias,
+                    residual: spec.value - rho - at.big_r - bias,
                     grad: [-g.x, -g.y, -g.z],
-                    hess: [h(0, 0), h(1, 1), h(2, 2), h(0, 1), h(0, 2), h(1, 2)],
+                    hess: [
+                        off(0, 0) - d,
+                        off(1, 1) - d,
+                        off(2, 2) - d,
+                        off(0, 1),
+                        off(0, 2),
+                        off(1, 2),
+                    ],
                 }
             }
             Kind::Azimuth => {
@@ -391,10 +468,10 @@ impl<'a> DetectionModel<'a> {
 
     /// Pushes one row of target `p` at `x`.
     #[inline]
-    fn push(&self, p: usize, spec: &RowSpec, r: &Vector3<f64>, x: &[f64], out: &mut RowWriter<'_>) {
+    fn push(&self, p: usize, spec: &RowSpec, at: &TargetAt, x: &[f64], out: &mut RowWriter<'_>) {
         let ip = self.unknowns.position_indices(p).start;
         let bias = self.bias_of(p, spec.kind);
-        let t = self.terms(spec, r, bias.map_or(0.0, |i| x[i]));
+        let t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
         match (self.unknowns.position_count(p), bias) {
             (2, None) => push_row(out, [ip, ip + 1], &t, false),
             (2, Some(b)) => push_row(out, [ip, ip + 1, b], &t, true),
@@ -542,8 +619,8 @@ impl SeparableProblem for DetectionModel<'_> {
 
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let p = self.target_of(row);
-        let r = self.unknowns.position(p, x);
-        self.push(p, &self.rows[row], &r, x, out);
+        let at = TargetAt::new(&self.unknowns.position(p, x));
+        self.push(p, &self.rows[row], &at, x, out);
     }
 
     fn blocks(&self) -> Option<&dyn BlockProblem> {
@@ -557,9 +634,9 @@ impl BlockProblem for DetectionModel<'_> {
     }
 
     fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        let r = self.unknowns.position(p, x);
+        let at = TargetAt::new(&self.unknowns.position(p, x));
         for spec in self.target_rows(p) {
-            self.push(p, spec, &r, x, out);
+            self.push(p, spec, &at, x, out);
         }
     }
 }

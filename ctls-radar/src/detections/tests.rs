@@ -53,8 +53,7 @@ fn scenarios() -> Vec<(String, DetectionScenario)> {
 }
 
 /// A point near the truth (so every row is away from its singularities).
-fn near_truth(s: &DetectionScenario, case: &Detections) -> Vec<f64> {
-    let model = DetectionModel::new(case);
+fn near_truth(s: &DetectionScenario, model: &DetectionModel<'_>) -> Vec<f64> {
     let mut t = s.effective_truth();
     for (k, r) in t.positions.iter_mut().enumerate() {
         r.x += 37.0 * (k as f64 + 1.0);
@@ -67,7 +66,7 @@ fn near_truth(s: &DetectionScenario, case: &Detections) -> Vec<f64> {
     for b in t.range_bias.iter_mut().flatten() {
         *b += 5.0;
     }
-    model.unknowns.pack(&t, case.receiver())
+    model.unknowns.pack(&t, model.case().receiver())
 }
 
 #[test]
@@ -75,24 +74,25 @@ fn rows_agree_with_finite_differences_and_blocks_with_rows() {
     for (name, s) in scenarios().into_iter().step_by(3) {
         let s = s.with_missing_rate(0.2);
         let case = s.observe(3).expect("valid");
-        let model = DetectionModel::new(&case);
-        let x = near_truth(&s, &case);
-        let check =
-            check_separable_derivatives(&model, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
-        // Richardson-extrapolated central differences agree to ~1e-8 on a
-        // cost of this size; a wrong term is off by O(1).
-        assert!(
-            check.gradient_error < 1e-6,
-            "{name}: gradient {:.2e}",
-            check.gradient_error
-        );
-        assert!(
-            check.hessian_error < 1e-5,
-            "{name}: Hessian {:.2e}",
-            check.hessian_error
-        );
-        let blocks = check_block_rows(&model, &x).expect("blocks");
-        assert!(blocks.worst_equation.is_none(), "{name}: {blocks:?}");
+        for model in [DetectionModel::new(&case), DetectionModel::with_spent_rows(&case)] {
+            let x = near_truth(&s, &model);
+            let check =
+                check_separable_derivatives(&model, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
+            // Richardson-extrapolated central differences agree to ~1e-8 on
+            // a cost of this size; a wrong term is off by O(1).
+            assert!(
+                check.gradient_error < 1e-6,
+                "{name}: gradient {:.2e}",
+                check.gradient_error
+            );
+            assert!(
+                check.hessian_error < 1e-5,
+                "{name}: Hessian {:.2e}",
+                check.hessian_error
+            );
+            let blocks = check_block_rows(&model, &x).expect("blocks");
+            assert!(blocks.worst_equation.is_none(), "{name}: {blocks:?}");
+        }
     }
 }
 
@@ -214,6 +214,83 @@ fn planar_noise_free_cases_without_azimuths_are_recovered() {
                     d <= 1e-9 * r.norm(),
                     "az {az:?} rate {rate}: target {p} off by {d:.3e}"
                 );
+            }
+        }
+    }
+}
+
+/// The estimator leaves out the angles spent on biases of their own and
+/// recovers those biases from the positions: against the full model from
+/// the same point, the same minimum, covariance and bias deviations.
+#[test]
+fn leaving_out_spent_angles_changes_nothing() {
+    let biases = DetectionBiases {
+        azimuth: AzimuthBias::PerTarget,
+        elevation: AzimuthBias::PerTarget,
+        range: RangeBias::PerTransmitter,
+    };
+    for (rate, sigma) in [(0.0, 0.03), (0.3, 3.0), (0.2, 300.0)] {
+        let mut s = DetectionScenario::paper_3d()
+            .with_biases(biases)
+            .with_missing_rate(rate);
+        for v in &mut s.range_std {
+            *v = sigma;
+        }
+        for seed in 1..=3 {
+            let case = s.observe(seed).expect("valid");
+            let est = locate_detections(&case, &DetectionOptions::default()).expect("solvable");
+            let reduced = est.covariance.as_ref().expect("identifiable");
+            let full = DetectionModel::with_spent_rows(&case);
+            let x0 = full.unknowns.pack(&est.state, case.receiver());
+            let mut o = SolverOptions::default();
+            o.perturbation = false;
+            let sol = ctls_core::CtlsSolver::new(o)
+                .expect("options")
+                .solve_separable(&full, &x0)
+                .expect("solves");
+            assert!(
+                (sol.cost - est.report.cost).abs() <= 1e-6 * (1.0 + sol.cost),
+                "{} vs {}",
+                sol.cost,
+                est.report.cost
+            );
+            let fc = sol.covariance.as_ref().expect("identifiable");
+            let state = full.unknowns.unpack(&sol.x, case.receiver());
+            for p in 0..case.target_count() {
+                let sd = reduced.position_rms(p);
+                let d = (state.positions[p] - est.state.positions[p]).norm();
+                assert!(
+                    d <= 1e-5 * sd,
+                    "rate {rate} σ {sigma} seed {seed} target {p}: moved {d:.2e} of σ {sd:.2e}"
+                );
+                let idx: Vec<usize> = full.unknowns.position_indices(p).collect();
+                for (a, &i) in idx.iter().enumerate() {
+                    for (b, &j) in idx.iter().enumerate() {
+                        let (r, f) = (reduced.position(p)[(a, b)], fc.get(i, j));
+                        assert!(
+                            (r - f).abs() <= 1e-7 * reduced.position(p).trace(),
+                            "position covariance {p}"
+                        );
+                    }
+                }
+                for (k, std) in [
+                    (full.unknowns.azimuth_bias(p), reduced.azimuth_bias_std(p)),
+                    (full.unknowns.elevation_bias(p), reduced.elevation_bias_std(p)),
+                ] {
+                    let i = k.expect("own bias");
+                    assert!(
+                        (fc.std_dev(i) - std).abs() <= 1e-7 * std,
+                        "bias std {p}: {} vs {std}",
+                        fc.std_dev(i)
+                    );
+                    let diff = sol.x[i]
+                        - if i == full.unknowns.azimuth_bias(p).unwrap_or(usize::MAX) {
+                            est.state.azimuth_bias[p]
+                        } else {
+                            est.state.elevation_bias[p]
+                        };
+                    assert!(diff.abs() <= 1e-5 * std, "bias {p}: {diff:.2e}");
+                }
             }
         }
     }
