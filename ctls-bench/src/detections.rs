@@ -7,26 +7,29 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
+use ctls_radar::ctls_core::SolverOptions;
 use ctls_radar::{
     AltitudeMode, BiasModel, DetectionOptions, DetectionScenario, Geometry, LocateOptions, NoiseLevels,
-    Observations, Point, RadarError, TargetObservation, locate, locate_detections,
+    Observations, Point, RadarError, TargetObservation, locate, locate_detections, refine_detections,
 };
 
 use crate::BoxResult;
 use crate::plot::{Series, line_chart};
 
-/// Estimates further than this many √CRLB from the truth are counted as
-/// failures (another basin), not averaged in.
-const FAILURE_SIGMAS: f64 = 10.0;
+/// A solve is a failure when it does not converge, or ends this far above
+/// the minimum a solve from the truth reaches (another basin): the
+/// mirror rule's threshold.
+const FAILURE_COST: f64 = ctls_radar::MIRROR_COST_THRESHOLD;
 
 /// Pooled outcomes of seeded draws of one configuration.
 #[derive(Debug, Clone, Default)]
 pub struct Outcome {
-    /// Draws answered and within [`FAILURE_SIGMAS`].
+    /// Draws answered at the minimum of the truth's basin.
     pub answered: usize,
-    /// Draws refused (not identifiable) or failed.
+    /// Draws refused (not identifiable).
     pub refused: usize,
-    /// Draws answered but beyond [`FAILURE_SIGMAS`], or not converged.
+    /// Draws not converged, or in another basin than the truth's (more
+    /// than [`FAILURE_COST`] above its minimum).
     pub failed: usize,
     /// RMSE over answered draws and targets (m).
     pub rmse: f64,
@@ -40,14 +43,20 @@ pub struct Outcome {
     /// RMSE in units of the bound, each draw against its own (a pooled
     /// ratio would be one unlucky pattern's).
     pub ratio: f64,
+    /// Answered targets outside the 99.9 % ellipsoid of their reported
+    /// covariance: a precision claimed that the data do not have (0.1 %
+    /// of them by chance).
+    pub overconfident: usize,
+    /// Answered targets in all.
+    pub targets: usize,
 }
 
 enum Draw {
     Refused,
     Failed,
     /// `(‖e‖², horizontal², vertical², tr CRLB, ‖e‖²/tr CRLB)` summed
-    /// over targets.
-    Answered([f64; 5]),
+    /// over targets, and the targets outside their 99.9 % ellipsoid.
+    Answered([f64; 5], usize),
 }
 
 /// Runs draws `seed + r`, `r < runs`; with `missing_rate`, each draw has
@@ -72,12 +81,28 @@ pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f
                 Err(_) => return Draw::Refused,
             };
             let truth = scenario.effective_truth();
+            let from_truth = refine_detections(&case, &truth, &SolverOptions::default())
+                .map_or(f64::INFINITY, |e| e.report.cost);
+            if !est.report.converged || est.report.cost > from_truth + FAILURE_COST {
+                return Draw::Failed;
+            }
             let mut sums = [0.0; 5];
+            let mut outside = 0;
+            let cov = est.covariance.as_ref().ok();
             for (p, t) in truth.positions.iter().enumerate() {
                 let e = est.state.positions[p] - t;
                 let bound = crlb.position(p).trace();
-                if !est.report.converged || e.norm_squared() > FAILURE_SIGMAS.powi(2) * bound {
-                    return Draw::Failed;
+                if let Some(c) = cov {
+                    // A known coordinate has no variance and no error.
+                    let mut c = c.position(p);
+                    for k in 0..3 {
+                        if c[(k, k)] == 0.0 {
+                            c[(k, k)] = 1.0;
+                        }
+                    }
+                    if c.try_inverse().is_some_and(|ci| e.dot(&(ci * e)) > 16.27) {
+                        outside += 1;
+                    }
                 }
                 sums[0] += e.norm_squared();
                 sums[1] += e.x * e.x + e.y * e.y;
@@ -85,7 +110,7 @@ pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f
                 sums[3] += bound;
                 sums[4] += e.norm_squared() / bound;
             }
-            Draw::Answered(sums)
+            Draw::Answered(sums, outside)
         })
         .collect();
     let mut o = Outcome::default();
@@ -94,8 +119,10 @@ pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f
         match d {
             Draw::Refused => o.refused += 1,
             Draw::Failed => o.failed += 1,
-            Draw::Answered(v) => {
+            Draw::Answered(v, outside) => {
                 o.answered += 1;
+                o.overconfident += outside;
+                o.targets += s.truth.positions.len();
                 for (t, x) in total.iter_mut().zip(v) {
                     *t += x;
                 }
@@ -176,8 +203,8 @@ pub const MISSING: [f64; 6] = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
 /// draw), and the figure.
 pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxResult<String> {
     let mut s = String::from(
-        "| missing | RMSE | √CRLB | RMSE/√CRLB | horizontal RMSE | vertical RMSE | not identifiable | failed |\n\
-         |---|---|---|---|---|---|---|---|\n",
+        "| missing | RMSE | √CRLB | RMSE/√CRLB | horizontal RMSE | vertical RMSE | not identifiable | failed | outside their 99.9 % ellipsoid |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     let sc = scene(tau_ns);
     let mut rmse = Vec::new();
@@ -186,7 +213,7 @@ pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxR
         let o = run(&sc, runs, seed + 1_000_000 * i as u64, Some(rate));
         let _ = writeln!(
             s,
-            "| {:.0} % | {} | {} | {:.3} | {} | {} | {} | {} |",
+            "| {:.0} % | {} | {} | {:.3} | {} | {} | {} | {} | {} of {} |",
             100.0 * rate,
             crate::excerpts::length(o.rmse),
             crate::excerpts::length(o.crlb_rms),
@@ -194,7 +221,9 @@ pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxR
             crate::excerpts::length(o.horizontal),
             crate::excerpts::length(o.vertical),
             o.refused,
-            o.failed
+            o.failed,
+            o.overconfident,
+            o.targets
         );
         rmse.push((100.0 * rate, o.rmse));
         bound.push((100.0 * rate, o.crlb_rms));

@@ -56,7 +56,7 @@ pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use detections::{
     Altitude, AltitudeMode, DetectionBiases, DetectionCovariance, DetectionEstimate, DetectionOptions,
     DetectionScenario, DetectionState, Detections, Dimension, Measured, MirrorChoice, Point3,
-    TargetDetections, detection_counts, detections_crlb, locate_detections,
+    TargetDetections, detection_counts, detections_crlb, locate_detections, refine_detections,
 };
 pub use error::{RadarError, Result};
 pub use estimate::{

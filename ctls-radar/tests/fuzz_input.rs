@@ -9,7 +9,11 @@ use std::io::Write as _;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use ctls_radar::{LocateOptions, Scenario, json, locate};
+use ctls_radar::json::ParsedCase;
+use ctls_radar::{
+    AltitudeMode, DetectionOptions, DetectionScenario, LocateOptions, Scenario, json, locate,
+    locate_detections,
+};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 
@@ -22,9 +26,30 @@ fn proptest_config(cases: u32) -> proptest::test_runner::Config {
     config
 }
 
-/// The simulator's cases (range sums and delays) as the mutations' seeds.
+/// The simulator's cases (range sums and delays; the paper's and version-2
+/// ones: 3D with elevations, missing range sums, exact altitudes, coplanar
+/// sensors, per-illuminator noise) as the mutations' seeds.
 fn seed_corpus() -> Vec<String> {
     let sc = Scenario::paper();
+    let v2 = [
+        DetectionScenario::paper_3d().with_missing_rate(0.3),
+        DetectionScenario::paper_3d()
+            .with_heights(None, AltitudeMode::Exact)
+            .with_noise_spread(3.0),
+        DetectionScenario::paper_3d()
+            .with_coplanar_sensors()
+            .with_heights(None, AltitudeMode::Absent),
+        DetectionScenario::from_scenario(&sc).with_missing_rate(0.2),
+    ];
+    let detections = v2.into_iter().enumerate().flat_map(|(k, s)| {
+        let case = s.observe(k as u64 + 1).expect("valid");
+        let ids: Vec<Option<String>> = (0..case.target_count()).map(|p| Some(format!("t{p}"))).collect();
+        [
+            json::RangeForm::RangeSums,
+            json::RangeForm::Delays { speed_of_light: 3e8 },
+        ]
+        .map(|form| serde_json::to_string(&json::detections_case_json(&case, &ids, form)).expect("json"))
+    });
     (1..=4u64)
         .flat_map(|seed| {
             let obs = sc.observe(seed).expect("valid");
@@ -37,6 +62,7 @@ fn seed_corpus() -> Vec<String> {
             ]
             .map(|form| serde_json::to_string(&json::case_json(&obs, &ids, form)).expect("json"))
         })
+        .chain(detections)
         .collect()
 }
 
@@ -149,17 +175,36 @@ fn check(bytes: &[u8]) -> Result<(), TestCaseError> {
     let Ok(text) = std::str::from_utf8(bytes) else {
         return Ok(());
     };
-    if let Ok((obs, ids)) = json::parse_case(text) {
-        PARSED.fetch_add(1, Ordering::Relaxed);
-        prop_assert_eq!(ids.len(), obs.target_count());
-        if let Ok(est) = locate(&obs, &LocateOptions::default()) {
-            SOLVED.fetch_add(1, Ordering::Relaxed);
-            prop_assert!(est.state.is_finite(), "{text}");
-            let out = json::result_json(&obs, &ids, &est, "fuzz");
-            // The result writes and reads back as JSON.
-            let written = serde_json::to_string(&out).expect("writes");
-            prop_assert!(serde_json::from_str::<serde_json::Value>(&written).is_ok());
+    let written = match json::parse(text) {
+        Ok((ParsedCase::Planar(obs), ids)) => {
+            PARSED.fetch_add(1, Ordering::Relaxed);
+            prop_assert_eq!(ids.len(), obs.target_count());
+            match locate(&obs, &LocateOptions::default()) {
+                Ok(est) => {
+                    prop_assert!(est.state.is_finite(), "{text}");
+                    Some(serde_json::to_string(&json::result_json(&obs, &ids, &est, "fuzz")).expect("writes"))
+                }
+                Err(_) => None,
+            }
         }
+        Ok((ParsedCase::Detections(case), ids)) => {
+            PARSED.fetch_add(1, Ordering::Relaxed);
+            prop_assert_eq!(ids.len(), case.target_count());
+            match locate_detections(&case, &DetectionOptions::default()) {
+                Ok(est) => {
+                    prop_assert!(est.state.check(&case).is_ok(), "{text}");
+                    let out = json::detections_result_json(&case, &ids, &est, "fuzz");
+                    Some(serde_json::to_string(&out).expect("writes"))
+                }
+                Err(_) => None,
+            }
+        }
+        Err(_) => None,
+    };
+    if let Some(written) = written {
+        SOLVED.fetch_add(1, Ordering::Relaxed);
+        // The result writes and reads back as JSON.
+        prop_assert!(serde_json::from_str::<serde_json::Value>(&written).is_ok());
     }
     Ok(())
 }
@@ -177,7 +222,7 @@ proptest! {
     /// a case, sometimes a strange one.
     #[test]
     fn mutated_cases_are_rejected_or_solved(
-        which in 0usize..8, edits in prop::collection::vec(mutation(), 1..5),
+        which in 0usize..16, edits in prop::collection::vec(mutation(), 1..5),
     ) {
         let corpus = seed_corpus();
         let mut text = corpus[which % corpus.len()].clone().into_bytes();
@@ -189,7 +234,7 @@ proptest! {
 }
 
 /// The mutations reach the solver: of 512 mutated cases a good share still
-/// parse and are solved (measured 184 and 119). Below a quarter parsing or
+/// parse and are solved (measured 336 and 224). Below a quarter parsing or
 /// a tenth solved the fuzzing would mostly exercise the parser's error
 /// paths, and the test fails. It runs the mutation property itself so as
 /// not to depend on the order of the tests.
@@ -200,7 +245,7 @@ fn mutations_reach_the_solver() {
     let mut runner = proptest::test_runner::TestRunner::new(proptest_config(512));
     runner
         .run(
-            &(0usize..8, prop::collection::vec(mutation(), 1..5)),
+            &(0usize..16, prop::collection::vec(mutation(), 1..5)),
             |(which, edits)| {
                 let mut text = corpus[which % corpus.len()].clone().into_bytes();
                 for m in &edits {
@@ -227,7 +272,7 @@ fn mutations_reach_the_solver() {
 fn the_batch_reader_answers_every_line() {
     let corpus = seed_corpus();
     let mut runner = proptest::test_runner::TestRunner::new(proptest_config(1));
-    let lines = prop::collection::vec((0usize..8, prop::collection::vec(mutation(), 0..3)), 120);
+    let lines = prop::collection::vec((0usize..16, prop::collection::vec(mutation(), 0..3)), 120);
     let tree = lines.new_tree(&mut runner).expect("strategy");
     let mut input = Vec::new();
     for (k, (which, edits)) in tree.current().into_iter().enumerate() {

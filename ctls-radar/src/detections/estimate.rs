@@ -517,6 +517,9 @@ fn recover_spent_biases(
 /// A target with a second image that fits within the threshold.
 struct MirrorFinding {
     target: usize,
+    /// Its reflection through the sensors' plane (else another position
+    /// its own measurements do not rule out).
+    mirror: bool,
     /// The other image, receiver-relative.
     alternative: Vector3<f64>,
     /// Its cost less the reported image's (negative in 3D when the
@@ -624,6 +627,7 @@ fn settle_mirrors(
             for &p in &moved {
                 findings.push(MirrorFinding {
                     target: p,
+                    mirror: true,
                     alternative: u.position(p, &alt.x),
                     cost_increase: dc,
                 });
@@ -660,6 +664,43 @@ fn settle_mirrors(
             single.push((p, other, dc));
         }
     }
+    // A target whose measurements barely outnumber its position unknowns
+    // can sit in a long valley of the cost (half its range sums missing,
+    // its azimuth spent on its own bias): its measured ray, re-fitted with
+    // the biases held, may land far from the estimate and fit as well.
+    let mut others = Vec::new();
+    for p in 0..u.targets() {
+        let bearing = model
+            .target_rows(p)
+            .iter()
+            .filter(|s| !u.own_angle_bias(p, s.kind))
+            .count();
+        if bearing > u.position_count(p) + 3
+            || findings.iter().any(|f| f.target == p)
+            || single.iter().any(|f| f.0 == p)
+        {
+            continue;
+        }
+        let r = u.position(p, &x);
+        let here = model.target_cost(p, &r, &x);
+        let best = candidates(model, p)
+            .into_iter()
+            .map(|c| model.fit_target(p, c, &x, 50))
+            .filter(|(o, c)| c - here < threshold && distinct(&r, o, position_cov(solution, p)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((other, cost)) = best {
+            let dc = cost - here;
+            if dc < 0.0 {
+                for (k, i) in u.position_indices(p).enumerate() {
+                    x[i] = other[k];
+                }
+                swapped = true;
+                others.push((p, r, -dc));
+            } else {
+                others.push((p, other, dc));
+            }
+        }
+    }
     if swapped {
         *solution = solve(model, &x, &options.solver, ws)?;
         stages.push(StageReport {
@@ -669,10 +710,21 @@ fn settle_mirrors(
         });
     }
     findings.extend(
+        others
+            .into_iter()
+            .map(|(target, alternative, cost_increase)| MirrorFinding {
+                target,
+                mirror: false,
+                alternative,
+                cost_increase,
+            }),
+    );
+    findings.extend(
         single
             .into_iter()
             .map(|(target, alternative, cost_increase)| MirrorFinding {
                 target,
+                mirror: true,
                 alternative,
                 cost_increase,
             }),
@@ -796,10 +848,35 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let mut warnings = Vec::new();
     let findings = settle_mirrors(&model, &mut solution, &mut stages, plane, options, &mut ws)?;
     let mut ambiguities = Vec::new();
+    // Targets whose covariance spans their other position.
+    let mut widen = Vec::new();
     let threshold = MIRROR_COST_THRESHOLD;
     for f in findings {
         let p = f.target;
         let alt = f.alternative + rx;
+        if !f.mirror {
+            let at = if case.dimension() == Dimension::Three {
+                format!("({:.1}, {:.1}, {:.1})", alt.x, alt.y, alt.z)
+            } else {
+                format!("({:.1}, {:.1})", alt.x, alt.y)
+            };
+            let what = format!(
+                "targets[{p}]: another position, at {at}, fits its measurements within a cost increase of {:.3} \
+                 (< {threshold}): too few of them fix it",
+                f.cost_increase.max(0.0)
+            );
+            if !options.allow_ambiguous {
+                return Err(RadarError::DegenerateGeometry { reason: what });
+            }
+            warnings.push(what);
+            ambiguities.push(MirrorChoice {
+                target: p,
+                alternative: alt,
+                cost_increase: f.cost_increase.max(0.0),
+            });
+            widen.push(p);
+            continue;
+        }
         if case.dimension() == Dimension::Three {
             let above = (u.position(p, &solution.x) + rx - plane.0).dot(&plane.1) >= 0.0;
             let (this, that) = if above {
@@ -833,6 +910,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
                 alternative: alt,
                 cost_increase: f.cost_increase.max(0.0),
             });
+            widen.push(p);
         } else {
             let bearing = plane.1.y.atan2(plane.1.x) - std::f64::consts::FRAC_PI_2;
             return Err(RadarError::Ambiguous {
@@ -858,7 +936,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let mut covariance = covariance_of(&solution.covariance, u);
     if let Ok(c) = &mut covariance {
         c.recovered = recovered;
-        for a in ambiguities.iter().filter(|_| case.dimension() == Dimension::Two) {
+        for a in ambiguities.iter().filter(|a| widen.contains(&a.target)) {
             // The second moment w·d dᵀ of the other image, weighted by its
             // likelihood ratio.
             let d = a.alternative - (u.position(a.target, &solution.x) + rx);
@@ -921,6 +999,44 @@ pub fn detections_crlb(case: &Detections, truth: &DetectionState) -> Result<Dete
         }),
         Err(e) => Err(stage(e)),
     }
+}
+
+/// Newton on the exact model from `start`, nothing else (no start of its
+/// own, no restarts, no mirror rule): the minimum of the basin `start` is
+/// in, with its covariance. What [`locate_detections`] returns is judged
+/// against it (is it the minimum the truth's basin holds?).
+pub fn refine_detections(
+    case: &Detections,
+    start: &DetectionState,
+    options: &SolverOptions,
+) -> Result<DetectionEstimate> {
+    start.check(case)?;
+    let model = DetectionModel::new(case);
+    check_counts(&model)?;
+    let u = &model.unknowns;
+    let rx = *case.receiver();
+    let solution = solve(&model, &u.pack(start, &rx), options, &mut Workspace::new())?;
+    let mut state = u.unpack(&solution.x, &rx);
+    let recovered = recover_spent_biases(&model, &mut state);
+    let covariance = covariance_of(&solution.covariance, u).map(|mut c| {
+        c.recovered = recovered;
+        c
+    });
+    let stages = vec![StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: 0,
+        report: solution.report.clone(),
+    }];
+    let mut report = EstimateReport::from_stages(stages, true, 1, solution.cost);
+    report.converged = solution.report.termination.converged();
+    Ok(DetectionEstimate {
+        state,
+        covariance,
+        report,
+        ambiguities: Vec::new(),
+        warnings: Vec::new(),
+        degrees_of_freedom: ctls_core::SeparableProblem::equations(&model) - u.len(),
+    })
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ mod tests;
 
 pub use estimate::{
     DetectionCovariance, DetectionEstimate, DetectionOptions, MirrorChoice, detection_counts,
-    detections_crlb, locate_detections,
+    detections_crlb, locate_detections, refine_detections,
 };
 pub use simulate::{AltitudeMode, DetectionScenario};
 
