@@ -62,6 +62,18 @@ enum Draw {
 /// Runs draws `seed + r`, `r < runs`; with `missing_rate`, each draw has
 /// its own pattern of missed range sums (and its own bound).
 pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f64>) -> Outcome {
+    run_with(s, runs, seed, missing_rate, &DetectionOptions::default())
+}
+
+/// [`run`] with these options; without the ML solve a draw fails only by
+/// not converging (the start is not meant to be at the minimum).
+pub fn run_with(
+    s: &DetectionScenario,
+    runs: usize,
+    seed: u64,
+    missing_rate: Option<f64>,
+    options: &DetectionOptions,
+) -> Outcome {
     let draws: Vec<Draw> = (0..runs as u64)
         .into_par_iter()
         .map(|r| {
@@ -75,7 +87,7 @@ pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f
             let Ok(case) = scenario.observe(seed + r) else {
                 return Draw::Refused;
             };
-            let est = match locate_detections(&case, &DetectionOptions::default()) {
+            let est = match locate_detections(&case, options) {
                 Ok(e) => e,
                 Err(RadarError::Stage { .. }) => return Draw::Failed,
                 Err(_) => return Draw::Refused,
@@ -83,7 +95,8 @@ pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f
             let truth = scenario.effective_truth();
             let from_truth = refine_detections(&case, &truth, &SolverOptions::default())
                 .map_or(f64::INFINITY, |e| e.report.cost);
-            if !est.report.converged || est.report.cost > from_truth + FAILURE_COST {
+            let elsewhere = options.ml_refinement && est.report.cost > from_truth + FAILURE_COST;
+            if !est.report.converged || elsewhere {
                 return Draw::Failed;
             }
             let mut sums = [0.0; 5];
@@ -190,6 +203,36 @@ pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
             let sc = scene(t).with_heights(el, alt);
             let o = run(&sc, runs, seed + 1_000_000 * (10 * i + k) as u64, None);
             let _ = write!(s, " {} |", cell(&o));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The paper's steps on the 3D scene with elevations: the pseudo-linear
+/// LS start alone, with the CTLS step, and each followed by the ML solve.
+pub fn pipeline_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
+    let mut s = String::from("| estimator |");
+    for t in tau_ns {
+        let _ = write!(s, " σ_τ {t} ns: RMSE (√CRLB) | RMSE/√CRLB | failures |");
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---|---|---|".repeat(tau_ns.len()));
+    s.push('\n');
+    let variants = [
+        ("pseudo-linear LS (step 1)", false, false),
+        ("LS + CTLS (steps 1–2)", true, false),
+        ("LS + CTLS + ML", true, true),
+        ("LS + ML (the default)", false, true),
+    ];
+    for (i, (name, ctls, ml)) in variants.into_iter().enumerate() {
+        let mut o = DetectionOptions::default();
+        o.ctls_step = ctls;
+        o.ml_refinement = ml;
+        let _ = write!(s, "| {name} |");
+        for (k, &t) in tau_ns.iter().enumerate() {
+            let out = run_with(&scene(t), runs, seed + 1_000_000 * (10 * i + k) as u64, None, &o);
+            let _ = write!(s, " {} |", cell(&out));
         }
         s.push('\n');
     }

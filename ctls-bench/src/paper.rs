@@ -643,17 +643,19 @@ One pass of LS start and CTLS without \
 
     // Beyond the paper: 3D detections (docs/radar.md §9).
     let combos = detections::combinations_table(runs, &[0.1, 10.0], 90_000_000);
+    let steps = detections::pipeline_table(runs, &[0.1, 10.0], 93_000_000);
     let missing = detections::missing_table(runs, 10.0, 95_000_000, &cfg.out.join("detections_missing.svg"))?;
     let flat = detections::flat_model_table(runs, 10.0, 97_000_000);
     let _ = write!(
         md,
         "## Beyond the paper — 3D detections\n\nThe paper's geometry in 3D (`DetectionScenario::paper_3d`: \
          illuminators 15–540 m up, targets at 1.5–11 km), the paper's biases, σ_θ = σ_φ = 0.02 rad; \
-         detections estimator, {runs} runs per cell.\n\n{combos}\nAgainst missed detections (σ_τ = 10 ns, a new \
+         detections estimator, {runs} runs per cell.\n\n{combos}\nThe paper's steps in 3D (elevations):\n\n{steps}\nAgainst missed detections (σ_τ = 10 ns, a new \
          pattern per draw):\n\n{missing}\n![missing](detections_missing.svg)\n\nIgnoring the altitude (the same \
          3D data solved as a 2D case, σ_τ = 10 ns):\n\n{flat}\n"
     );
     ex.add("detections_combinations", combos);
+    ex.add("detections_steps", steps);
     ex.add("detections_missing", missing);
     ex.add("detections_flat", flat);
     std::fs::write(cfg.out.join("excerpts.md"), ex.render())?;

@@ -5,7 +5,7 @@
 use ctls_core::{CovarianceError, CtlsError, Curvature, SolverOptions, Termination, Weighting, Workspace};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
-use super::model::{DetectionModel, DetectionUnknowns, Kind};
+use super::model::{DetectionModel, DetectionUnknowns, Kind, median};
 use super::pseudo_linear::linear_start;
 use super::{Altitude, DetectionState, Detections, Dimension, Point3};
 use crate::error::{RadarError, Result};
@@ -27,6 +27,15 @@ pub struct DetectionOptions {
     /// Rounds of the block-coordinate start (each target re-fitted alone,
     /// then every bias set to the median misfit). Default 4.
     pub start_rounds: usize,
+    /// After the pseudo-linear LS start, Newton on the CTLS cost of the
+    /// same equations (the paper's step 2, docs/radar.md §9). Default off:
+    /// the ML solve from the LS start reaches the same minimum.
+    pub ctls_step: bool,
+    /// Solve the exact model by ML (default on). Off: the start (LS, or LS
+    /// and CTLS) is the estimate, with the exact model's covariance there
+    /// (the rules for mirror images and restarts need the ML solve, and are
+    /// off with it).
+    pub ml_refinement: bool,
 }
 
 impl Default for DetectionOptions {
@@ -35,6 +44,8 @@ impl Default for DetectionOptions {
             solver: SolverOptions::default(),
             allow_ambiguous: false,
             start_rounds: 4,
+            ctls_step: false,
+            ml_refinement: true,
         }
     }
 }
@@ -209,19 +220,6 @@ fn check_counts(model: &DetectionModel<'_>) -> Result<()> {
     Ok(())
 }
 
-pub(super) fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_unstable_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 /// Candidate first positions of target `p` (relative): along its measured
 /// direction, or a fan of directions where an angle is missing, each at
 /// the median range where the ray meets the bistatic ellipsoids.
@@ -333,7 +331,11 @@ fn refit_targets(model: &DetectionModel<'_>, x: &mut [f64], from_candidates: boo
 /// The pseudo-linear LS start ([`linear_start`]) from each target's ray,
 /// its angle biases then set to their misfits; `None` where that system is
 /// too small or singular for the rows present.
-fn pseudo_linear_start(model: &DetectionModel<'_>, ws: &mut Workspace) -> Option<Vec<f64>> {
+fn pseudo_linear_start(
+    model: &DetectionModel<'_>,
+    ctls: bool,
+    ws: &mut Workspace,
+) -> Option<(Vec<f64>, Option<ctls_core::Report>)> {
     let u = &model.unknowns;
     let rays: Vec<Vector3<f64>> = (0..u.targets())
         .map(|p| {
@@ -341,7 +343,7 @@ fn pseudo_linear_start(model: &DetectionModel<'_>, ws: &mut Workspace) -> Option
             c[c.len() / 2]
         })
         .collect();
-    let ls = linear_start(model, &rays, ws)?;
+    let ls = linear_start(model, &rays, ctls, ws)?;
     let mut x = vec![0.0; u.len()];
     for (p, r) in ls.positions.iter().enumerate() {
         for (k, i) in u.position_indices(p).enumerate() {
@@ -354,7 +356,7 @@ fn pseudo_linear_start(model: &DetectionModel<'_>, ws: &mut Workspace) -> Option
             x[i] = *d;
         }
     }
-    Some(x)
+    Some((x, ls.ctls))
 }
 
 /// The block-coordinate start: each target fitted alone from its ray
@@ -816,7 +818,19 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
         });
         Ok::<_, RadarError>(solution)
     };
-    let linear = pseudo_linear_start(&model, &mut ws);
+    let started = pseudo_linear_start(&model, options.ctls_step, &mut ws);
+    if let Some((_, Some(r))) = &started {
+        stages.push(StageReport {
+            stage: Stage::Ctls,
+            pass: 0,
+            report: r.clone(),
+        });
+    }
+    let linear = started.map(|s| s.0);
+    if !options.ml_refinement {
+        let x0 = linear.unwrap_or_else(|| coordinate_start(&model, options.start_rounds));
+        return start_as_estimate(&model, &x0, stages, options);
+    }
     let mut solution = match &linear {
         Some(x0) => run(x0, &mut stages, &mut ws)?,
         None => run(
@@ -999,6 +1013,43 @@ pub fn detections_crlb(case: &Detections, truth: &DetectionState) -> Result<Dete
         }),
         Err(e) => Err(stage(e)),
     }
+}
+
+/// The start itself as the estimate: its exact-model cost and covariance.
+fn start_as_estimate(
+    model: &DetectionModel<'_>,
+    x: &[f64],
+    stages: Vec<StageReport>,
+    options: &DetectionOptions,
+) -> Result<DetectionEstimate> {
+    let stage = |source| RadarError::Stage {
+        stage: "the start's covariance",
+        source,
+    };
+    let u = &model.unknowns;
+    let rx = *model.case().receiver();
+    let solver = ctls_core::CtlsSolver::new(options.solver.clone()).map_err(stage)?;
+    let cost = solver.cost_separable(model, x).map_err(stage)?;
+    let inner = solver.covariance_separable(model, x).map_err(|e| match e {
+        CtlsError::Covariance(c) => c,
+        _ => CovarianceError::Singular,
+    });
+    let mut state = u.unpack(x, &rx);
+    let recovered = recover_spent_biases(model, &mut state);
+    let covariance = covariance_of(&inner, u).map(|mut c| {
+        c.recovered = recovered;
+        c
+    });
+    let mut report = EstimateReport::from_stages(stages, true, 1, cost);
+    report.converged = report.stages.iter().all(|s| s.report.termination.converged());
+    Ok(DetectionEstimate {
+        state,
+        covariance,
+        report,
+        ambiguities: Vec::new(),
+        warnings: Vec::new(),
+        degrees_of_freedom: ctls_core::SeparableProblem::equations(model) - u.len(),
+    })
 }
 
 /// Newton on the exact model from `start`, nothing else (no start of its

@@ -30,7 +30,7 @@ use ctls_core::{
 };
 use nalgebra::Vector3;
 
-use super::model::{DetectionModel, Kind};
+use super::model::{DetectionModel, Kind, median};
 use crate::geometry::{AzimuthBias, RangeBias};
 
 /// One row of the system: target, kind, measured value, its noise σ.
@@ -198,10 +198,164 @@ impl SeparableProblem for System<'_> {
     }
 }
 
+/// The same equations with nothing linearised — `δ_m R` and `δ_m²` exact,
+/// each row's noise coefficient `b` a function of the unknowns (range sum
+/// `2(u − R − δ_m)`, azimuth `cos θ′ x + sin θ′ y`, elevation `−R cos φ′`)
+/// — for Newton on the CTLS cost `Σ f²/(b²σ²)`: the paper's step 2 (eq. 14)
+/// in 2D or 3D on the rows present, angle biases held.
+struct Ctls<'a>(System<'a>);
+
+impl SeparableProblem for Ctls<'_> {
+    fn layout(&self) -> &ParameterLayout {
+        &self.0.layout
+    }
+
+    fn equations(&self) -> usize {
+        self.0.equations.len()
+    }
+
+    fn noise_variance(&self, row: usize) -> f64 {
+        let s = self.0.equations[row].std;
+        s * s
+    }
+
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        let sys = &self.0;
+        let e = sys.equations[row];
+        let p = e.target;
+        let b = sys.block_start[p];
+        let ir = sys.range_index(p);
+        let z_known = sys.z_held[p];
+        let (mut vars, mut grad, mut grad_b) = ([0usize; 5], [0.0; 5], [0.0; 5]);
+        let mut n = 0;
+        let mut term =
+            |vars: &mut [usize; 5], grad: &mut [f64; 5], grad_b: &mut [f64; 5], i: usize, g: f64, gb: f64| {
+                vars[n] = i;
+                grad[n] = g;
+                grad_b[n] = gb;
+                n += 1;
+            };
+        let mut hess: [(usize, usize, f64); 2] = [(0, 0, 0.0); 2];
+        let mut nh = 0;
+        let (residual, perturbation) = match e.kind {
+            Kind::Range(m) => {
+                let q = sys.model.q(m);
+                let u = e.value;
+                let big_r = x[ir];
+                let d = sys.delta[m].map_or(0.0, |i| x[i]);
+                term(&mut vars, &mut grad, &mut grad_b, b, 2.0 * q.x, 0.0);
+                term(&mut vars, &mut grad, &mut grad_b, b + 1, 2.0 * q.y, 0.0);
+                let mut f = 2.0 * q.x * x[b] + 2.0 * q.y * x[b + 1];
+                match z_known {
+                    None => {
+                        term(&mut vars, &mut grad, &mut grad_b, b + 2, 2.0 * q.z, 0.0);
+                        f += 2.0 * q.z * x[b + 2];
+                    }
+                    Some(z) => f += 2.0 * q.z * z,
+                }
+                // Places of R and δ in the row: after x, y (and z).
+                let kr = if z_known.is_none() { 3 } else { 2 };
+                term(&mut vars, &mut grad, &mut grad_b, ir, -2.0 * (u - d), -2.0);
+                f += -2.0 * (u - d) * big_r - 2.0 * u * d + d * d + u * u - q.norm_squared();
+                if let Some(id) = sys.delta[m] {
+                    let kd = kr + 1;
+                    term(
+                        &mut vars,
+                        &mut grad,
+                        &mut grad_b,
+                        id,
+                        -2.0 * (u - d - big_r),
+                        -2.0,
+                    );
+                    // ∂²f/∂R∂δ = 2, ∂²f/∂δ² = 2.
+                    hess[0] = (kr, kd, 2.0);
+                    hess[1] = (kd, kd, 2.0);
+                    nh = 2;
+                }
+                (f, 2.0 * (u - big_r - d))
+            }
+            Kind::Azimuth => {
+                let (s, c) = (e.value - sys.azimuth_bias).sin_cos();
+                term(&mut vars, &mut grad, &mut grad_b, b, s, c);
+                term(&mut vars, &mut grad, &mut grad_b, b + 1, -c, s);
+                (s * x[b] - c * x[b + 1], c * x[b] + s * x[b + 1])
+            }
+            Kind::Elevation => {
+                let (s, c) = (e.value - sys.elevation_bias).sin_cos();
+                let mut f = -s * x[ir];
+                match z_known {
+                    None => {
+                        term(&mut vars, &mut grad, &mut grad_b, b + 2, 1.0, 0.0);
+                        f += x[b + 2];
+                    }
+                    Some(z) => f += z,
+                }
+                term(&mut vars, &mut grad, &mut grad_b, ir, -s, -c);
+                (f, -c * x[ir])
+            }
+            Kind::Altitude => {
+                term(&mut vars, &mut grad, &mut grad_b, b + 2, 1.0, 0.0);
+                (x[b + 2] - e.value, -1.0)
+            }
+        };
+        push_row(
+            out,
+            &vars[..n],
+            &grad[..n],
+            &grad_b[..n],
+            residual,
+            perturbation,
+            &hess[..nh],
+        );
+    }
+}
+
+/// Pushes a row over `vars` with its residual, perturbation coefficient,
+/// their gradients and the residual's Hessian entries.
+fn push_row(
+    out: &mut RowWriter<'_>,
+    vars: &[usize],
+    grad: &[f64],
+    grad_b: &[f64],
+    residual: f64,
+    perturbation: f64,
+    hess: &[(usize, usize, f64)],
+) {
+    fn push<const N: usize>(
+        out: &mut RowWriter<'_>,
+        vars: &[usize],
+        grad: &[f64],
+        grad_b: &[f64],
+        residual: f64,
+        perturbation: f64,
+        hess: &[(usize, usize, f64)],
+    ) {
+        let mut row = Row::new([0; N]);
+        row.vars.copy_from_slice(vars);
+        row.residual = residual;
+        row.perturbation = perturbation;
+        if out.order() >= Order::Gradient {
+            row.grad_residual.copy_from_slice(grad);
+            row.grad_perturbation.copy_from_slice(grad_b);
+        }
+        let hess = if out.order() >= Order::Hessian { hess } else { &[] };
+        out.push(&row, hess, &[]);
+    }
+    match vars.len() {
+        1 => push::<1>(out, vars, grad, grad_b, residual, perturbation, hess),
+        2 => push::<2>(out, vars, grad, grad_b, residual, perturbation, hess),
+        3 => push::<3>(out, vars, grad, grad_b, residual, perturbation, hess),
+        4 => push::<4>(out, vars, grad, grad_b, residual, perturbation, hess),
+        _ => push::<5>(out, vars, grad, grad_b, residual, perturbation, hess),
+    }
+}
+
 /// What the LS start found: receiver-relative positions and range biases.
 pub(crate) struct LinearStart {
     pub positions: Vec<Vector3<f64>>,
     pub range_bias: Vec<Option<f64>>,
+    /// The CTLS step's report, when it ran.
+    pub ctls: Option<ctls_core::Report>,
 }
 
 /// Passes of the linearised solve.
@@ -211,11 +365,9 @@ const PASSES: usize = 3;
 /// (relative positions, range biases 0). `None` when the system is too
 /// small or singular for the rows present (the caller falls back to the
 /// block-coordinate start).
-pub(crate) fn linear_start(
-    model: &DetectionModel<'_>,
-    first: &[Vector3<f64>],
-    ws: &mut Workspace,
-) -> Option<LinearStart> {
+/// The system of the first pass, linearised at `first` with `δ⁰ = 0`;
+/// `None` when it has fewer rows than unknowns.
+fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) -> Option<System<'a>> {
     let case = model.case();
     let u = &model.unknowns;
     let np = u.targets();
@@ -263,7 +415,7 @@ pub(crate) fn linear_start(
         return None;
     }
     let layout = ParameterLayout::from_block_sizes(&sizes, next - shared_start);
-    let mut system = System {
+    Some(System {
         model,
         layout,
         block_start,
@@ -275,7 +427,20 @@ pub(crate) fn linear_start(
         horizontal0: first.iter().map(|r| r.x.hypot(r.y)).collect(),
         azimuth_bias: 0.0,
         elevation_bias: 0.0,
-    };
+    })
+}
+
+pub(crate) fn linear_start(
+    model: &DetectionModel<'_>,
+    first: &[Vector3<f64>],
+    ctls: bool,
+    ws: &mut Workspace,
+) -> Option<LinearStart> {
+    let u = &model.unknowns;
+    let np = u.targets();
+    let case = model.case();
+    let mut system = system(model, first)?;
+    let next = system.layout.len();
     let mut options = SolverOptions::default();
     options.weighting = Weighting::MaximumLikelihood;
     options.perturbation = false;
@@ -283,8 +448,10 @@ pub(crate) fn linear_start(
     let solver = ctls_core::CtlsSolver::new(options).ok()?;
     let mut positions = first.to_vec();
     let x0 = vec![0.0; next];
+    let mut last = Vec::new();
     for _ in 0..PASSES {
         let solution = solver.solve_separable_in(&system, &x0, ws).ok()?;
+        last.clone_from(&solution.x);
         let x = &solution.x;
         // A singular system (too few rows for some target) stops the
         // linear solve short of its one exact step.
@@ -327,7 +494,7 @@ pub(crate) fn linear_start(
                 })
                 .map(|(p, s)| model.terms(&s, &positions[p], 0.0).residual)
                 .collect();
-            super::estimate::median(&mut v).unwrap_or(0.0)
+            median(&mut v).unwrap_or(0.0)
         };
         if case.biases().azimuth == AzimuthBias::Common {
             system.azimuth_bias = misfit(Kind::Azimuth);
@@ -336,7 +503,43 @@ pub(crate) fn linear_start(
             system.elevation_bias = misfit(Kind::Elevation);
         }
     }
+    let mut report = None;
+    if ctls {
+        // The paper's step 2: Newton on the CTLS cost of the same
+        // equations, from the LS solution (its R and δ as they came out).
+        let mut o = SolverOptions::default();
+        o.perturbation = false;
+        o.covariance = false;
+        let problem = Ctls(system);
+        let solution = ctls_core::CtlsSolver::new(o)
+            .ok()?
+            .solve_separable_in(&problem, &last, ws)
+            .ok()?;
+        let x = &solution.x;
+        let system = &problem.0;
+        for (p, r) in positions.iter_mut().enumerate() {
+            let b = system.block_start[p];
+            let z = match (u.z_fixed[p], system.z_held[p]) {
+                (Some(z), _) => z,
+                (None, Some(z0)) => {
+                    let range = x[system.range_index(p)].abs();
+                    let h2 = x[b] * x[b] + x[b + 1] * x[b + 1];
+                    let z = (range * range - h2).max((0.05 * range).powi(2)).sqrt();
+                    if z0 < 0.0 { -z } else { z }
+                }
+                (None, None) => x[b + 2],
+            };
+            *r = Vector3::new(x[b], x[b + 1], z);
+        }
+        report = Some(solution.report.clone());
+        return Some(LinearStart {
+            positions,
+            range_bias: system.delta.iter().map(|d| d.map(|i| x[i])).collect(),
+            ctls: report,
+        });
+    }
     Some(LinearStart {
+        ctls: report,
         positions,
         range_bias: system
             .delta
@@ -345,4 +548,59 @@ pub(crate) fn linear_start(
             .map(|(m, d)| d.map(|_| system.delta0[m]))
             .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use ctls_core::{Weighting, check_separable_derivatives};
+
+    use super::*;
+    use crate::detections::{AltitudeMode, DetectionScenario};
+
+    /// The CTLS rows' derivatives (residual and noise coefficient, through
+    /// the cost's gradient and Hessian) against finite differences, in 3D
+    /// with and without elevations and altitudes, and with range sums
+    /// missing.
+    #[test]
+    fn ctls_rows_agree_with_finite_differences() {
+        for s in [
+            DetectionScenario::paper_3d(),
+            DetectionScenario::paper_3d().with_heights(None, AltitudeMode::Measured(30.0)),
+            DetectionScenario::paper_3d()
+                .with_heights(None, AltitudeMode::Absent)
+                .with_missing_rate(0.3),
+            DetectionScenario::from_scenario(&crate::Scenario::paper()),
+        ] {
+            let case = s.observe(5).expect("valid");
+            let model = DetectionModel::new(&case);
+            let truth = s.effective_truth();
+            let first: Vec<Vector3<f64>> = truth.positions.iter().map(|r| r - case.receiver()).collect();
+            let system = system(&model, &first).expect("enough rows");
+            // A point near the truth: positions, R = ‖r‖ + 30 m, δ + 5 m.
+            let mut x = vec![0.0; system.layout.len()];
+            for (p, r) in first.iter().enumerate() {
+                let b = system.block_start[p];
+                x[b] = r.x + 40.0;
+                x[b + 1] = r.y - 20.0;
+                if system.free_z(p) {
+                    x[b + 2] = r.z + 15.0;
+                }
+                x[system.range_index(p)] = r.norm() + 30.0;
+            }
+            for (m, d) in system.delta.iter().enumerate() {
+                if let Some(i) = d {
+                    x[*i] = truth.range_bias[m].unwrap_or(0.0) + 5.0;
+                }
+            }
+            let ctls = Ctls(system);
+            let check =
+                check_separable_derivatives(&ctls, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
+            assert!(
+                check.gradient_error < 1e-6,
+                "gradient {:.2e}",
+                check.gradient_error
+            );
+            assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
+        }
+    }
 }

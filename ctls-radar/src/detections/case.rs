@@ -1,0 +1,387 @@
+//! The types of a [`Detections`] case: its geometry, the measurements
+//! (each optional, each with its standard deviation), the bias model, and
+//! a state of positions and biases.
+
+use nalgebra::Vector3;
+
+use crate::error::{Result, invalid};
+use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias, wrap_angle};
+
+/// A position in 2D or 3D, metres (`z = 0` in a 2D case).
+pub type Point3 = Vector3<f64>;
+
+/// The dimension of a case: every position in it has this many
+/// coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Dimension {
+    /// `[x, y]`.
+    Two,
+    /// `[x, y, z]`.
+    Three,
+}
+
+impl Dimension {
+    /// 2 or 3.
+    pub fn count(self) -> usize {
+        match self {
+            Self::Two => 2,
+            Self::Three => 3,
+        }
+    }
+}
+
+/// One measured value and its noise standard deviation (same unit).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured {
+    /// The value, biases and noise included.
+    pub value: f64,
+    /// Its noise standard deviation (> 0).
+    pub std: f64,
+}
+
+impl Measured {
+    /// A value with its standard deviation.
+    pub fn new(value: f64, std: f64) -> Self {
+        Self { value, std }
+    }
+}
+
+/// A target's known or measured height (its `z`, m, in the case's frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Altitude {
+    /// Known exactly: the target has two position unknowns.
+    Exact(f64),
+    /// Measured with a standard deviation: one more measurement.
+    Measured(Measured),
+}
+
+/// One target's measurements; `None` is a measurement not made.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TargetDetections {
+    /// Azimuth in the receiver's horizontal plane (rad, counter-clockwise
+    /// from +x, any 2π branch).
+    pub azimuth: Option<Measured>,
+    /// Elevation above the receiver's horizontal plane (rad, 3D only).
+    pub elevation: Option<Measured>,
+    /// Height (3D only).
+    pub altitude: Option<Altitude>,
+    /// The `M` range sums `‖r − q_m‖ + ‖r − receiver‖` (m), `None` where
+    /// the target was not detected on that illuminator.
+    pub bistatic_range: Vec<Option<Measured>>,
+}
+
+/// The unknown biases of a [`Detections`] case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct DetectionBiases {
+    /// Azimuth biases (default per target, the paper's).
+    pub azimuth: AzimuthBias,
+    /// Elevation biases (default none).
+    pub elevation: AzimuthBias,
+    /// Range-sum biases (default per transmitter).
+    pub range: RangeBias,
+}
+
+impl DetectionBiases {
+    /// The paper's azimuth and range biases, no elevation bias.
+    pub const PAPER: Self = Self {
+        azimuth: AzimuthBias::PerTarget,
+        elevation: AzimuthBias::None,
+        range: RangeBias::PerTransmitter,
+    };
+
+    /// The 2D bias model of the same azimuth and range words.
+    pub fn planar(self) -> BiasModel {
+        BiasModel {
+            azimuth: self.azimuth,
+            range: self.range,
+        }
+    }
+}
+
+impl From<BiasModel> for DetectionBiases {
+    fn from(b: BiasModel) -> Self {
+        Self {
+            azimuth: b.azimuth,
+            elevation: AzimuthBias::None,
+            range: b.range,
+        }
+    }
+}
+
+/// A validated case of detections.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detections {
+    dimension: Dimension,
+    receiver: Point3,
+    transmitters: Vec<Point3>,
+    targets: Vec<TargetDetections>,
+    biases: DetectionBiases,
+}
+
+fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(invalid(field(), format!("must be a finite number, got {v}")))
+    }
+}
+
+fn positive_std(field: impl FnOnce() -> String, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            field(),
+            format!("must be a positive finite number, got {v}"),
+        ))
+    }
+}
+
+impl Detections {
+    /// Checks and stores a case. `receiver` and `transmitters` are in the
+    /// case's frame (`z = 0` in 2D). Errors name the offending field as the
+    /// JSON contract does (`targets[1].bistatic_range[3]`).
+    pub fn new(
+        dimension: Dimension,
+        receiver: Point3,
+        transmitters: Vec<Point3>,
+        targets: Vec<TargetDetections>,
+        biases: DetectionBiases,
+    ) -> Result<Self> {
+        let d = dimension.count();
+        for k in 0..d {
+            finite(|| format!("receiver[{k}]"), receiver[k])?;
+        }
+        if transmitters.is_empty() {
+            return Err(invalid("transmitters", "at least one transmitter is required"));
+        }
+        for (m, q) in transmitters.iter().enumerate() {
+            for k in 0..d {
+                finite(|| format!("transmitters[{m}][{k}]"), q[k])?;
+            }
+        }
+        let flat = |v: &Point3| dimension == Dimension::Three || v.z == 0.0;
+        if !flat(&receiver) || !transmitters.iter().all(flat) {
+            return Err(invalid("receiver", "a 2D case has z = 0 everywhere"));
+        }
+        if targets.is_empty() {
+            return Err(invalid("targets", "at least one target is required"));
+        }
+        let nm = transmitters.len();
+        for (p, t) in targets.iter().enumerate() {
+            let field = |name: &str| format!("targets[{p}].{name}");
+            if let Some(a) = t.azimuth {
+                finite(|| field("azimuth"), a.value)?;
+                positive_std(|| field("azimuth_std"), a.std)?;
+            }
+            if let Some(e) = t.elevation {
+                if dimension == Dimension::Two {
+                    return Err(invalid(field("elevation"), "an elevation needs a 3D case"));
+                }
+                finite(|| field("elevation"), e.value)?;
+                if e.value.abs() > std::f64::consts::FRAC_PI_2 {
+                    return Err(invalid(
+                        field("elevation"),
+                        format!("must lie in [−π/2, π/2], got {}", e.value),
+                    ));
+                }
+                positive_std(|| field("elevation_std"), e.std)?;
+            }
+            match t.altitude {
+                Some(_) if dimension == Dimension::Two => {
+                    return Err(invalid(field("altitude"), "an altitude needs a 3D case"));
+                }
+                Some(Altitude::Exact(z)) => {
+                    finite(|| field("altitude"), z)?;
+                }
+                Some(Altitude::Measured(a)) => {
+                    finite(|| field("altitude"), a.value)?;
+                    positive_std(|| field("altitude_std"), a.std)?;
+                }
+                None => {}
+            }
+            if t.bistatic_range.len() != nm {
+                return Err(invalid(
+                    field("bistatic_range"),
+                    format!(
+                        "expected {nm} values (one per transmitter, null where missing), got {}",
+                        t.bistatic_range.len()
+                    ),
+                ));
+            }
+            for (m, u) in t.bistatic_range.iter().enumerate() {
+                if let Some(u) = u {
+                    finite(|| format!("targets[{p}].bistatic_range[{m}]"), u.value)?;
+                    positive_std(|| format!("targets[{p}].bistatic_range_std[{m}]"), u.std)?;
+                }
+            }
+        }
+        Ok(Self {
+            dimension,
+            receiver,
+            transmitters,
+            targets,
+            biases,
+        })
+    }
+
+    /// The seed paper's case as detections: every measurement present,
+    /// one noise level, `z = 0`.
+    pub fn from_observations(obs: &Observations) -> Self {
+        let g = obs.geometry();
+        let lift = |p: &crate::Point| Point3::new(p.x, p.y, 0.0);
+        let noise = obs.noise();
+        let targets = obs
+            .targets()
+            .iter()
+            .map(|t| TargetDetections {
+                azimuth: Some(Measured::new(t.azimuth, noise.azimuth_std)),
+                elevation: None,
+                altitude: None,
+                bistatic_range: t
+                    .bistatic_range
+                    .iter()
+                    .map(|&u| Some(Measured::new(u, noise.bistatic_range_std)))
+                    .collect(),
+            })
+            .collect();
+        Self {
+            dimension: Dimension::Two,
+            receiver: lift(&g.receiver),
+            transmitters: g.transmitters.iter().map(lift).collect(),
+            targets,
+            biases: obs.bias_model().into(),
+        }
+    }
+
+    /// The case's dimension.
+    pub fn dimension(&self) -> Dimension {
+        self.dimension
+    }
+
+    /// The receiver.
+    pub fn receiver(&self) -> &Point3 {
+        &self.receiver
+    }
+
+    /// The transmitters `q₁ … q_M`.
+    pub fn transmitters(&self) -> &[Point3] {
+        &self.transmitters
+    }
+
+    /// The targets' measurements.
+    pub fn targets(&self) -> &[TargetDetections] {
+        &self.targets
+    }
+
+    /// The bias model.
+    pub fn biases(&self) -> DetectionBiases {
+        self.biases
+    }
+
+    /// Number of targets `P`.
+    pub fn target_count(&self) -> usize {
+        self.targets.len()
+    }
+
+    /// Number of transmitters `M`.
+    pub fn transmitter_count(&self) -> usize {
+        self.transmitters.len()
+    }
+
+    /// The same measurements under another bias model.
+    pub fn with_biases(&self, biases: DetectionBiases) -> Self {
+        Self {
+            biases,
+            ..self.clone()
+        }
+    }
+
+    /// Whether transmitter `m` has a range sum from some target (only then
+    /// has it a range-bias unknown).
+    pub fn transmitter_seen(&self, m: usize) -> bool {
+        self.targets.iter().any(|t| t.bistatic_range[m].is_some())
+    }
+
+    /// The measurements a noise-free target at `truth` would give, on the
+    /// pattern (and with the standard deviations) of `self`: what the
+    /// Cramér–Rao bound is evaluated on.
+    pub fn noise_free(&self, truth: &DetectionState) -> Result<Self> {
+        truth.check(self)?;
+        let mut out = self.clone();
+        for (p, t) in out.targets.iter_mut().enumerate() {
+            let r = truth.positions[p];
+            let (az, el) = self.angles_of(&r);
+            if let Some(a) = &mut t.azimuth {
+                a.value = wrap_angle(az + truth.azimuth_bias[p]);
+            }
+            if let Some(e) = &mut t.elevation {
+                e.value = el + truth.elevation_bias[p];
+            }
+            match &mut t.altitude {
+                Some(Altitude::Exact(z)) => *z = r.z,
+                Some(Altitude::Measured(a)) => a.value = r.z,
+                None => {}
+            }
+            for (m, u) in t.bistatic_range.iter_mut().enumerate() {
+                if let Some(u) = u {
+                    u.value = self.bistatic_range(&r, m) + truth.range_bias[m].unwrap_or(0.0);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// `‖r − q_m‖ + ‖r − receiver‖`.
+    pub fn bistatic_range(&self, r: &Point3, m: usize) -> f64 {
+        (r - self.transmitters[m]).norm() + (r - self.receiver).norm()
+    }
+
+    /// Azimuth and elevation of `r` seen from the receiver.
+    pub fn angles_of(&self, r: &Point3) -> (f64, f64) {
+        let d = r - self.receiver;
+        (d.y.atan2(d.x), d.z.atan2(d.x.hypot(d.y)))
+    }
+}
+
+/// Positions and biases of a [`Detections`] case: an estimate or a truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectionState {
+    /// Target positions in the case's frame (`z = 0` in 2D).
+    pub positions: Vec<Point3>,
+    /// The azimuth bias that applies to each target (0 under `none`, the
+    /// common one repeated under `common`, 0 for a target without azimuth).
+    pub azimuth_bias: Vec<f64>,
+    /// The elevation bias that applies to each target, likewise.
+    pub elevation_bias: Vec<f64>,
+    /// Range biases, one per transmitter: 0 under `none`, `None` for a
+    /// transmitter with no range sum in the case (no unknown).
+    pub range_bias: Vec<Option<f64>>,
+}
+
+impl DetectionState {
+    /// Checks that the state fits `case`.
+    pub fn check(&self, case: &Detections) -> Result<()> {
+        let (np, nm) = (case.target_count(), case.transmitter_count());
+        if self.positions.len() != np || self.azimuth_bias.len() != np || self.elevation_bias.len() != np {
+            return Err(invalid(
+                "state",
+                format!("expected {np} positions and per-target biases"),
+            ));
+        }
+        if self.range_bias.len() != nm {
+            return Err(invalid("state.range_bias", format!("expected {nm} values")));
+        }
+        let finite = self.positions.iter().all(|r| r.iter().all(|v| v.is_finite()))
+            && self
+                .azimuth_bias
+                .iter()
+                .chain(&self.elevation_bias)
+                .all(|v| v.is_finite())
+            && self.range_bias.iter().flatten().all(|v| v.is_finite());
+        if !finite {
+            return Err(invalid("state", "every position and bias must be finite"));
+        }
+        Ok(())
+    }
+}
