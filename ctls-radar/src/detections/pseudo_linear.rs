@@ -43,11 +43,11 @@ struct Equation {
 }
 
 /// The linearised system of one pass.
-struct System<'a> {
+pub(super) struct System<'a> {
     model: &'a DetectionModel<'a>,
-    layout: ParameterLayout,
+    pub(super) layout: ParameterLayout,
     /// Per target: the first index of `[x, y, (z), R]`.
-    block_start: Vec<usize>,
+    pub(super) block_start: Vec<usize>,
     /// Per target: its height where the system holds it — known exactly,
     /// or free but measured by no row of its own (no elevation, no
     /// altitude): then the range sums alone would fix it, which they do
@@ -55,7 +55,7 @@ struct System<'a> {
     /// set from `R` between passes.
     z_held: Vec<Option<f64>>,
     /// Per transmitter: the index of `δ_m`, if it is an unknown.
-    delta: Vec<Option<usize>>,
+    pub(super) delta: Vec<Option<usize>>,
     equations: Vec<Equation>,
     /// The linearisation point: `δ⁰_m` and, per target, `R⁰` and `R⁰_h`.
     delta0: Vec<f64>,
@@ -67,11 +67,11 @@ struct System<'a> {
 }
 
 impl System<'_> {
-    fn free_z(&self, p: usize) -> bool {
+    pub(super) fn free_z(&self, p: usize) -> bool {
         self.z_held[p].is_none()
     }
 
-    fn range_index(&self, p: usize) -> usize {
+    pub(super) fn range_index(&self, p: usize) -> usize {
         self.block_start[p] + if self.free_z(p) { 3 } else { 2 }
     }
 
@@ -203,7 +203,7 @@ impl SeparableProblem for System<'_> {
 /// `2(u − R − δ_m)`, azimuth `cos θ′ x + sin θ′ y`, elevation `−R cos φ′`)
 /// — for Newton on the CTLS cost `Σ f²/(b²σ²)`: the paper's step 2 (eq. 14)
 /// in 2D or 3D on the rows present, angle biases held.
-struct Ctls<'a>(System<'a>);
+pub(super) struct Ctls<'a>(pub(super) System<'a>);
 
 impl SeparableProblem for Ctls<'_> {
     fn layout(&self) -> &ParameterLayout {
@@ -367,7 +367,7 @@ const PASSES: usize = 3;
 /// block-coordinate start).
 /// The system of the first pass, linearised at `first` with `δ⁰ = 0`;
 /// `None` when it has fewer rows than unknowns.
-fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) -> Option<System<'a>> {
+pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) -> Option<System<'a>> {
     let case = model.case();
     let u = &model.unknowns;
     let np = u.targets();
@@ -548,59 +548,4 @@ pub(crate) fn linear_start(
             .map(|(m, d)| d.map(|_| system.delta0[m]))
             .collect(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use ctls_core::{Weighting, check_separable_derivatives};
-
-    use super::*;
-    use crate::detections::{AltitudeMode, DetectionScenario};
-
-    /// The CTLS rows' derivatives (residual and noise coefficient, through
-    /// the cost's gradient and Hessian) against finite differences, in 3D
-    /// with and without elevations and altitudes, and with range sums
-    /// missing.
-    #[test]
-    fn ctls_rows_agree_with_finite_differences() {
-        for s in [
-            DetectionScenario::paper_3d(),
-            DetectionScenario::paper_3d().with_heights(None, AltitudeMode::Measured(30.0)),
-            DetectionScenario::paper_3d()
-                .with_heights(None, AltitudeMode::Absent)
-                .with_missing_rate(0.3),
-            DetectionScenario::from_scenario(&crate::Scenario::paper()),
-        ] {
-            let case = s.observe(5).expect("valid");
-            let model = DetectionModel::new(&case);
-            let truth = s.effective_truth();
-            let first: Vec<Vector3<f64>> = truth.positions.iter().map(|r| r - case.receiver()).collect();
-            let system = system(&model, &first).expect("enough rows");
-            // A point near the truth: positions, R = ‖r‖ + 30 m, δ + 5 m.
-            let mut x = vec![0.0; system.layout.len()];
-            for (p, r) in first.iter().enumerate() {
-                let b = system.block_start[p];
-                x[b] = r.x + 40.0;
-                x[b + 1] = r.y - 20.0;
-                if system.free_z(p) {
-                    x[b + 2] = r.z + 15.0;
-                }
-                x[system.range_index(p)] = r.norm() + 30.0;
-            }
-            for (m, d) in system.delta.iter().enumerate() {
-                if let Some(i) = d {
-                    x[*i] = truth.range_bias[m].unwrap_or(0.0) + 5.0;
-                }
-            }
-            let ctls = Ctls(system);
-            let check =
-                check_separable_derivatives(&ctls, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
-            assert!(
-                check.gradient_error < 1e-6,
-                "gradient {:.2e}",
-                check.gradient_error
-            );
-            assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
-        }
-    }
 }

@@ -6,6 +6,7 @@ use ctls_core::{SolverOptions, Weighting, check_block_rows, check_separable_deri
 use nalgebra::DMatrix;
 
 use super::model::DetectionModel;
+use super::pseudo_linear;
 use super::*;
 use crate::geometry::{AzimuthBias, RangeBias};
 
@@ -293,5 +294,53 @@ fn leaving_out_spent_angles_changes_nothing() {
                 }
             }
         }
+    }
+}
+
+/// The CTLS rows' derivatives (residual and noise coefficient, through
+/// the cost's gradient and Hessian) against finite differences, in 3D
+/// with and without elevations and altitudes, and with range sums
+/// missing.
+#[test]
+fn ctls_rows_agree_with_finite_differences() {
+    for s in [
+        DetectionScenario::paper_3d(),
+        DetectionScenario::paper_3d().with_heights(None, AltitudeMode::Measured(30.0)),
+        DetectionScenario::paper_3d()
+            .with_heights(None, AltitudeMode::Absent)
+            .with_missing_rate(0.3),
+        DetectionScenario::from_scenario(&crate::Scenario::paper()),
+    ] {
+        let case = s.observe(5).expect("valid");
+        let model = DetectionModel::new(&case);
+        let truth = s.effective_truth();
+        let first: Vec<nalgebra::Vector3<f64>> =
+            truth.positions.iter().map(|r| r - case.receiver()).collect();
+        let system = pseudo_linear::system(&model, &first).expect("enough rows");
+        // A point near the truth: positions, R = ‖r‖ + 30 m, δ + 5 m.
+        let mut x = vec![0.0; system.layout.len()];
+        for (p, r) in first.iter().enumerate() {
+            let b = system.block_start[p];
+            x[b] = r.x + 40.0;
+            x[b + 1] = r.y - 20.0;
+            if system.free_z(p) {
+                x[b + 2] = r.z + 15.0;
+            }
+            x[system.range_index(p)] = r.norm() + 30.0;
+        }
+        for (m, d) in system.delta.iter().enumerate() {
+            if let Some(i) = d {
+                x[*i] = truth.range_bias[m].unwrap_or(0.0) + 5.0;
+            }
+        }
+        let ctls = pseudo_linear::Ctls(system);
+        let check =
+            check_separable_derivatives(&ctls, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
+        assert!(
+            check.gradient_error < 1e-6,
+            "gradient {:.2e}",
+            check.gradient_error
+        );
+        assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
     }
 }
