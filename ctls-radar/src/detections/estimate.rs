@@ -677,7 +677,7 @@ fn settle_mirrors(
             .iter()
             .filter(|s| !u.own_angle_bias(p, s.kind))
             .count();
-        if bearing > u.position_count(p) + 3
+        if bearing > u.position_count(p) + 2
             || findings.iter().any(|f| f.target == p)
             || single.iter().any(|f| f.0 == p)
         {
