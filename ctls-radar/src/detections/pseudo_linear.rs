@@ -71,6 +71,24 @@ impl System<'_> {
         self.z_held[p].is_none()
     }
 
+    /// Target `p`'s position in a solution `x`: a held height is the one
+    /// the range `R` implies, on the side it started (a floor keeps it off
+    /// the plane, where it would carry no gradient).
+    fn position(&self, p: usize, x: &[f64]) -> Vector3<f64> {
+        let b = self.block_start[p];
+        let z = match (self.model.unknowns.z_fixed[p], self.z_held[p]) {
+            (Some(z), _) => z,
+            (None, Some(z0)) => {
+                let range = x[self.range_index(p)].abs();
+                let h2 = x[b] * x[b] + x[b + 1] * x[b + 1];
+                let z = (range * range - h2).max((0.05 * range).powi(2)).sqrt();
+                if z0 < 0.0 { -z } else { z }
+            }
+            (None, None) => x[b + 2],
+        };
+        Vector3::new(x[b], x[b + 1], z)
+    }
+
     pub(super) fn range_index(&self, p: usize) -> usize {
         self.block_start[p] + if self.free_z(p) { 3 } else { 2 }
     }
@@ -459,23 +477,10 @@ pub(crate) fn linear_start(
             return None;
         }
         for (p, r) in positions.iter_mut().enumerate() {
-            let b = system.block_start[p];
-            let z = match (u.z_fixed[p], system.z_held[p]) {
-                (Some(z), _) => z,
-                // Held: the height the range `R` implies, on the side it
-                // started (a floor keeps it off the plane, where it would
-                // carry no gradient).
-                (None, Some(z0)) => {
-                    let range = x[system.range_index(p)].abs();
-                    let h2 = x[b] * x[b] + x[b + 1] * x[b + 1];
-                    let z = (range * range - h2).max((0.05 * range).powi(2)).sqrt();
-                    let z = if z0 < 0.0 { -z } else { z };
-                    system.z_held[p] = Some(z);
-                    z
-                }
-                (None, None) => x[b + 2],
-            };
-            *r = Vector3::new(x[b], x[b + 1], z);
+            *r = system.position(p, x);
+            if system.z_held[p].is_some() && u.z_fixed[p].is_none() {
+                system.z_held[p] = Some(r.z);
+            }
             system.range0[p] = r.norm();
             system.horizontal0[p] = r.x.hypot(r.y);
         }
@@ -503,7 +508,6 @@ pub(crate) fn linear_start(
             system.elevation_bias = misfit(Kind::Elevation);
         }
     }
-    let mut report = None;
     if ctls {
         // The paper's step 2: Newton on the CTLS cost of the same
         // equations, from the LS solution (its R and δ as they came out).
@@ -515,31 +519,15 @@ pub(crate) fn linear_start(
             .ok()?
             .solve_separable_in(&problem, &last, ws)
             .ok()?;
-        let x = &solution.x;
-        let system = &problem.0;
-        for (p, r) in positions.iter_mut().enumerate() {
-            let b = system.block_start[p];
-            let z = match (u.z_fixed[p], system.z_held[p]) {
-                (Some(z), _) => z,
-                (None, Some(z0)) => {
-                    let range = x[system.range_index(p)].abs();
-                    let h2 = x[b] * x[b] + x[b + 1] * x[b + 1];
-                    let z = (range * range - h2).max((0.05 * range).powi(2)).sqrt();
-                    if z0 < 0.0 { -z } else { z }
-                }
-                (None, None) => x[b + 2],
-            };
-            *r = Vector3::new(x[b], x[b + 1], z);
-        }
-        report = Some(solution.report.clone());
+        let (x, system) = (&solution.x, &problem.0);
         return Some(LinearStart {
-            positions,
+            positions: (0..np).map(|p| system.position(p, x)).collect(),
             range_bias: system.delta.iter().map(|d| d.map(|i| x[i])).collect(),
-            ctls: report,
+            ctls: Some(solution.report.clone()),
         });
     }
     Some(LinearStart {
-        ctls: report,
+        ctls: None,
         positions,
         range_bias: system
             .delta
