@@ -343,7 +343,7 @@ pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64) -> String {
         .map(|r| {
             let case = sc.observe(seed + r).ok()?;
             let est3 = locate_detections(&case, &DetectionOptions::default()).ok()?;
-            let obs = flattened(&case, noise, sc.biases.planar()).ok()?;
+            let obs = flattened(&case, noise, sc.biases.planar()?).ok()?;
             let est2 = locate(&obs, &LocateOptions::default()).ok()?;
             let (m, u) = ctls_radar::exact_model_counts(&obs);
             let h = |a: f64, b: f64| a * a + b * b;

@@ -22,7 +22,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::detections::{
-    Altitude, DetectionBiases, DetectionEstimate, Detections, Dimension, Measured, Point3, TargetDetections,
+    Altitude, AngleBias, DetectionBiases, DetectionEstimate, Detections, Dimension, Measured, Point3,
+    Reference, TargetDetections,
 };
 use crate::error::{Result, invalid};
 use crate::estimate::Estimate;
@@ -54,6 +55,110 @@ pub struct CaseJson {
     /// Speed of light for `tdoa` (m/s), default 299 792 458.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_of_light: Option<f64>,
+    /// The frame of every position, default local Cartesian metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<FrameJson>,
+    /// The unit and zero of every angle, default rad counter-clockwise
+    /// from +x.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angles: Option<AnglesJson>,
+}
+
+/// The frame of a case's positions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FrameJson {
+    /// Cartesian metres (version 1).
+    Local,
+    /// `[latitude_deg, longitude_deg, height_m]` on WGS84, solved in
+    /// East-North-Up metres.
+    Geodetic {
+        /// `[lat, lon, h]` of the ENU origin of the output covariances;
+        /// default the receiver.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        origin: Option<Vec<f64>>,
+    },
+}
+
+/// How a case writes its angles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnglesJson {
+    /// `rad` (default) or `deg`.
+    #[serde(default)]
+    pub unit: AngleUnit,
+    /// `ccw_from_x` (default) or `cw_from_north`.
+    #[serde(default)]
+    pub azimuth: AzimuthZero,
+}
+
+/// The unit of every angle of a case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AngleUnit {
+    /// Radians.
+    #[default]
+    Rad,
+    /// Degrees.
+    Deg,
+}
+
+/// Where azimuths start and which way they turn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AzimuthZero {
+    /// 0 along +x (east), counter-clockwise (the mathematical convention).
+    #[default]
+    CcwFromX,
+    /// 0 at north (+y), clockwise (the compass).
+    CwFromNorth,
+}
+
+impl AnglesJson {
+    fn scale(self) -> f64 {
+        match self.unit {
+            AngleUnit::Rad => 1.0,
+            AngleUnit::Deg => std::f64::consts::PI / 180.0,
+        }
+    }
+
+    /// An azimuth as written, in rad counter-clockwise from +x.
+    pub fn azimuth_in(self, v: f64) -> f64 {
+        let v = v * self.scale();
+        match self.azimuth {
+            AzimuthZero::CcwFromX => v,
+            AzimuthZero::CwFromNorth => std::f64::consts::FRAC_PI_2 - v,
+        }
+    }
+
+    /// An azimuth in rad counter-clockwise from +x, as written.
+    pub fn azimuth_out(self, v: f64) -> f64 {
+        let v = match self.azimuth {
+            AzimuthZero::CcwFromX => v,
+            AzimuthZero::CwFromNorth => std::f64::consts::FRAC_PI_2 - v,
+        };
+        v / self.scale()
+    }
+
+    /// An azimuth bias (measured − true) in rad counter-clockwise, as
+    /// written: the compass turns the other way, so its sign flips.
+    pub fn azimuth_bias_out(self, b: f64) -> f64 {
+        match self.azimuth {
+            AzimuthZero::CcwFromX => b / self.scale(),
+            AzimuthZero::CwFromNorth => -b / self.scale(),
+        }
+    }
+
+    /// An elevation, a standard deviation or an elevation bias as written,
+    /// in rad.
+    pub fn magnitude_in(self, v: f64) -> f64 {
+        v * self.scale()
+    }
+
+    /// The same in rad, as written.
+    pub fn magnitude_out(self, v: f64) -> f64 {
+        v / self.scale()
+    }
 }
 
 /// One target's measurements, as read; `null` marks one not made.
@@ -108,6 +213,18 @@ pub struct TargetJson {
         deserialize_with = "optional_values"
     )]
     pub tdoa_std: Option<Vec<Option<f64>>>,
+    /// The track it belongs to (required under `per_track`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
+    /// When it was seen (s), echoed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<f64>,
+    /// A reference target's position (case frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub known_position: Option<Vec<f64>>,
+    /// Its σ per axis (m); absent: exact.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub known_position_std: Option<f64>,
 }
 
 impl TargetJson {
@@ -121,6 +238,10 @@ impl TargetJson {
             && self.elevation_std.is_none()
             && self.bistatic_range_std.is_none()
             && self.tdoa_std.is_none()
+            && self.track.is_none()
+            && self.time.is_none()
+            && self.known_position.is_none()
+            && self.known_position_std.is_none()
             && self
                 .bistatic_range
                 .iter()
@@ -187,13 +308,14 @@ pub struct NoiseJson {
 /// The bias model's words.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct BiasModelJson {
-    /// `per_target`, `common` or `none`.
+    /// `per_target`, `per_track`, `common` or `none`.
     #[serde(default)]
     pub azimuth: AzimuthWord,
     /// `per_transmitter` or `none`.
     #[serde(default)]
     pub range: RangeWord,
-    /// `per_target`, `common` or `none` (the default) for elevations.
+    /// `per_target`, `per_track`, `common` or `none` (the default) for
+    /// elevations.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub elevation: Option<AzimuthWord>,
 }
@@ -205,6 +327,8 @@ pub enum AzimuthWord {
     /// One per target.
     #[default]
     PerTarget,
+    /// One per track (`targets[].track`).
+    PerTrack,
     /// One for the antenna.
     Common,
     /// None.
@@ -222,31 +346,40 @@ pub enum RangeWord {
     None,
 }
 
-impl From<AzimuthWord> for AzimuthBias {
+impl From<AzimuthWord> for AngleBias {
     fn from(w: AzimuthWord) -> Self {
         match w {
             AzimuthWord::PerTarget => Self::PerTarget,
+            AzimuthWord::PerTrack => Self::PerTrack,
             AzimuthWord::Common => Self::Common,
             AzimuthWord::None => Self::None,
         }
     }
 }
 
+impl From<AngleBias> for AzimuthWord {
+    fn from(b: AngleBias) -> Self {
+        match b {
+            AngleBias::PerTarget => Self::PerTarget,
+            AngleBias::PerTrack => Self::PerTrack,
+            AngleBias::Common => Self::Common,
+            AngleBias::None => Self::None,
+        }
+    }
+}
+
 impl From<AzimuthBias> for AzimuthWord {
     fn from(b: AzimuthBias) -> Self {
-        match b {
-            AzimuthBias::PerTarget => Self::PerTarget,
-            AzimuthBias::Common => Self::Common,
-            AzimuthBias::None => Self::None,
-        }
+        AngleBias::from(b).into()
     }
 }
 
 impl From<BiasModelJson> for DetectionBiases {
     fn from(b: BiasModelJson) -> Self {
         Self {
+            azimuth: b.azimuth.into(),
             elevation: b.elevation.unwrap_or(AzimuthWord::None).into(),
-            ..BiasModel::from(b).into()
+            range: range_bias(b.range),
         }
     }
 }
@@ -254,16 +387,32 @@ impl From<BiasModelJson> for DetectionBiases {
 impl From<DetectionBiases> for BiasModelJson {
     fn from(b: DetectionBiases) -> Self {
         Self {
-            elevation: (b.elevation != AzimuthBias::None).then(|| b.elevation.into()),
-            ..b.planar().into()
+            azimuth: b.azimuth.into(),
+            elevation: (b.elevation != AngleBias::None).then(|| b.elevation.into()),
+            range: match b.range {
+                RangeBias::PerTransmitter => RangeWord::PerTransmitter,
+                RangeBias::None => RangeWord::None,
+            },
         }
     }
 }
 
+fn range_bias(w: RangeWord) -> RangeBias {
+    match w {
+        RangeWord::PerTransmitter => RangeBias::PerTransmitter,
+        RangeWord::None => RangeBias::None,
+    }
+}
+
 impl From<BiasModelJson> for BiasModel {
+    /// The 2D pipeline's bias model; `per_track` (which only a detections
+    /// case can have: such a case is never version 1) reads as
+    /// `per_target`.
     fn from(b: BiasModelJson) -> Self {
         Self {
-            azimuth: b.azimuth.into(),
+            azimuth: AngleBias::from(b.azimuth)
+                .planar()
+                .unwrap_or(AzimuthBias::PerTarget),
             range: match b.range {
                 RangeWord::PerTransmitter => RangeBias::PerTransmitter,
                 RangeWord::None => RangeBias::None,
@@ -317,6 +466,10 @@ struct RawCase {
     bias_model: Option<ObjectOnly<BiasModelJson>>,
     #[serde(default)]
     speed_of_light: Option<f64>,
+    #[serde(default)]
+    frame: Option<FrameJson>,
+    #[serde(default)]
+    angles: Option<ObjectOnly<AnglesJson>>,
 }
 
 /// A validated case of either kind.
@@ -388,6 +541,8 @@ fn case_from_raw(raw: RawCase) -> Result<CaseJson> {
         noise: raw.noise.0,
         bias_model: raw.bias_model.map(|b| b.0).unwrap_or_default(),
         speed_of_light: raw.speed_of_light,
+        frame: raw.frame,
+        angles: raw.angles.map(|a| a.0),
     })
 }
 
@@ -397,6 +552,9 @@ fn is_version_1(case: &CaseJson) -> bool {
         && case.transmitters.iter().all(|q| q.len() == 2)
         && case.noise.azimuth_std.is_some()
         && case.bias_model.elevation.is_none_or(|w| w == AzimuthWord::None)
+        && case.bias_model.azimuth != AzimuthWord::PerTrack
+        && case.frame.is_none()
+        && case.angles.is_none()
         && case.targets.iter().all(TargetJson::is_version_1)
 }
 
@@ -624,7 +782,7 @@ fn into_detections(case: CaseJson) -> Result<(Detections, Vec<Option<String>>)> 
         .map(|s| positive(|| "noise.bistatic_range_std".into(), s))
         .transpose()?;
     let biases: DetectionBiases = case.bias_model.into();
-    if dim == Dimension::Two && biases.elevation != AzimuthBias::None {
+    if dim == Dimension::Two && biases.elevation != AngleBias::None {
         return Err(invalid(
             "bias_model.elevation",
             "a 2D case has no elevations (give [x, y, z] positions)",
@@ -739,11 +897,29 @@ fn into_detections(case: CaseJson) -> Result<(Detections, Vec<Option<String>>)> 
                 }
             });
         }
+        let reference = match (&t.known_position, t.known_position_std) {
+            (None, None) => None,
+            (None, Some(_)) => {
+                return Err(invalid(
+                    field("known_position_std"),
+                    "given without a known_position",
+                ));
+            }
+            (Some(v), std) => Some(Reference {
+                position: point(|| field("known_position"), v, dim, like)?,
+                std: std
+                    .map(|s| positive(|| field("known_position_std"), s))
+                    .transpose()?,
+            }),
+        };
         targets.push(TargetDetections {
             azimuth,
             elevation,
             altitude,
             bistatic_range,
+            track: t.track,
+            time: t.time,
+            reference,
         });
         ids.push(t.id);
     }
@@ -947,6 +1123,8 @@ pub fn case_json(obs: &Observations, ids: &[Option<String>], form: RangeForm) ->
         },
         bias_model: obs.bias_model().into(),
         speed_of_light: as_tdoa.then_some(speed_of_light),
+        frame: None,
+        angles: None,
     }
 }
 
@@ -1013,6 +1191,10 @@ pub fn detections_case_json(case: &Detections, ids: &[Option<String>], form: Ran
                 tdoa: as_tdoa.then_some(ranges),
                 bistatic_range_std: (!as_tdoa && rg.is_none()).then(|| stds.clone()),
                 tdoa_std: (as_tdoa && rg.is_none()).then_some(stds),
+                track: t.track.clone(),
+                time: t.time,
+                known_position: t.reference.map(|r| coordinates(&r.position, dim)),
+                known_position_std: t.reference.and_then(|r| r.std),
             }
         })
         .collect();
@@ -1028,6 +1210,8 @@ pub fn detections_case_json(case: &Detections, ids: &[Option<String>], form: Ran
         },
         bias_model: case.biases().into(),
         speed_of_light: as_tdoa.then_some(c),
+        frame: None,
+        angles: None,
     }
 }
 
@@ -1125,7 +1309,7 @@ pub fn detections_result_json(
             1e300f64.copysign(if v.is_nan() { 1.0 } else { v })
         }
     };
-    let elevation_modelled = case.biases().elevation != AzimuthBias::None;
+    let elevation_modelled = case.biases().elevation != AngleBias::None;
     let cov = est.covariance.as_ref().ok();
     let targets = est
         .state

@@ -44,6 +44,7 @@ mod crlb;
 mod detections;
 mod error;
 mod estimate;
+pub mod geodesy;
 mod geometry;
 mod identifiability;
 pub mod json;
@@ -54,9 +55,10 @@ mod state;
 pub use covariance::RadarCovariance;
 pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use detections::{
-    Altitude, AltitudeMode, DetectionBiases, DetectionCovariance, DetectionEstimate, DetectionOptions,
-    DetectionScenario, DetectionState, Detections, Dimension, Measured, MirrorChoice, Point3,
-    TargetDetections, detection_counts, detections_crlb, locate_detections, refine_detections,
+    Altitude, AltitudeMode, AngleBias, DetectionBiases, DetectionCovariance, DetectionEstimate,
+    DetectionOptions, DetectionScenario, DetectionState, Detections, Dimension, Measured, MirrorChoice,
+    Point3, Reference, ReferenceMode, TargetDetections, detection_counts, detections_crlb, locate_detections,
+    refine_detections,
 };
 pub use error::{RadarError, Result};
 pub use estimate::{

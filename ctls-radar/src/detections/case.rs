@@ -7,6 +7,56 @@ use nalgebra::Vector3;
 use crate::error::{Result, invalid};
 use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias, wrap_angle};
 
+/// How the azimuth (or elevation) biases of a [`Detections`] case are
+/// shared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum AngleBias {
+    /// One bias per target (the paper's): the angle is spent on it.
+    #[default]
+    PerTarget,
+    /// One bias per track: targets with the same
+    /// [`track`](TargetDetections::track) share it (one aircraft seen over
+    /// many scans).
+    PerTrack,
+    /// One bias for every target.
+    Common,
+    /// No bias.
+    None,
+}
+
+impl From<AzimuthBias> for AngleBias {
+    fn from(b: AzimuthBias) -> Self {
+        match b {
+            AzimuthBias::PerTarget => Self::PerTarget,
+            AzimuthBias::Common => Self::Common,
+            AzimuthBias::None => Self::None,
+        }
+    }
+}
+
+impl AngleBias {
+    /// The 2D pipeline's word, if it has one (`per_track` has not).
+    pub fn planar(self) -> Option<AzimuthBias> {
+        match self {
+            Self::PerTarget => Some(AzimuthBias::PerTarget),
+            Self::PerTrack => None,
+            Self::Common => Some(AzimuthBias::Common),
+            Self::None => Some(AzimuthBias::None),
+        }
+    }
+}
+
+/// A target of known position (an aircraft reporting ADS-B, a
+/// calibration beacon): its measurements inform the biases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    /// Its position in the case's frame (`z = 0` in 2D).
+    pub position: Point3,
+    /// One σ for every axis (m): `None` is exact (the position is not an
+    /// unknown), else a prior on it.
+    pub std: Option<f64>,
+}
+
 /// A position in 2D or 3D, metres (`z = 0` in a 2D case).
 pub type Point3 = Vector3<f64>;
 
@@ -68,15 +118,42 @@ pub struct TargetDetections {
     /// The `M` range sums `‖r − q_m‖ + ‖r − receiver‖` (m), `None` where
     /// the target was not detected on that illuminator.
     pub bistatic_range: Vec<Option<Measured>>,
+    /// The track it belongs to (targets of one track share its angle
+    /// biases under [`AngleBias::PerTrack`]).
+    pub track: Option<String>,
+    /// When it was seen (s): informational.
+    pub time: Option<f64>,
+    /// A known position, making it a reference target.
+    pub reference: Option<Reference>,
+}
+
+impl TargetDetections {
+    /// A target with these measurements, no track, time or reference.
+    pub fn new(
+        azimuth: Option<Measured>,
+        elevation: Option<Measured>,
+        altitude: Option<Altitude>,
+        bistatic_range: Vec<Option<Measured>>,
+    ) -> Self {
+        Self {
+            azimuth,
+            elevation,
+            altitude,
+            bistatic_range,
+            track: None,
+            time: None,
+            reference: None,
+        }
+    }
 }
 
 /// The unknown biases of a [`Detections`] case.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 pub struct DetectionBiases {
     /// Azimuth biases (default per target, the paper's).
-    pub azimuth: AzimuthBias,
+    pub azimuth: AngleBias,
     /// Elevation biases (default none).
-    pub elevation: AzimuthBias,
+    pub elevation: AngleBias,
     /// Range-sum biases (default per transmitter).
     pub range: RangeBias,
 }
@@ -84,25 +161,26 @@ pub struct DetectionBiases {
 impl DetectionBiases {
     /// The paper's azimuth and range biases, no elevation bias.
     pub const PAPER: Self = Self {
-        azimuth: AzimuthBias::PerTarget,
-        elevation: AzimuthBias::None,
+        azimuth: AngleBias::PerTarget,
+        elevation: AngleBias::None,
         range: RangeBias::PerTransmitter,
     };
 
-    /// The 2D bias model of the same azimuth and range words.
-    pub fn planar(self) -> BiasModel {
-        BiasModel {
-            azimuth: self.azimuth,
+    /// The 2D bias model of the same azimuth and range words (`None` for
+    /// `per_track`, which the 2D pipeline has not).
+    pub fn planar(self) -> Option<BiasModel> {
+        Some(BiasModel {
+            azimuth: self.azimuth.planar()?,
             range: self.range,
-        }
+        })
     }
 }
 
 impl From<BiasModel> for DetectionBiases {
     fn from(b: BiasModel) -> Self {
         Self {
-            azimuth: b.azimuth,
-            elevation: AzimuthBias::None,
+            azimuth: b.azimuth.into(),
+            elevation: AngleBias::None,
             range: b.range,
         }
     }
@@ -215,6 +293,27 @@ impl Detections {
                     positive_std(|| format!("targets[{p}].bistatic_range_std[{m}]"), u.std)?;
                 }
             }
+            let per_track = [biases.azimuth, biases.elevation].contains(&AngleBias::PerTrack);
+            if per_track && t.track.is_none() {
+                return Err(invalid(
+                    field("track"),
+                    "is required: the bias model is per_track",
+                ));
+            }
+            if let Some(t) = t.time {
+                finite(|| field("time"), t)?;
+            }
+            if let Some(r) = &t.reference {
+                for k in 0..d {
+                    finite(|| format!("targets[{p}].known_position[{k}]"), r.position[k])?;
+                }
+                if !flat(&r.position) {
+                    return Err(invalid(field("known_position"), "a 2D case has z = 0 everywhere"));
+                }
+                if let Some(s) = r.std {
+                    positive_std(|| field("known_position_std"), s)?;
+                }
+            }
         }
         Ok(Self {
             dimension,
@@ -234,15 +333,16 @@ impl Detections {
         let targets = obs
             .targets()
             .iter()
-            .map(|t| TargetDetections {
-                azimuth: Some(Measured::new(t.azimuth, noise.azimuth_std)),
-                elevation: None,
-                altitude: None,
-                bistatic_range: t
-                    .bistatic_range
-                    .iter()
-                    .map(|&u| Some(Measured::new(u, noise.bistatic_range_std)))
-                    .collect(),
+            .map(|t| {
+                TargetDetections::new(
+                    Some(Measured::new(t.azimuth, noise.azimuth_std)),
+                    None,
+                    None,
+                    t.bistatic_range
+                        .iter()
+                        .map(|&u| Some(Measured::new(u, noise.bistatic_range_std)))
+                        .collect(),
+                )
             })
             .collect();
         Self {
@@ -317,6 +417,9 @@ impl Detections {
             }
             if let Some(e) = &mut t.elevation {
                 e.value = el + truth.elevation_bias[p];
+            }
+            if let Some(known) = &mut t.reference {
+                known.position = r;
             }
             match &mut t.altitude {
                 Some(Altitude::Exact(z)) => *z = r.z,

@@ -38,8 +38,9 @@ pub use estimate::{
     DetectionCovariance, DetectionEstimate, DetectionOptions, MirrorChoice, detection_counts,
     detections_crlb, locate_detections, refine_detections,
 };
-pub use simulate::{AltitudeMode, DetectionScenario};
+pub use simulate::{AltitudeMode, DetectionScenario, ReferenceMode};
 
 pub use case::{
-    Altitude, DetectionBiases, DetectionState, Detections, Dimension, Measured, Point3, TargetDetections,
+    Altitude, AngleBias, DetectionBiases, DetectionState, Detections, Dimension, Measured, Point3, Reference,
+    TargetDetections,
 };

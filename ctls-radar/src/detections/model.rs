@@ -17,8 +17,8 @@
 use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
 use nalgebra::{Matrix3, Vector3};
 
-use super::{Altitude, DetectionState, Detections, Dimension, Point3};
-use crate::geometry::{AzimuthBias, RangeBias, wrap_angle};
+use super::{Altitude, AngleBias, DetectionState, Detections, Dimension, Point3, TargetDetections};
+use crate::geometry::{RangeBias, wrap_angle};
 
 /// What a row measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,6 +27,8 @@ pub(crate) enum Kind {
     Elevation,
     Altitude,
     Range(usize),
+    /// A reference target's prior on coordinate `k`.
+    Prior(usize),
 }
 
 /// One present measurement: its kind, value (receiver-relative for the
@@ -39,60 +41,123 @@ pub(crate) struct RowSpec {
 }
 
 /// Where every unknown of a case lives in the parameter vector: one block
-/// per target — position (`x, y`, and `z` unless 2D or known), then its
-/// own azimuth and elevation biases — then the shared common angle biases
-/// and the range biases of the transmitters that have range sums.
+/// per target — position (`x, y`, and `z` unless 2D or known; nothing for
+/// an exact reference), then its own azimuth and elevation biases — then
+/// the shared angle biases (one per track, or one common) and the range
+/// biases of the transmitters that have range sums.
 ///
-/// An angle with a bias of its own is *spent*: at the minimum the bias
-/// zeroes its residual, and the rest of the problem is the one without
-/// that row and that bias (the Schur complement of the bias block is the
-/// other rows' information: docs/radar.md §6). The estimator's model
-/// leaves both out and recovers the bias and its variance from the
-/// position afterwards (`keep_spent` off); the full model keeps them.
+/// An angle with a bias of its own — per target, or the only angle of its
+/// track — is *spent*: at the minimum the bias zeroes its residual, and
+/// the rest of the problem is the one without that row and that bias (the
+/// Schur complement of the bias block is the other rows' information:
+/// docs/radar.md §6). The estimator's model leaves both out and recovers
+/// the bias and its variance from the position afterwards (`keep_spent`
+/// off); the full model keeps them.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct DetectionUnknowns {
     pub dimension: Dimension,
     block_start: Vec<usize>,
-    /// Per target: the relative `z` when known (exact altitude, or 0 in 2D).
+    /// Per target: the relative `z` when known (exact altitude or exact
+    /// reference, or 0 in 2D).
     pub z_fixed: Vec<Option<f64>>,
+    /// Per target: the relative position of an exact reference.
+    known: Vec<Option<Vector3<f64>>>,
     az_own: Vec<Option<usize>>,
     el_own: Vec<Option<usize>>,
     /// Per target: whether its azimuth / elevation is spent on a bias of
     /// its own (whether or not the model keeps the row).
     spent: Vec<[bool; 2]>,
-    az_common: Option<usize>,
-    el_common: Option<usize>,
+    /// Per target: the shared azimuth / elevation bias that applies to it.
+    az_shared: Vec<Option<usize>>,
+    el_shared: Vec<Option<usize>>,
     range_bias: Vec<Option<usize>>,
     /// Whether each transmitter has a range sum in the case.
     seen: Vec<bool>,
     layout: ParameterLayout,
 }
 
+/// Per target, the group whose bias applies to it under `model` (`None`:
+/// no bias, or one of its own), and how many of the group's targets carry
+/// the angle.
+fn angle_groups(
+    case: &Detections,
+    model: AngleBias,
+    has: impl Fn(&TargetDetections) -> bool,
+) -> (Vec<Option<usize>>, Vec<usize>) {
+    let np = case.target_count();
+    match model {
+        AngleBias::None => (vec![None; np], Vec::new()),
+        AngleBias::PerTarget => (
+            (0..np).map(Some).collect(),
+            case.targets().iter().map(|t| usize::from(has(t))).collect(),
+        ),
+        AngleBias::Common => (
+            vec![Some(0); np],
+            vec![case.targets().iter().filter(|t| has(t)).count()],
+        ),
+        AngleBias::PerTrack => {
+            let mut names: Vec<&str> = Vec::new();
+            let mut counts = Vec::new();
+            let group = case
+                .targets()
+                .iter()
+                .map(|t| {
+                    let name = t.track.as_deref().unwrap_or("");
+                    let g = names.iter().position(|n| *n == name).unwrap_or_else(|| {
+                        names.push(name);
+                        counts.push(0);
+                        names.len() - 1
+                    });
+                    counts[g] += usize::from(has(t));
+                    Some(g)
+                })
+                .collect();
+            (group, counts)
+        }
+    }
+}
+
 impl DetectionUnknowns {
     pub fn new(case: &Detections, keep_spent: bool) -> Self {
         let b = case.biases();
-        let rz = case.receiver().z;
-        let mut sizes = Vec::with_capacity(case.target_count());
-        let (mut z_fixed, mut own, mut spent) = (Vec::new(), Vec::new(), Vec::new());
-        for t in case.targets() {
-            let z = match (case.dimension(), t.altitude) {
-                (Dimension::Two, _) => Some(0.0),
-                (Dimension::Three, Some(Altitude::Exact(z))) => Some(z - rz),
+        let rx = *case.receiver();
+        let np = case.target_count();
+        let (az_group, az_count) = angle_groups(case, b.azimuth, |t| t.azimuth.is_some());
+        let (el_group, el_count) = angle_groups(case, b.elevation, |t| t.elevation.is_some());
+        // A group whose angle only one target carries is that target's own
+        // (spent) bias, unless the bias is common.
+        let own = |model: AngleBias, g: Option<usize>, count: &[usize], has: bool| {
+            has && model != AngleBias::Common && g.is_some_and(|g| count[g] == 1)
+        };
+        let mut sizes = Vec::with_capacity(np);
+        let (mut z_fixed, mut known, mut blocks, mut spent) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (p, t) in case.targets().iter().enumerate() {
+            let exact = t.reference.filter(|r| r.std.is_none()).map(|r| r.position - rx);
+            let z = match (case.dimension(), t.altitude, exact) {
+                (Dimension::Two, ..) => Some(0.0),
+                (_, _, Some(r)) => Some(r.z),
+                (Dimension::Three, Some(Altitude::Exact(z)), None) => Some(z - rx.z),
                 _ => None,
             };
-            let npos = if z.is_some() { 2 } else { 3 };
-            let az = b.azimuth == AzimuthBias::PerTarget && t.azimuth.is_some();
-            let el = b.elevation == AzimuthBias::PerTarget && t.elevation.is_some();
+            let npos = match (exact, z) {
+                (Some(_), _) => 0,
+                (None, Some(_)) => 2,
+                (None, None) => 3,
+            };
+            let az = own(b.azimuth, az_group[p], &az_count, t.azimuth.is_some());
+            let el = own(b.elevation, el_group[p], &el_count, t.elevation.is_some());
             spent.push([az, el]);
             let (az, el) = (az && keep_spent, el && keep_spent);
             z_fixed.push(z);
-            own.push((npos, az, el));
+            known.push(exact);
+            blocks.push((npos, az, el));
             sizes.push(npos + usize::from(az) + usize::from(el));
         }
         let mut block_start = Vec::with_capacity(sizes.len() + 1);
         let mut next = 0;
         let (mut az_own, mut el_own) = (Vec::new(), Vec::new());
-        for &(npos, az, el) in &own {
+        for &(npos, az, el) in &blocks {
             block_start.push(next);
             az_own.push(az.then_some(next + npos));
             el_own.push(el.then_some(next + npos + usize::from(az)));
@@ -100,16 +165,24 @@ impl DetectionUnknowns {
         }
         block_start.push(next);
         let shared_start = next;
-        let any_az = case.targets().iter().any(|t| t.azimuth.is_some());
-        let any_el = case.targets().iter().any(|t| t.elevation.is_some());
-        let az_common = (b.azimuth == AzimuthBias::Common && any_az).then(|| {
-            next += 1;
-            next - 1
-        });
-        let el_common = (b.elevation == AzimuthBias::Common && any_el).then(|| {
-            next += 1;
-            next - 1
-        });
+        // One shared unknown per group that two or more targets' angles
+        // enter (any number under `common`).
+        let mut shared = |group: &[Option<usize>], count: &[usize], model: AngleBias| -> Vec<Option<usize>> {
+            let index: Vec<Option<usize>> = count
+                .iter()
+                .map(|&c| {
+                    let shared =
+                        model == AngleBias::PerTrack && c >= 2 || model == AngleBias::Common && c >= 1;
+                    shared.then(|| {
+                        next += 1;
+                        next - 1
+                    })
+                })
+                .collect();
+            group.iter().map(|g| g.and_then(|g| index[g])).collect()
+        };
+        let az_shared = shared(&az_group, &az_count, b.azimuth);
+        let el_shared = shared(&el_group, &el_count, b.elevation);
         let seen: Vec<bool> = (0..case.transmitter_count())
             .map(|m| case.transmitter_seen(m))
             .collect();
@@ -126,11 +199,12 @@ impl DetectionUnknowns {
             dimension: case.dimension(),
             block_start,
             z_fixed,
+            known,
             az_own,
             el_own,
             spent,
-            az_common,
-            el_common,
+            az_shared,
+            el_shared,
             range_bias,
             seen,
             layout,
@@ -151,7 +225,16 @@ impl DetectionUnknowns {
 
     /// Number of position unknowns of target `p`.
     pub fn position_count(&self, p: usize) -> usize {
-        if self.z_fixed[p].is_some() { 2 } else { 3 }
+        match (self.known[p], self.z_fixed[p]) {
+            (Some(_), _) => 0,
+            (None, Some(_)) => 2,
+            (None, None) => 3,
+        }
+    }
+
+    /// Whether target `p` is an exact reference (no position unknown).
+    pub fn is_known(&self, p: usize) -> bool {
+        self.known[p].is_some()
     }
 
     /// The indices of target `p`'s position unknowns (x, y[, z]).
@@ -161,12 +244,12 @@ impl DetectionUnknowns {
 
     /// The azimuth bias that applies to target `p`, if it is an unknown.
     pub fn azimuth_bias(&self, p: usize) -> Option<usize> {
-        self.az_own[p].or(self.az_common)
+        self.az_own[p].or(self.az_shared[p])
     }
 
     /// The elevation bias that applies to target `p`, if it is an unknown.
     pub fn elevation_bias(&self, p: usize) -> Option<usize> {
-        self.el_own[p].or(self.el_common)
+        self.el_own[p].or(self.el_shared[p])
     }
 
     /// Whether target `p`'s angle of this kind is spent on a bias of its
@@ -196,6 +279,9 @@ impl DetectionUnknowns {
     /// Target `p`'s relative position in `x`.
     #[inline]
     pub fn position(&self, p: usize, x: &[f64]) -> Vector3<f64> {
+        if let Some(r) = self.known[p] {
+            return r;
+        }
         let i = self.block_start[p];
         Vector3::new(x[i], x[i + 1], self.z_fixed[p].unwrap_or_else(|| x[i + 2]))
     }
@@ -344,6 +430,34 @@ impl<'a> DetectionModel<'a> {
                     });
                 }
             }
+            if let Some(prior) = t.reference.and_then(|r| Some((r.position - rx, r.std?))) {
+                for k in 0..unknowns.position_count(p) {
+                    rows.push(RowSpec {
+                        kind: Kind::Prior(k),
+                        value: prior.0[k],
+                        variance: prior.1 * prior.1,
+                    });
+                }
+            }
+            // An exact reference's rows without a bias unknown carry no
+            // information.
+            if unknowns.is_known(p) {
+                let start = block_rows[p];
+                let mut k = start;
+                for i in start..rows.len() {
+                    let bias = match rows[i].kind {
+                        Kind::Azimuth => unknowns.azimuth_bias(p),
+                        Kind::Elevation => unknowns.elevation_bias(p),
+                        Kind::Range(m) => unknowns.range_bias(m),
+                        Kind::Altitude | Kind::Prior(_) => None,
+                    };
+                    if bias.is_some() {
+                        rows[k] = rows[i];
+                        k += 1;
+                    }
+                }
+                rows.truncate(k);
+            }
         }
         block_rows.push(rows.len());
         Self {
@@ -378,7 +492,7 @@ impl<'a> DetectionModel<'a> {
         match kind {
             Kind::Azimuth => self.unknowns.azimuth_bias(p),
             Kind::Elevation => self.unknowns.elevation_bias(p),
-            Kind::Altitude => None,
+            Kind::Altitude | Kind::Prior(_) => None,
             Kind::Range(m) => self.unknowns.range_bias(m),
         }
     }
@@ -463,6 +577,15 @@ impl<'a> DetectionModel<'a> {
                 grad: [0.0, 0.0, -1.0],
                 hess: [0.0; 6],
             },
+            Kind::Prior(k) => {
+                let mut grad = [0.0; 3];
+                grad[k] = -1.0;
+                Terms {
+                    residual: spec.value - r[k],
+                    grad,
+                    hess: [0.0; 6],
+                }
+            }
         }
     }
 
@@ -473,6 +596,8 @@ impl<'a> DetectionModel<'a> {
         let bias = self.bias_of(p, spec.kind);
         let t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
         match (self.unknowns.position_count(p), bias) {
+            (0, None) => {}
+            (0, Some(b)) => push_row(out, [b], &t, true),
             (2, None) => push_row(out, [ip, ip + 1], &t, false),
             (2, Some(b)) => push_row(out, [ip, ip + 1, b], &t, true),
             (_, None) => push_row(out, [ip, ip + 1, ip + 2], &t, false),
@@ -506,6 +631,10 @@ impl<'a> DetectionModel<'a> {
         iterations: usize,
     ) -> (Vector3<f64>, f64) {
         let n = self.unknowns.position_count(p);
+        if n == 0 {
+            let r = self.unknowns.position(p, x);
+            return (r, self.target_cost(p, &r, x));
+        }
         let mut r = start;
         if let Some(z) = self.unknowns.z_fixed[p] {
             r.z = z;
@@ -594,7 +723,7 @@ fn push_row<const N: usize>(out: &mut RowWriter<'_>, vars: [usize; N], t: &Terms
         (0, 2, xz),
         (1, 2, yz),
     ];
-    let hess: &[_] = if out.order() < Order::Hessian {
+    let hess: &[_] = if out.order() < Order::Hessian || npos == 0 {
         &[]
     } else if npos == 2 {
         &full[..3]

@@ -31,7 +31,7 @@ use ctls_core::{
 use nalgebra::Vector3;
 
 use super::model::{DetectionModel, Kind, median};
-use crate::geometry::{AzimuthBias, RangeBias};
+use crate::geometry::RangeBias;
 
 /// One row of the system: target, kind, measured value, its noise σ.
 #[derive(Debug, Clone, Copy)]
@@ -61,9 +61,12 @@ pub(super) struct System<'a> {
     delta0: Vec<f64>,
     range0: Vec<f64>,
     horizontal0: Vec<f64>,
-    /// Common angle biases held in this pass.
-    azimuth_bias: f64,
-    elevation_bias: f64,
+    /// The shared angle biases held in this pass, by their index in the
+    /// model's unknowns.
+    held: Vec<f64>,
+    /// Per target: the position of a reference (exact, or its prior's
+    /// mean), which the system leaves out.
+    reference: Vec<Option<Vector3<f64>>>,
 }
 
 impl System<'_> {
@@ -75,6 +78,9 @@ impl System<'_> {
     /// the range `R` implies, on the side it started (a floor keeps it off
     /// the plane, where it would carry no gradient).
     fn position(&self, p: usize, x: &[f64]) -> Vector3<f64> {
+        if let Some(r) = self.reference[p] {
+            return r;
+        }
         let b = self.block_start[p];
         let z = match (self.model.unknowns.z_fixed[p], self.z_held[p]) {
             (Some(z), _) => z,
@@ -89,6 +95,11 @@ impl System<'_> {
         Vector3::new(x[b], x[b + 1], z)
     }
 
+    /// The angle bias held for target `p`'s row of this kind.
+    fn held_bias(&self, p: usize, kind: Kind) -> f64 {
+        self.model.bias_of(p, kind).map_or(0.0, |i| self.held[i])
+    }
+
     pub(super) fn range_index(&self, p: usize) -> usize {
         self.block_start[p] + if self.free_z(p) { 3 } else { 2 }
     }
@@ -101,12 +112,12 @@ impl System<'_> {
             Kind::Range(m) => 2.0 * (e.value - self.delta0[m] - self.range0[p]).abs().max(floor) * e.std,
             Kind::Azimuth => self.horizontal0[p].max(floor) * e.std,
             Kind::Elevation => {
-                (self.range0[p] * (e.value - self.elevation_bias).cos())
+                (self.range0[p] * (e.value - self.held_bias(p, Kind::Elevation)).cos())
                     .abs()
                     .max(floor)
                     * e.std
             }
-            Kind::Altitude => e.std,
+            Kind::Altitude | Kind::Prior(_) => e.std,
         }
     }
 }
@@ -189,13 +200,13 @@ impl SeparableProblem for System<'_> {
                 f
             }
             Kind::Azimuth => {
-                let (s, c) = (e.value - self.azimuth_bias).sin_cos();
+                let (s, c) = (e.value - self.held_bias(p, Kind::Azimuth)).sin_cos();
                 term(&mut vars, &mut grad, b, s);
                 term(&mut vars, &mut grad, b + 1, -c);
                 s * x[b] - c * x[b + 1]
             }
             Kind::Elevation => {
-                let s = (e.value - self.elevation_bias).sin();
+                let s = (e.value - self.held_bias(p, Kind::Elevation)).sin();
                 let mut f = -s * x[ir];
                 match z_known {
                     None => {
@@ -210,6 +221,11 @@ impl SeparableProblem for System<'_> {
             Kind::Altitude => {
                 term(&mut vars, &mut grad, b + 2, 1.0);
                 x[b + 2] - e.value
+            }
+            // References are left out of the system (`system`).
+            Kind::Prior(k) => {
+                term(&mut vars, &mut grad, b + k, 1.0);
+                x[b + k] - e.value
             }
         };
         push_linear(out, &vars[..n], &grad[..n], residual);
@@ -293,13 +309,13 @@ impl SeparableProblem for Ctls<'_> {
                 (f, 2.0 * (u - big_r - d))
             }
             Kind::Azimuth => {
-                let (s, c) = (e.value - sys.azimuth_bias).sin_cos();
+                let (s, c) = (e.value - sys.held_bias(p, Kind::Azimuth)).sin_cos();
                 term(&mut vars, &mut grad, &mut grad_b, b, s, c);
                 term(&mut vars, &mut grad, &mut grad_b, b + 1, -c, s);
                 (s * x[b] - c * x[b + 1], c * x[b] + s * x[b + 1])
             }
             Kind::Elevation => {
-                let (s, c) = (e.value - sys.elevation_bias).sin_cos();
+                let (s, c) = (e.value - sys.held_bias(p, Kind::Elevation)).sin_cos();
                 let mut f = -s * x[ir];
                 match z_known {
                     None => {
@@ -314,6 +330,10 @@ impl SeparableProblem for Ctls<'_> {
             Kind::Altitude => {
                 term(&mut vars, &mut grad, &mut grad_b, b + 2, 1.0, 0.0);
                 (x[b + 2] - e.value, -1.0)
+            }
+            Kind::Prior(k) => {
+                term(&mut vars, &mut grad, &mut grad_b, b + k, 1.0, 0.0);
+                (x[b + k] - e.value, -1.0)
             }
         };
         push_row(
@@ -393,7 +413,18 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
     let mut equations = Vec::new();
     let mut sizes = Vec::with_capacity(np);
     let mut z_held = Vec::with_capacity(np);
+    let rx = *case.receiver();
+    let reference: Vec<Option<Vector3<f64>>> = case
+        .targets()
+        .iter()
+        .map(|t| t.reference.map(|r| r.position - rx))
+        .collect();
     for p in 0..np {
+        if reference[p].is_some() {
+            z_held.push(None);
+            sizes.push(0);
+            continue;
+        }
         let measured = model
             .target_rows(p)
             .iter()
@@ -443,8 +474,8 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
         delta0: vec![0.0; nm],
         range0: first.iter().map(|r| r.norm()).collect(),
         horizontal0: first.iter().map(|r| r.x.hypot(r.y)).collect(),
-        azimuth_bias: 0.0,
-        elevation_bias: 0.0,
+        held: vec![0.0; u.len()],
+        reference,
     })
 }
 
@@ -456,7 +487,6 @@ pub(crate) fn linear_start(
 ) -> Option<LinearStart> {
     let u = &model.unknowns;
     let np = u.targets();
-    let case = model.case();
     let mut system = system(model, first)?;
     let next = system.layout.len();
     let mut options = SolverOptions::default();
@@ -487,25 +517,23 @@ pub(crate) fn linear_start(
         for (m, d) in system.delta.iter().enumerate() {
             system.delta0[m] = d.map_or(0.0, |i| x[i]);
         }
-        // The common angle biases: the median misfit at these positions.
-        let misfit = |kind: Kind| {
-            let mut v: Vec<f64> = (0..np)
-                .flat_map(|p| {
-                    model
-                        .target_rows(p)
-                        .iter()
-                        .filter(move |s| s.kind == kind && !u.own_angle_bias(p, kind))
-                        .map(move |s| (p, *s))
-                })
-                .map(|(p, s)| model.terms(&s, &positions[p], 0.0).residual)
-                .collect();
-            median(&mut v).unwrap_or(0.0)
-        };
-        if case.biases().azimuth == AzimuthBias::Common {
-            system.azimuth_bias = misfit(Kind::Azimuth);
+        // The shared angle biases: the median misfit of their rows at these
+        // positions (references included).
+        let mut misfits: Vec<Vec<f64>> = vec![Vec::new(); u.len()];
+        for (p, r) in positions.iter().enumerate() {
+            for s in model.target_rows(p) {
+                if matches!(s.kind, Kind::Azimuth | Kind::Elevation)
+                    && !u.own_angle_bias(p, s.kind)
+                    && let Some(i) = model.bias_of(p, s.kind)
+                {
+                    misfits[i].push(model.terms(s, r, 0.0).residual);
+                }
+            }
         }
-        if case.biases().elevation == AzimuthBias::Common {
-            system.elevation_bias = misfit(Kind::Elevation);
+        for (i, v) in misfits.iter_mut().enumerate() {
+            if let Some(m) = median(v) {
+                system.held[i] = m;
+            }
         }
     }
     if ctls {

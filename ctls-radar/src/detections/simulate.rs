@@ -7,10 +7,11 @@ use rand_chacha::ChaCha8Rng;
 
 use super::estimate::{DetectionCovariance, detections_crlb};
 use super::{
-    Altitude, DetectionBiases, DetectionState, Detections, Dimension, Measured, Point3, TargetDetections,
+    Altitude, AngleBias, DetectionBiases, DetectionState, Detections, Dimension, Measured, Point3, Reference,
+    TargetDetections,
 };
 use crate::error::Result;
-use crate::geometry::{AzimuthBias, RangeBias, wrap_angle};
+use crate::geometry::{RangeBias, wrap_angle};
 use crate::simulate::{Scenario, standard_normal};
 
 /// How a simulated target's height is given.
@@ -22,6 +23,15 @@ pub enum AltitudeMode {
     Exact,
     /// Measured with this standard deviation (m).
     Measured(f64),
+}
+
+/// How a simulated reference target's position is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReferenceMode {
+    /// Known exactly.
+    Exact,
+    /// Reported with this σ per axis (m), the report drawn with the noise.
+    Prior(f64),
 }
 
 /// A truth, a measurement pattern and noise levels to draw
@@ -48,6 +58,16 @@ pub struct DetectionScenario {
     pub range_std: Vec<f64>,
     /// `missing[p][m]`: target `p` not detected on illuminator `m`.
     pub missing: Vec<Vec<bool>>,
+    /// Per target: its track, if any.
+    pub tracks: Vec<Option<String>>,
+    /// Per target: when it was seen (s), if given.
+    pub times: Vec<Option<f64>>,
+    /// Per target: whether it is a reference, and how its position is known.
+    pub references: Vec<Option<ReferenceMode>>,
+    /// Probability that a range sum present is a multipath ghost.
+    pub ghost_rate: f64,
+    /// A ghost's extra path (m): uniform in this interval.
+    pub ghost_extra: (f64, f64),
 }
 
 /// Heights of the paper's targets in the 3D scenario: 1.5–11 km, the
@@ -78,7 +98,84 @@ impl DetectionScenario {
             altitude: AltitudeMode::Absent,
             range_std: vec![sc.noise.bistatic_range_std; nm],
             missing: vec![vec![false; nm]; np],
+            tracks: vec![None; np],
+            times: vec![None; np],
+            references: vec![None; np],
+            ghost_rate: 0.0,
+            ghost_extra: (300.0, 3000.0),
         }
+    }
+
+    /// A window of `scans` scans, `interval` s apart, of the scenario's
+    /// targets as tracks flying level at constant velocity (150–250 m/s,
+    /// headings drawn from `seed`), centred on their positions: target
+    /// `p`'s track is `track{p}`, its azimuth (and elevation) bias is its
+    /// track's, and the bias model becomes `per_track` for the angles that
+    /// had one per target. Scan-major order (every track of scan 0, then
+    /// scan 1, …).
+    pub fn tracks(&self, scans: usize, interval: f64, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let np = self.truth.positions.len();
+        let velocity: Vec<Point3> = (0..np)
+            .map(|_| {
+                let speed = 150.0 + 100.0 * rng.random::<f64>();
+                let heading = std::f64::consts::TAU * rng.random::<f64>();
+                Point3::new(speed * heading.cos(), speed * heading.sin(), 0.0)
+            })
+            .collect();
+        let mut out = self.clone();
+        let centre = 0.5 * (scans.max(1) - 1) as f64;
+        let each = |v: &[f64]| -> Vec<f64> { (0..scans).flat_map(|_| v.iter().copied()).collect() };
+        out.truth.positions = (0..scans)
+            .flat_map(|s| {
+                let t = (s as f64 - centre) * interval;
+                self.truth
+                    .positions
+                    .iter()
+                    .zip(&velocity)
+                    .map(move |(r, v)| r + v * t)
+            })
+            .collect();
+        out.truth.azimuth_bias = each(&self.truth.azimuth_bias);
+        out.truth.elevation_bias = each(&self.truth.elevation_bias);
+        out.missing = (0..scans).flat_map(|_| self.missing.iter().cloned()).collect();
+        out.tracks = (0..scans)
+            .flat_map(|_| (0..np).map(|p| Some(format!("track{p}"))))
+            .collect();
+        out.times = (0..scans)
+            .flat_map(|s| std::iter::repeat_n(Some(s as f64 * interval), np))
+            .collect();
+        out.references = (0..scans).flat_map(|_| self.references.iter().copied()).collect();
+        let track = |b: AngleBias| {
+            if b == AngleBias::PerTarget {
+                AngleBias::PerTrack
+            } else {
+                b
+            }
+        };
+        out.biases.azimuth = track(self.biases.azimuth);
+        out.biases.elevation = track(self.biases.elevation);
+        out
+    }
+
+    /// With the first `count` targets (of each scan) as references known
+    /// as `mode` says.
+    pub fn with_references(mut self, count: usize, mode: ReferenceMode) -> Self {
+        for (p, r) in self.references.iter_mut().enumerate() {
+            let index = match &self.tracks[p] {
+                Some(name) => name.trim_start_matches("track").parse().unwrap_or(usize::MAX),
+                None => p,
+            };
+            *r = (index < count).then_some(mode);
+        }
+        self
+    }
+
+    /// With each range sum present a ghost (true + an extra path drawn from
+    /// [`ghost_extra`](Self::ghost_extra)) with probability `rate`.
+    pub fn with_ghosts(mut self, rate: f64) -> Self {
+        self.ghost_rate = rate;
+        self
     }
 
     /// The paper's geometry in 3D: illuminators on masts and hills 15–540 m
@@ -165,13 +262,13 @@ impl DetectionScenario {
     /// bias the first target's.
     pub fn effective_truth(&self) -> DetectionState {
         let mut t = self.truth.clone();
-        let angle = |v: &mut Vec<f64>, model: AzimuthBias| match model {
-            AzimuthBias::PerTarget => {}
-            AzimuthBias::Common => {
+        let angle = |v: &mut Vec<f64>, model: AngleBias| match model {
+            AngleBias::PerTarget | AngleBias::PerTrack => {}
+            AngleBias::Common => {
                 let c = v.first().copied().unwrap_or(0.0);
                 v.iter_mut().for_each(|b| *b = c);
             }
-            AzimuthBias::None => v.iter_mut().for_each(|b| *b = 0.0),
+            AngleBias::None => v.iter_mut().for_each(|b| *b = 0.0),
         };
         angle(&mut t.azimuth_bias, self.biases.azimuth);
         angle(&mut t.elevation_bias, self.biases.elevation);
@@ -219,6 +316,23 @@ impl DetectionScenario {
                 for u in t.bistatic_range.iter_mut().flatten() {
                     jitter(u);
                 }
+                if let Some(Reference {
+                    position,
+                    std: Some(s),
+                }) = &mut t.reference
+                {
+                    for k in 0..self.dimension.count() {
+                        position[k] += *s * standard_normal(&mut rng);
+                    }
+                }
+                if self.ghost_rate > 0.0 {
+                    let (lo, hi) = self.ghost_extra;
+                    for u in t.bistatic_range.iter_mut().flatten() {
+                        if rng.random::<f64>() < self.ghost_rate {
+                            u.value += lo + (hi - lo) * rng.random::<f64>();
+                        }
+                    }
+                }
                 t
             })
             .collect();
@@ -251,6 +365,15 @@ impl DetectionScenario {
                     .enumerate()
                     .map(|(m, &s)| (!self.missing[p][m]).then(|| Measured::new(0.0, s)))
                     .collect(),
+                track: self.tracks[p].clone(),
+                time: self.times[p],
+                reference: self.references[p].map(|mode| Reference {
+                    position: truth.positions[p],
+                    std: match mode {
+                        ReferenceMode::Exact => None,
+                        ReferenceMode::Prior(s) => Some(s),
+                    },
+                }),
             })
             .collect();
         let pattern = Detections::new(

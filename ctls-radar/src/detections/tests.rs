@@ -8,9 +8,9 @@ use nalgebra::DMatrix;
 use super::model::DetectionModel;
 use super::pseudo_linear;
 use super::*;
-use crate::geometry::{AzimuthBias, RangeBias};
+use crate::geometry::RangeBias;
 
-const ANGLES: [AzimuthBias; 3] = [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None];
+const ANGLES: [AngleBias; 3] = [AngleBias::PerTarget, AngleBias::Common, AngleBias::None];
 
 /// Every measurement combination of the 3D scenario: (elevation σ,
 /// altitude).
@@ -33,7 +33,7 @@ fn scenarios() -> Vec<(String, DetectionScenario)> {
     for (el, alt) in combinations() {
         for az in ANGLES {
             for elb in ANGLES {
-                if el.is_none() && elb != AzimuthBias::None {
+                if el.is_none() && elb != AngleBias::None {
                     continue;
                 }
                 for range in [RangeBias::PerTransmitter, RangeBias::None] {
@@ -226,8 +226,8 @@ fn planar_noise_free_cases_without_azimuths_are_recovered() {
 #[test]
 fn leaving_out_spent_angles_changes_nothing() {
     let biases = DetectionBiases {
-        azimuth: AzimuthBias::PerTarget,
-        elevation: AzimuthBias::PerTarget,
+        azimuth: AngleBias::PerTarget,
+        elevation: AngleBias::PerTarget,
         range: RangeBias::PerTransmitter,
     };
     for (rate, sigma) in [(0.0, 0.03), (0.3, 3.0), (0.2, 300.0)] {
