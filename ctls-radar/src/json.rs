@@ -27,6 +27,7 @@ use crate::detections::{
 };
 use crate::error::{Result, invalid};
 use crate::estimate::Estimate;
+use crate::geodesy::{Enu, Geodetic};
 use crate::geometry::{
     AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,
 };
@@ -488,6 +489,32 @@ pub enum ParsedCase {
 /// Parses and validates one case of either kind; returns it and the
 /// targets' ids. Errors name the field (`targets[1].azimuth: …`).
 pub fn parse(text: &str) -> Result<(ParsedCase, Vec<Option<String>>)> {
+    parse_presented(text).map(|(case, ids, _)| (case, ids))
+}
+
+/// How a case writes its angles and positions, for writing its result
+/// the same way.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Presentation {
+    /// Unit and zero of the angles.
+    pub angles: AnglesJson,
+    /// Under a geodetic frame: the receiver's ENU frame the case is solved
+    /// in, and the frame the covariances are written in.
+    pub geodetic: Option<GeodeticFrame>,
+}
+
+/// The two ENU frames of a geodetic case.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeodeticFrame {
+    /// ENU at the receiver: the solve's frame (angles are measured in it).
+    pub solve: Enu,
+    /// ENU at `frame.origin` (default the receiver): covariances and
+    /// `position_enu` are written in it.
+    pub output: Enu,
+}
+
+/// [`parse`], and how the case writes its angles and positions.
+pub fn parse_presented(text: &str) -> Result<(ParsedCase, Vec<Option<String>>, Presentation)> {
     // Valid input takes the plain parser; only a failure is parsed again
     // with path tracking, to name the field.
     let raw = match serde_json::from_str::<ObjectOnly<RawCase>>(text) {
@@ -558,11 +585,11 @@ fn is_version_1(case: &CaseJson) -> bool {
         && case.targets.iter().all(TargetJson::is_version_1)
 }
 
-fn classify(case: CaseJson) -> Result<(ParsedCase, Vec<Option<String>>)> {
+fn classify(case: CaseJson) -> Result<(ParsedCase, Vec<Option<String>>, Presentation)> {
     if is_version_1(&case) {
-        into_observations(case).map(|(o, ids)| (ParsedCase::Planar(o), ids))
+        into_observations(case).map(|(o, ids)| (ParsedCase::Planar(o), ids, Presentation::default()))
     } else {
-        into_detections(case).map(|(d, ids)| (ParsedCase::Detections(d), ids))
+        into_detections(case).map(|(d, ids, p)| (ParsedCase::Detections(d), ids, p))
     }
 }
 
@@ -591,7 +618,39 @@ pub fn case_to_observations(case: &CaseJson) -> Result<(Observations, Vec<Option
 
 /// Validates a parsed case of any kind as [`Detections`].
 pub fn case_to_detections(case: &CaseJson) -> Result<(Detections, Vec<Option<String>>)> {
-    into_detections(case.clone())
+    into_detections(case.clone()).map(|(d, ids, _)| (d, ids))
+}
+
+/// Latitude and longitude in range, every value finite.
+fn geodetic_point(field: impl Fn() -> String, v: &[f64]) -> Result<Geodetic> {
+    let [lat, lon, h] = v else {
+        return Err(invalid(
+            field(),
+            format!(
+                "expected [latitude_deg, longitude_deg, height_m] under a geodetic frame, got {} values",
+                v.len()
+            ),
+        ));
+    };
+    if !(lat.is_finite() && (-90.0..=90.0).contains(lat)) {
+        return Err(invalid(
+            field(),
+            format!("latitude must lie in [−90, 90] degrees, got {lat}"),
+        ));
+    }
+    if !(lon.is_finite() && (-360.0..=360.0).contains(lon)) {
+        return Err(invalid(
+            field(),
+            format!("longitude must lie in [−360, 360] degrees, got {lon}"),
+        ));
+    }
+    if !h.is_finite() {
+        return Err(invalid(
+            field(),
+            format!("height must be a finite number, got {h}"),
+        ));
+    }
+    Ok(Geodetic::new(*lat, *lon, *h))
 }
 
 fn positive(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
@@ -752,7 +811,59 @@ fn list_of(
 }
 
 /// [`case_to_detections`], moving the measurements and ids.
-fn into_detections(case: CaseJson) -> Result<(Detections, Vec<Option<String>>)> {
+fn into_detections(mut case: CaseJson) -> Result<(Detections, Vec<Option<String>>, Presentation)> {
+    let angles = case.angles.unwrap_or_default();
+    let mut presentation = Presentation {
+        angles,
+        geodetic: None,
+    };
+    if let Some(FrameJson::Geodetic { origin }) = &case.frame {
+        // Every position to ENU at the receiver, where the angles are.
+        let Some(rx) = &case.receiver else {
+            return Err(invalid("receiver", "is required under a geodetic frame"));
+        };
+        let rx = geodetic_point(|| "receiver".into(), rx)?;
+        let solve = Enu::at(&rx);
+        let output = match origin {
+            Some(o) => Enu::at(&geodetic_point(|| "frame.origin".into(), o)?),
+            None => solve,
+        };
+        presentation.geodetic = Some(GeodeticFrame { solve, output });
+        let to_enu = |field: &dyn Fn() -> String, v: &mut Vec<f64>| -> Result<()> {
+            let r = solve.from_geodetic(&geodetic_point(field, v)?);
+            *v = vec![r.x, r.y, r.z];
+            Ok(())
+        };
+        if let Some(r) = &mut case.receiver {
+            to_enu(&|| "receiver".into(), r)?;
+        }
+        for (m, q) in case.transmitters.iter_mut().enumerate() {
+            to_enu(&|| format!("transmitters[{m}]"), q)?;
+        }
+        for (p, t) in case.targets.iter_mut().enumerate() {
+            if let Some(k) = &mut t.known_position {
+                to_enu(&|| format!("targets[{p}].known_position"), k)?;
+            }
+            if t.altitude.is_some() {
+                return Err(invalid(
+                    format!("targets[{p}].altitude"),
+                    "an altitude under a geodetic frame (a height above the ellipsoid) is not supported yet: \
+                     give the case in a local frame",
+                ));
+            }
+        }
+    }
+    if angles != AnglesJson::default() {
+        let n = &mut case.noise;
+        n.azimuth_std = n.azimuth_std.map(|v| angles.magnitude_in(v));
+        n.elevation_std = n.elevation_std.map(|v| angles.magnitude_in(v));
+        for t in &mut case.targets {
+            t.azimuth = t.azimuth.map(|v| angles.azimuth_in(v));
+            t.azimuth_std = t.azimuth_std.map(|v| angles.magnitude_in(v));
+            t.elevation = t.elevation.map(|v| angles.magnitude_in(v));
+            t.elevation_std = t.elevation_std.map(|v| angles.magnitude_in(v));
+        }
+    }
     let (dim, like) = match (&case.receiver, case.transmitters.first()) {
         (Some(r), _) => (dimension_of("receiver", r)?, "the receiver"),
         (None, Some(q)) => (dimension_of("transmitters[0]", q)?, "transmitters[0]"),
@@ -924,7 +1035,7 @@ fn into_detections(case: CaseJson) -> Result<(Detections, Vec<Option<String>>)> 
         ids.push(t.id);
     }
     let case = Detections::new(dim, receiver, transmitters, targets, biases)?;
-    Ok((case, ids))
+    Ok((case, ids, presentation))
 }
 
 /// One result, as written.
@@ -1141,6 +1252,55 @@ fn coordinates(r: &Point3, dim: Dimension) -> Vec<f64> {
     }
 }
 
+/// The same case document written in `presentation`'s angle unit and
+/// zero and, under a geodetic frame, with every position as
+/// `[lat, lon, h]` (the case's positions are taken as ENU at the
+/// receiver's geodetic position). The inverse of what [`parse_presented`]
+/// reads.
+pub fn present_case(mut case: CaseJson, presentation: &Presentation) -> Result<CaseJson> {
+    let a = presentation.angles;
+    if a != AnglesJson::default() {
+        case.angles = Some(a);
+        let n = &mut case.noise;
+        n.azimuth_std = n.azimuth_std.map(|v| a.magnitude_out(v));
+        n.elevation_std = n.elevation_std.map(|v| a.magnitude_out(v));
+        for t in &mut case.targets {
+            t.azimuth = t.azimuth.map(|v| a.azimuth_out(v));
+            t.azimuth_std = t.azimuth_std.map(|v| a.magnitude_out(v));
+            t.elevation = t.elevation.map(|v| a.magnitude_out(v));
+            t.elevation_std = t.elevation_std.map(|v| a.magnitude_out(v));
+        }
+    }
+    if let Some(g) = presentation.geodetic {
+        if case.targets.iter().any(|t| t.altitude.is_some()) {
+            return Err(invalid(
+                "frame",
+                "altitudes under a geodetic frame are not supported yet",
+            ));
+        }
+        let geo = |v: &mut Vec<f64>| {
+            let r = Point3::new(v[0], v[1], v.get(2).copied().unwrap_or(0.0));
+            let p = g.solve.to_geodetic(&r);
+            *v = vec![p.latitude, p.longitude, p.height];
+        };
+        let rx = case.receiver.get_or_insert_with(|| vec![0.0, 0.0, 0.0]);
+        geo(rx);
+        for q in &mut case.transmitters {
+            geo(q);
+        }
+        for t in &mut case.targets {
+            if let Some(k) = &mut t.known_position {
+                geo(k);
+            }
+        }
+        let origin = g.output.to_geodetic(&Point3::zeros());
+        case.frame = Some(FrameJson::Geodetic {
+            origin: (g.output != g.solve).then(|| vec![origin.latitude, origin.longitude, origin.height]),
+        });
+    }
+    Ok(case)
+}
+
 /// A `locate` input document for detections, with the ranges in `form`:
 /// one noise level per kind in `noise` where every measurement shares it,
 /// otherwise a standard deviation per measurement.
@@ -1253,6 +1413,39 @@ pub struct DetectionTargetJson {
     /// The other image, when `ambiguous`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alternative: Option<DetectionAlternativeJson>,
+    /// `true` for a reference target (its position the posterior one, the
+    /// given one when exact).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<bool>,
+    /// The input track, echoed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
+    /// The input time (s), echoed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<f64>,
+    /// Under a geodetic frame: the position in ENU metres at the frame's
+    /// origin (the frame of `covariance`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_enu: Option<Vec<f64>>,
+    /// Whitened residuals (measured − modelled)/σ, under `--residuals`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residuals: Option<ResidualsJson>,
+}
+
+/// One target's whitened residuals, as written; `null` where the
+/// measurement is not present.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResidualsJson {
+    /// The azimuth's.
+    pub azimuth: Option<f64>,
+    /// The elevation's (3D cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation: Option<Option<f64>>,
+    /// The `M` range sums'.
+    pub bistatic_range: Vec<Option<f64>>,
+    /// A measured altitude's (3D cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude: Option<Option<f64>>,
 }
 
 /// The other image of an ambiguous target, as written.
@@ -1300,6 +1493,32 @@ pub fn detections_result_json(
     est: &DetectionEstimate,
     estimator: &str,
 ) -> DetectionsResultJson {
+    detections_result_json_in(case, ids, est, estimator, &Presentation::default(), false)
+}
+
+/// [`detections_result_json`] with the case's angle unit and zero and its
+/// frame, and the whitened residuals if `residuals`.
+pub fn detections_result_json_in(
+    case: &Detections,
+    ids: &[Option<String>],
+    est: &DetectionEstimate,
+    estimator: &str,
+    presentation: &Presentation,
+    residuals: bool,
+) -> DetectionsResultJson {
+    let angles = presentation.angles;
+    let geo = presentation.geodetic;
+    let write = |r: &Point3| match geo {
+        Some(g) => {
+            let p = g.solve.to_geodetic(r);
+            vec![p.latitude, p.longitude, p.height]
+        }
+        None => coordinates(r, case.dimension()),
+    };
+    // Covariances from the receiver's ENU frame to the output's.
+    let rotate = geo.map(|g| g.solve.rotation_to(&g.output));
+    let whitened = residuals.then(|| crate::detections::detection_residuals(case, &est.state));
+    let three = case.dimension() == Dimension::Three;
     let dim = case.dimension();
     let d = dim.count();
     let clamp = |v: f64| {
@@ -1319,7 +1538,10 @@ pub fn detections_result_json(
         .map(|(p, r)| {
             let covariance = match cov {
                 Some(c) => {
-                    let a = c.position(p);
+                    let a = match rotate {
+                        Some(rot) => rot * c.position(p) * rot.transpose(),
+                        None => c.position(p),
+                    };
                     (0..d)
                         .map(|i| (0..d).map(|j| clamp(a[(i, j)])).collect())
                         .collect()
@@ -1333,17 +1555,35 @@ pub fn detections_result_json(
                     .iter()
                     .find(|a| a.target == p)
                     .map(|a| DetectionAlternativeJson {
-                        position: coordinates(&a.alternative, dim),
+                        position: write(&a.alternative),
                         cost_increase: finite_or_zero(a.cost_increase),
                     });
+            let t = &case.targets()[p];
             DetectionTargetJson {
                 id: ids.get(p).cloned().flatten(),
-                position: coordinates(r, dim),
-                azimuth_bias: est.state.azimuth_bias[p],
-                elevation_bias: elevation_modelled.then(|| est.state.elevation_bias[p]),
+                position: write(r),
+                azimuth_bias: angles.azimuth_bias_out(est.state.azimuth_bias[p]),
+                elevation_bias: elevation_modelled.then(|| angles.magnitude_out(est.state.elevation_bias[p])),
                 covariance,
                 ambiguous: alternative.is_some().then_some(true),
                 alternative,
+                reference: t.reference.is_some().then_some(true),
+                track: t.track.clone(),
+                time: t.time,
+                position_enu: geo.map(|g| {
+                    let e = g.output.from_ecef(&g.solve.to_ecef(r));
+                    vec![e.x, e.y, e.z]
+                }),
+                residuals: whitened.as_ref().map(|w| {
+                    let w = &w[p];
+                    let f = |v: Option<f64>| v.map(finite_or_zero);
+                    ResidualsJson {
+                        azimuth: f(w.azimuth),
+                        elevation: three.then(|| f(w.elevation)),
+                        bistatic_range: w.bistatic_range.iter().map(|v| f(*v)).collect(),
+                        altitude: three.then(|| f(w.altitude)),
+                    }
+                }),
             }
         })
         .collect();
@@ -1364,11 +1604,11 @@ pub fn detections_result_json(
             estimator: estimator.to_string(),
             range_bias_std,
             azimuth_bias_std: (0..np)
-                .map(|p| cov.map_or(0.0, |c| clamp(c.azimuth_bias_std(p))))
+                .map(|p| angles.magnitude_out(cov.map_or(0.0, |c| clamp(c.azimuth_bias_std(p)))))
                 .collect(),
             elevation_bias_std: elevation_modelled.then(|| {
                 (0..np)
-                    .map(|p| cov.map_or(0.0, |c| clamp(c.elevation_bias_std(p))))
+                    .map(|p| angles.magnitude_out(cov.map_or(0.0, |c| clamp(c.elevation_bias_std(p)))))
                     .collect()
             }),
             warnings: est.warnings.clone(),

@@ -56,9 +56,9 @@ pub use covariance::RadarCovariance;
 pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
 pub use detections::{
     Altitude, AltitudeMode, AngleBias, DetectionBiases, DetectionCovariance, DetectionEstimate,
-    DetectionOptions, DetectionScenario, DetectionState, Detections, Dimension, Measured, MirrorChoice,
-    Point3, Reference, ReferenceMode, TargetDetections, detection_counts, detections_crlb, locate_detections,
-    refine_detections,
+    DetectionOptions, DetectionScenario, DetectionState, Detections, Dimension, Loss, Measured, MirrorChoice,
+    Point3, Reference, ReferenceMode, TargetDetections, TargetResiduals, detection_counts,
+    detection_residuals, detections_crlb, locate_detections, refine_detections,
 };
 pub use error::{RadarError, Result};
 pub use estimate::{

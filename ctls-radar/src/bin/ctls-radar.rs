@@ -10,9 +10,9 @@ use ctls_radar::ctls_core::{Weighting, Workspace};
 use ctls_radar::json::ParsedCase;
 use ctls_radar::json::{self, CaseJson};
 use ctls_radar::{
-    AltitudeMode, DetectionOptions, DetectionScenario, Detections, Dimension, DoaForm, LocateOptions,
-    NoiseLevels, PipelineOptions, RadarError, RandomScenario, Refinement, Scenario, locate_detections,
-    locate_in,
+    AltitudeMode, DetectionOptions, DetectionScenario, Detections, Dimension, DoaForm, LocateOptions, Loss,
+    NoiseLevels, PipelineOptions, RadarError, RandomScenario, ReferenceMode, Refinement, Scenario,
+    locate_detections, locate_in,
 };
 use rayon::prelude::*;
 use serde::Serialize;
@@ -116,6 +116,34 @@ struct LocateArgs {
     /// Indent the output (single case only).
     #[arg(long)]
     pretty: bool,
+    /// Loss on the whitened residuals in the ML refinement (robust ones
+    /// for multipath ghosts).
+    #[arg(long, value_enum, default_value = "linear")]
+    loss: LossArg,
+    /// Scale of a robust loss, in σ (default 1.5 for Huber, 2.4 for
+    /// Cauchy).
+    #[arg(long)]
+    loss_scale: Option<f64>,
+    /// Add each target's whitened residuals to the output.
+    #[arg(long)]
+    residuals: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum LossArg {
+    /// e²: maximum likelihood under Gaussian noise.
+    Linear,
+    /// Huber's loss.
+    Huber,
+    /// Cauchy's loss.
+    Cauchy,
+}
+
+/// Everything a solve needs from the command line.
+struct Run {
+    options: LocateOptions,
+    loss: Loss,
+    residuals: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -181,6 +209,33 @@ struct SimulateArgs {
     /// In 3D, every sensor on the ground plane z = 0.
     #[arg(long)]
     coplanar: bool,
+    /// Scans of the targets as tracks flying level at constant velocity
+    /// (angle biases then per track).
+    #[arg(long, default_value_t = 1)]
+    scans: usize,
+    /// Time between scans (s).
+    #[arg(long, default_value_t = 10.0)]
+    interval: f64,
+    /// The first K targets (tracks) are references of known position.
+    #[arg(long, default_value_t = 0)]
+    references: usize,
+    /// σ of a reference's reported position (m; default exact).
+    #[arg(long)]
+    reference_std: Option<f64>,
+    /// Probability that a range sum is a multipath ghost (300–3000 m of
+    /// extra path).
+    #[arg(long, default_value_t = 0.0)]
+    ghost_rate: f64,
+    /// Write positions as [lat, lon, h] on WGS84, the receiver at
+    /// `LAT,LON,H` (3D only).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    geodetic: Option<Vec<f64>>,
+    /// Write angles in degrees.
+    #[arg(long)]
+    degrees: bool,
+    /// Write azimuths clockwise from north.
+    #[arg(long)]
+    compass: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -203,6 +258,13 @@ impl SimulateArgs {
             || self.noise_spread.is_some()
             || self.elevation_std.is_some()
             || self.coplanar
+            || self.scans != 1
+            || self.references > 0
+            || self.reference_std.is_some()
+            || self.ghost_rate > 0.0
+            || self.geodetic.is_some()
+            || self.degrees
+            || self.compass
     }
 }
 
@@ -212,6 +274,25 @@ enum Outcome {
     Converged = 0,
     NotConverged = 1,
     Invalid = 2,
+}
+
+fn run_options(args: &LocateArgs) -> Result<Run, String> {
+    let loss = match (args.loss, args.loss_scale) {
+        (LossArg::Linear, None) => Loss::Linear,
+        (LossArg::Linear, Some(_)) => return Err("--loss-scale: needs --loss huber or cauchy".into()),
+        (LossArg::Huber, k) => Loss::Huber(k.unwrap_or(1.5)),
+        (LossArg::Cauchy, k) => Loss::Cauchy(k.unwrap_or(2.4)),
+    };
+    if let Loss::Huber(k) | Loss::Cauchy(k) = loss
+        && !(k.is_finite() && k > 0.0)
+    {
+        return Err(format!("--loss-scale: must be a positive number of σ, got {k}"));
+    }
+    Ok(Run {
+        options: options(args),
+        loss,
+        residuals: args.residuals,
+    })
 }
 
 fn options(args: &LocateArgs) -> LocateOptions {
@@ -265,13 +346,16 @@ enum Written {
 }
 
 /// Solves one case; the error is the one-line message.
-fn solve(
-    text: &str,
-    options: &LocateOptions,
-    name: &str,
-    workspace: &mut Workspace,
-) -> Result<(Written, Outcome), String> {
-    let (case, ids) = json::parse(text).map_err(|e| e.to_string())?;
+fn solve(text: &str, run: &Run, name: &str, workspace: &mut Workspace) -> Result<(Written, Outcome), String> {
+    let options = &run.options;
+    let (case, ids, presentation) = json::parse_presented(text).map_err(|e| e.to_string())?;
+    // A robust loss and the residuals are the detections estimator's.
+    let case = match case {
+        ParsedCase::Planar(obs) if !run.loss.is_linear() || run.residuals => {
+            ParsedCase::Detections(Detections::from_observations(&obs))
+        }
+        other => other,
+    };
     let (out, converged) = match case {
         ParsedCase::Planar(obs) => {
             let est = locate_in(&obs, options, workspace).map_err(|e: RadarError| e.to_string())?;
@@ -290,8 +374,9 @@ fn solve(
             let mut o = DetectionOptions::default();
             o.solver = options.pipeline.solver.clone();
             o.allow_ambiguous = options.allow_ambiguous;
+            o.loss = run.loss;
             let est = locate_detections(&case, &o).map_err(|e| e.to_string())?;
-            let out = json::detections_result_json(&case, &ids, &est, "ml");
+            let out = json::detections_result_json_in(&case, &ids, &est, "ml", &presentation, run.residuals);
             let converged = out.diagnostics.converged;
             (Written::Detections(out), converged)
         }
@@ -346,7 +431,13 @@ fn one_line(msg: &str) -> String {
 }
 
 fn run_locate(args: &LocateArgs) -> Outcome {
-    let options = options(args);
+    let options = match run_options(args) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            return Outcome::Invalid;
+        }
+    };
     let name = estimator_name(args);
     if args.batch {
         return run_batch(args, &options, name);
@@ -414,7 +505,7 @@ fn batch_line(raw: &[u8]) -> Result<&str, String> {
     }
 }
 
-fn run_batch(args: &LocateArgs, options: &LocateOptions, name: &str) -> Outcome {
+fn run_batch(args: &LocateArgs, options: &Run, name: &str) -> Outcome {
     let mut input: Box<dyn BufRead> = match args.file.as_ref() {
         Some(p) if p.as_os_str() != "-" => match std::fs::File::open(p) {
             Ok(f) => Box::new(std::io::BufReader::new(f)),
@@ -689,6 +780,50 @@ fn simulate_detections(args: &SimulateArgs, scenario: &Scenario) -> Result<(), S
         s = s.with_noise_spread(k);
     }
     s = s.with_missing_pattern(args.missing_rate, args.seed);
+    if args.scans == 0 || !(args.interval.is_finite() && args.interval > 0.0) {
+        return Err("--scans must be at least 1 and --interval a positive number of seconds".into());
+    }
+    if args.scans > 1 {
+        s = s.tracks(args.scans, args.interval, args.seed);
+    }
+    if args.references > 0 {
+        let mode = match args.reference_std {
+            None => ReferenceMode::Exact,
+            Some(v) if v.is_finite() && v > 0.0 => ReferenceMode::Prior(v),
+            Some(_) => return Err("--reference-std must be a positive finite number".into()),
+        };
+        s = s.with_references(args.references, mode);
+    }
+    if !(0.0..1.0).contains(&args.ghost_rate) {
+        return Err("--ghost-rate must lie in [0, 1)".into());
+    }
+    s = s.with_ghosts(args.ghost_rate);
+    let mut presentation = json::Presentation::default();
+    if args.degrees {
+        presentation.angles.unit = json::AngleUnit::Deg;
+    }
+    if args.compass {
+        presentation.angles.azimuth = json::AzimuthZero::CwFromNorth;
+    }
+    if let Some(g) = &args.geodetic {
+        if args.dim != 3 {
+            return Err("--geodetic needs --dim 3".into());
+        }
+        if !(g.len() == 3 && g.iter().all(|v| v.is_finite()) && (-90.0..=90.0).contains(&g[0])) {
+            return Err("--geodetic: LAT,LON,H with the latitude in [−90, 90]".into());
+        }
+        let origin = ctls_radar::geodesy::Geodetic::new(g[0], g[1], g[2]);
+        // The scenario's frame becomes ENU at the receiver.
+        let shift = s.receiver;
+        s.receiver -= shift;
+        s.transmitters.iter_mut().for_each(|q| *q -= shift);
+        s.truth.positions.iter_mut().for_each(|r| *r -= shift);
+        let enu = ctls_radar::geodesy::Enu::at(&origin);
+        presentation.geodetic = Some(json::GeodeticFrame {
+            solve: enu,
+            output: enu,
+        });
+    }
     let case = s.observe(args.seed).map_err(|e| e.to_string())?;
     let ids: Vec<Option<String>> = (0..case.target_count())
         .map(|p| Some(format!("t{}", p + 1)))
@@ -702,16 +837,28 @@ fn simulate_detections(args: &SimulateArgs, scenario: &Scenario) -> Result<(), S
     };
     let dim = case.dimension().count();
     let truth = s.effective_truth();
+    let a = presentation.angles;
     let out = SimulatedDetections {
-        case: json::detections_case_json(&case, &ids, form),
+        case: json::present_case(json::detections_case_json(&case, &ids, form), &presentation)
+            .map_err(|e| e.to_string())?,
         truth: args.truth.then(|| DetectionTruthJson {
             positions: truth
                 .positions
                 .iter()
-                .map(|r| r.iter().take(dim).copied().collect())
+                .map(|r| match presentation.geodetic {
+                    Some(g) => {
+                        let p = g.solve.to_geodetic(r);
+                        vec![p.latitude, p.longitude, p.height]
+                    }
+                    None => r.iter().take(dim).copied().collect(),
+                })
                 .collect(),
-            azimuth_bias: truth.azimuth_bias.clone(),
-            elevation_bias: truth.elevation_bias.clone(),
+            azimuth_bias: truth
+                .azimuth_bias
+                .iter()
+                .map(|&b| a.azimuth_bias_out(b))
+                .collect(),
+            elevation_bias: truth.elevation_bias.iter().map(|&b| a.magnitude_out(b)).collect(),
             range_bias: truth.range_bias.clone(),
         }),
     };

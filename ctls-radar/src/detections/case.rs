@@ -440,6 +440,11 @@ impl Detections {
         (r - self.transmitters[m]).norm() + (r - self.receiver).norm()
     }
 
+    /// The height of `r` as an altitude measures it (its `z`).
+    pub fn height_of(&self, r: &Point3) -> f64 {
+        r.z
+    }
+
     /// Azimuth and elevation of `r` seen from the receiver.
     pub fn angles_of(&self, r: &Point3) -> (f64, f64) {
         let d = r - self.receiver;

@@ -6,7 +6,8 @@ use ctls_core::{CovarianceError, CtlsError, Curvature, SolverOptions, Terminatio
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::model::{DetectionModel, DetectionUnknowns, Kind, median};
-use super::pseudo_linear::linear_start;
+use super::pseudo_linear::{linear_start, robust_weights};
+use super::robust::Loss;
 use super::{Altitude, DetectionState, Detections, Dimension, Point3};
 use crate::error::{RadarError, Result};
 use crate::estimate::{EstimateReport, MIRROR_COST_THRESHOLD, Stage, StageReport};
@@ -36,6 +37,11 @@ pub struct DetectionOptions {
     /// (the rules for mirror images and restarts need the ML solve, and are
     /// off with it).
     pub ml_refinement: bool,
+    /// The loss on the whitened residuals (default the plain `e²`). A
+    /// robust one is minimised by IRLS after the first ML solve; the
+    /// restarts, which judge a basin by the χ² of the plain cost, are not
+    /// tried under it (module docs of `robust`).
+    pub loss: Loss,
 }
 
 impl Default for DetectionOptions {
@@ -46,6 +52,7 @@ impl Default for DetectionOptions {
             start_rounds: 4,
             ctls_step: false,
             ml_refinement: true,
+            loss: Loss::Linear,
         }
     }
 }
@@ -334,6 +341,7 @@ fn refit_targets(model: &DetectionModel<'_>, x: &mut [f64], from_candidates: boo
 fn pseudo_linear_start(
     model: &DetectionModel<'_>,
     ctls: bool,
+    loss: Loss,
     ws: &mut Workspace,
 ) -> Option<(Vec<f64>, Option<ctls_core::Report>)> {
     let u = &model.unknowns;
@@ -343,7 +351,7 @@ fn pseudo_linear_start(
             c[c.len() / 2]
         })
         .collect();
-    let ls = linear_start(model, &rays, ctls, ws)?;
+    let ls = linear_start(model, &rays, ctls, loss, ws)?;
     let mut x = vec![0.0; u.len()];
     for (p, r) in ls.positions.iter().enumerate() {
         for (k, i) in u.position_indices(p).enumerate() {
@@ -791,6 +799,50 @@ fn restart(
     Ok(best)
 }
 
+/// IRLS rounds at most; each is a warm-started Newton solve.
+const IRLS_ROUNDS: usize = 30;
+
+/// Minimises the robust cost `Σ ρ(e)` from `x0` by iteratively
+/// reweighted least squares (module docs of `robust`): returns the last
+/// solve and the weighted model it solved.
+fn irls<'a>(
+    model: &DetectionModel<'a>,
+    x0: &[f64],
+    options: &DetectionOptions,
+    stages: &mut Vec<StageReport>,
+    ws: &mut Workspace,
+) -> Result<(ctls_core::Solution, DetectionModel<'a>)> {
+    let loss = options.loss;
+    let mut weights = robust_weights(model, x0, loss);
+    let mut weighted = model.with_weights(&weights);
+    let mut solution = solve(&weighted, x0, &options.solver, ws)?;
+    stages.push(StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: stages.len(),
+        report: solution.report.clone(),
+    });
+    for _ in 1..IRLS_ROUNDS {
+        let next = robust_weights(model, &solution.x, loss);
+        let change = next
+            .iter()
+            .zip(&weights)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        weights = next;
+        if change < 1e-3 {
+            break;
+        }
+        weighted = model.with_weights(&weights);
+        solution = solve(&weighted, &solution.x, &options.solver, ws)?;
+        stages.push(StageReport {
+            stage: Stage::MaximumLikelihood,
+            pass: stages.len(),
+            report: solution.report.clone(),
+        });
+    }
+    Ok((solution, weighted))
+}
+
 /// Estimates the positions and biases of a [`Detections`] case by
 /// maximum likelihood on the exact model (module docs).
 ///
@@ -803,14 +855,17 @@ fn restart(
 /// (unless `allow_ambiguous`); [`RadarError::Stage`] if the solver cannot
 /// start.
 pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Result<DetectionEstimate> {
-    let model = DetectionModel::new(case);
-    check_counts(&model)?;
+    options.loss.check()?;
+    let plain = DetectionModel::new(case);
+    check_counts(&plain)?;
+    let mut weighted = None;
+    let model = &plain;
     let mut ws = Workspace::new();
     let u = &model.unknowns;
-    let (n, l) = (ctls_core::SeparableProblem::equations(&model), u.len());
+    let (n, l) = (ctls_core::SeparableProblem::equations(model), u.len());
     let mut stages = Vec::new();
     let run = |x0: &[f64], stages: &mut Vec<StageReport>, ws: &mut Workspace| {
-        let solution = solve(&model, x0, &options.solver, ws)?;
+        let solution = solve(model, x0, &options.solver, ws)?;
         stages.push(StageReport {
             stage: Stage::MaximumLikelihood,
             pass: stages.len(),
@@ -818,7 +873,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
         });
         Ok::<_, RadarError>(solution)
     };
-    let started = pseudo_linear_start(&model, options.ctls_step, &mut ws);
+    let started = pseudo_linear_start(model, options.ctls_step, options.loss, &mut ws);
     if let Some((_, Some(r))) = &started {
         stages.push(StageReport {
             stage: Stage::Ctls,
@@ -828,39 +883,78 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     }
     let linear = started.map(|s| s.0);
     if !options.ml_refinement {
-        let x0 = linear.unwrap_or_else(|| coordinate_start(&model, options.start_rounds));
-        return start_as_estimate(&model, &x0, stages, options);
+        let x0 = linear.unwrap_or_else(|| coordinate_start(model, options.start_rounds));
+        return start_as_estimate(model, &x0, stages, options);
     }
-    let mut solution = match &linear {
-        Some(x0) => run(x0, &mut stages, &mut ws)?,
-        None => run(
-            &coordinate_start(&model, options.start_rounds),
-            &mut stages,
-            &mut ws,
-        )?,
-    };
-    // The pseudo-linear system cannot see what only the angles decide (the
-    // side of a sensors' line or plane): where its start ends singular or
-    // in another basin, the block-coordinate start, which follows each
-    // measured ray, is tried too.
-    let poor = |s: &ctls_core::Solution| s.covariance.is_err() || implausible(s.cost, n - l);
-    if linear.is_some() && poor(&solution) {
-        let other = run(
-            &coordinate_start(&model, options.start_rounds),
-            &mut stages,
-            &mut ws,
-        )?;
-        if !poor(&other) && (poor(&solution) || other.cost < solution.cost) {
-            solution = other;
+    let mut solution;
+    if options.loss.is_linear() {
+        solution = match &linear {
+            Some(x0) => run(x0, &mut stages, &mut ws)?,
+            None => run(
+                &coordinate_start(model, options.start_rounds),
+                &mut stages,
+                &mut ws,
+            )?,
+        };
+        // The pseudo-linear system cannot see what only the angles decide
+        // (the side of a sensors' line or plane): where its start ends
+        // singular or in another basin, the block-coordinate start, which
+        // follows each measured ray, is tried too.
+        let poor = |s: &ctls_core::Solution| s.covariance.is_err() || implausible(s.cost, n - l);
+        if linear.is_some() && poor(&solution) {
+            let other = run(
+                &coordinate_start(model, options.start_rounds),
+                &mut stages,
+                &mut ws,
+            )?;
+            if !poor(&other) && (poor(&solution) || other.cost < solution.cost) {
+                solution = other;
+            }
         }
+        if implausible(solution.cost, n - l) {
+            solution = restart(&plain, solution, &mut stages, options, &mut ws)?;
+        }
+    } else {
+        // Outliers make every plain cost implausible, so the χ² rules are
+        // not used; IRLS runs from the (reweighted) start.
+        let x0 = match &linear {
+            Some(x0) => x0.clone(),
+            None => coordinate_start(model, options.start_rounds),
+        };
+        let (mut s, mut m) = irls(&plain, &x0, options, &mut stages, &mut ws)?;
+        // The weights of a target at its wrong image discount the rows that
+        // would say so: each target's reflection is judged by the robust
+        // cost itself, and IRLS runs again if one is better.
+        let plane = sensors_plane(case);
+        let rx = *case.receiver();
+        let mut x = s.x.clone();
+        let mut moved = false;
+        for p in 0..u.targets() {
+            if u.position_count(p) == 0 || case.targets()[p].reference.is_some() {
+                continue;
+            }
+            let r = u.position(p, &x);
+            let here = plain.target_robust_cost(p, &r, &x, options.loss);
+            let (reflected, _) = reflect(&r, &rx, plane);
+            let (other, cost) = plain.fit_target_robust(p, reflected, &x, options.loss);
+            if cost < here - 1e-9 * (1.0 + here) {
+                for (k, i) in u.position_indices(p).enumerate() {
+                    x[i] = other[k];
+                }
+                moved = true;
+            }
+        }
+        if moved {
+            (s, m) = irls(&plain, &x, options, &mut stages, &mut ws)?;
+        }
+        solution = s;
+        weighted = Some(m);
     }
-    if implausible(solution.cost, n - l) {
-        solution = restart(&model, solution, &mut stages, options, &mut ws)?;
-    }
+    let model = weighted.as_ref().unwrap_or(&plain);
     let plane = sensors_plane(case);
     let rx = *case.receiver();
     let mut warnings = Vec::new();
-    let findings = settle_mirrors(&model, &mut solution, &mut stages, plane, options, &mut ws)?;
+    let findings = settle_mirrors(model, &mut solution, &mut stages, plane, options, &mut ws)?;
     let mut ambiguities = Vec::new();
     // Targets whose covariance spans their other position.
     let mut widen = Vec::new();
@@ -946,7 +1040,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
         }
     }
     let mut state = u.unpack(&solution.x, &rx);
-    let recovered = recover_spent_biases(&model, &mut state);
+    let recovered = recover_spent_biases(model, &mut state);
     let mut covariance = covariance_of(&solution.covariance, u);
     if let Ok(c) = &mut covariance {
         c.recovered = recovered;

@@ -30,6 +30,7 @@ mod case;
 mod estimate;
 mod model;
 mod pseudo_linear;
+mod robust;
 mod simulate;
 #[cfg(test)]
 mod tests;
@@ -38,6 +39,7 @@ pub use estimate::{
     DetectionCovariance, DetectionEstimate, DetectionOptions, MirrorChoice, detection_counts,
     detections_crlb, locate_detections, refine_detections,
 };
+pub use robust::{Loss, TargetResiduals, detection_residuals};
 pub use simulate::{AltitudeMode, DetectionScenario, ReferenceMode};
 
 pub use case::{

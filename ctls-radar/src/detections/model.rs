@@ -17,6 +17,7 @@
 use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
 use nalgebra::{Matrix3, Vector3};
 
+use super::robust::Loss;
 use super::{Altitude, AngleBias, DetectionState, Detections, Dimension, Point3, TargetDetections};
 use crate::geometry::{RangeBias, wrap_angle};
 
@@ -469,6 +470,29 @@ impl<'a> DetectionModel<'a> {
         }
     }
 
+    /// The same model with row `i`'s variance divided by `weights[i]`
+    /// (the weighted LS of one IRLS step).
+    pub fn with_weights(&self, weights: &[f64]) -> Self {
+        let mut m = self.clone();
+        for (row, w) in m.rows.iter_mut().zip(weights) {
+            row.variance /= *w;
+        }
+        m
+    }
+
+    /// Every row's whitened residual `(measured − model)/σ` at `x`.
+    pub fn whitened(&self, x: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.rows.len());
+        for p in 0..self.unknowns.targets() {
+            let at = TargetAt::new(&self.unknowns.position(p, x));
+            for spec in self.target_rows(p) {
+                let b = self.bias_of(p, spec.kind).map_or(0.0, |i| x[i]);
+                out.push(self.terms_at(spec, &at, b).residual / spec.variance.sqrt());
+            }
+        }
+        out
+    }
+
     pub fn case(&self) -> &Detections {
         self.case
     }
@@ -476,6 +500,11 @@ impl<'a> DetectionModel<'a> {
     /// Transmitter `m` relative to the receiver.
     pub fn q(&self, m: usize) -> Vector3<f64> {
         self.q[m]
+    }
+
+    /// The index of target `p`'s first row.
+    pub fn row_start(&self, p: usize) -> usize {
+        self.block_rows[p]
     }
 
     /// Target `p`'s rows.
@@ -603,6 +632,42 @@ impl<'a> DetectionModel<'a> {
             (_, None) => push_row(out, [ip, ip + 1, ip + 2], &t, false),
             (_, Some(b)) => push_row(out, [ip, ip + 1, ip + 2, b], &t, true),
         }
+    }
+
+    /// Target `p`'s robust cost `Σ ρ(res/σ)` at `r` with the biases of
+    /// `x` (rows as in [`target_cost`](Self::target_cost)).
+    pub fn target_robust_cost(&self, p: usize, r: &Vector3<f64>, x: &[f64], loss: Loss) -> f64 {
+        self.target_rows(p)
+            .iter()
+            .filter(|s| !self.unknowns.own_angle_bias(p, s.kind))
+            .map(|s| {
+                let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                loss.rho(self.terms(s, r, b).residual / s.variance.sqrt())
+            })
+            .sum()
+    }
+
+    /// Target `p`'s position fitted alone under a robust loss, the biases
+    /// of `x` held: IRLS rounds of [`fit_target`](Self::fit_target).
+    /// Returns the position and its robust cost.
+    pub fn fit_target_robust(
+        &self,
+        p: usize,
+        start: Vector3<f64>,
+        x: &[f64],
+        loss: Loss,
+    ) -> (Vector3<f64>, f64) {
+        let mut r = start;
+        let rows = self.row_start(p)..self.row_start(p) + self.target_rows(p).len();
+        for _ in 0..6 {
+            let mut weights = vec![1.0; self.rows.len()];
+            for (i, s) in rows.clone().zip(self.target_rows(p)) {
+                let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                weights[i] = loss.weight(self.terms(s, &r, b).residual / s.variance.sqrt());
+            }
+            r = self.with_weights(&weights).fit_target(p, r, x, 30).0;
+        }
+        (r, self.target_robust_cost(p, &r, x, loss))
     }
 
     /// Target `p`'s cost `Σ res²/σ²` at relative position `r` with the

@@ -31,12 +31,15 @@ use ctls_core::{
 use nalgebra::Vector3;
 
 use super::model::{DetectionModel, Kind, median};
+use super::robust::Loss;
 use crate::geometry::RangeBias;
 
 /// One row of the system: target, kind, measured value, its noise σ.
 #[derive(Debug, Clone, Copy)]
 struct Equation {
     target: usize,
+    /// The exact model's row of the same measurement.
+    row: usize,
     kind: Kind,
     value: f64,
     std: f64,
@@ -67,6 +70,8 @@ pub(super) struct System<'a> {
     /// Per target: the position of a reference (exact, or its prior's
     /// mean), which the system leaves out.
     reference: Vec<Option<Vector3<f64>>>,
+    /// IRLS weights of a robust loss, by the exact model's rows.
+    weights: Vec<f64>,
 }
 
 impl System<'_> {
@@ -153,8 +158,9 @@ impl SeparableProblem for System<'_> {
     }
 
     fn noise_variance(&self, row: usize) -> f64 {
-        let s = self.row_std(&self.equations[row]);
-        s * s
+        let e = &self.equations[row];
+        let s = self.row_std(e);
+        s * s / self.weights[e.row]
     }
 
     fn is_linear(&self) -> bool {
@@ -398,6 +404,19 @@ pub(crate) struct LinearStart {
 
 /// Passes of the linearised solve.
 const PASSES: usize = 3;
+/// Passes of the start under a robust loss.
+const ROBUST_PASSES: usize = 10;
+
+/// IRLS weights of `loss` at `x` on the exact model's whitened residuals,
+/// scaled by their MAD (never below the noise): from a start the outliers
+/// dragged, the good rows' residuals are large too, and only the worst
+/// rows should lose weight at first.
+pub(crate) fn robust_weights(model: &DetectionModel<'_>, x: &[f64], loss: Loss) -> Vec<f64> {
+    let e = model.whitened(x);
+    let mut abs: Vec<f64> = e.iter().map(|v| v.abs()).collect();
+    let scale = (1.4826 * median(&mut abs).unwrap_or(0.0)).max(1.0);
+    e.iter().map(|&e| loss.weight(e / scale)).collect()
+}
 
 /// Solves the pseudo-linear system in [`PASSES`] passes from `first`
 /// (relative positions, range biases 0). `None` when the system is too
@@ -432,11 +451,12 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
         let held = u.z_fixed[p].or((!measured).then(|| first[p].z));
         z_held.push(held);
         sizes.push(if held.is_some() { 3 } else { 4 });
-        for s in model.target_rows(p) {
+        for (j, s) in model.target_rows(p).iter().enumerate() {
             if u.own_angle_bias(p, s.kind) {
                 continue;
             }
             equations.push(Equation {
+                row: model.row_start(p) + j,
                 target: p,
                 kind: s.kind,
                 value: s.value,
@@ -476,6 +496,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
         horizontal0: first.iter().map(|r| r.x.hypot(r.y)).collect(),
         held: vec![0.0; u.len()],
         reference,
+        weights: vec![1.0; ctls_core::SeparableProblem::equations(model)],
     })
 }
 
@@ -483,6 +504,7 @@ pub(crate) fn linear_start(
     model: &DetectionModel<'_>,
     first: &[Vector3<f64>],
     ctls: bool,
+    loss: Loss,
     ws: &mut Workspace,
 ) -> Option<LinearStart> {
     let u = &model.unknowns;
@@ -497,7 +519,11 @@ pub(crate) fn linear_start(
     let mut positions = first.to_vec();
     let x0 = vec![0.0; next];
     let mut last = Vec::new();
-    for _ in 0..PASSES {
+    // Under a robust loss, more passes, each reweighting the rows by the
+    // exact model's whitened residuals there (the ghosts a plain start
+    // would follow are weighted down before the ML solve sees them).
+    let passes = if loss.is_linear() { PASSES } else { ROBUST_PASSES };
+    for pass in 0..passes {
         let solution = solver.solve_separable_in(&system, &x0, ws).ok()?;
         last.clone_from(&solution.x);
         let x = &solution.x;
@@ -534,6 +560,20 @@ pub(crate) fn linear_start(
             if let Some(m) = median(v) {
                 system.held[i] = m;
             }
+        }
+        if !loss.is_linear() && pass + 1 < passes {
+            let mut xm = system.held.clone();
+            for (p, r) in positions.iter().enumerate() {
+                for (k, i) in u.position_indices(p).enumerate() {
+                    xm[i] = r[k];
+                }
+            }
+            for (m, d) in system.delta.iter().enumerate() {
+                if let (Some(i), Some(_)) = (u.range_bias(m), d) {
+                    xm[i] = system.delta0[m];
+                }
+            }
+            system.weights = robust_weights(model, &xm, loss);
         }
     }
     if ctls {

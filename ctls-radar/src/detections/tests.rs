@@ -7,6 +7,7 @@ use nalgebra::DMatrix;
 
 use super::model::DetectionModel;
 use super::pseudo_linear;
+use super::simulate::ReferenceMode;
 use super::*;
 use crate::geometry::RangeBias;
 
@@ -343,4 +344,134 @@ fn ctls_rows_agree_with_finite_differences() {
         );
         assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
     }
+}
+
+/// Positions and biases of `est` against the truth of `s` (noise free).
+fn assert_recovered(name: &str, s: &DetectionScenario, case: &Detections, est: &DetectionEstimate) {
+    let truth = s.effective_truth();
+    for (p, r) in truth.positions.iter().enumerate() {
+        let d = (est.state.positions[p] - r).norm();
+        assert!(
+            d <= 1e-8 * (r - case.receiver()).norm(),
+            "{name}: target {p} off by {d:.3e}"
+        );
+        assert!(
+            (est.state.azimuth_bias[p] - truth.azimuth_bias[p]).abs() < 1e-9,
+            "{name}: az {p}"
+        );
+        assert!(
+            (est.state.elevation_bias[p] - truth.elevation_bias[p]).abs() < 1e-9,
+            "{name}: el {p}"
+        );
+    }
+    for (m, b) in truth.range_bias.iter().enumerate() {
+        let (b, e) = (b.unwrap_or(0.0), est.state.range_bias[m].unwrap_or(0.0));
+        assert!((b - e).abs() < 1e-6, "{name}: range bias {m}: {e} vs {b}");
+    }
+}
+
+fn tight() -> DetectionOptions {
+    DetectionOptions {
+        solver: {
+            let mut o = SolverOptions::default();
+            o.gradient_tolerance = 1e-12;
+            o
+        },
+        ..DetectionOptions::default()
+    }
+}
+
+#[test]
+fn noise_free_track_windows_and_references_are_recovered() {
+    let base = DetectionScenario::paper_3d().with_biases(DetectionBiases {
+        azimuth: AngleBias::PerTarget,
+        elevation: AngleBias::PerTarget,
+        range: RangeBias::PerTransmitter,
+    });
+    let mut cases = vec![
+        ("5 scans", base.tracks(5, 10.0, 3)),
+        ("1 scan of tracks", base.tracks(1, 10.0, 3)),
+        (
+            "2 exact references",
+            base.clone().with_references(2, ReferenceMode::Exact),
+        ),
+        (
+            "3 prior references",
+            base.clone().with_references(3, ReferenceMode::Prior(20.0)),
+        ),
+        (
+            "5 scans, 1 exact reference track",
+            base.tracks(5, 10.0, 3).with_references(1, ReferenceMode::Exact),
+        ),
+        ("planar, 2 exact references", {
+            DetectionScenario::from_scenario(&crate::Scenario::paper())
+                .with_references(2, ReferenceMode::Exact)
+        }),
+    ];
+    for (name, s) in &mut cases {
+        for rate in [0.0, 0.3] {
+            let s = s.clone().with_missing_rate(rate);
+            let case = s.noise_free().expect("valid");
+            let est = locate_detections(&case, &tight()).unwrap_or_else(|e| panic!("{name} {rate}: {e}"));
+            assert!(est.report.converged, "{name} {rate}");
+            assert_recovered(&format!("{name} missing {rate}"), &s, &case, &est);
+        }
+    }
+}
+
+#[test]
+fn exact_references_remove_their_positions_from_the_unknowns_and_tighten_the_bound() {
+    let base = DetectionScenario::paper_3d();
+    let plain = base.noise_free().expect("valid");
+    let (n0, l0) = detection_counts(&plain);
+    let refs = base.clone().with_references(2, ReferenceMode::Exact);
+    let case = refs.noise_free().expect("valid");
+    let (n1, l1) = detection_counts(&case);
+    // Two targets × 3 coordinates gone; their elevations (no bias to
+    // inform) leave with them, their range sums stay.
+    assert_eq!(l0 - l1, 6, "unknowns {l0} -> {l1}");
+    assert_eq!(n0 - n1, 2, "measurements {n0} -> {n1}");
+    let (c0, c1) = (base.crlb().expect("bound"), refs.crlb().expect("bound"));
+    for m in 0..plain.transmitter_count() {
+        let (a, b) = (
+            c0.range_bias_std(m).expect("bias"),
+            c1.range_bias_std(m).expect("bias"),
+        );
+        assert!(b < a, "range bias {m}: {b} !< {a}");
+    }
+    for p in 0..2 {
+        assert_eq!(c1.position(p), nalgebra::Matrix3::zeros(), "reference {p}");
+    }
+    for p in 2..plain.target_count() {
+        assert!(
+            c1.position_rms(p) <= c0.position_rms(p) * (1.0 + 1e-12),
+            "target {p}"
+        );
+    }
+}
+
+#[test]
+fn references_make_identifiable_what_was_not() {
+    // 3D, no elevations, azimuths spent on their own biases, three
+    // targets and four illuminators with range biases: 12 range sums for
+    // 9 + 4 unknowns. An exact reference takes 3 of them away.
+    let mut s = DetectionScenario::paper_3d().with_heights(None, AltitudeMode::Absent);
+    let (np, nm) = (3, 4);
+    s.transmitters.truncate(nm);
+    s.truth.range_bias.truncate(nm);
+    s.range_std.truncate(nm);
+    s.truth.positions.truncate(np);
+    s.truth.azimuth_bias.truncate(np);
+    s.truth.elevation_bias.truncate(np);
+    s.missing = vec![vec![false; nm]; np];
+    s.tracks.truncate(np);
+    s.times.truncate(np);
+    s.references.truncate(np);
+    let case = s.noise_free().expect("valid");
+    let err = locate_detections(&case, &DetectionOptions::default()).expect_err("not identifiable");
+    assert!(err.to_string().contains("measurements"), "{err}");
+    let s = s.with_references(1, ReferenceMode::Exact);
+    let case = s.noise_free().expect("valid");
+    let est = locate_detections(&case, &tight()).expect("identifiable with a reference");
+    assert_recovered("one reference", &s, &case, &est);
 }
