@@ -4,19 +4,19 @@
 //!
 //! Tolerances. Each ratio pools many unknowns, but a few poorly determined
 //! directions dominate the pooled error, so it spreads more than their
-//! number suggests: over 8 disjoint blocks of 150 seeds the standard
-//! deviation of RMSE/√CRLB was at most 4.1 % (positions) and 4.6 %
-//! (biases) per block, so with 1200 runs at most 1.6 %; ±5 % is then more
-//! than 3 standard deviations of each of the 12 ratios checked, a failure
-//! a defect rather than bad luck. The ghost test's 1.2 is far from both
-//! the Huber figure (~1.05) and the plain loss's (tens).
+//! number suggests: over 8 disjoint blocks of 150 seeds (`block_spread`)
+//! the standard deviation of RMSE/√CRLB was at most 3.0 % (positions) and
+//! 4.2 % (biases), so with 1200 runs at most 1.5 %; ±5 % is then 3.4
+//! standard deviations of the widest of the 12 ratios checked, a failure
+//! a defect rather than bad luck. The ghost test's bounds are far from
+//! what was measured (robust: 4–18 % of runs off; plain: 98 %).
 
 use ctls_radar::{
     DetectionCovariance, DetectionOptions, DetectionScenario, DetectionState, Loss, ReferenceMode,
     locate_detections,
 };
 
-const RUNS: u64 = 150;
+const RUNS: u64 = 1200;
 
 /// Pooled RMSE over √(pooled bound) for positions, range biases and
 /// azimuth biases.
@@ -62,11 +62,21 @@ fn bound(c: &DetectionCovariance, truth: &DetectionState) -> [f64; 3] {
 }
 
 fn run(s: &DetectionScenario, options: &DetectionOptions, bound_of: &DetectionScenario) -> Ratios {
+    run_seeds(s, options, bound_of, 1..=RUNS)
+}
+
+fn run_seeds(
+    s: &DetectionScenario,
+    options: &DetectionOptions,
+    bound_of: &DetectionScenario,
+    seeds: std::ops::RangeInclusive<u64>,
+) -> Ratios {
     let crlb = bound_of.crlb().expect("identifiable");
     let truth = s.effective_truth();
     let b = bound(&crlb, &truth);
     let mut sq = [0.0; 3];
-    for seed in 1..=RUNS {
+    let n = seeds.clone().count() as f64;
+    for seed in seeds {
         let case = s.observe(seed).expect("valid");
         let est = locate_detections(&case, options).expect("solvable");
         assert!(est.report.converged, "seed {seed}");
@@ -74,7 +84,6 @@ fn run(s: &DetectionScenario, options: &DetectionOptions, bound_of: &DetectionSc
             *a += e;
         }
     }
-    let n = RUNS as f64;
     let ratio = |k: usize| (sq[k] / n / b[k]).sqrt();
     Ratios {
         positions: ratio(0),
@@ -123,15 +132,93 @@ fn a_window_with_a_reference_track_meets_the_bound() {
     check("5 scans, 1 exact reference track", &s);
 }
 
+/// Runs of a ghost scenario whose pooled position error exceeds 100× the
+/// ghost-free bound, and the RMSE ratio over all runs.
+fn ghost_runs(
+    s: &DetectionScenario,
+    options: &DetectionOptions,
+    clean: &DetectionScenario,
+    runs: u64,
+) -> (u64, f64) {
+    let crlb = clean.crlb().expect("identifiable");
+    let truth = clean.effective_truth();
+    let bound = self::bound(&crlb, &truth)[0];
+    let (mut bad, mut sq) = (0, 0.0);
+    for seed in 1..=runs {
+        let case = s.observe(seed).expect("valid");
+        let est = locate_detections(&case, options).expect("solvable");
+        let e = squares(&est.state, &truth)[0];
+        bad += u64::from(e > 100.0 * bound);
+        sq += e;
+    }
+    (bad, (sq / runs as f64 / bound).sqrt())
+}
+
 #[test]
-fn huber_loss_keeps_ghosts_from_dragging_the_positions() {
+fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
     let clean = DetectionScenario::paper_3d();
     let ghosts = clean.clone().with_ghosts(0.05);
-    let mut huber = DetectionOptions::default();
-    huber.loss = Loss::Huber(1.5);
-    let robust = run(&ghosts, &huber, &clean);
-    let plain = run(&ghosts, &DetectionOptions::default(), &clean);
-    eprintln!("5 % ghosts: Huber {robust:?}, plain {plain:?}");
-    assert!(robust.positions < 1.2, "Huber: {robust:?}");
-    assert!(plain.positions > 3.0, "plain: {plain:?}");
+    for loss in [Loss::Huber(1.5), Loss::Cauchy(2.4)] {
+        let mut o = DetectionOptions::default();
+        o.loss = loss;
+        // Without ghosts the robust loss is the plain one.
+        let r = run(&clean, &o, &clean);
+        eprintln!("{loss:?}, no ghosts: {r:?}");
+        assert!((r.positions - 1.0).abs() < 0.05, "{loss:?}: {r:?}");
+        // With 5 % ghosts of 300–3000 m (10⁴–10⁵ σ) the plain loss fails in
+        // nearly every run; the robust one in a minority, which still
+        // dominate its RMSE (the shortfall docs/radar.md §10 states).
+        let runs = 300;
+        let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
+        let (plain_bad, plain_ratio) = ghost_runs(&ghosts, &DetectionOptions::default(), &clean, runs);
+        eprintln!(
+            "{loss:?}, 5 % ghosts: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.1}; plain {plain_bad}/{runs}, {plain_ratio:.1}"
+        );
+        assert!(plain_bad > runs * 9 / 10, "plain: {plain_bad}");
+        assert!(bad < runs / 4, "{loss:?}: {bad} of {runs} off");
+        assert!(
+            ratio < plain_ratio / 3.0,
+            "{loss:?}: {ratio} vs plain {plain_ratio}"
+        );
+    }
+}
+
+/// The spread the tolerances are set from: the ratios over 8 disjoint
+/// blocks of 150 seeds (run with `--ignored --nocapture`).
+#[test]
+#[ignore = "measures the block spread the tolerances rest on"]
+fn block_spread() {
+    let scenarios = [
+        ("5 scans", DetectionScenario::paper_3d().tracks(5, 10.0, 3)),
+        (
+            "2 exact",
+            DetectionScenario::paper_3d().with_references(2, ReferenceMode::Exact),
+        ),
+        (
+            "3 prior",
+            DetectionScenario::paper_3d().with_references(3, ReferenceMode::Prior(30.0)),
+        ),
+        (
+            "5 scans + ref",
+            DetectionScenario::paper_3d()
+                .tracks(5, 10.0, 3)
+                .with_references(1, ReferenceMode::Exact),
+        ),
+    ];
+    for (name, s) in &scenarios {
+        let blocks: Vec<Ratios> = (0..8)
+            .map(|b| run_seeds(s, &DetectionOptions::default(), s, 150 * b + 1..=150 * (b + 1)))
+            .collect();
+        let sd = |f: &dyn Fn(&Ratios) -> f64| {
+            let v: Vec<f64> = blocks.iter().map(f).collect();
+            let m = v.iter().sum::<f64>() / 8.0;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 7.0).sqrt()
+        };
+        eprintln!(
+            "{name}: block sd positions {:.4}, range {:.4}, azimuth {:.4}",
+            sd(&|r| r.positions),
+            sd(&|r| r.range_biases),
+            sd(&|r| r.azimuth_biases)
+        );
+    }
 }

@@ -799,6 +799,14 @@ fn restart(
     Ok(best)
 }
 
+/// A row whose whitened residual exceeds this is set aside before IRLS
+/// under a robust loss (in 100 Gaussian rows a residual beyond 5σ turns up
+/// once in 17 000 cases).
+const OUTLIER_GATE: f64 = 5.0;
+/// The weight of a row set aside: its variance grows by 10¹², so that it
+/// no longer pulls, while the problem keeps its shape.
+const SET_ASIDE: f64 = 1e-12;
+
 /// IRLS rounds at most; each is a warm-started Newton solve.
 const IRLS_ROUNDS: usize = 30;
 
@@ -915,16 +923,61 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             solution = restart(&plain, solution, &mut stages, options, &mut ws)?;
         }
     } else {
-        // Outliers make every plain cost implausible, so the χ² rules are
-        // not used; IRLS runs from the (reweighted) start.
+        // IRLS needs a start in the right basin, and outliers of thousands
+        // of σ drag the plain solve out of it. So first the worst row is set
+        // aside while its whitened residual exceeds OUTLIER_GATE, solving
+        // again each time (a forward search: at a dragged solve the
+        // outlier's own residual is still the largest); the basin rules of
+        // the plain loss then apply to the rows kept, and IRLS runs on
+        // every row from there.
         let x0 = match &linear {
             Some(x0) => x0.clone(),
             None => coordinate_start(model, options.start_rounds),
         };
-        let (mut s, mut m) = irls(&plain, &x0, options, &mut stages, &mut ws)?;
-        // The weights of a target at its wrong image discount the rows that
-        // would say so: each target's reflection is judged by the robust
-        // cost itself, and IRLS runs again if one is better.
+        solution = run(&x0, &mut stages, &mut ws)?;
+        let mut keep = vec![1.0; n];
+        let mut pruned = plain.clone();
+        let mut kept = n;
+        while kept > l {
+            let e = plain.whitened(&solution.x);
+            let worst = (0..n)
+                .filter(|&i| keep[i] > SET_ASIDE)
+                .max_by(|&a, &b| e[a].abs().total_cmp(&e[b].abs()));
+            let Some(i) = worst.filter(|&i| e[i].abs() > OUTLIER_GATE) else {
+                break;
+            };
+            keep[i] = SET_ASIDE;
+            kept -= 1;
+            pruned = plain.with_weights(&keep);
+            // From where it was, and afresh from the start of the rows kept
+            // (a solve the outliers dragged may sit in another basin).
+            solution = solve(&pruned, &solution.x, &options.solver, &mut ws)?;
+            stages.push(StageReport {
+                stage: Stage::MaximumLikelihood,
+                pass: stages.len(),
+                report: solution.report.clone(),
+            });
+            if let Some((x0, _)) = pseudo_linear_start(&pruned, false, Loss::Linear, &mut ws) {
+                let fresh = solve(&pruned, &x0, &options.solver, &mut ws)?;
+                stages.push(StageReport {
+                    stage: Stage::MaximumLikelihood,
+                    pass: stages.len(),
+                    report: fresh.report.clone(),
+                });
+                if fresh.cost < solution.cost {
+                    solution = fresh;
+                }
+            }
+        }
+        if implausible(solution.cost, kept - l) {
+            solution = restart(&pruned, solution, &mut stages, options, &mut ws)?;
+        }
+        let (mut s, mut m) = irls(&plain, &solution.x, options, &mut stages, &mut ws)?;
+        // A target the search left with too few good rows may fit what is
+        // left far from where it is: with the biases now held from the
+        // others, each target is fitted again under the robust cost from
+        // its measured rays and its reflection, and IRLS runs once more if
+        // one fits better.
         let plane = sensors_plane(case);
         let rx = *case.receiver();
         let mut x = s.x.clone();
@@ -935,9 +988,15 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             }
             let r = u.position(p, &x);
             let here = plain.target_robust_cost(p, &r, &x, options.loss);
-            let (reflected, _) = reflect(&r, &rx, plane);
-            let (other, cost) = plain.fit_target_robust(p, reflected, &x, options.loss);
-            if cost < here - 1e-9 * (1.0 + here) {
+            let mut starts = candidates(model, p);
+            starts.push(reflect(&r, &rx, plane).0);
+            let best = starts
+                .into_iter()
+                .map(|c| plain.fit_target_robust(p, c, &x, options.loss))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((other, cost)) = best
+                && cost < here - 1e-6 * (1.0 + here)
+            {
                 for (k, i) in u.position_indices(p).enumerate() {
                     x[i] = other[k];
                 }
