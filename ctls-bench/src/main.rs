@@ -11,6 +11,7 @@ mod excerpts;
 mod montecarlo;
 mod paper;
 mod plot;
+mod registration;
 mod scale;
 mod scipy;
 
@@ -52,6 +53,14 @@ enum Command {
         /// Monte Carlo runs per point (default 200, or 20 with --quick).
         #[arg(long)]
         runs: Option<usize>,
+    },
+    /// Registration speed: time per (scan, target) of a window of 100
+    /// scans of 50 tracks against one scan, the robust loss against the
+    /// plain one (one thread, medians).
+    Registration {
+        /// A 20-scan window instead of 100.
+        #[arg(long)]
+        quick: bool,
     },
     /// Time and peak memory against P and M, dense against structured.
     Scale {
@@ -131,6 +140,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Scale { quick } => print_or_fail(scale::run(quick)),
+        Command::Registration { quick } => print_or_fail(registration::speed_table(quick)),
         Command::Batch {
             cli,
             cases,

@@ -16,6 +16,7 @@ use crate::estimators::{self, Estimator};
 use crate::excerpts::{self, Excerpts};
 use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
 use crate::plot::{Series, line_chart, track_chart};
+use crate::registration;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -658,6 +659,24 @@ One pass of LS start and CTLS without \
     ex.add("detections_steps", steps);
     ex.add("detections_missing", missing);
     ex.add("detections_flat", flat);
+
+    // Beyond the paper: registration (docs/radar.md §10).
+    let windows = registration::window_table(runs, 10.0, 99_000_000);
+    let ghosts = registration::ghost_table(runs, 10.0, 101_000_000);
+    let _ = write!(
+        md,
+        "## Beyond the paper — registration
+
+The 3D scene's 8 targets as tracks flying level at          150–250 m/s, scans 1 s apart, angle biases per track, range biases per illuminator, the first          tracks exact references; σ_τ = 10 ns, {runs} runs per row.
+
+{windows}
+Multipath ghosts (a          range sum replaced by one 300–3000 m longer) against the loss, one scan, σ_τ = 10 ns; RMSE over          the ghost-free √CRLB:
+
+{ghosts}
+"
+    );
+    ex.add("registration_windows", windows);
+    ex.add("registration_ghosts", ghosts);
     std::fs::write(cfg.out.join("excerpts.md"), ex.render())?;
 
     let _ = writeln!(

@@ -821,33 +821,50 @@ fn irls<'a>(
     ws: &mut Workspace,
 ) -> Result<(ctls_core::Solution, DetectionModel<'a>)> {
     let loss = options.loss;
+    // Between reweightings one Newton step, with no covariance: the
+    // weights and the step converge together; the last weights get a full
+    // solve.
+    let mut step = options.solver.clone();
+    step.weighting = Weighting::MaximumLikelihood;
+    step.perturbation = false;
+    step.covariance = false;
+    step.max_iterations = 1;
+    let stepper = ctls_core::CtlsSolver::new(step).map_err(|source| RadarError::Stage {
+        stage: "the ML solve",
+        source,
+    })?;
     let mut weights = robust_weights(model, x0, loss);
-    let mut weighted = model.with_weights(&weights);
-    let mut solution = solve(&weighted, x0, &options.solver, ws)?;
-    stages.push(StageReport {
-        stage: Stage::MaximumLikelihood,
-        pass: stages.len(),
-        report: solution.report.clone(),
-    });
-    for _ in 1..IRLS_ROUNDS {
-        let next = robust_weights(model, &solution.x, loss);
+    let mut x = x0.to_vec();
+    let mut iterations = 0;
+    for _ in 0..IRLS_ROUNDS {
+        let weighted = model.with_weights(&weights);
+        if let Ok(s) = stepper.solve_separable_in(&weighted, &x, ws)
+            && s.x.iter().all(|v| v.is_finite())
+        {
+            iterations += s.report.iterations;
+            x = s.x;
+        }
+        let next = robust_weights(model, &x, loss);
         let change = next
             .iter()
             .zip(&weights)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         weights = next;
-        if change < 1e-3 {
+        // A weight that moves by less than 1 % moves the estimate by less
+        // than a hundredth of that row's share of it.
+        if change < 1e-2 {
             break;
         }
-        weighted = model.with_weights(&weights);
-        solution = solve(&weighted, &solution.x, &options.solver, ws)?;
-        stages.push(StageReport {
-            stage: Stage::MaximumLikelihood,
-            pass: stages.len(),
-            report: solution.report.clone(),
-        });
     }
+    let weighted = model.with_weights(&weights);
+    let mut solution = solve(&weighted, &x, &options.solver, ws)?;
+    solution.report.iterations += iterations;
+    stages.push(StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: stages.len(),
+        report: solution.report.clone(),
+    });
     Ok((solution, weighted))
 }
 
@@ -923,67 +940,71 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             solution = restart(&plain, solution, &mut stages, options, &mut ws)?;
         }
     } else {
-        // IRLS needs a start in the right basin, and outliers of thousands
-        // of σ drag the plain solve out of it. So first the worst row is set
-        // aside while its whitened residual exceeds OUTLIER_GATE, solving
-        // again each time (a forward search: at a dragged solve the
-        // outlier's own residual is still the largest); the basin rules of
-        // the plain loss then apply to the rows kept, and IRLS runs on
-        // every row from there.
+        // IRLS from the (reweighted) start. Outliers of thousands of σ can
+        // drag that start into another basin, where IRLS stays; so while a
+        // row's whitened residual exceeds OUTLIER_GATE, the worst row is
+        // set aside and the rest solved again, from where it was and afresh
+        // (a forward search: at a dragged solve the outlier's own residual
+        // is still the largest); the basin rules of the plain loss then
+        // apply to the rows kept, and IRLS runs on every row from there.
         let x0 = match &linear {
             Some(x0) => x0.clone(),
             None => coordinate_start(model, options.start_rounds),
         };
-        solution = run(&x0, &mut stages, &mut ws)?;
-        let mut keep = vec![1.0; n];
-        let mut pruned = plain.clone();
-        let mut kept = n;
-        while kept > l {
-            let e = plain.whitened(&solution.x);
-            let worst = (0..n)
-                .filter(|&i| keep[i] > SET_ASIDE)
-                .max_by(|&a, &b| e[a].abs().total_cmp(&e[b].abs()));
-            let Some(i) = worst.filter(|&i| e[i].abs() > OUTLIER_GATE) else {
-                break;
-            };
-            keep[i] = SET_ASIDE;
-            kept -= 1;
-            pruned = plain.with_weights(&keep);
-            // From where it was, and afresh from the start of the rows kept
-            // (a solve the outliers dragged may sit in another basin).
-            solution = solve(&pruned, &solution.x, &options.solver, &mut ws)?;
-            stages.push(StageReport {
-                stage: Stage::MaximumLikelihood,
-                pass: stages.len(),
-                report: solution.report.clone(),
-            });
-            if let Some((x0, _)) = pseudo_linear_start(&pruned, false, Loss::Linear, &mut ws) {
-                let fresh = solve(&pruned, &x0, &options.solver, &mut ws)?;
+        let (mut s, mut m) = irls(&plain, &x0, options, &mut stages, &mut ws)?;
+        if plain.whitened(&s.x).iter().any(|v| !(v.abs() <= OUTLIER_GATE)) {
+            let mut solution = s;
+            let mut keep = vec![1.0; n];
+            let mut pruned = plain.clone();
+            let mut kept = n;
+            while kept > l {
+                let e = plain.whitened(&solution.x);
+                let worst = (0..n)
+                    .filter(|&i| keep[i] > SET_ASIDE)
+                    .max_by(|&a, &b| e[a].abs().total_cmp(&e[b].abs()));
+                let Some(i) = worst.filter(|&i| e[i].abs() > OUTLIER_GATE) else {
+                    break;
+                };
+                keep[i] = SET_ASIDE;
+                kept -= 1;
+                pruned = plain.with_weights(&keep);
+                solution = solve(&pruned, &solution.x, &options.solver, &mut ws)?;
                 stages.push(StageReport {
                     stage: Stage::MaximumLikelihood,
                     pass: stages.len(),
-                    report: fresh.report.clone(),
+                    report: solution.report.clone(),
                 });
-                if fresh.cost < solution.cost {
-                    solution = fresh;
+                if let Some((x0, _)) = pseudo_linear_start(&pruned, false, Loss::Linear, &mut ws) {
+                    let fresh = solve(&pruned, &x0, &options.solver, &mut ws)?;
+                    stages.push(StageReport {
+                        stage: Stage::MaximumLikelihood,
+                        pass: stages.len(),
+                        report: fresh.report.clone(),
+                    });
+                    if fresh.cost < solution.cost {
+                        solution = fresh;
+                    }
                 }
             }
+            if implausible(solution.cost, kept - l) {
+                solution = restart(&pruned, solution, &mut stages, options, &mut ws)?;
+            }
+            (s, m) = irls(&plain, &solution.x, options, &mut stages, &mut ws)?;
         }
-        if implausible(solution.cost, kept - l) {
-            solution = restart(&pruned, solution, &mut stages, options, &mut ws)?;
-        }
-        let (mut s, mut m) = irls(&plain, &solution.x, options, &mut stages, &mut ws)?;
         // A target the search left with too few good rows may fit what is
         // left far from where it is: with the biases now held from the
-        // others, each target is fitted again under the robust cost from
-        // its measured rays and its reflection, and IRLS runs once more if
-        // one fits better.
+        // others, each target with a row beyond the gate is fitted again
+        // under the robust cost from its measured rays and its reflection,
+        // and IRLS runs once more if one fits better.
         let plane = sensors_plane(case);
         let rx = *case.receiver();
         let mut x = s.x.clone();
         let mut moved = false;
+        let e = plain.whitened(&x);
         for p in 0..u.targets() {
-            if u.position_count(p) == 0 || case.targets()[p].reference.is_some() {
+            let rows = plain.row_start(p)..plain.row_start(p) + plain.target_rows(p).len();
+            let suspect = e[rows].iter().any(|v| !(v.abs() <= OUTLIER_GATE));
+            if !suspect || u.position_count(p) == 0 || case.targets()[p].reference.is_some() {
                 continue;
             }
             let r = u.position(p, &x);

@@ -658,14 +658,13 @@ impl<'a> DetectionModel<'a> {
         loss: Loss,
     ) -> (Vector3<f64>, f64) {
         let mut r = start;
-        let rows = self.row_start(p)..self.row_start(p) + self.target_rows(p).len();
+        let mut weights = vec![1.0; self.target_rows(p).len()];
         for _ in 0..6 {
-            let mut weights = vec![1.0; self.rows.len()];
-            for (i, s) in rows.clone().zip(self.target_rows(p)) {
+            for (w, s) in weights.iter_mut().zip(self.target_rows(p)) {
                 let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
-                weights[i] = loss.weight(self.terms(s, &r, b).residual / s.variance.sqrt());
+                *w = loss.weight(self.terms(s, &r, b).residual / s.variance.sqrt());
             }
-            r = self.with_weights(&weights).fit_target(p, r, x, 30).0;
+            r = self.fit_target_weighted(p, r, x, 30, Some(&weights)).0;
         }
         (r, self.target_robust_cost(p, &r, x, loss))
     }
@@ -695,30 +694,57 @@ impl<'a> DetectionModel<'a> {
         x: &[f64],
         iterations: usize,
     ) -> (Vector3<f64>, f64) {
+        self.fit_target_weighted(p, start, x, iterations, None)
+    }
+
+    /// Target `p`'s cost with its rows weighted by `weights` (one per row
+    /// of the target; `None`: 1).
+    fn weighted_target_cost(&self, p: usize, r: &Vector3<f64>, x: &[f64], weights: Option<&[f64]>) -> f64 {
+        self.target_rows(p)
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !self.unknowns.own_angle_bias(p, s.kind))
+            .map(|(j, s)| {
+                let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                let res = self.terms(s, r, b).residual;
+                weights.map_or(1.0, |w| w[j]) * res * res / s.variance
+            })
+            .sum()
+    }
+
+    /// [`fit_target`](Self::fit_target) with target `p`'s rows weighted.
+    fn fit_target_weighted(
+        &self,
+        p: usize,
+        start: Vector3<f64>,
+        x: &[f64],
+        iterations: usize,
+        weights: Option<&[f64]>,
+    ) -> (Vector3<f64>, f64) {
         let n = self.unknowns.position_count(p);
         if n == 0 {
             let r = self.unknowns.position(p, x);
-            return (r, self.target_cost(p, &r, x));
+            return (r, self.weighted_target_cost(p, &r, x, weights));
         }
         let mut r = start;
         if let Some(z) = self.unknowns.z_fixed[p] {
             r.z = z;
         }
-        let mut cost = self.target_cost(p, &r, x);
+        let mut cost = self.weighted_target_cost(p, &r, x, weights);
         if !cost.is_finite() {
             return (r, f64::INFINITY);
         }
         let mut mu = 1e-3;
         for _ in 0..iterations {
             let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
-            for s in self.target_rows(p) {
+            for (j, s) in self.target_rows(p).iter().enumerate() {
                 if self.unknowns.own_angle_bias(p, s.kind) {
                     continue;
                 }
                 let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
                 let t = self.terms(s, &r, b);
                 let g = Vector3::from(t.grad);
-                let w = 1.0 / s.variance;
+                let w = weights.map_or(1.0, |w| w[j]) / s.variance;
                 jtj += g * g.transpose() * w;
                 jtr += g * (t.residual * w);
             }
@@ -741,7 +767,7 @@ impl<'a> DetectionModel<'a> {
                     continue;
                 };
                 let trial = r + step;
-                let c = self.target_cost(p, &trial, x);
+                let c = self.weighted_target_cost(p, &trial, x, weights);
                 if c.is_finite() && c < cost {
                     let done = cost - c <= 1e-12 * (1.0 + cost) || step.norm() <= 1e-9 * (1.0 + r.norm());
                     r = trial;

@@ -573,7 +573,17 @@ pub(crate) fn linear_start(
                     xm[i] = system.delta0[m];
                 }
             }
-            system.weights = robust_weights(model, &xm, loss);
+            let next = robust_weights(model, &xm, loss);
+            let change = next
+                .iter()
+                .zip(&system.weights)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            system.weights = next;
+            // Settled weights: the passes of the plain loss are enough.
+            if change < 1e-2 && pass + 1 >= PASSES {
+                break;
+            }
         }
     }
     if ctls {
