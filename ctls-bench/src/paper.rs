@@ -37,7 +37,7 @@ struct Sweep {
 fn progress(total: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(total);
     pb.set_style(
-        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} runs  {elapsed_precise}")
+        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} runs {elapsed_precise}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
@@ -665,15 +665,11 @@ One pass of LS start and CTLS without \
     let ghosts = registration::ghost_table(runs, 10.0, 101_000_000);
     let _ = write!(
         md,
-        "## Beyond the paper — registration
-
-The 3D scene's 8 targets as tracks flying level at          150–250 m/s, scans 1 s apart, angle biases per track, range biases per illuminator, the first          tracks exact references; σ_τ = 10 ns, {runs} runs per row.
-
-{windows}
-Multipath ghosts (a          range sum replaced by one 300–3000 m longer) against the loss, one scan, σ_τ = 10 ns; RMSE over          the ghost-free √CRLB:
-
-{ghosts}
-"
+        "## Beyond the paper — registration\n\nThe 3D scene's 8 targets as tracks flying level at \
+         150–250 m/s, scans 1 s apart, angle biases per track, range biases per illuminator, the first \
+         tracks exact references; σ_τ = 10 ns, {runs} runs per row.\n\n{windows}\nMultipath ghosts (a \
+         range sum replaced by one 300–3000 m longer) against the loss, one scan, σ_τ = 10 ns; RMSE over \
+         the ghost-free √CRLB:\n\n{ghosts}\n"
     );
     ex.add("registration_windows", windows);
     ex.add("registration_ghosts", ghosts);

@@ -180,19 +180,31 @@ fn ratio_text(v: f64) -> String {
     }
 }
 
-/// Median wall time of `reps` solves of `case` under `options` (s).
-fn median_time(case: &ctls_radar::Detections, options: &DetectionOptions, reps: usize) -> BoxResult<f64> {
-    locate_detections(case, options)?;
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
+/// Median wall times of `reps` solves of `case` under each of `options`,
+/// the solves alternating so that the machine's drift hits all alike (s).
+fn median_times(
+    case: &ctls_radar::Detections,
+    options: &[&DetectionOptions],
+    reps: usize,
+) -> BoxResult<Vec<f64>> {
+    let mut t = vec![Vec::with_capacity(reps); options.len()];
+    for o in options {
+        locate_detections(case, o)?;
+    }
+    for _ in 0..reps {
+        for (k, o) in options.iter().enumerate() {
             let t0 = Instant::now();
-            let r = locate_detections(case, options);
+            let r = locate_detections(case, o);
             std::hint::black_box(&r);
-            t0.elapsed().as_secs_f64()
+            t[k].push(t0.elapsed().as_secs_f64());
+        }
+    }
+    Ok(t.into_iter()
+        .map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
         })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+        .collect())
 }
 
 /// Time per (scan, target): one scan of the 3D paper case, one scan of 50
@@ -233,8 +245,8 @@ pub fn speed_table(quick: bool) -> BoxResult<String> {
     for (name, sc, reps) in cases {
         let case = sc.observe(3)?;
         let np = case.target_count() as f64;
-        let plain = median_time(&case, &DetectionOptions::default(), reps)?;
-        let robust = median_time(&case, &huber, reps)?;
+        let t = median_times(&case, &[&DetectionOptions::default(), &huber], reps)?;
+        let (plain, robust) = (t[0], t[1]);
         let per = plain / np;
         let base_per = *base.get_or_insert(per);
         let _ = writeln!(

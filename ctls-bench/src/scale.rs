@@ -284,6 +284,11 @@ pub fn run(quick: bool) -> BoxResult<String> {
             r.peak_kb as f64 / 1024.0
         );
     }
+    md.push_str(
+        "\nRegistration: time per (scan, target) of a window of scans of 50 tracks against one scan, and the \
+         Huber loss against the plain one, side by side in this process (medians):\n\n",
+    );
+    md.push_str(&crate::registration::speed_table(quick)?);
     md.push_str("\nIncluding JSON parsing and writing (the `locate` path):\n\n| P | M | time per case |\n|---|---|---|\n");
     for r in &json_rows {
         let _ = writeln!(

@@ -1011,9 +1011,15 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             let here = plain.target_robust_cost(p, &r, &x, options.loss);
             let mut starts = candidates(model, p);
             starts.push(reflect(&r, &rx, plane).0);
+            starts.extend(plain.linear_target_start(p, &x, options.loss));
             let best = starts
                 .into_iter()
-                .map(|c| plain.fit_target_robust(p, c, &x, options.loss))
+                .flat_map(|c| {
+                    [
+                        plain.fit_target_robust(p, c, &x, options.loss),
+                        plain.fit_target_search(p, c, &x, OUTLIER_GATE, options.loss),
+                    ]
+                })
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((other, cost)) = best
                 && cost < here - 1e-6 * (1.0 + here)

@@ -669,6 +669,155 @@ impl<'a> DetectionModel<'a> {
         (r, self.target_robust_cost(p, &r, x, loss))
     }
 
+    /// A robust start for target `p` alone, the biases of `x` held: with
+    /// every bias known, the pseudo-linear equations (docs/radar.md §9) are
+    /// exactly linear in `(x, y, z, R)` — `2qᵀr − 2(u − δ)R = d² − (u − δ)²`,
+    /// `z − R sin φ′ = 0`, `sin θ′ x − cos θ′ y = 0`, `z = a`, a prior's
+    /// `r_k = k` — so IRLS under `loss` on them (weights on their
+    /// first-order whitened residuals) needs no start. `None` when the
+    /// target has a known height or too few rows.
+    pub fn linear_target_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<Vector3<f64>> {
+        use nalgebra::{Matrix4, Vector4};
+        if self.unknowns.position_count(p) != 3 {
+            return None;
+        }
+        // Each row: coefficients on (x, y, z, R), right-hand side, and the
+        // noise σ of the equation at a range R.
+        let mut rows: Vec<(Vector4<f64>, f64, f64, f64)> = Vec::new();
+        for s in self.target_rows(p) {
+            if self.unknowns.own_angle_bias(p, s.kind) {
+                continue;
+            }
+            let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+            let sd = s.variance.sqrt();
+            match s.kind {
+                Kind::Range(m) => {
+                    let q = self.q[m];
+                    let v = s.value - b;
+                    rows.push((
+                        Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, -2.0 * v),
+                        q.norm_squared() - v * v,
+                        sd,
+                        v,
+                    ));
+                }
+                Kind::Elevation => {
+                    let sn = (s.value - b).sin();
+                    rows.push((Vector4::new(0.0, 0.0, 1.0, -sn), 0.0, sd, f64::NAN));
+                }
+                Kind::Azimuth => {
+                    let (sn, cs) = (s.value - b).sin_cos();
+                    rows.push((Vector4::new(sn, -cs, 0.0, 0.0), 0.0, sd, f64::NAN));
+                }
+                Kind::Altitude => rows.push((Vector4::new(0.0, 0.0, 1.0, 0.0), s.value, sd, 0.0)),
+                Kind::Prior(k) => {
+                    let mut a = Vector4::zeros();
+                    a[k] = 1.0;
+                    rows.push((a, s.value, sd, 0.0));
+                }
+            }
+        }
+        if rows.len() < 5 {
+            return None;
+        }
+        let mut sol = Vector4::<f64>::zeros();
+        let mut weights = vec![1.0; rows.len()];
+        for round in 0..20 {
+            // The equations' σ at the current range: a range sum's is
+            // 2(u − δ − R)σ_u, an angle's R σ.
+            let big_r = sol[3].abs().max(1.0);
+            let scale = |row: &(Vector4<f64>, f64, f64, f64)| {
+                let (_, _, sd, v) = *row;
+                if round == 0 {
+                    1.0
+                } else if v.is_nan() {
+                    big_r * sd
+                } else if v == 0.0 {
+                    sd
+                } else {
+                    (2.0 * (v - big_r)).abs().max(1e-3 * big_r) * sd
+                }
+            };
+            let (mut ata, mut atb) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
+            for (row, w) in rows.iter().zip(&weights) {
+                let s = scale(row);
+                let wt = w / (s * s);
+                ata += row.0 * row.0.transpose() * wt;
+                atb += row.0 * (row.1 * wt);
+            }
+            let next = ata.cholesky()?.solve(&atb);
+            if !next.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            sol = next;
+            let big_r = sol[3].abs().max(1.0);
+            let mut e: Vec<f64> = rows
+                .iter()
+                .map(|row| {
+                    let (_, _, sd, v) = *row;
+                    let s = if v.is_nan() {
+                        big_r * sd
+                    } else if v == 0.0 {
+                        sd
+                    } else {
+                        (2.0 * (v - big_r)).abs().max(1e-3 * big_r) * sd
+                    };
+                    (row.0.dot(&sol) - row.1) / s
+                })
+                .collect();
+            let mut abs: Vec<f64> = e.iter().map(|v| v.abs()).collect();
+            let mad = (1.4826 * median(&mut abs).unwrap_or(0.0)).max(1.0);
+            for (w, e) in weights.iter_mut().zip(e.iter_mut()) {
+                *w = loss.weight(*e / mad);
+            }
+        }
+        Some(Vector3::new(sol[0], sol[1], sol[2]))
+    }
+
+    /// Target `p`'s position fitted alone, the biases of `x` held, by a
+    /// forward search over its rows: fit, set aside the worst row while
+    /// one is beyond `gate` σ (keeping one more row than unknowns), fit
+    /// again. Returns the position and its robust cost over every row.
+    pub fn fit_target_search(
+        &self,
+        p: usize,
+        start: Vector3<f64>,
+        x: &[f64],
+        gate: f64,
+        loss: Loss,
+    ) -> (Vector3<f64>, f64) {
+        let rows = self.target_rows(p);
+        let mut weights = vec![1.0; rows.len()];
+        let mut active = rows
+            .iter()
+            .filter(|s| !self.unknowns.own_angle_bias(p, s.kind))
+            .count();
+        let mut r = start;
+        loop {
+            r = self.fit_target_weighted(p, r, x, 30, Some(&weights)).0;
+            if active <= self.unknowns.position_count(p) + 1 {
+                break;
+            }
+            let worst = rows
+                .iter()
+                .enumerate()
+                .filter(|(j, s)| weights[*j] > 0.0 && !self.unknowns.own_angle_bias(p, s.kind))
+                .map(|(j, s)| {
+                    let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+                    (j, (self.terms(s, &r, b).residual / s.variance.sqrt()).abs())
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            match worst {
+                Some((j, e)) if e > gate => {
+                    weights[j] = 0.0;
+                    active -= 1;
+                }
+                _ => break,
+            }
+        }
+        (r, self.target_robust_cost(p, &r, x, loss))
+    }
+
     /// Target `p`'s cost `Σ res²/σ²` at relative position `r` with the
     /// biases of `x`, over the rows that bear on its position (not those
     /// spent on its own angle biases).
@@ -867,11 +1016,15 @@ pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
-    v.sort_unstable_by(f64::total_cmp);
+    // Selection, not a sort: linear in the count (the robust weights take
+    // the median of every row's residual).
     let n = v.len();
+    let (below, mid, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let hi = *mid;
     Some(if n % 2 == 1 {
-        v[n / 2]
+        hi
     } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
+        let lo = below.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
     })
 }

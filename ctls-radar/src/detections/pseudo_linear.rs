@@ -405,7 +405,7 @@ pub(crate) struct LinearStart {
 /// Passes of the linearised solve.
 const PASSES: usize = 3;
 /// Passes of the start under a robust loss.
-const ROBUST_PASSES: usize = 10;
+const ROBUST_PASSES: usize = 4;
 
 /// IRLS weights of `loss` at `x` on the exact model's whitened residuals,
 /// scaled by their MAD (never below the noise): from a start the outliers
