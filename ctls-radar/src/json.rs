@@ -844,13 +844,6 @@ fn into_detections(mut case: CaseJson) -> Result<(Detections, Vec<Option<String>
             if let Some(k) = &mut t.known_position {
                 to_enu(&|| format!("targets[{p}].known_position"), k)?;
             }
-            if t.altitude.is_some() {
-                return Err(invalid(
-                    format!("targets[{p}].altitude"),
-                    "an altitude under a geodetic frame (a height above the ellipsoid) is not supported yet: \
-                     give the case in a local frame",
-                ));
-            }
         }
     }
     if angles != AnglesJson::default() {
@@ -1034,7 +1027,10 @@ fn into_detections(mut case: CaseJson) -> Result<(Detections, Vec<Option<String>
         });
         ids.push(t.id);
     }
-    let case = Detections::new(dim, receiver, transmitters, targets, biases)?;
+    let mut case = Detections::new(dim, receiver, transmitters, targets, biases)?;
+    if let Some(g) = presentation.geodetic {
+        case = case.with_ellipsoid_heights(g.solve)?;
+    }
     Ok((case, ids, presentation))
 }
 
@@ -1272,10 +1268,12 @@ pub fn present_case(mut case: CaseJson, presentation: &Presentation) -> Result<C
         }
     }
     if let Some(g) = presentation.geodetic {
+        // The case's altitudes are z in its frame, not heights.
         if case.targets.iter().any(|t| t.altitude.is_some()) {
             return Err(invalid(
                 "frame",
-                "altitudes under a geodetic frame are not supported yet",
+                "a case with altitudes cannot be written in a geodetic frame (its altitudes are z, not \
+                 heights above the ellipsoid)",
             ));
         }
         let geo = |v: &mut Vec<f64>| {

@@ -253,9 +253,18 @@ fn with(base: &str, from: &str, to: &str) -> String {
 
 #[test]
 fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
-    // The base cases are good.
+    // The base cases are good, and so is a measured height on the
+    // ellipsoid.
     ok_json(&run(&["locate"], GOOD));
     ok_json(&run(&["locate"], GEO));
+    ok_json(&run(
+        &["locate"],
+        &with(
+            GEO,
+            r#""azimuth": 0.8, "#,
+            r#""azimuth": 0.8, "altitude": 9000, "altitude_std": 30, "#,
+        ),
+    ));
     let cases: Vec<(String, &str)> = vec![
         (
             with(GOOD, r#""track": "a", "#, ""),
@@ -350,9 +359,9 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
             with(
                 GEO,
                 r#""azimuth": 0.8, "#,
-                r#""azimuth": 0.8, "altitude": 9000, "altitude_std": 30, "#,
+                r#""azimuth": 0.8, "altitude": 9000, "#,
             ),
-            "targets[0].altitude: an altitude under a geodetic frame",
+            "targets[0].altitude: an exact altitude under a geodetic frame",
         ),
         (
             with(GOOD, r#""receiver""#, r#""angles": {"unit": "grad"}, "receiver""#),

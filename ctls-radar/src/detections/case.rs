@@ -5,6 +5,7 @@
 use nalgebra::Vector3;
 
 use crate::error::{Result, invalid};
+use crate::geodesy::Enu;
 use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias, wrap_angle};
 
 /// How the azimuth (or elevation) biases of a [`Detections`] case are
@@ -189,6 +190,9 @@ impl From<BiasModel> for DetectionBiases {
 /// A validated case of detections.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Detections {
+    /// Under a geodetic frame: the ENU frame of the case's coordinates, in
+    /// which a measured altitude is a height above the WGS84 ellipsoid.
+    surface: Option<Enu>,
     dimension: Dimension,
     receiver: Point3,
     transmitters: Vec<Point3>,
@@ -316,6 +320,7 @@ impl Detections {
             }
         }
         Ok(Self {
+            surface: None,
             dimension,
             receiver,
             transmitters,
@@ -346,6 +351,7 @@ impl Detections {
             })
             .collect();
         Self {
+            surface: None,
             dimension: Dimension::Two,
             receiver: lift(&g.receiver),
             transmitters: g.transmitters.iter().map(lift).collect(),
@@ -423,7 +429,7 @@ impl Detections {
             }
             match &mut t.altitude {
                 Some(Altitude::Exact(z)) => *z = r.z,
-                Some(Altitude::Measured(a)) => a.value = r.z,
+                Some(Altitude::Measured(a)) => a.value = self.height_of(&r),
                 None => {}
             }
             for (m, u) in t.bistatic_range.iter_mut().enumerate() {
@@ -440,9 +446,43 @@ impl Detections {
         (r - self.transmitters[m]).norm() + (r - self.receiver).norm()
     }
 
-    /// The height of `r` as an altitude measures it (its `z`).
+    /// The same case with its coordinates taken as ENU metres in `frame`
+    /// and its measured altitudes as heights above the WGS84 ellipsoid (a
+    /// surface, not a plane of the frame: they differ by 500 m at 80 km).
+    ///
+    /// # Errors
+    /// An exact altitude (not supported on the ellipsoid), or a 2D case.
+    pub fn with_ellipsoid_heights(mut self, frame: Enu) -> Result<Self> {
+        if self.dimension != Dimension::Three {
+            return Err(invalid("frame", "a geodetic frame needs a 3D case"));
+        }
+        if let Some(p) = self
+            .targets
+            .iter()
+            .position(|t| matches!(t.altitude, Some(Altitude::Exact(_))))
+        {
+            return Err(invalid(
+                format!("targets[{p}].altitude"),
+                "an exact altitude under a geodetic frame (a height above the ellipsoid) is not supported \
+                 yet: give its altitude_std",
+            ));
+        }
+        self.surface = Some(frame);
+        Ok(self)
+    }
+
+    /// The ENU frame of a geodetic case's coordinates.
+    pub fn surface(&self) -> Option<&Enu> {
+        self.surface.as_ref()
+    }
+
+    /// The height of `r` as an altitude measures it: its `z`, or under a
+    /// geodetic frame its height above the ellipsoid.
     pub fn height_of(&self, r: &Point3) -> f64 {
-        r.z
+        match &self.surface {
+            Some(enu) => enu.to_geodetic(r).height,
+            None => r.z,
+        }
     }
 
     /// Azimuth and elevation of `r` seen from the receiver.

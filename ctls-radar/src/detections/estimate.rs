@@ -241,6 +241,7 @@ fn candidates(model: &DetectionModel<'_>, p: usize) -> Vec<Vector3<f64>> {
         None => (0..8).map(|k| f64::from(k) * PI / 4.0).collect(),
     };
     let z_known = model.unknowns.z_fixed[p].or(match t.altitude {
+        Some(Altitude::Measured(a)) if case.surface().is_some() => Some(model.altitude_as_z(a.value)),
         Some(Altitude::Measured(a)) => Some(a.value - rx.z),
         _ => None,
     });

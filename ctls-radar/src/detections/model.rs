@@ -418,7 +418,12 @@ impl<'a> DetectionModel<'a> {
             if let Some(Altitude::Measured(a)) = t.altitude {
                 rows.push(RowSpec {
                     kind: Kind::Altitude,
-                    value: a.value - rx.z,
+                    // On the ellipsoid the row compares heights, not z.
+                    value: if case.surface().is_some() {
+                        a.value
+                    } else {
+                        a.value - rx.z
+                    },
                     variance: a.std * a.std,
                 });
             }
@@ -500,6 +505,16 @@ impl<'a> DetectionModel<'a> {
     /// Transmitter `m` relative to the receiver.
     pub fn q(&self, m: usize) -> Vector3<f64> {
         self.q[m]
+    }
+
+    /// A measured altitude row's value as a receiver-relative `z`: exact in
+    /// a local frame, the height less the receiver's under a geodetic one
+    /// (a start's approximation: the ellipsoid curves away by `s²/2R`).
+    pub fn altitude_as_z(&self, value: f64) -> f64 {
+        match self.case.surface() {
+            Some(_) => value - self.case.height_of(self.case.receiver()),
+            None => value,
+        }
     }
 
     /// The index of target `p`'s first row.
@@ -601,10 +616,27 @@ impl<'a> DetectionModel<'a> {
                     hess: [-hxx, -hyy, -f_zz, -hxy, -f_sz * cx, -f_sz * cy],
                 }
             }
-            Kind::Altitude => Terms {
-                residual: spec.value - z,
-                grad: [0.0, 0.0, -1.0],
-                hess: [0.0; 6],
+            Kind::Altitude => match self.case.surface() {
+                None => Terms {
+                    residual: spec.value - z,
+                    grad: [0.0, 0.0, -1.0],
+                    hess: [0.0; 6],
+                },
+                Some(enu) => {
+                    let (h, g, hh) = enu.height(&(r + self.case.receiver()));
+                    Terms {
+                        residual: spec.value - h,
+                        grad: [-g.x, -g.y, -g.z],
+                        hess: [
+                            -hh[(0, 0)],
+                            -hh[(1, 1)],
+                            -hh[(2, 2)],
+                            -hh[(0, 1)],
+                            -hh[(0, 2)],
+                            -hh[(1, 2)],
+                        ],
+                    }
+                }
             },
             Kind::Prior(k) => {
                 let mut grad = [0.0; 3];
@@ -709,7 +741,12 @@ impl<'a> DetectionModel<'a> {
                     let (sn, cs) = (s.value - b).sin_cos();
                     rows.push((Vector4::new(sn, -cs, 0.0, 0.0), 0.0, sd, f64::NAN));
                 }
-                Kind::Altitude => rows.push((Vector4::new(0.0, 0.0, 1.0, 0.0), s.value, sd, 0.0)),
+                Kind::Altitude => rows.push((
+                    Vector4::new(0.0, 0.0, 1.0, 0.0),
+                    self.altitude_as_z(s.value),
+                    sd,
+                    0.0,
+                )),
                 Kind::Prior(k) => {
                     let mut a = Vector4::zeros();
                     a[k] = 1.0;

@@ -459,7 +459,11 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
                 row: model.row_start(p) + j,
                 target: p,
                 kind: s.kind,
-                value: s.value,
+                value: if s.kind == Kind::Altitude {
+                    model.altitude_as_z(s.value)
+                } else {
+                    s.value
+                },
                 std: s.variance.sqrt(),
             });
         }

@@ -475,3 +475,53 @@ fn references_make_identifiable_what_was_not() {
     let est = locate_detections(&case, &tight()).expect("identifiable with a reference");
     assert_recovered("one reference", &s, &case, &est);
 }
+
+/// The 3D scene with altitudes measured as heights above the ellipsoid:
+/// its frame ENU at a receiver at 48° N, the truth's heights the measured
+/// values.
+fn on_the_ellipsoid() -> (DetectionScenario, Detections) {
+    use crate::geodesy::{Enu, Geodetic};
+    let s = DetectionScenario::paper_3d().with_heights(Some(0.02), AltitudeMode::Measured(30.0));
+    let enu = Enu::at(&Geodetic::new(48.1, 11.6, 520.0));
+    let plane = s.noise_free().expect("valid");
+    let case = plane
+        .with_ellipsoid_heights(enu)
+        .expect("measured altitudes")
+        .noise_free(&s.effective_truth())
+        .expect("valid");
+    (s, case)
+}
+
+#[test]
+fn altitudes_on_the_ellipsoid_agree_with_finite_differences_and_are_recovered() {
+    let (s, case) = on_the_ellipsoid();
+    // The heights exceed the receiver's 520 m + z by the curvature (the
+    // ellipsoid falls away below the tangent plane), tens of metres here.
+    let truth = s.effective_truth();
+    let rise = (0..case.target_count())
+        .map(|p| case.height_of(&truth.positions[p]) - 520.0 - truth.positions[p].z)
+        .fold(0.0, f64::max);
+    assert!(rise > 10.0, "{rise}");
+    let model = DetectionModel::new(&case);
+    let x = near_truth(&s, &model);
+    let check = check_separable_derivatives(&model, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
+    assert!(
+        check.gradient_error < 1e-6,
+        "gradient {:.2e}",
+        check.gradient_error
+    );
+    assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
+    let est = locate_detections(&case, &tight()).expect("solvable");
+    assert_recovered("on the ellipsoid", &s, &case, &est);
+    // An exact altitude on the ellipsoid is refused, naming the target.
+    let exact = DetectionScenario::paper_3d()
+        .with_heights(None, AltitudeMode::Exact)
+        .noise_free()
+        .expect("valid");
+    let err = exact
+        .with_ellipsoid_heights(crate::geodesy::Enu::at(&crate::geodesy::Geodetic::new(
+            0.0, 0.0, 0.0,
+        )))
+        .expect_err("refused");
+    assert!(err.to_string().contains("targets[0].altitude"), "{err}");
+}
