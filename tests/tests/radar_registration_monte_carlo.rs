@@ -9,7 +9,7 @@
 //! 4.2 % (biases), so with 1200 runs at most 1.5 %; ±5 % is then 3.4
 //! standard deviations of the widest of the 12 ratios checked, a failure
 //! a defect rather than bad luck. The ghost test's bounds are far from
-//! what was measured (robust: 4–18 % of runs off; plain: 98 %).
+//! what was measured (runs off: Huber 17 %, Cauchy 0.3 %, plain 98 %).
 
 use ctls_radar::{
     DetectionCovariance, DetectionOptions, DetectionScenario, DetectionState, Loss, ReferenceMode,
@@ -166,8 +166,9 @@ fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
         eprintln!("{loss:?}, no ghosts: {r:?}");
         assert!((r.positions - 1.0).abs() < 0.05, "{loss:?}: {r:?}");
         // With 5 % ghosts of 300–3000 m (10⁴–10⁵ σ) the plain loss fails in
-        // nearly every run; the robust one in a minority, which still
-        // dominate its RMSE (the shortfall docs/radar.md §10 states).
+        // nearly every run; Huber's in one in six (its own minimum is
+        // elsewhere), Cauchy's in one in 300 — which still dominates its
+        // RMSE (the shortfall docs/radar.md §10 states).
         let runs = 300;
         let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
         let (plain_bad, plain_ratio) = ghost_runs(&ghosts, &DetectionOptions::default(), &clean, runs);
@@ -175,7 +176,12 @@ fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
             "{loss:?}, 5 % ghosts: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.1}; plain {plain_bad}/{runs}, {plain_ratio:.1}"
         );
         assert!(plain_bad > runs * 9 / 10, "plain: {plain_bad}");
-        assert!(bad < runs / 4, "{loss:?}: {bad} of {runs} off");
+        let allowed = if matches!(loss, Loss::Cauchy(_)) {
+            runs / 50
+        } else {
+            runs / 4
+        };
+        assert!(bad < allowed, "{loss:?}: {bad} of {runs} off");
         assert!(
             ratio < plain_ratio / 3.0,
             "{loss:?}: {ratio} vs plain {plain_ratio}"
@@ -221,4 +227,26 @@ fn block_spread() {
             sd(&|r| r.azimuth_biases)
         );
     }
+}
+
+#[test]
+fn cauchy_loss_meets_the_ghost_free_bound_with_five_percent_ghosts_at_10_ns() {
+    // σ_τ = 10 ns (3 m): ghosts of 300–3000 m are 10²–10³ σ.
+    let mut clean = DetectionScenario::paper_3d();
+    clean.range_std.iter_mut().for_each(|s| *s = 3.0);
+    let ghosts = clean.clone().with_ghosts(0.05);
+    let runs = 300;
+    let mut out = Vec::new();
+    for loss in [Loss::Linear, Loss::Huber(1.5), Loss::Cauchy(2.4)] {
+        let mut o = DetectionOptions::default();
+        o.loss = loss;
+        let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
+        eprintln!("10 ns, 5 % ghosts, {loss:?}: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.3}");
+        out.push((bad, ratio));
+    }
+    // The plain loss is far off; Cauchy's within 1.2× of the ghost-free
+    // bound (the study's 200 draws gave 1.07, and its ghost-free RMSE
+    // spreads by ~3 % over 300 runs).
+    assert!(out[0].1 > 100.0, "plain {:?}", out[0]);
+    assert!(out[2].1 < 1.2, "Cauchy {:?}", out[2]);
 }

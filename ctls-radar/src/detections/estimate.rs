@@ -1012,7 +1012,9 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
             let here = plain.target_robust_cost(p, &r, &x, options.loss);
             let mut starts = candidates(model, p);
             starts.push(reflect(&r, &rx, plane).0);
-            starts.extend(plain.linear_target_start(p, &x, options.loss));
+            // Huber on the linear equations: a convex problem, one minimum.
+            starts.extend(plain.linear_target_start(p, &x, Loss::Huber(1.5)));
+            starts.extend(plain.minimal_sets_start(p, &x, options.loss).map(|(r, _)| r));
             let best = starts
                 .into_iter()
                 .flat_map(|c| {

@@ -811,6 +811,108 @@ impl<'a> DetectionModel<'a> {
         Some(Vector3::new(sol[0], sol[1], sol[2]))
     }
 
+    /// A start for target `p` alone, the biases of `x` held, that survives
+    /// any number of bad range sums short of all but three: every minimal
+    /// set of range sums (with the angle, altitude and prior rows) solves
+    /// the exactly linear equations of [`linear_target_start`]; the
+    /// position with the least robust cost over every row wins (RANSAC
+    /// without the randomness: a target has at most a few hundred such
+    /// sets). `None` without a free height or with too few rows.
+    ///
+    /// [`linear_target_start`]: Self::linear_target_start
+    pub fn minimal_sets_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<(Vector3<f64>, f64)> {
+        use nalgebra::{Matrix4, Vector4};
+        if self.unknowns.position_count(p) != 3 {
+            return None;
+        }
+        // Each row with its weight: the inverse variance of the equation
+        // (a range sum's noise is 2(u − δ − R)σ_u ≈ (u − δ)σ_u, an angle's
+        // Rσ with R about half the range sum).
+        type Eq = (Vector4<f64>, f64, f64);
+        let (mut ranges, mut others): (Vec<Eq>, Vec<Eq>) = (Vec::new(), Vec::new());
+        let mut scale: f64 = 0.0;
+        for s in self.target_rows(p) {
+            if let Kind::Range(m) = s.kind {
+                let b = self.unknowns.range_bias(m).map_or(0.0, |i| x[i]);
+                scale = scale.max(0.5 * (s.value - b));
+            }
+        }
+        for s in self.target_rows(p) {
+            if self.unknowns.own_angle_bias(p, s.kind) {
+                continue;
+            }
+            let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
+            let sd = s.variance.sqrt();
+            let angle = 1.0 / (scale * sd).powi(2);
+            match s.kind {
+                Kind::Range(m) => {
+                    let (q, v) = (self.q[m], s.value - b);
+                    let w = 1.0 / (v * sd).powi(2);
+                    ranges.push((
+                        Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, -2.0 * v),
+                        q.norm_squared() - v * v,
+                        w,
+                    ));
+                }
+                Kind::Elevation => {
+                    others.push((Vector4::new(0.0, 0.0, 1.0, -(s.value - b).sin()), 0.0, angle))
+                }
+                Kind::Azimuth => {
+                    let (sn, cs) = (s.value - b).sin_cos();
+                    others.push((Vector4::new(sn, -cs, 0.0, 0.0), 0.0, angle));
+                }
+                Kind::Altitude => others.push((
+                    Vector4::new(0.0, 0.0, 1.0, 0.0),
+                    self.altitude_as_z(s.value),
+                    1.0 / s.variance,
+                )),
+                Kind::Prior(k) => {
+                    let mut a = Vector4::zeros();
+                    a[k] = 1.0;
+                    others.push((a, s.value, 1.0 / s.variance));
+                }
+            }
+        }
+        // Four range sums fix (x, y, z, R) alone; fewer with the other rows
+        // where there are not five.
+        let k = if ranges.len() >= 5 {
+            4
+        } else {
+            4usize.saturating_sub(others.len()).max(1)
+        };
+        if ranges.len() < k + 1 {
+            return None;
+        }
+        let mut best: Option<(Vector3<f64>, f64)> = None;
+        let mut pick: Vec<usize> = (0..k).collect();
+        loop {
+            let (mut ata, mut atb) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
+            for (a, rhs, w) in pick.iter().map(|&i| &ranges[i]).chain(&others) {
+                ata += a * a.transpose() * *w;
+                atb += a * (rhs * w);
+            }
+            if let Some(sol) = ata.try_inverse().map(|inv| inv * atb) {
+                let r = Vector3::new(sol[0], sol[1], sol[2]);
+                if r.iter().all(|v| v.is_finite()) {
+                    let cost = self.target_robust_cost(p, &r, x, loss);
+                    if cost.is_finite() && best.is_none_or(|b| cost < b.1) {
+                        best = Some((r, cost));
+                    }
+                }
+            }
+            // The next k-subset in lexicographic order.
+            let n = ranges.len();
+            let Some(i) = (0..k).rev().find(|&i| pick[i] < n - k + i) else {
+                break;
+            };
+            pick[i] += 1;
+            for j in i + 1..k {
+                pick[j] = pick[j - 1] + 1;
+            }
+        }
+        best
+    }
+
     /// Target `p`'s position fitted alone, the biases of `x` held, by a
     /// forward search over its rows: fit, set aside the worst row while
     /// one is beyond `gate` σ (keeping one more row than unknowns), fit
