@@ -190,7 +190,8 @@ fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
 }
 
 /// The spread the tolerances are set from: the ratios over 8 disjoint
-/// blocks of 150 seeds (run with `--ignored --nocapture`).
+/// blocks of 150 seeds, which must stay below what the tolerances assume
+/// (run with `--ignored --nocapture`).
 #[test]
 #[ignore = "measures the block spread the tolerances rest on"]
 fn block_spread() {
@@ -220,12 +221,18 @@ fn block_spread() {
             let m = v.iter().sum::<f64>() / 8.0;
             (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 7.0).sqrt()
         };
-        eprintln!(
-            "{name}: block sd positions {:.4}, range {:.4}, azimuth {:.4}",
+        let sds = [
             sd(&|r| r.positions),
             sd(&|r| r.range_biases),
-            sd(&|r| r.azimuth_biases)
+            sd(&|r| r.azimuth_biases),
+        ];
+        eprintln!(
+            "{name}: block sd positions {:.4}, range {:.4}, azimuth {:.4}",
+            sds[0], sds[1], sds[2]
         );
+        // The premise of the ±5 % at 1200 runs: a block's spread below
+        // 4.5 %, so the full run's below 1.6 % and ±5 % beyond 3σ.
+        assert!(sds.iter().all(|&v| v < 0.045), "{name}: {sds:?}");
     }
 }
 
