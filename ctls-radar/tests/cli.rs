@@ -2,21 +2,14 @@
 //! (`docs/cli.md`): simulate → locate, batch against single cases, and
 //! bad inputs.
 
-use std::process::Output;
+mod common;
 
 use assert_cmd::Command;
+use common::{assert_invalid, run};
 use serde_json::Value;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ctls-radar"))
-}
-
-fn run(args: &[&str], stdin: &str) -> Output {
-    bin()
-        .args(args)
-        .write_stdin(stdin.to_string())
-        .output()
-        .expect("runs")
 }
 
 fn simulate(seed: u64, extra: &[&str]) -> String {
@@ -405,17 +398,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_cause() {
     ];
     assert!(cases.len() >= 25);
     for (input, expected) in &cases {
-        let out = run(&["locate"], input);
-        let stderr = String::from_utf8(out.stderr.clone()).expect("utf-8");
-        assert_eq!(out.status.code(), Some(2), "input {input:?}: {stderr}");
-        assert!(out.stdout.is_empty(), "input {input:?} wrote to stdout");
-        assert_eq!(stderr.lines().count(), 1, "input {input:?}: {stderr}");
-        assert!(stderr.starts_with("error: "), "{stderr}");
-        assert!(
-            stderr.contains(expected),
-            "input {input:?}: {stderr} should contain {expected:?}"
-        );
-        eprint!("{stderr}");
+        assert_invalid(input, expected);
     }
 }
 

@@ -2,38 +2,12 @@
 //! elevations and altitudes, missing and individually weighted
 //! measurements, the mirror rules, and every new input error.
 
-use std::process::Output;
+mod common;
 
-use assert_cmd::Command;
+use common::{assert_invalid, numbers, ok_json, run, with};
 use ctls_radar::json::{RangeForm, detections_case_json};
 use ctls_radar::{AltitudeMode, DetectionScenario, Scenario};
 use serde_json::Value;
-
-fn run(args: &[&str], stdin: &str) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctls-radar"))
-        .args(args)
-        .write_stdin(stdin.to_string())
-        .output()
-        .expect("runs")
-}
-
-fn ok_json(out: &Output) -> Value {
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("json")
-}
-
-fn numbers(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
-}
 
 /// One target at (20 km, 20 km, 5 km), four transmitters on masts, noise
 /// free to the rounding of the decimals, no biases.
@@ -51,11 +25,6 @@ const GOOD2: &str = r#"{"receiver": [0, 0],
               "bistatic_range": [53108.7, 70045.5, 44095.7, 70804.9]}],
  "noise": {"azimuth_std": 0.02, "bistatic_range_std": 5.0},
  "bias_model": {"azimuth": "none", "range": "none"}}"#;
-
-fn with(base: &str, from: &str, to: &str) -> String {
-    assert!(base.contains(from), "{from:?} not in the base case");
-    base.replacen(from, to, 1)
-}
 
 #[test]
 fn good_cases_solve() {
@@ -485,15 +454,7 @@ fn new_bad_inputs_exit_2_with_one_line_naming_the_field() {
     ];
     assert!(cases.len() >= 25, "{}", cases.len());
     for (input, expected) in &cases {
-        let out = run(&["locate"], input);
-        let stderr = String::from_utf8(out.stderr.clone()).expect("utf-8");
-        assert_eq!(out.status.code(), Some(2), "input {input}: {stderr}");
-        assert!(out.stdout.is_empty(), "input {input} wrote to stdout");
-        assert_eq!(stderr.lines().count(), 1, "{stderr}");
-        assert!(
-            stderr.contains(expected),
-            "input {input}:\n{stderr} should contain\n{expected}"
-        );
+        assert_invalid(input, expected);
     }
     // The paper's pipeline cannot take a version-2 case, and says why.
     let out = run(&["locate", "--estimator", "pipeline"], GOOD3);

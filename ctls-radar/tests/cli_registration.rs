@@ -3,41 +3,15 @@
 //! references, geodetic frames and compass angles, the robust loss and the
 //! residuals, and their input errors.
 
-use std::process::Output;
+mod common;
 
-use assert_cmd::Command;
+use common::{assert_invalid, numbers, ok_json, run, with};
 use ctls_radar::geodesy::{Enu, Geodetic};
 use ctls_radar::json::{
     AngleUnit, AzimuthZero, GeodeticFrame, Presentation, RangeForm, detections_case_json, present_case,
 };
 use ctls_radar::{DetectionScenario, ReferenceMode};
 use serde_json::Value;
-
-fn run(args: &[&str], stdin: &str) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctls-radar"))
-        .args(args)
-        .write_stdin(stdin.to_string())
-        .output()
-        .expect("runs")
-}
-
-fn ok_json(out: &Output) -> Value {
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("json")
-}
-
-fn numbers(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
-}
 
 /// A window of 3 scans of the 3D paper scene with one reference track, as
 /// JSON in the case's own (local, rad, counter-clockwise) conventions.
@@ -246,11 +220,6 @@ const GEO: &str = r#"{"frame": {"type": "geodetic"}, "receiver": [48.1, 11.6, 50
  "noise": {"azimuth_std": 0.02, "elevation_std": 0.02, "bistatic_range_std": 5.0},
  "bias_model": {"azimuth": "none", "range": "none"}}"#;
 
-fn with(base: &str, from: &str, to: &str) -> String {
-    assert!(base.contains(from), "{from:?} not in the base case");
-    base.replacen(from, to, 1)
-}
-
 #[test]
 fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
     // The base cases are good, and so is a measured height on the
@@ -390,15 +359,7 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
     ];
     assert!(cases.len() >= 20, "{}", cases.len());
     for (input, expected) in &cases {
-        let out = run(&["locate"], input);
-        let stderr = String::from_utf8(out.stderr.clone()).expect("utf-8");
-        assert_eq!(out.status.code(), Some(2), "input {input}: {stderr}");
-        assert!(out.stdout.is_empty(), "input {input} wrote to stdout");
-        assert_eq!(stderr.lines().count(), 1, "{stderr}");
-        assert!(
-            stderr.contains(expected),
-            "input {input}:\n{stderr} should contain\n{expected}"
-        );
+        assert_invalid(input, expected);
     }
     for (args, expected) in [
         (

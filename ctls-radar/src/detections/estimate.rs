@@ -436,6 +436,15 @@ fn solve(
     Ok(best)
 }
 
+/// Adds an ML solve's report to the stages run.
+fn record(stages: &mut Vec<StageReport>, report: &ctls_core::Report) {
+    stages.push(StageReport {
+        stage: Stage::MaximumLikelihood,
+        pass: stages.len(),
+        report: report.clone(),
+    });
+}
+
 /// The plane (3D) or line (2D) that best fits the receiver and the
 /// transmitters, as a point and a unit normal (upward in 3D).
 fn sensors_plane(case: &Detections) -> (Point3, Vector3<f64>) {
@@ -616,11 +625,7 @@ fn settle_mirrors(
             .collect();
         let d = other.cost - solution.cost;
         if !moved.is_empty() && d < threshold && other.report.termination.converged() {
-            stages.push(StageReport {
-                stage: Stage::MaximumLikelihood,
-                pass: stages.len(),
-                report: other.report.clone(),
-            });
+            record(stages, &other.report);
             let count_above = |x: &[f64]| moved.iter().filter(|&&p| above(x, p)).count();
             let keep_other = if three {
                 let (a, b) = (count_above(&other.x), count_above(&solution.x));
@@ -714,11 +719,7 @@ fn settle_mirrors(
     }
     if swapped {
         *solution = solve(model, &x, &options.solver, ws)?;
-        stages.push(StageReport {
-            stage: Stage::MaximumLikelihood,
-            pass: stages.len(),
-            report: solution.report.clone(),
-        });
+        record(stages, &solution.report);
     }
     findings.extend(
         others
@@ -788,11 +789,7 @@ fn restart(
             }
         }
         let trial = solve(model, &x, &options.solver, ws)?;
-        stages.push(StageReport {
-            stage: Stage::MaximumLikelihood,
-            pass: stages.len(),
-            report: trial.report.clone(),
-        });
+        record(stages, &trial.report);
         if trial.cost < best.cost {
             best = trial;
         }
@@ -837,8 +834,9 @@ fn irls<'a>(
     let mut weights = robust_weights(model, x0, loss);
     let mut x = x0.to_vec();
     let mut iterations = 0;
+    let mut weighted = model.clone();
     for _ in 0..IRLS_ROUNDS {
-        let weighted = model.with_weights(&weights);
+        weighted.reweigh(model, &weights);
         if let Ok(s) = stepper.solve_separable_in(&weighted, &x, ws)
             && s.x.iter().all(|v| v.is_finite())
         {
@@ -858,14 +856,10 @@ fn irls<'a>(
             break;
         }
     }
-    let weighted = model.with_weights(&weights);
+    weighted.reweigh(model, &weights);
     let mut solution = solve(&weighted, &x, &options.solver, ws)?;
     solution.report.iterations += iterations;
-    stages.push(StageReport {
-        stage: Stage::MaximumLikelihood,
-        pass: stages.len(),
-        report: solution.report.clone(),
-    });
+    record(stages, &solution.report);
     Ok((solution, weighted))
 }
 
@@ -892,11 +886,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let mut stages = Vec::new();
     let run = |x0: &[f64], stages: &mut Vec<StageReport>, ws: &mut Workspace| {
         let solution = solve(model, x0, &options.solver, ws)?;
-        stages.push(StageReport {
-            stage: Stage::MaximumLikelihood,
-            pass: stages.len(),
-            report: solution.report.clone(),
-        });
+        record(stages, &solution.report);
         Ok::<_, RadarError>(solution)
     };
     let started = pseudo_linear_start(model, options.ctls_step, options.loss, &mut ws);
@@ -968,20 +958,12 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
                 };
                 keep[i] = SET_ASIDE;
                 kept -= 1;
-                pruned = plain.with_weights(&keep);
+                pruned.reweigh(&plain, &keep);
                 solution = solve(&pruned, &solution.x, &options.solver, &mut ws)?;
-                stages.push(StageReport {
-                    stage: Stage::MaximumLikelihood,
-                    pass: stages.len(),
-                    report: solution.report.clone(),
-                });
+                record(&mut stages, &solution.report);
                 if let Some((x0, _)) = pseudo_linear_start(&pruned, false, Loss::Linear, &mut ws) {
                     let fresh = solve(&pruned, &x0, &options.solver, &mut ws)?;
-                    stages.push(StageReport {
-                        stage: Stage::MaximumLikelihood,
-                        pass: stages.len(),
-                        report: fresh.report.clone(),
-                    });
+                    record(&mut stages, &fresh.report);
                     if fresh.cost < solution.cost {
                         solution = fresh;
                     }

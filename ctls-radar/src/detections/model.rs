@@ -15,7 +15,7 @@
 //! the CTLS cost is the negative log-likelihood `Σ (z − h)²/σ²`.
 
 use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 
 use super::robust::Loss;
 use super::{Altitude, AngleBias, DetectionState, Detections, Dimension, Point3, TargetDetections};
@@ -369,6 +369,39 @@ impl TargetAt {
     }
 }
 
+/// How the noise of one of a target's linear equations scales.
+#[derive(Debug, Clone, Copy)]
+enum EquationNoise {
+    /// A range sum, with `u − δ`: σ_u times `2(u − δ − R)`.
+    Range(f64),
+    /// An angle: σ times `R`.
+    Angle,
+    /// An altitude or a prior: σ itself.
+    Fixed,
+}
+
+/// One of a target's pseudo-linear equations with the biases held:
+/// `aᵀ(x, y, z, R) = rhs`, from a row of variance `variance`.
+#[derive(Debug, Clone, Copy)]
+struct TargetEquation {
+    a: Vector4<f64>,
+    rhs: f64,
+    variance: f64,
+    noise: EquationNoise,
+}
+
+impl TargetEquation {
+    /// The equation's noise σ at the range `big_r`.
+    fn std_at(&self, big_r: f64) -> f64 {
+        let sd = self.variance.sqrt();
+        match self.noise {
+            EquationNoise::Range(v) => (2.0 * (v - big_r)).abs().max(1e-3 * big_r) * sd,
+            EquationNoise::Angle => big_r * sd,
+            EquationNoise::Fixed => sd,
+        }
+    }
+}
+
 /// The exact model of a case.
 #[derive(Debug, Clone)]
 pub(crate) struct DetectionModel<'a> {
@@ -475,14 +508,12 @@ impl<'a> DetectionModel<'a> {
         }
     }
 
-    /// The same model with row `i`'s variance divided by `weights[i]`
-    /// (the weighted LS of one IRLS step).
-    pub fn with_weights(&self, weights: &[f64]) -> Self {
-        let mut m = self.clone();
-        for (row, w) in m.rows.iter_mut().zip(weights) {
-            row.variance /= *w;
+    /// Sets row `i`'s variance to `base`'s divided by `weights[i]` (the
+    /// weighted LS of one IRLS step), in place: `self` is a clone of `base`.
+    pub fn reweigh(&mut self, base: &Self, weights: &[f64]) {
+        for ((row, b), w) in self.rows.iter_mut().zip(&base.rows).zip(weights) {
+            row.variance = b.variance / *w;
         }
-        m
     }
 
     /// Every row's whitened residual `(measured − model)/σ` at `x`.
@@ -701,86 +732,82 @@ impl<'a> DetectionModel<'a> {
         (r, self.target_robust_cost(p, &r, x, loss))
     }
 
-    /// A robust start for target `p` alone, the biases of `x` held: with
-    /// every bias known, the pseudo-linear equations (docs/radar.md §9) are
-    /// exactly linear in `(x, y, z, R)` — `2qᵀr − 2(u − δ)R = d² − (u − δ)²`,
-    /// `z − R sin φ′ = 0`, `sin θ′ x − cos θ′ y = 0`, `z = a`, a prior's
-    /// `r_k = k` — so IRLS under `loss` on them (weights on their
-    /// first-order whitened residuals) needs no start. `None` when the
-    /// target has a known height or too few rows.
-    pub fn linear_target_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<Vector3<f64>> {
-        use nalgebra::{Matrix4, Vector4};
+    /// Target `p`'s pseudo-linear equations with the biases of `x` held,
+    /// which are then exactly linear in `(x, y, z, R)` (docs/radar.md §9):
+    /// `2qᵀr − 2(u − δ)R = d² − (u − δ)²`, `z − R sin φ′ = 0`,
+    /// `sin θ′ x − cos θ′ y = 0`, `z = a`, a prior's `r_k = k`. `None`
+    /// when the target has fewer than three position unknowns.
+    fn target_equations(&self, p: usize, x: &[f64]) -> Option<Vec<TargetEquation>> {
         if self.unknowns.position_count(p) != 3 {
             return None;
         }
-        // Each row: coefficients on (x, y, z, R), right-hand side, and the
-        // noise σ of the equation at a range R.
-        let mut rows: Vec<(Vector4<f64>, f64, f64, f64)> = Vec::new();
+        let mut out = Vec::new();
         for s in self.target_rows(p) {
             if self.unknowns.own_angle_bias(p, s.kind) {
                 continue;
             }
             let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
-            let sd = s.variance.sqrt();
-            match s.kind {
+            let (a, rhs, noise) = match s.kind {
                 Kind::Range(m) => {
-                    let q = self.q[m];
-                    let v = s.value - b;
-                    rows.push((
+                    let (q, v) = (self.q[m], s.value - b);
+                    (
                         Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, -2.0 * v),
                         q.norm_squared() - v * v,
-                        sd,
-                        v,
-                    ));
+                        EquationNoise::Range(v),
+                    )
                 }
-                Kind::Elevation => {
-                    let sn = (s.value - b).sin();
-                    rows.push((Vector4::new(0.0, 0.0, 1.0, -sn), 0.0, sd, f64::NAN));
-                }
+                Kind::Elevation => (
+                    Vector4::new(0.0, 0.0, 1.0, -(s.value - b).sin()),
+                    0.0,
+                    EquationNoise::Angle,
+                ),
                 Kind::Azimuth => {
                     let (sn, cs) = (s.value - b).sin_cos();
-                    rows.push((Vector4::new(sn, -cs, 0.0, 0.0), 0.0, sd, f64::NAN));
+                    (Vector4::new(sn, -cs, 0.0, 0.0), 0.0, EquationNoise::Angle)
                 }
-                Kind::Altitude => rows.push((
+                Kind::Altitude => (
                     Vector4::new(0.0, 0.0, 1.0, 0.0),
                     self.altitude_as_z(s.value),
-                    sd,
-                    0.0,
-                )),
+                    EquationNoise::Fixed,
+                ),
                 Kind::Prior(k) => {
                     let mut a = Vector4::zeros();
                     a[k] = 1.0;
-                    rows.push((a, s.value, sd, 0.0));
+                    (a, s.value, EquationNoise::Fixed)
                 }
-            }
+            };
+            out.push(TargetEquation {
+                a,
+                rhs,
+                variance: s.variance,
+                noise,
+            });
         }
+        Some(out)
+    }
+
+    /// A robust start for target `p` alone, the biases of `x` held: IRLS
+    /// under `loss` on its exactly linear equations
+    /// ([`target_equations`](Self::target_equations); weights on their
+    /// first-order whitened residuals) needs no start. `None` when the
+    /// target has a known height or too few rows.
+    pub fn linear_target_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<Vector3<f64>> {
+        let rows = self.target_equations(p, x)?;
         if rows.len() < 5 {
             return None;
         }
         let mut sol = Vector4::<f64>::zeros();
         let mut weights = vec![1.0; rows.len()];
         for round in 0..20 {
-            // The equations' σ at the current range: a range sum's is
-            // 2(u − δ − R)σ_u, an angle's R σ.
+            // The first round unweighted; then each equation's σ at the
+            // current range.
             let big_r = sol[3].abs().max(1.0);
-            let scale = |row: &(Vector4<f64>, f64, f64, f64)| {
-                let (_, _, sd, v) = *row;
-                if round == 0 {
-                    1.0
-                } else if v.is_nan() {
-                    big_r * sd
-                } else if v == 0.0 {
-                    sd
-                } else {
-                    (2.0 * (v - big_r)).abs().max(1e-3 * big_r) * sd
-                }
-            };
             let (mut ata, mut atb) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
             for (row, w) in rows.iter().zip(&weights) {
-                let s = scale(row);
+                let s = if round == 0 { 1.0 } else { row.std_at(big_r) };
                 let wt = w / (s * s);
-                ata += row.0 * row.0.transpose() * wt;
-                atb += row.0 * (row.1 * wt);
+                ata += row.a * row.a.transpose() * wt;
+                atb += row.a * (row.rhs * wt);
             }
             let next = ata.cholesky()?.solve(&atb);
             if !next.iter().all(|v| v.is_finite()) {
@@ -788,24 +815,14 @@ impl<'a> DetectionModel<'a> {
             }
             sol = next;
             let big_r = sol[3].abs().max(1.0);
-            let mut e: Vec<f64> = rows
+            let e: Vec<f64> = rows
                 .iter()
-                .map(|row| {
-                    let (_, _, sd, v) = *row;
-                    let s = if v.is_nan() {
-                        big_r * sd
-                    } else if v == 0.0 {
-                        sd
-                    } else {
-                        (2.0 * (v - big_r)).abs().max(1e-3 * big_r) * sd
-                    };
-                    (row.0.dot(&sol) - row.1) / s
-                })
+                .map(|row| (row.a.dot(&sol) - row.rhs) / row.std_at(big_r))
                 .collect();
             let mut abs: Vec<f64> = e.iter().map(|v| v.abs()).collect();
             let mad = (1.4826 * median(&mut abs).unwrap_or(0.0)).max(1.0);
-            for (w, e) in weights.iter_mut().zip(e.iter_mut()) {
-                *w = loss.weight(*e / mad);
+            for (w, e) in weights.iter_mut().zip(&e) {
+                *w = loss.weight(e / mad);
             }
         }
         Some(Vector3::new(sol[0], sol[1], sol[2]))
@@ -814,65 +831,35 @@ impl<'a> DetectionModel<'a> {
     /// A start for target `p` alone, the biases of `x` held, that survives
     /// any number of bad range sums short of all but three: every minimal
     /// set of range sums (with the angle, altitude and prior rows) solves
-    /// the exactly linear equations of [`linear_target_start`]; the
-    /// position with the least robust cost over every row wins (RANSAC
-    /// without the randomness: a target has at most a few hundred such
-    /// sets). `None` without a free height or with too few rows.
-    ///
-    /// [`linear_target_start`]: Self::linear_target_start
+    /// its exactly linear equations
+    /// ([`target_equations`](Self::target_equations)); the position with
+    /// the least robust cost over every row wins (RANSAC without the
+    /// randomness: a target has at most a few hundred such sets). `None`
+    /// without a free height or with too few rows.
     pub fn minimal_sets_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<(Vector3<f64>, f64)> {
-        use nalgebra::{Matrix4, Vector4};
-        if self.unknowns.position_count(p) != 3 {
-            return None;
-        }
-        // Each row with its weight: the inverse variance of the equation
-        // (a range sum's noise is 2(u − δ − R)σ_u ≈ (u − δ)σ_u, an angle's
-        // Rσ with R about half the range sum).
-        type Eq = (Vector4<f64>, f64, f64);
-        let (mut ranges, mut others): (Vec<Eq>, Vec<Eq>) = (Vec::new(), Vec::new());
-        let mut scale: f64 = 0.0;
-        for s in self.target_rows(p) {
-            if let Kind::Range(m) = s.kind {
-                let b = self.unknowns.range_bias(m).map_or(0.0, |i| x[i]);
-                scale = scale.max(0.5 * (s.value - b));
+        let rows = self.target_equations(p, x)?;
+        // Each equation weighted by its inverse variance: a range sum's
+        // noise is 2(u − δ − R)σ_u ≈ (u − δ)σ_u, an angle's Rσ with R about
+        // half the range sum.
+        let scale = rows
+            .iter()
+            .filter_map(|r| match r.noise {
+                EquationNoise::Range(v) => Some(0.5 * v),
+                _ => None,
+            })
+            .fold(0.0, f64::max);
+        let weight = |r: &TargetEquation| {
+            let sd = r.variance.sqrt();
+            match r.noise {
+                EquationNoise::Range(v) => 1.0 / (v * sd).powi(2),
+                EquationNoise::Angle => 1.0 / (scale * sd).powi(2),
+                EquationNoise::Fixed => 1.0 / r.variance,
             }
-        }
-        for s in self.target_rows(p) {
-            if self.unknowns.own_angle_bias(p, s.kind) {
-                continue;
-            }
-            let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
-            let sd = s.variance.sqrt();
-            let angle = 1.0 / (scale * sd).powi(2);
-            match s.kind {
-                Kind::Range(m) => {
-                    let (q, v) = (self.q[m], s.value - b);
-                    let w = 1.0 / (v * sd).powi(2);
-                    ranges.push((
-                        Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, -2.0 * v),
-                        q.norm_squared() - v * v,
-                        w,
-                    ));
-                }
-                Kind::Elevation => {
-                    others.push((Vector4::new(0.0, 0.0, 1.0, -(s.value - b).sin()), 0.0, angle))
-                }
-                Kind::Azimuth => {
-                    let (sn, cs) = (s.value - b).sin_cos();
-                    others.push((Vector4::new(sn, -cs, 0.0, 0.0), 0.0, angle));
-                }
-                Kind::Altitude => others.push((
-                    Vector4::new(0.0, 0.0, 1.0, 0.0),
-                    self.altitude_as_z(s.value),
-                    1.0 / s.variance,
-                )),
-                Kind::Prior(k) => {
-                    let mut a = Vector4::zeros();
-                    a[k] = 1.0;
-                    others.push((a, s.value, 1.0 / s.variance));
-                }
-            }
-        }
+        };
+        let (ranges, others): (Vec<_>, Vec<_>) = rows
+            .iter()
+            .map(|r| (r.a, r.rhs, weight(r), matches!(r.noise, EquationNoise::Range(_))))
+            .partition(|r| r.3);
         // Four range sums fix (x, y, z, R) alone; fewer with the other rows
         // where there are not five.
         let k = if ranges.len() >= 5 {
@@ -887,11 +874,11 @@ impl<'a> DetectionModel<'a> {
         let mut pick: Vec<usize> = (0..k).collect();
         loop {
             let (mut ata, mut atb) = (Matrix4::<f64>::zeros(), Vector4::<f64>::zeros());
-            for (a, rhs, w) in pick.iter().map(|&i| &ranges[i]).chain(&others) {
+            for (a, rhs, w, _) in pick.iter().map(|&i| &ranges[i]).chain(&others) {
                 ata += a * a.transpose() * *w;
                 atb += a * (rhs * w);
             }
-            if let Some(sol) = ata.try_inverse().map(|inv| inv * atb) {
+            if let Some(sol) = ata.cholesky().map(|c| c.solve(&atb)) {
                 let r = Vector3::new(sol[0], sol[1], sol[2]);
                 if r.iter().all(|v| v.is_finite()) {
                     let cost = self.target_robust_cost(p, &r, x, loss);

@@ -152,14 +152,7 @@ fn bound_is_the_inverse_of_a_finite_difference_fisher_matrix() {
 
 #[test]
 fn noise_free_cases_are_recovered_for_every_bias_model_and_combination() {
-    let options = DetectionOptions {
-        solver: {
-            let mut o = SolverOptions::default();
-            o.gradient_tolerance = 1e-12;
-            o
-        },
-        ..DetectionOptions::default()
-    };
+    let options = tight();
     let mut solved = 0;
     for (name, s) in scenarios() {
         for rate in [0.0, 0.3] {
@@ -169,32 +162,7 @@ fn noise_free_cases_are_recovered_for_every_bias_model_and_combination() {
                 Ok(e) => e,
                 Err(e) => panic!("{name} missing {rate}: {e}"),
             };
-            let truth = s.effective_truth();
-            for (p, r) in truth.positions.iter().enumerate() {
-                let range = (r - case.receiver()).norm();
-                let d = (est.state.positions[p] - r).norm();
-                assert!(
-                    d <= 1e-9 * range,
-                    "{name} missing {rate}: target {p} off by {d:.3e}"
-                );
-            }
-            for (m, b) in truth.range_bias.iter().enumerate() {
-                match (b, est.state.range_bias[m]) {
-                    (Some(b), Some(e)) => assert!((b - e).abs() < 1e-6, "{name}: range bias {m}"),
-                    (None, None) => {}
-                    other => panic!("{name}: range bias {m}: {other:?}"),
-                }
-            }
-            for p in 0..truth.positions.len() {
-                assert!(
-                    (est.state.azimuth_bias[p] - truth.azimuth_bias[p]).abs() < 1e-9,
-                    "{name}"
-                );
-                assert!(
-                    (est.state.elevation_bias[p] - truth.elevation_bias[p]).abs() < 1e-9,
-                    "{name}"
-                );
-            }
+            assert_recovered(&format!("{name} missing {rate}"), &s, &case, &est);
             solved += 1;
         }
     }
@@ -352,7 +320,7 @@ fn assert_recovered(name: &str, s: &DetectionScenario, case: &Detections, est: &
     for (p, r) in truth.positions.iter().enumerate() {
         let d = (est.state.positions[p] - r).norm();
         assert!(
-            d <= 1e-8 * (r - case.receiver()).norm(),
+            d <= 1e-9 * (r - case.receiver()).norm(),
             "{name}: target {p} off by {d:.3e}"
         );
         assert!(
@@ -365,8 +333,11 @@ fn assert_recovered(name: &str, s: &DetectionScenario, case: &Detections, est: &
         );
     }
     for (m, b) in truth.range_bias.iter().enumerate() {
-        let (b, e) = (b.unwrap_or(0.0), est.state.range_bias[m].unwrap_or(0.0));
-        assert!((b - e).abs() < 1e-6, "{name}: range bias {m}: {e} vs {b}");
+        match (b, est.state.range_bias[m]) {
+            (Some(b), Some(e)) => assert!((b - e).abs() < 1e-6, "{name}: range bias {m}: {e} vs {b}"),
+            (None, None) => {}
+            other => panic!("{name}: range bias {m}: {other:?}"),
+        }
     }
 }
 
