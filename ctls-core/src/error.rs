@@ -85,6 +85,23 @@ pub enum CtlsError {
         /// Which matrix, and where.
         what: String,
     },
+    /// An index is outside the range its matrix allows.
+    #[error("{what} {index} is out of range: it must be below {bound}")]
+    IndexOutOfRange {
+        /// Which index.
+        what: &'static str,
+        /// The index given.
+        index: usize,
+        /// The number of rows or columns it indexes.
+        bound: usize,
+    },
+    /// A problem's structure cannot be used as stated (a structure matrix
+    /// of the wrong shape, an equation without noise, …).
+    #[error("invalid structure: {reason}")]
+    InvalidStructure {
+        /// What is wrong, naming the matrix, row or index.
+        reason: String,
+    },
     /// Fewer equations than unknowns.
     #[error("not identifiable: {equations} equations for {unknowns} unknowns")]
     NotIdentifiable {

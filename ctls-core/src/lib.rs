@@ -90,7 +90,7 @@ pub use problem::{CtlsProblem, Dimensions};
 pub use row::{HessianEntry, Order, Row};
 pub use separable::{BlockProblem, SeparableProblem, for_each_row};
 pub use solver::{
-    CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Termination, Workspace,
+    CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination, Workspace,
 };
 pub use writer::{RecordedRow, RowRecords, RowWriter};
 

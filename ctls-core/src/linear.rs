@@ -1,5 +1,7 @@
 //! The classical CTLS problem: constant `H` and `Z`, explicit `F₁ … F_{L+1}`.
 
+use faer::linalg::solvers::SolveLstsq;
+use faer::reborrow::ReborrowMut;
 use faer::{Mat, MatMut, MatRef};
 
 use crate::error::{CtlsError, Result, check_finite, check_len};
@@ -18,28 +20,137 @@ impl StructureMatrix {
     /// From `(row, column, value)` triplets of an `rows × cols` matrix.
     /// Repeated positions add up.
     pub fn from_triplets(rows: usize, cols: usize, entries: Vec<(usize, usize, f64)>) -> Result<Self> {
-        for &(i, j, v) in &entries {
+        for (n, &(i, j, v)) in entries.iter().enumerate() {
             if i >= rows {
-                return Err(CtlsError::DimensionMismatch {
-                    what: "structure matrix row index",
-                    expected: rows,
-                    got: i,
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("triplet {n} has row {i}, but the matrix has {rows} rows"),
                 });
             }
             if j >= cols {
-                return Err(CtlsError::DimensionMismatch {
-                    what: "structure matrix column index",
-                    expected: cols,
-                    got: j,
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("triplet {n} has column {j}, but the matrix has {cols} columns"),
                 });
             }
             if !v.is_finite() {
-                return Err(CtlsError::NonFinite {
-                    what: "structure matrix entry",
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("triplet {n} at ({i}, {j}) has the non-finite value {v}"),
                 });
             }
         }
         Ok(Self { rows, cols, entries })
+    }
+
+    /// The selection `F(i, columns[i]) = 1`: equation `i` takes noise
+    /// component `columns[i]` (`columns.len()` rows, `cols` columns).
+    ///
+    /// ```
+    /// use ctls_core::StructureMatrix;
+    /// let f = StructureMatrix::selection(5, &[4, 0, 2]).unwrap();
+    /// assert_eq!(f.entries(), &[(0, 4, 1.0), (1, 0, 1.0), (2, 2, 1.0)]);
+    /// ```
+    pub fn selection(cols: usize, columns: &[usize]) -> Result<Self> {
+        Self::from_triplets(
+            columns.len(),
+            cols,
+            columns.iter().enumerate().map(|(i, &c)| (i, c, 1.0)).collect(),
+        )
+    }
+
+    /// The shift `F(i, offset + i) = 1` for `i < rows`: the `rows`
+    /// consecutive noise components from `offset` on, one per equation.
+    pub fn shift(rows: usize, cols: usize, offset: usize) -> Result<Self> {
+        Self::selection(cols, &(offset..offset + rows).collect::<Vec<_>>())
+    }
+
+    /// The structure of a Toeplitz data matrix `T(i, j) = s(first + i − j)`
+    /// (`rows × columns`) whose samples `s(t)` carry noise component `t`
+    /// of `E` (`cols` components): one structure matrix per column of
+    /// `T`, column `j` being the shift by `first − j`. `first ≥ columns −
+    /// 1` keeps every sample index non-negative.
+    ///
+    /// An errors-in-variables ARX regressor `[y(t−1) … y(t−na)]` is
+    /// `toeplitz(rows, na, cols, first)` with `first` the index of
+    /// `y(t₀ − 1)`; a further signal's columns start at its own offset in
+    /// `E`, and the columns of several such blocks side by side (a mosaic)
+    /// are the concatenation of their lists.
+    ///
+    /// ```
+    /// use ctls_core::StructureMatrix;
+    /// // T = [s(2) s(1); s(3) s(2); s(4) s(3)] over E = [s(0) … s(4)].
+    /// let f = StructureMatrix::toeplitz(3, 2, 5, 2).unwrap();
+    /// assert_eq!(f[1].entries(), &[(0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0)]);
+    /// ```
+    pub fn toeplitz(rows: usize, columns: usize, cols: usize, first: usize) -> Result<Vec<Self>> {
+        (0..columns)
+            .map(|j| {
+                let offset = first.checked_sub(j).ok_or_else(|| CtlsError::InvalidStructure {
+                    reason: format!(
+                        "Toeplitz column {j} would start at sample {first} − {j} < 0: `first` must be at least {}",
+                        columns - 1
+                    ),
+                })?;
+                Self::checked_shift(rows, cols, offset, "Toeplitz")
+            })
+            .collect()
+    }
+
+    /// The structure of a Hankel data matrix `H(i, j) = s(first + i + j)`
+    /// (`rows × columns`) whose samples `s(t)` carry noise component `t`
+    /// of `E` (`cols` components): one structure matrix per column, column
+    /// `j` the shift by `first + j`. A block-Hankel matrix of several
+    /// channels stacks such matrices ([`vstack`](Self::vstack)); a mosaic
+    /// concatenates their column lists.
+    ///
+    /// ```
+    /// use ctls_core::StructureMatrix;
+    /// // H = [s(0) s(1); s(1) s(2); s(2) s(3)].
+    /// let f = StructureMatrix::hankel(3, 2, 4, 0).unwrap();
+    /// assert_eq!(f[1].entries(), &[(0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0)]);
+    /// ```
+    pub fn hankel(rows: usize, columns: usize, cols: usize, first: usize) -> Result<Vec<Self>> {
+        (0..columns)
+            .map(|j| Self::checked_shift(rows, cols, first + j, "Hankel"))
+            .collect()
+    }
+
+    fn checked_shift(rows: usize, cols: usize, offset: usize, kind: &str) -> Result<Self> {
+        if offset + rows > cols {
+            return Err(CtlsError::InvalidStructure {
+                reason: format!(
+                    "{kind} column needs samples {offset}..{} but E has {cols} components",
+                    offset + rows
+                ),
+            });
+        }
+        Self::shift(rows, cols, offset)
+    }
+
+    /// The rows of `parts` one under the other (all with the same number
+    /// of columns): the structure of stacked data, e.g. the channels of a
+    /// block-Hankel matrix or several experiments.
+    pub fn vstack(parts: &[Self]) -> Result<Self> {
+        let cols = parts.first().map_or(0, |p| p.cols);
+        let mut entries = Vec::new();
+        let mut rows = 0;
+        for (n, p) in parts.iter().enumerate() {
+            if p.cols != cols {
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("vstack part {n} has {} columns, part 0 has {cols}", p.cols),
+                });
+            }
+            entries.extend(p.entries.iter().map(|&(i, j, v)| (rows + i, j, v)));
+            rows += p.rows;
+        }
+        Ok(Self { rows, cols, entries })
+    }
+
+    /// `alpha · F`: e.g. `−F` for data measured as the truth plus noise
+    /// (the noise-free data are the measured ones plus `F E`).
+    pub fn scaled(mut self, alpha: f64) -> Self {
+        for e in &mut self.entries {
+            e.2 *= alpha;
+        }
+        self
     }
 
     /// From a dense matrix (zeros are dropped).
@@ -77,20 +188,6 @@ impl StructureMatrix {
     /// The stored `(row, column, value)` entries.
     pub fn entries(&self) -> &[(usize, usize, f64)] {
         &self.entries
-    }
-
-    /// `out += alpha · F · v`.
-    fn mul_add(&self, alpha: f64, v: &[f64], out: &mut [f64]) {
-        for &(i, j, f) in &self.entries {
-            out[i] += alpha * f * v[j];
-        }
-    }
-
-    /// `out += alpha · Fᵀ · v`.
-    fn tmul_add(&self, alpha: f64, v: &[f64], out: &mut [f64]) {
-        for &(i, j, f) in &self.entries {
-            out[j] += alpha * f * v[i];
-        }
     }
 }
 
@@ -134,9 +231,30 @@ impl LinearCtls {
         }
         check_finite("Z", &z)?;
         let k = q.dim();
-        for fj in &f {
-            check_len("rows of a structure matrix", n, fj.nrows())?;
-            check_len("columns of a structure matrix", k, fj.ncols())?;
+        for (j, fj) in f.iter().enumerate() {
+            let name = if j < l {
+                format!("F{}", j + 1)
+            } else {
+                format!("F{} (of Z)", j + 1)
+            };
+            if fj.nrows() != n {
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("structure matrix {name} has {} rows, H has {n}", fj.nrows()),
+                });
+            }
+            if fj.ncols() != k {
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!(
+                        "structure matrix {name} has {} columns, Q is {k} × {k}",
+                        fj.ncols()
+                    ),
+                });
+            }
+            if let Some(&(r, c, v)) = fj.entries().iter().find(|e| !e.2.is_finite()) {
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!("structure matrix {name} has the non-finite value {v} at ({r}, {c})"),
+                });
+            }
         }
         q.validate("noise covariance Q", k)?;
         Ok(Self { h, z, f, q })
@@ -151,6 +269,44 @@ impl LinearCtls {
     pub fn z(&self) -> &[f64] {
         &self.z
     }
+
+    /// The structure matrices `F₁ … F_{L+1}`.
+    pub fn structure(&self) -> &[StructureMatrix] {
+        &self.f
+    }
+
+    /// The ordinary least-squares solution `argmin ‖H X − Z‖` (by QR):
+    /// the usual start and the baseline that ignores the noise in `H`.
+    pub fn least_squares(&self) -> Result<Vec<f64>> {
+        let (n, l) = (self.h.nrows(), self.h.ncols());
+        let z = Mat::from_fn(n, 1, |i, _| self.z[i]);
+        let x = self.h.qr().solve_lstsq(&z);
+        let x: Vec<f64> = (0..l).map(|j| x[(j, 0)]).collect();
+        check_finite("least-squares solution (H is rank deficient)", &x)?;
+        Ok(x)
+    }
+
+    /// The unstructured total least-squares solution (Golub & Van Loan):
+    /// from the right singular vector `v` of `[H Z]` for its smallest
+    /// singular value, `X = −v₁..L / v_{L+1}`. It treats every entry of
+    /// `[H Z]` as independently noisy with one variance, ignoring the
+    /// structure and `Q`: the baseline CTLS improves on.
+    pub fn total_least_squares(&self) -> Result<Vec<f64>> {
+        let (n, l) = (self.h.nrows(), self.h.ncols());
+        let c = Mat::from_fn(n, l + 1, |i, j| if j < l { self.h[(i, j)] } else { self.z[i] });
+        let svd = c.thin_svd().map_err(|_| CtlsError::InvalidStructure {
+            reason: "the SVD of [H Z] did not converge".into(),
+        })?;
+        let v = svd.V().col(l);
+        if v[l] == 0.0 {
+            return Err(CtlsError::InvalidStructure {
+                reason: "no total least-squares solution: the smallest singular vector of [H Z] has no Z component".into(),
+            });
+        }
+        let x: Vec<f64> = (0..l).map(|j| -v[j] / v[l]).collect();
+        check_finite("total least-squares solution", &x)?;
+        Ok(x)
+    }
 }
 
 impl CtlsProblem for LinearCtls {
@@ -163,8 +319,16 @@ impl CtlsProblem for LinearCtls {
     }
 
     fn residual(&self, x: &[f64], r: &mut [f64]) {
-        for (i, ri) in r.iter_mut().enumerate() {
-            *ri = (0..x.len()).map(|j| self.h[(i, j)] * x[j]).sum::<f64>() - self.z[i];
+        // Column by column: each rᵢ sums hᵢⱼxⱼ in the order of j.
+        r.fill(0.0);
+        for (j, &xj) in x.iter().enumerate() {
+            let col = self.h.col(j);
+            for (i, ri) in r.iter_mut().enumerate() {
+                *ri += col[i] * xj;
+            }
+        }
+        for (ri, zi) in r.iter_mut().zip(&self.z) {
+            *ri -= zi;
         }
     }
 
@@ -182,6 +346,26 @@ impl CtlsProblem for LinearCtls {
         }
     }
 
+    fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {
+        Some(
+            self.f
+                .iter()
+                .flat_map(|fj| fj.entries().iter().map(|&(r, c, _)| (r, c)))
+                .collect(),
+        )
+    }
+
+    fn perturbation_values(&self, x: &[f64], values: &mut [f64]) {
+        let l = x.len();
+        let mut out = values.iter_mut();
+        for (j, fj) in self.f.iter().enumerate() {
+            let coef = if j < l { x[j] } else { -1.0 };
+            for (&(_, _, v), slot) in fj.entries().iter().zip(&mut out) {
+                *slot = coef * v;
+            }
+        }
+    }
+
     fn perturbation_map_derivatives(
         &self,
         x: &[f64],
@@ -190,19 +374,16 @@ impl CtlsProblem for LinearCtls {
         mut be_x: MatMut<'_, f64>,
         mut btl_x: MatMut<'_, f64>,
     ) {
-        let (n, k) = (self.h.nrows(), self.q.dim());
-        let mut col_n = vec![0.0; n];
-        let mut col_k = vec![0.0; k];
         for i in 0..x.len() {
+            let mut col_n = be_x.rb_mut().col_mut(i);
             col_n.fill(0.0);
-            col_k.fill(0.0);
-            self.f[i].mul_add(1.0, e, &mut col_n);
-            self.f[i].tmul_add(1.0, lambda, &mut col_k);
-            for (row, v) in col_n.iter().enumerate() {
-                be_x[(row, i)] = *v;
+            for &(row, c, f) in self.f[i].entries() {
+                col_n[row] += f * e[c];
             }
-            for (row, v) in col_k.iter().enumerate() {
-                btl_x[(row, i)] = *v;
+            let mut col_k = btl_x.rb_mut().col_mut(i);
+            col_k.fill(0.0);
+            for &(row, c, f) in self.f[i].entries() {
+                col_k[c] += f * lambda[row];
             }
         }
     }

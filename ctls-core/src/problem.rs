@@ -45,6 +45,12 @@ pub struct Dimensions {
 /// right size. Implementations must not panic on finite input; non-finite
 /// output is detected by the solver and reported.
 ///
+/// A problem with many equations whose noise components each enter a few
+/// of them should also state `B` sparsely
+/// ([`perturbation_pattern`](Self::perturbation_pattern),
+/// [`perturbation_values`](Self::perturbation_values)); [`LinearCtls`](crate::LinearCtls)
+/// does.
+///
 /// Problems whose equations each carry exactly one noise term are better
 /// stated through [`SeparableProblem`](crate::SeparableProblem), which
 /// works in `O(N)` and supports the block (Schur) path.
@@ -61,6 +67,25 @@ pub trait CtlsProblem {
 
     /// The perturbation map `B(X) = ∂r/∂E = Σⱼ xⱼ Fⱼ − F_{L+1}` (`N × K`).
     fn perturbation_map(&self, x: &[f64], b: MatMut<'_, f64>);
+
+    /// The positions `(equation, noise component)` where `B(X)` may be
+    /// non-zero at any `X`, if the problem states `B` sparsely (repeated
+    /// positions add up). The solver then assembles `Σ = B W Bᵀ` on the
+    /// pattern this implies and factors it by sparse Cholesky: for
+    /// Toeplitz or Hankel data `Σ` is banded and a solve takes time linear
+    /// in `N`. Every equation must carry at least one noise component.
+    fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {
+        None
+    }
+
+    /// The values of `B(X)` at the positions of
+    /// [`perturbation_pattern`](Self::perturbation_pattern), in its order,
+    /// written into a zero-filled `values`. Called only when the problem
+    /// states a pattern; must agree with
+    /// [`perturbation_map`](Self::perturbation_map).
+    fn perturbation_values(&self, x: &[f64], values: &mut [f64]) {
+        let _ = (x, values);
+    }
 
     /// First derivatives of the bilinear form `λᵀ B(X) e`:
     /// `be_x = ∂(B(X) e)/∂X` (`N × L`, column `i` is `(∂B/∂xᵢ) e`) and

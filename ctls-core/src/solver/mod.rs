@@ -52,18 +52,20 @@ pub(crate) mod arrowhead;
 pub(crate) mod assembly;
 pub(crate) mod objective;
 pub(crate) mod options;
+pub(crate) mod sparse;
 pub(crate) mod system;
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
-use crate::noise::{WeightOp, Weighting, check_positive_diagonal};
+use crate::noise::{NoiseMatrix, WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
 pub use arrowhead::Workspace;
 use assembly::RowTarget;
 use objective::{DenseObjective, Objective, SeparableObjective};
-pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Termination};
+pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination};
+use sparse::SparseObjective;
 use system::{DenseSystem, NormalSystem};
 
 /// The CTLS solver: a configuration, applied to problems.
@@ -92,10 +94,24 @@ impl CtlsSolver {
         &self.options
     }
 
-    /// Minimises the CTLS cost of a general problem from `x0`.
+    /// Minimises the CTLS cost of a general problem from `x0`, with `Σ`
+    /// stored as [`SolverOptions::storage`] says.
     pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
-        let mut obj = dense_objective(problem, self.options.weighting, Use::Minimise)?;
-        minimize(&mut obj, x0, &self.options, &mut Workspace::new())
+        let ws = &mut Workspace::new();
+        match general_objective(problem, &self.options, Use::Minimise)? {
+            General::Dense(mut obj) => minimize(&mut obj, x0, &self.options, ws),
+            General::Sparse(mut obj) => minimize(&mut obj, x0, &self.options, ws),
+        }
+    }
+
+    /// Which storage of `Σ` [`solve`](Self::solve) takes for `problem`
+    /// under this solver's options ([`Storage::Dense`] or
+    /// [`Storage::Sparse`]).
+    pub fn storage_for<P: CtlsProblem + ?Sized>(&self, problem: &P) -> Result<Storage> {
+        Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
+            General::Dense(_) => Storage::Dense,
+            General::Sparse(_) => Storage::Sparse,
+        })
     }
 
     /// Minimises the CTLS cost of a separable problem from `x0` (with a
@@ -136,9 +152,42 @@ impl CtlsSolver {
     pub fn covariance<P: CtlsProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<Covariance> {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
-        let mut obj = dense_objective(problem, self.options.weighting, Use::Evaluate)?;
         let ws = &mut Workspace::new();
-        Ok(covariance_at(&mut obj, x, self.options.weighting, None, ws)?)
+        let weighting = self.options.weighting;
+        Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
+            General::Dense(mut obj) => covariance_at(&mut obj, x, weighting, None, ws),
+            General::Sparse(mut obj) => covariance_at(&mut obj, x, weighting, None, ws),
+        }?)
+    }
+
+    /// The Cramér–Rao bound at the truth: the maximum-likelihood
+    /// first-order covariance `(JᵀΣ⁻¹J)⁻¹` of `noise_free` (the problem
+    /// stated on the noise-free data) at `truth`, whatever this solver's
+    /// weighting. For a problem with constant structure (`LinearCtls`, or
+    /// any `B` that does not depend on the data's noise) this is the bound
+    /// on unbiased estimators of `X` with the noise-free data as nuisance
+    /// parameters; the CTLS estimate's covariance tends to it as the noise
+    /// shrinks. The yardstick of every example in `examples/`.
+    pub fn cramer_rao_bound<P: CtlsProblem + ?Sized>(
+        &self,
+        noise_free: &P,
+        truth: &[f64],
+    ) -> Result<Covariance> {
+        let mut ml = self.clone();
+        ml.options.weighting = Weighting::MaximumLikelihood;
+        ml.covariance(noise_free, truth)
+    }
+
+    /// [`cramer_rao_bound`](Self::cramer_rao_bound) for a separable
+    /// problem (its rows evaluated on the noise-free data).
+    pub fn cramer_rao_bound_separable<P: SeparableProblem + ?Sized>(
+        &self,
+        noise_free: &P,
+        truth: &[f64],
+    ) -> Result<Covariance> {
+        let mut ml = self.clone();
+        ml.options.weighting = Weighting::MaximumLikelihood;
+        ml.covariance_separable(noise_free, truth)
     }
 
     /// The first-order covariance at `x` for a separable problem. For a
@@ -228,6 +277,79 @@ pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
         }
     };
     Ok(DenseObjective::new(problem, w, q_op))
+}
+
+/// The objective of a general problem, dense or sparse (built once per
+/// solve: its size does not matter).
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum General<'p, P: ?Sized> {
+    Dense(DenseObjective<'p, P>),
+    Sparse(SparseObjective<'p, P>),
+}
+
+/// A diagonal `W`, and `Q` when it differs from `W` (for the sandwich
+/// covariance).
+type DiagonalWeights = (Vec<f64>, Option<Vec<f64>>);
+
+/// `W` and (for a non-ML weighting) `Q` as diagonals, if both are.
+fn diagonal_weights<P: CtlsProblem + ?Sized>(problem: &P, weighting: Weighting) -> Result<Option<DiagonalWeights>> {
+    let k = problem.dimensions().noise;
+    let NoiseMatrix::Diagonal(q) = problem.noise_covariance() else {
+        return Ok(None);
+    };
+    check_len("noise covariance Q", k, q.len())?;
+    check_positive_diagonal("noise covariance Q", &q)?;
+    Ok(match weighting {
+        Weighting::MaximumLikelihood => Some((q, None)),
+        Weighting::Frobenius => match problem.frobenius_gram() {
+            Some(NoiseMatrix::Diagonal(g)) => {
+                check_len("Frobenius Gram matrix G", k, g.len())?;
+                check_positive_diagonal("Frobenius Gram matrix G", &g)?;
+                Some((g.iter().map(|v| 1.0 / v).collect(), Some(q)))
+            }
+            _ => None,
+        },
+    })
+}
+
+/// The dense or the sparse objective of `problem`, as `opts.storage` and
+/// the problem's structure decide.
+pub(crate) fn general_objective<'p, P: CtlsProblem + ?Sized>(
+    problem: &'p P,
+    opts: &SolverOptions,
+    purpose: Use,
+) -> Result<General<'p, P>> {
+    let d = problem.dimensions();
+    let wanted = match opts.storage {
+        Storage::Dense => false,
+        Storage::Sparse => true,
+        Storage::Auto => d.equations >= Storage::SPARSE_FROM,
+    };
+    let pattern = if wanted {
+        problem.perturbation_pattern()
+    } else {
+        None
+    };
+    let weights = match pattern {
+        Some(_) => diagonal_weights(problem, opts.weighting)?,
+        None => None,
+    };
+    match (pattern, weights) {
+        (Some(pattern), Some((w, q))) => {
+            if purpose == Use::Minimise && d.equations < d.parameters {
+                return Err(CtlsError::NotIdentifiable {
+                    equations: d.equations,
+                    unknowns: d.parameters,
+                });
+            }
+            Ok(General::Sparse(SparseObjective::new(problem, &pattern, w, q)?))
+        }
+        _ if opts.storage == Storage::Sparse => Err(CtlsError::InvalidOption {
+            option: "storage",
+            reason: "the sparse path needs a problem that states the pattern of B and a diagonal weighting",
+        }),
+        _ => Ok(General::Dense(dense_objective(problem, opts.weighting, purpose)?)),
+    }
 }
 
 pub(crate) fn separable_objective<P: SeparableProblem + ?Sized, S: RowTarget>(

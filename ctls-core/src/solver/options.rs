@@ -49,6 +49,31 @@ impl LinearSolver {
     }
 }
 
+/// How the general path ([`CtlsSolver::solve`](crate::CtlsSolver::solve))
+/// stores and factors `Σ = B W Bᵀ`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Storage {
+    /// Sparse when the problem states the pattern of `B`
+    /// ([`CtlsProblem::perturbation_pattern`](crate::CtlsProblem::perturbation_pattern)),
+    /// `W` (and `Q`, for the sandwich covariance) are diagonal and there
+    /// are at least [`Storage::SPARSE_FROM`] equations; dense otherwise.
+    #[default]
+    Auto,
+    /// `B` as a dense `N × K` matrix, `Σ` factored densely: `O(N²K + N³)`
+    /// work and `O(NK)` memory per evaluation.
+    Dense,
+    /// `B` on its pattern, `Σ` factored by sparse Cholesky: work and
+    /// memory linear in `N` when `Σ` is banded. An error for a problem
+    /// without a pattern or with a non-diagonal weighting.
+    Sparse,
+}
+
+impl Storage {
+    /// Below this many equations a dense factorisation costs less than
+    /// the sparse analysis.
+    pub const SPARSE_FROM: usize = 24;
+}
+
 /// Configuration of [`CtlsSolver`](crate::CtlsSolver), checked once by [`CtlsSolver::new`](crate::CtlsSolver::new).
 ///
 /// | field | default | meaning |
@@ -56,6 +81,7 @@ impl LinearSolver {
 /// | `curvature` | `Newton` | exact Hessian or Gauss–Newton |
 /// | `weighting` | `MaximumLikelihood` | `W = Q` or the paper's `W = G⁻¹` |
 /// | `linear_solver` | `Auto` | for separable problems: Schur when there are blocks |
+/// | `storage` | `Auto` | for general problems: sparse `Σ` when `B` has a pattern |
 /// | `max_iterations` | 100 | Newton iterations (accepted or not) |
 /// | `gradient_tolerance` | 1e-10 | stop when `maxⱼ |gⱼ|/dⱼ ≤ tol·(1 + √f)` and the next step `‖d∘s‖ ≤ √tol·(1 + ‖d∘x‖)` |
 /// | `step_tolerance` | 1e-10 | stop when an accepted step has `‖d∘s‖ ≤ tol·(‖d∘x‖ + tol)` |
@@ -79,6 +105,8 @@ pub struct SolverOptions {
     pub weighting: Weighting,
     /// Linear algebra for separable problems.
     pub linear_solver: LinearSolver,
+    /// Storage of `Σ` for general problems.
+    pub storage: Storage,
     /// Iteration limit.
     pub max_iterations: usize,
     /// Scaled-gradient stopping tolerance.
@@ -109,6 +137,7 @@ impl Default for SolverOptions {
             curvature: Curvature::Newton,
             weighting: Weighting::MaximumLikelihood,
             linear_solver: LinearSolver::Auto,
+            storage: Storage::Auto,
             max_iterations: 100,
             gradient_tolerance: 1e-10,
             step_tolerance: 1e-10,
