@@ -14,6 +14,7 @@ mod plot;
 mod registration;
 mod scale;
 mod scipy;
+mod structured;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -102,6 +103,29 @@ enum Command {
         #[arg(long)]
         small: bool,
     },
+    /// ctls-core beyond radar: errors-in-variables ARX and Hankel linear
+    /// prediction at n = 10²…10⁵ (sparse against dense), the circle fit
+    /// with two noise terms per row against one.
+    Structured {
+        /// Sizes up to 10³ and fewer runs.
+        #[arg(long)]
+        quick: bool,
+        /// One JSON object per row instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One configuration of `structured` (run in a child process).
+    #[command(hide = true)]
+    StructuredOne {
+        #[arg(long)]
+        problem: String,
+        #[arg(long)]
+        n: usize,
+        #[arg(long)]
+        path: String,
+        #[arg(long)]
+        runs: usize,
+    },
     /// One configuration of `scale` (run in a child process).
     #[command(hide = true)]
     ScaleOne {
@@ -140,6 +164,15 @@ fn main() -> ExitCode {
             }
         }
         Command::Scale { quick } => print_or_fail(scale::run(quick)),
+        Command::Structured { quick, json } => print_or_fail(structured::run(quick, json)),
+        Command::StructuredOne {
+            problem,
+            n,
+            path,
+            runs,
+        } => print_or_fail(
+            structured::measure_one(&problem, n, &path, runs).and_then(|m| Ok(serde_json::to_string(&m)?)),
+        ),
         Command::Registration { quick } => print_or_fail(registration::speed_table(quick)),
         Command::Batch {
             cli,

@@ -89,7 +89,7 @@ pub fn measure_one_3d(targets: usize, transmitters: usize) -> BoxResult<Measurem
     })
 }
 
-fn status_kb(field: &str) -> u64 {
+pub(crate) fn status_kb(field: &str) -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {

@@ -151,6 +151,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     assert!(check_block_rows(&problem, &truth)?.worst_equation.is_none());
 
     let solver = CtlsSolver::new(SolverOptions::default())?;
+    // The Cramér–Rao bound: the covariance of the problem on noise-free
+    // bearings at the truth.
+    let exact_theta: Vec<f64> = truth_xy
+        .iter()
+        .flat_map(|t| {
+            sensors
+                .iter()
+                .map(move |s| (t[1] - s[1]).atan2(t[0] - s[0]) + bias)
+        })
+        .collect();
+    let crb =
+        solver.cramer_rao_bound_separable(&Bearings::new(sensors.clone(), exact_theta, sigma), &truth)?;
+    let crb_position = ((0..2 * targets).map(|j| crb.get(j, j)).sum::<f64>() / targets as f64).sqrt();
     let runs = 200;
     let (mut ls_sq, mut ctls_sq, mut predicted) = (0.0, 0.0, 0.0);
     let (mut ls_bias, mut ctls_bias) = (0.0, 0.0);
@@ -191,7 +204,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (ctls_bias / n).to_degrees()
     );
     println!(
-        "CTLS's own first-order covariance predicts a position RMSE of {:.1} m",
+        "Cramér–Rao bound: position RMSE {crb_position:.1} m (CTLS {:.3}× it, LS {:.3}×); CTLS's own covariance predicts {:.1} m",
+        (ctls_sq / n).sqrt() / crb_position,
+        (ls_sq / n).sqrt() / crb_position,
         (predicted / n).sqrt()
     );
     Ok(())

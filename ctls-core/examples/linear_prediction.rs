@@ -1,91 +1,48 @@
-//! Linear prediction of two noisy sinusoids (Hankel data): LS, TLS and
-//! CTLS side by side.
+//! Harmonic retrieval by linear prediction: two sinusoids in white noise,
+//! the prediction equations' `[H Z]` Hankel in the samples. LS, the
+//! unstructured TLS and CTLS (structured, on the sparse path) against the
+//! Cramér–Rao bound of the prediction coefficients. (The sinusoids put
+//! the prediction polynomial's roots on the unit circle: `Σ = σ² B Bᵀ` is
+//! nearly singular at their frequencies and the bound falls as `1/n³`;
+//! closely spaced frequencies or a low SNR leave CTLS in a wrong local
+//! minimum, as they do every linear-prediction method.)
 //!
 //! `cargo run --release -p ctls-core --example linear_prediction`
 
-use ctls_core::faer::Mat;
-use ctls_core::faer::linalg::solvers::SolveLstsq;
-use ctls_core::{CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, StructureMatrix};
+mod problems;
+
+use ctls_core::{CtlsSolver, SolverOptions};
 
 fn main() -> Result<(), ctls_core::CtlsError> {
-    // Two unit sinusoids at normalised frequencies 0.20 and 0.24, 30
-    // samples with deterministic pseudo-noise of σ = 0.1.
-    let (w1, w2) = (
-        2.0 * std::f64::consts::PI * 0.20,
-        2.0 * std::f64::consts::PI * 0.24,
-    );
-    let (b1, b2) = (-2.0 * w1.cos(), -2.0 * w2.cos());
-    let truth = [-(b1 + b2), -(2.0 + b1 * b2), -(b1 + b2), -1.0];
+    let solver = CtlsSolver::new(SolverOptions::default())?;
     let sigma = 0.1;
-    let mut state = 12345u64;
-    let mut noise = || {
-        // Box–Muller on a small LCG: the example needs no RNG crate.
-        let mut u = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        };
-        let (a, b) = (u(), u());
-        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-    };
-    let y: Vec<f64> = (0..30)
-        .map(|n| (w1 * n as f64).cos() + (w2 * n as f64 + 1.0).cos() + sigma * noise())
-        .collect();
-
-    // Forward prediction: y[i+4] = Σⱼ aⱼ y[i+3−j]; each sample's noise sits
-    // in up to five entries of the Hankel [H Z].
-    let (l, k) = (4, y.len());
-    let n = k - l;
-    let h = Mat::from_fn(n, l, |i, j| y[i + l - 1 - j]);
-    let z: Vec<f64> = (0..n).map(|i| y[i + l]).collect();
-    let mut f: Vec<StructureMatrix> = (0..l)
-        .map(|j| StructureMatrix::from_triplets(n, k, (0..n).map(|i| (i, i + l - 1 - j, -1.0)).collect()))
-        .collect::<Result<_, _>>()?;
-    f.push(StructureMatrix::from_triplets(
-        n,
-        k,
-        (0..n).map(|i| (i, i + l, -1.0)).collect(),
-    )?);
-    let problem = LinearCtls::new(
-        h.clone(),
-        z.clone(),
-        f,
-        NoiseMatrix::scaled_identity(k, sigma * sigma),
-    )?;
-
-    let zc = Mat::from_fn(n, 1, |i, _| z[i]);
-    let ls_m = h.qr().solve_lstsq(&zc);
-    let ls: Vec<f64> = (0..l).map(|j| ls_m[(j, 0)]).collect();
-    let c = Mat::from_fn(n, l + 1, |i, j| if j < l { h[(i, j)] } else { z[i] });
-    let v = c.svd().expect("SVD converges").V().col(l).to_owned();
-    let tls: Vec<f64> = (0..l).map(|j| -v[j] / v[l]).collect();
-
-    let solution = CtlsSolver::new(SolverOptions::default())?.solve(&problem, &ls)?;
-    let err = |x: &[f64]| {
-        x.iter()
-            .zip(&truth)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
-    println!("linear prediction of two sinusoids, 30 samples, σ = {sigma}");
-    println!("  truth {truth:.4?}");
-    println!("  LS    {ls:.4?}  error {:.4}", err(&ls));
-    println!("  TLS   {tls:.4?}  error {:.4}", err(&tls));
-    println!("  CTLS  {:.4?}  error {:.4}", solution.x, err(&solution.x));
-    println!(
-        "  CTLS: {:?} after {} Newton iterations; cost {:.2} (χ² with {} degrees of freedom)",
-        solution.report.termination,
-        solution.report.iterations,
-        solution.cost,
-        n - l
-    );
-    if let Ok(cov) = &solution.covariance {
-        let sd: Vec<f64> = (0..l).map(|j| cov.std_dev(j)).collect();
+    println!("y(t) = cos(2π·0.11 t) + cos(2π·0.27 t + 1) + noise (σ = {sigma}); y(t+4) = Σⱼ aⱼ y(t+3−j)");
+    println!("coefficient RMSE over √CRLB (trace), seeded Monte Carlo\n");
+    println!("| samples | runs | LS | TLS | CTLS | CTLS iterations (median) |");
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for (n, runs) in [(50, 400), (200, 200), (1000, 100)] {
+        let first = problems::harmonic(n, sigma, 0);
+        let crb = solver.cramer_rao_bound(&first.exact, &first.truth)?;
+        let bound: f64 = (0..4).map(|j| crb.get(j, j)).sum();
+        let (mut ls, mut tls, mut ctls, mut its) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for seed in 0..runs {
+            let inst = problems::harmonic(n, sigma, seed);
+            // TLS is the closer start: LS is biased far off here.
+            let start = inst.noisy.total_least_squares()?;
+            let s = solver.solve(&inst.noisy, &start)?;
+            ls.push(inst.noisy.least_squares()?);
+            its.push(s.report.iterations);
+            tls.push(start);
+            ctls.push(s.x);
+        }
+        its.sort_unstable();
+        let ratio = |e: &[Vec<f64>]| problems::rmse_over_bound(e, &first.truth, bound);
         println!(
-            "  CTLS standard deviations {sd:.4?}, reciprocal condition {:.2e}",
-            cov.reciprocal_condition()
+            "| {n} | {runs} | {:.2} | {:.2} | {:.3} | {} |",
+            ratio(&ls),
+            ratio(&tls),
+            ratio(&ctls),
+            its[its.len() / 2]
         );
     }
     Ok(())

@@ -87,10 +87,11 @@ pub use linear::{LinearCtls, StructureMatrix};
 pub use linearized::{LinearWeights, Linearized};
 pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};
-pub use row::{HessianEntry, Order, Row};
+pub use row::{HessianEntry, NoiseTerm, Order, Row};
 pub use separable::{BlockProblem, SeparableProblem, for_each_row};
 pub use solver::{
-    CtlsSolver, Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination, Workspace,
+    CtlsSolver, Curvature, ESCAPE_STEPS, LinearSolver, Report, Solution, SolverOptions, Storage, Termination,
+    Workspace,
 };
 pub use writer::{RecordedRow, RowRecords, RowWriter};
 

@@ -78,3 +78,56 @@ impl<const N: usize> Row<N> {
 /// `vars` (either order; one entry stands for both triangles; entries given
 /// twice are summed).
 pub type HessianEntry = (usize, usize, f64);
+
+/// One of several noise terms of an equation: `∂rᵢ/∂e_t`, its gradient,
+/// and the term's variance relative to the row's
+/// [`noise_variance`](crate::SeparableProblem::noise_variance).
+///
+/// An equation whose residual depends on several independent noise terms
+/// that enter no other equation (a point noisy in both coordinates, a
+/// sensor position noisy in each axis) keeps `Σ` diagonal:
+/// `Σᵢᵢ = wᵢ Σ_t ω_t b_t²`. [`RowWriter::push_terms`](crate::RowWriter::push_terms)
+/// states such a row; the solver works with the folded coefficient
+/// `βᵢ = √(Σ_t ω_t b_t²)`, exactly, with its exact derivatives. Term `t`'s
+/// share of the row's optimal perturbation `eᵢ` is `ω_t b_t eᵢ / βᵢ`
+/// ([`NoiseTerm::shares`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseTerm<const N: usize> {
+    /// `b_t = ∂rᵢ/∂e_t`.
+    pub coefficient: f64,
+    /// `∂b_t/∂x_{vars[k]}`.
+    pub gradient: [f64; N],
+    /// `ω_t`, the term's variance relative to the row's (> 0).
+    pub variance: f64,
+}
+
+impl<const N: usize> NoiseTerm<N> {
+    /// A term with coefficient `b` and relative variance `variance`, its
+    /// gradient zero.
+    #[inline(always)]
+    pub fn new(coefficient: f64, variance: f64) -> Self {
+        Self {
+            coefficient,
+            gradient: [0.0; N],
+            variance,
+        }
+    }
+
+    /// Each term's share `ω_t b_t e / β` of a folded row's perturbation
+    /// `e` (the entry of [`Solution::perturbation`](crate::Solution::perturbation)
+    /// for the row): the optimal perturbation of each noise term.
+    pub fn shares<const T: usize>(terms: &[Self; T], e: f64) -> [f64; T] {
+        let beta = terms
+            .iter()
+            .map(|t| t.variance * t.coefficient * t.coefficient)
+            .sum::<f64>()
+            .sqrt();
+        terms.map(|t| {
+            if beta > 0.0 {
+                t.variance * t.coefficient * e / beta
+            } else {
+                0.0
+            }
+        })
+    }
+}

@@ -2,7 +2,7 @@
 //! and the records of rows as stated.
 
 use crate::error::Breakdown;
-use crate::row::{HessianEntry, Order, Row};
+use crate::row::{HessianEntry, NoiseTerm, Order, Row};
 use crate::solver::assembly::{BlockSums, LocalSums};
 
 /// Where a problem pushes its rows, in equation order.
@@ -176,6 +176,69 @@ impl<'a> RowWriter<'a> {
         } else {
             self.take(row, hess_residual, hess_perturbation);
         }
+    }
+
+    /// Pushes the next row when it carries several noise terms (see
+    /// [`NoiseTerm`]): `row.perturbation` and `row.grad_perturbation` are
+    /// ignored and replaced by the folded `β = √(Σ_t ω_t b_t²)` and its
+    /// gradient `Σ_t ω_t b_t ∇b_t / β`; `hess_terms[t]` are the entries of
+    /// `∇²b_t` (empty below [`Order::Hessian`]), from which `∇²β` follows.
+    #[inline]
+    pub fn push_terms<const N: usize, const T: usize>(
+        &mut self,
+        row: &Row<N>,
+        hess_residual: &[HessianEntry],
+        terms: &[NoiseTerm<N>; T],
+        hess_terms: [&[HessianEntry]; T],
+    ) {
+        let mut folded = *row;
+        let beta = terms
+            .iter()
+            .map(|t| t.variance * t.coefficient * t.coefficient)
+            .sum::<f64>()
+            .sqrt();
+        folded.perturbation = beta;
+        folded.grad_perturbation = [0.0; N];
+        if !(beta > 0.0) || self.order == Order::Value {
+            self.push(&folded, &[], &[]);
+            return;
+        }
+        for t in terms {
+            for (g, dt) in folded.grad_perturbation.iter_mut().zip(&t.gradient) {
+                *g += t.variance * t.coefficient * dt / beta;
+            }
+        }
+        if self.order < Order::Hessian {
+            self.push(&folded, &[], &[]);
+            return;
+        }
+        // ∇²β = (Σ_t ω_t (∇b_t ∇b_tᵀ + b_t ∇²b_t) − ∇β ∇βᵀ) / β, lower
+        // triangle (entries above it stay zero).
+        let mut hess = [[(0usize, 0usize, 0.0f64); N]; N];
+        let gb = folded.grad_perturbation;
+        for k in 0..N {
+            for j in k..N {
+                let outer: f64 = terms
+                    .iter()
+                    .map(|t| t.variance * t.gradient[j] * t.gradient[k])
+                    .sum();
+                hess[k][j] = (j, k, (outer - gb[j] * gb[k]) / beta);
+            }
+        }
+        for (t, entries) in terms.iter().zip(hess_terms) {
+            for &(j, k, v) in entries {
+                if j >= N || k >= N {
+                    self.next += 1;
+                    self.error.get_or_insert(Breakdown::InvalidRow {
+                        equation: self.first_row + self.next - 1,
+                    });
+                    return;
+                }
+                let (j, k) = (j.max(k), j.min(k));
+                hess[k][j].2 += t.variance * t.coefficient * v / beta;
+            }
+        }
+        self.push(&folded, hess_residual, hess.as_flattened());
     }
 
     /// [`push`](Self::push) after any freezing.

@@ -203,3 +203,34 @@ fn least_squares_and_tls_on_exact_data_are_the_truth() {
         }
     }
 }
+
+/// A line `y = a·x` through points that lie on a vertical line: the CTLS
+/// cost decreases towards its value at `a = ∞`, and the run is named
+/// divergent after a dozen steps, not at the divergence limit.
+#[test]
+fn a_run_to_infinity_is_reported_as_diverged_early() {
+    let n = 30;
+    let h = Mat::from_fn(n, 1, |i, _| 1.0 + 1e-3 * ((i * 7 % 11) as f64 - 5.0));
+    let z: Vec<f64> = (0..n).map(|i| i as f64 - 14.5).collect();
+    let f = vec![
+        StructureMatrix::shift(n, 2 * n, 0).expect("valid").scaled(-1.0),
+        StructureMatrix::shift(n, 2 * n, n).expect("valid").scaled(-1.0),
+    ];
+    let p = LinearCtls::new(h, z, f, NoiseMatrix::scaled_identity(2 * n, 1.0)).expect("valid");
+    for storage in [Storage::Dense, Storage::Sparse] {
+        let s = solver_with(storage, Weighting::MaximumLikelihood)
+            .solve(&p, &[1.0])
+            .expect("solves");
+        assert_eq!(
+            s.report.termination,
+            ctls_core::Termination::Diverged,
+            "{storage:?}: {:?}",
+            s.report
+        );
+        assert!(
+            s.report.iterations <= 30,
+            "{storage:?}: {} iterations",
+            s.report.iterations
+        );
+    }
+}

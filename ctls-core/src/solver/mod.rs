@@ -292,7 +292,10 @@ pub(crate) enum General<'p, P: ?Sized> {
 type DiagonalWeights = (Vec<f64>, Option<Vec<f64>>);
 
 /// `W` and (for a non-ML weighting) `Q` as diagonals, if both are.
-fn diagonal_weights<P: CtlsProblem + ?Sized>(problem: &P, weighting: Weighting) -> Result<Option<DiagonalWeights>> {
+fn diagonal_weights<P: CtlsProblem + ?Sized>(
+    problem: &P,
+    weighting: Weighting,
+) -> Result<Option<DiagonalWeights>> {
     let k = problem.dimensions().noise;
     let NoiseMatrix::Diagonal(q) = problem.noise_covariance() else {
         return Ok(None);
@@ -406,6 +409,18 @@ fn scaled_max(v: &[f64], scale: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The cosine of the angle between `a` and `b` (0 if either is zero).
+fn cosine(a: &[f64], b: &[f64]) -> f64 {
+    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let na: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let nb: f64 = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if na > 0.0 && nb > 0.0 {
+        dot / (na * nb)
+    } else {
+        0.0
+    }
+}
+
 fn scaled_norm(v: &[f64], scale: &[f64]) -> f64 {
     v.iter()
         .zip(scale)
@@ -415,6 +430,18 @@ fn scaled_norm(v: &[f64], scale: &[f64]) -> f64 {
 }
 
 const DAMPING_LIMIT: f64 = 1e32;
+
+/// Accepted steps in a row that each grow `‖x‖∞` by 10 % in nearly the
+/// same direction before a far-out iterate is declared divergent: Newton
+/// on a cost with an asymptote `f ≈ a + b/‖x‖²` grows `x` by a third per
+/// step, so a runaway is named after a dozen steps instead of the ~80 it
+/// takes to reach the divergence limit.
+pub const ESCAPE_STEPS: usize = 8;
+
+/// How far out (relative to `1 + ‖x₀‖∞`) a run of growing steps must have
+/// taken the iterate before it counts as a runaway: far enough that a
+/// long but legitimate approach from a poor start is not cut short.
+const ESCAPE_FACTOR: f64 = 1e3;
 
 /// Levenberg–Marquardt-safeguarded Newton iteration (Nielsen's damping
 /// update) on the scaled system `(S H S + μ I) z = −S g`, `s = S z`.
@@ -464,6 +491,9 @@ pub(crate) fn minimize<O: Objective>(
     let want_info = opts.covariance && opts.weighting == Weighting::MaximumLikelihood && !linear;
     let mut info_sys: Option<O::System> = None;
     let mut info_at_x = false;
+    let x0_norm = x0.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let mut last_step = vec![0.0; n];
+    let mut escaping = 0usize;
     let termination = 'outer: loop {
         update_scale(&gn, &mut scale);
         gnorm = scaled_max(&g, &scale);
@@ -612,7 +642,19 @@ pub(crate) fn minimize<O: Objective>(
                 }
             }
             accepted += 1;
-            if x.iter().map(|v| v.abs()).fold(0.0, f64::max) > divergence_bound {
+            let x_norm_new = x.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            if x_norm_new > divergence_bound {
+                break Termination::Diverged;
+            }
+            let x_norm_old = x_trial.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            let along = cosine(&step, &last_step) > 0.9;
+            escaping = if along && x_norm_new >= 1.1 * x_norm_old {
+                escaping + 1
+            } else {
+                0
+            };
+            last_step.copy_from_slice(&step);
+            if escaping >= ESCAPE_STEPS && x_norm_new > ESCAPE_FACTOR * (1.0 + x0_norm) {
                 break Termination::Diverged;
             }
             // Nielsen's update, allowed to shrink tenfold after a near-perfect

@@ -209,8 +209,11 @@ pub enum Termination {
     MaxIterations,
     /// The problem is linear and one exact Newton step solved it.
     LinearSolve,
-    /// The iterate ran away (`‖x‖∞ > divergence_limit · (1 + ‖x₀‖∞)`):
-    /// the cost decreases towards an asymptote, not a minimum.
+    /// The iterate ran away: `‖x‖∞ > divergence_limit · (1 + ‖x₀‖∞)`, or
+    /// [`ESCAPE_STEPS`](crate::ESCAPE_STEPS) accepted steps in a
+    /// row each grew `‖x‖∞` by 10 % or more in nearly the same direction
+    /// and took it past 1000 · (1 + ‖x₀‖∞): the cost decreases towards an
+    /// asymptote, not a minimum.
     Diverged,
     /// The model could not be evaluated, or the damping overflowed; the
     /// estimate is the last good iterate.
