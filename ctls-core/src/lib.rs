@@ -17,16 +17,28 @@
 //! system. The result carries the estimate, the optimal perturbation, a
 //! typed [`Report`] and the first-order [`Covariance`].
 //!
-//! A problem is stated through [`CtlsProblem`] (general: dense `B`,
-//! `H` may depend on `X`) or [`SeparableProblem`] (each equation carries one
-//! noise term: `O(N)` work), which states each equation once as a
-//! fixed-size [`Row`] pushed into a [`RowWriter`]; a separable problem whose
-//! equations group by local blocks also implements [`BlockProblem`], and
-//! the solver then eliminates the blocks (a Schur complement) in time
-//! linear in their number, reusing memory across solves through a
-//! [`Workspace`]. [`LinearCtls`] is the classical case with constant `H`,
-//! `Z` and explicit `Fⱼ`. The derivation is in `docs/ctls-derivation.md` of
-//! the repository; `examples/bearing_only.rs` states a problem of its own.
+//! A problem is stated through [`CtlsProblem`] (general: `H` may depend on
+//! `X`; `B` dense, or sparse through
+//! [`perturbation_pattern`](CtlsProblem::perturbation_pattern), when `Σ =
+//! B W Bᵀ` is assembled on its pattern and factored by sparse Cholesky, in
+//! time linear in `N` for Toeplitz and Hankel data) or [`SeparableProblem`]
+//! (each equation carries its own noise terms, one or a few
+//! ([`RowWriter::push_terms`]): `O(N)` work), which states each equation
+//! once as a fixed-size [`Row`] pushed into a [`RowWriter`]; a separable
+//! problem whose equations group by local blocks also implements
+//! [`BlockProblem`], and the solver then eliminates the blocks (a Schur
+//! complement) in time linear in their number, reusing memory across
+//! solves through a [`Workspace`]. [`LinearCtls`] is the classical case
+//! with constant `H`, `Z` and explicit `Fⱼ`, built with the
+//! [`StructureMatrix`] constructors (selection, shift, Toeplitz, Hankel).
+//! The noise-free data are the measured data plus `Fⱼ E` (for data
+//! measured as the truth plus noise, `Fⱼ` is minus a selection).
+//! [`CtlsSolver::cramer_rao_bound`] evaluates the bound at the truth.
+//!
+//! The derivation is in `docs/ctls-derivation.md` of the repository, a
+//! guide to choosing the statement in `docs/structured.md`; the examples
+//! (`arx`, `linear_prediction`, `bearing_only`, `circle`, `tdoa`) state a
+//! problem of each class.
 //!
 //! # Example: a straight line through points noisy in both coordinates
 //!
