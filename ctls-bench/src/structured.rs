@@ -19,12 +19,13 @@ mod problems;
 /// One row of the table.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Row {
-    /// `arx`, `hankel`, `circle` (two noise terms per row) or `circle-1`
+    /// `arx`, `hankel`, `line` (EIV straight line: diagonal `Σ`), `circle`
+    /// (two noise terms per row) or `circle-1`
     /// (the same circle with only `x` noisy: one term per row).
     pub problem: String,
     /// Samples (ARX, Hankel) or points (circle).
     pub n: usize,
-    /// `dense`, `sparse` or `separable`.
+    /// `dense`, `sparse` or `separable` (the storage asked for).
     pub path: String,
     /// Median milliseconds per solve.
     pub ms: f64,
@@ -60,14 +61,16 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
     let mut options = SolverOptions::default();
     options.storage = match path {
         "dense" => Storage::Dense,
+        "separable" => Storage::Separable,
         _ => Storage::Sparse,
     };
     let solver = CtlsSolver::new(options)?;
     let (mut ms, mut its, mut ctls, mut ls) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (truth, bound) = match problem {
-        "arx" | "hankel" => {
+        "arx" | "hankel" | "line" => {
             let make = |seed| match problem {
                 "arx" => problems::arx(n, SIGMA_ARX.0, SIGMA_ARX.1, seed),
+                "line" => problems::line(n, seed),
                 _ => problems::harmonic(n, SIGMA_HANKEL, seed),
             };
             let first = make(0);
@@ -78,8 +81,8 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
                 // and the time includes the start.
                 let t = Instant::now();
                 let start = match problem {
-                    "arx" => inst.noisy.least_squares()?,
-                    _ => inst.noisy.total_least_squares()?,
+                    "hankel" => inst.noisy.total_least_squares()?,
+                    _ => inst.noisy.least_squares()?,
                 };
                 let s = solver.solve(&inst.noisy, &start)?;
                 ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -154,6 +157,19 @@ fn plan(quick: bool) -> Vec<(&'static str, usize, &'static str, usize)> {
         plan.push((problem, 100, "dense", if quick { 10 } else { 50 }));
         plan.push((problem, 1000, "dense", if quick { 1 } else { 3 }));
     }
+    // A LinearCtls with a diagonal Σ on each path.
+    for path in ["dense", "sparse", "separable"] {
+        plan.push((
+            "line",
+            1000,
+            path,
+            if quick {
+                2
+            } else {
+                if path == "dense" { 3 } else { 100 }
+            },
+        ));
+    }
     for (n, runs) in [(20, 400), (200, 200)] {
         for problem in ["circle", "circle-1"] {
             plan.push((problem, n, "separable", if quick { runs / 10 } else { runs }));
@@ -216,6 +232,19 @@ pub fn run(quick: bool, json: bool) -> BoxResult<String> {
                 .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
             out += &format!("; time per sample from n = 10³ up varies {:.2}×", hi / lo);
         }
+    }
+    if let (Some(d), Some(sp), Some(se)) = (
+        find("line", 1000, "dense"),
+        find("line", 1000, "sparse"),
+        find("line", 1000, "separable"),
+    ) {
+        out += &format!(
+            "\nline (diagonal Σ), n = 1000: dense {:.1} ms, sparse {:.3} ms, separable {:.3} ms: sparse {:.2}× separable",
+            d.ms,
+            sp.ms,
+            se.ms,
+            sp.ms / se.ms
+        );
     }
     for n in [20, 200] {
         if let (Some(two), Some(one)) = (find("circle", n, "separable"), find("circle-1", n, "separable")) {

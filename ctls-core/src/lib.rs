@@ -84,6 +84,7 @@ mod linearized;
 mod noise;
 mod problem;
 mod row;
+mod rows;
 mod separable;
 mod solver;
 mod writer;
@@ -100,6 +101,7 @@ pub use linearized::{LinearWeights, Linearized};
 pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};
 pub use row::{HessianEntry, NoiseTerm, Order, Row};
+pub use rows::SeparableRows;
 pub use separable::{BlockProblem, SeparableProblem, for_each_row};
 pub use solver::{
     CtlsSolver, Curvature, ESCAPE_STEPS, LinearSolver, Report, Solution, SolverOptions, Storage, Termination,

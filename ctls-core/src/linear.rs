@@ -7,6 +7,7 @@ use faer::{Mat, MatMut, MatRef};
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::noise::NoiseMatrix;
 use crate::problem::{CtlsProblem, Dimensions};
+use crate::rows::SeparableRows;
 
 /// A sparse `N × K` structure matrix `Fⱼ`, stored as its non-zero entries.
 #[derive(Debug, Clone, PartialEq)]
@@ -217,6 +218,9 @@ pub struct LinearCtls {
     z: Vec<f64>,
     f: Vec<StructureMatrix>,
     q: NoiseMatrix,
+    /// The separable statement, when every noise component enters one
+    /// equation and `Q` is diagonal.
+    rows: Option<SeparableRows>,
 }
 
 impl LinearCtls {
@@ -257,7 +261,14 @@ impl LinearCtls {
             }
         }
         q.validate("noise covariance Q", k)?;
-        Ok(Self { h, z, f, q })
+        let rows = match &q {
+            NoiseMatrix::Diagonal(d) => {
+                let entries: Vec<&[(usize, usize, f64)]> = f.iter().map(|fj| fj.entries()).collect();
+                SeparableRows::new(h.as_ref(), &z, &entries, d)
+            }
+            NoiseMatrix::Dense(_) => None,
+        };
+        Ok(Self { h, z, f, q, rows })
     }
 
     /// The measured `H`.
@@ -344,6 +355,10 @@ impl CtlsProblem for LinearCtls {
                 b[(r, c)] += coef * v;
             }
         }
+    }
+
+    fn separable_rows(&self) -> Option<&SeparableRows> {
+        self.rows.as_ref()
     }
 
     fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {

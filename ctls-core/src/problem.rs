@@ -78,6 +78,15 @@ pub trait CtlsProblem {
         None
     }
 
+    /// The problem as a separable one, when its noise components each
+    /// enter one equation and `Q` is diagonal (`Σ` diagonal):
+    /// [`CtlsSolver::solve`](crate::CtlsSolver::solve) then takes the
+    /// separable path ([`Storage::Separable`](crate::Storage::Separable)).
+    /// [`LinearCtls`](crate::LinearCtls) of that shape answers.
+    fn separable_rows(&self) -> Option<&crate::SeparableRows> {
+        None
+    }
+
     /// The values of `B(X)` at the positions of
     /// [`perturbation_pattern`](Self::perturbation_pattern), in its order,
     /// written into a zero-filled `values`. Called only when the problem

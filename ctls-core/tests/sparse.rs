@@ -11,6 +11,7 @@ use ctls_core::{
     CtlsError, CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, Storage, StructureMatrix, Weighting,
 };
 use proptest::prelude::*;
+use rand::RngExt;
 
 fn solver_with(storage: Storage, weighting: Weighting) -> CtlsSolver {
     let mut o = SolverOptions::default();
@@ -85,8 +86,85 @@ fn disagreement(p: &LinearCtls, x0: &[f64], w: Weighting) -> f64 {
 /// orders of margin above what we measured (≤ 5e-12 over these cases).
 const AGREE: f64 = 1e-9;
 
+/// A random problem whose noise components each enter one equation
+/// (1–3 per equation, each in several `Fⱼ`): `Σ` diagonal.
+fn random_diagonal(seed: u64, n: usize, l: usize) -> (LinearCtls, Vec<f64>) {
+    let mut r = rng(seed);
+    let per_row: Vec<usize> = (0..n)
+        .map(|_| 1 + (normal(&mut r).abs() * 1.5) as usize % 3)
+        .collect();
+    let k: usize = per_row.iter().sum();
+    let mut first = vec![0; n];
+    for i in 1..n {
+        first[i] = first[i - 1] + per_row[i - 1];
+    }
+    let truth: Vec<f64> = (0..l).map(|_| normal(&mut r)).collect();
+    let h = random_mat(&mut r, n, l);
+    let f: Vec<StructureMatrix> = (0..=l)
+        .map(|j| {
+            let mut t = Vec::new();
+            for i in 0..n {
+                for c in first[i]..first[i] + per_row[i] {
+                    // Z's noise on the first component of every row, so
+                    // that every equation carries noise at any X.
+                    if j == l && c == first[i] {
+                        t.push((i, c, -1.0));
+                    } else if j < l && r.random_bool(0.6) {
+                        t.push((i, c, uniform(&mut r, -1.0, 1.0)));
+                    }
+                }
+            }
+            StructureMatrix::from_triplets(n, k, t).expect("in range")
+        })
+        .collect();
+    let z: Vec<f64> = (0..n)
+        .map(|i| (0..l).map(|j| h[(i, j)] * truth[j]).sum::<f64>() + 0.1 * normal(&mut r))
+        .collect();
+    let q = NoiseMatrix::Diagonal((0..k).map(|_| uniform(&mut r, 0.005, 0.02)).collect());
+    (LinearCtls::new(h, z, f, q).expect("valid"), truth)
+}
+
+/// The worst relative difference between two storages' solutions.
+fn disagreement_of(p: &LinearCtls, x0: &[f64], a: Storage, b: Storage) -> f64 {
+    let w = Weighting::MaximumLikelihood;
+    let da = solver_with(a, w).solve(p, x0).expect("solves");
+    let db = solver_with(b, w).solve(p, x0).expect("solves");
+    assert!(da.report.termination.converged() && db.report.termination.converged());
+    assert_eq!(da.perturbation.len(), db.perturbation.len());
+    let xs = da.x.iter().map(|v| v.abs()).fold(1.0, f64::max);
+    let mut worst = rel(da.cost, db.cost, 1.0);
+    for (u, v) in da.x.iter().zip(&db.x) {
+        worst = worst.max(rel(*u, *v, xs));
+    }
+    let es = da.perturbation.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    for (u, v) in da.perturbation.iter().zip(&db.perturbation) {
+        worst = worst.max((u - v).abs() / es.max(f64::MIN_POSITIVE));
+    }
+    let (ca, cb) = (
+        da.covariance.as_ref().expect("covariance"),
+        db.covariance.as_ref().expect("covariance"),
+    );
+    for i in 0..x0.len() {
+        for j in 0..x0.len() {
+            let scale = (ca.get(i, i) * ca.get(j, j)).sqrt();
+            worst = worst.max((ca.get(i, j) - cb.get(i, j)).abs() / scale);
+        }
+    }
+    worst
+}
+
 proptest! {
     #![proptest_config(common::proptest_config(48))]
+
+    #[test]
+    fn diagonal_problems_agree_on_every_path(seed in any::<u64>(), n in 24usize..60, l in 1usize..7) {
+        let (p, truth) = random_diagonal(seed, n, l);
+        let auto = CtlsSolver::new(SolverOptions::default()).expect("valid");
+        prop_assert_eq!(auto.storage_for(&p).expect("valid"), Storage::Separable);
+        let d = disagreement_of(&p, &truth, Storage::Dense, Storage::Separable)
+            .max(disagreement_of(&p, &truth, Storage::Sparse, Storage::Separable));
+        prop_assert!(d < AGREE, "disagreement {d:e}");
+    }
 
     #[test]
     fn banded_problems_agree(seed in any::<u64>(), n in 24usize..80, l in 1usize..5,

@@ -483,3 +483,35 @@ pub fn circle_bootstrap(
     }
     Ok((0..3).map(|j| fit[j] - shift[j]).collect())
 }
+
+/// A straight line `y = 2x + 1` through `n` points noisy in both
+/// coordinates (σ_x = 0.1, σ_y = 0.2), as a `LinearCtls` whose noise
+/// components each enter one equation (`Σ` diagonal): the classical
+/// errors-in-variables regression.
+pub fn line(n: usize, seed: u64) -> Instance {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (sx, sy) = (0.1, 0.2);
+    let x0: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 / n as f64).collect();
+    let y0: Vec<f64> = x0.iter().map(|x| 2.0 * x + 1.0).collect();
+    let x: Vec<f64> = x0.iter().map(|v| v + sx * gaussian(&mut rng)).collect();
+    let y: Vec<f64> = y0.iter().map(|v| v + sy * gaussian(&mut rng)).collect();
+    let build = |x: &[f64], y: &[f64]| {
+        let h = Mat::from_fn(n, 2, |i, j| if j == 0 { x[i] } else { 1.0 });
+        let f = vec![
+            StructureMatrix::shift(n, 2 * n, 0)
+                .expect("in range")
+                .scaled(-1.0),
+            StructureMatrix::zeros(n, 2 * n),
+            StructureMatrix::shift(n, 2 * n, n)
+                .expect("in range")
+                .scaled(-1.0),
+        ];
+        let q = NoiseMatrix::Diagonal([vec![sx * sx; n], vec![sy * sy; n]].concat());
+        LinearCtls::new(h, y.to_vec(), f, q).expect("a valid line fit")
+    };
+    Instance {
+        noisy: build(&x, &y),
+        exact: build(&x0, &y0),
+        truth: vec![2.0, 1.0],
+    }
+}

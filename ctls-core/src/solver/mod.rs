@@ -59,6 +59,7 @@ use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
 use crate::noise::{NoiseMatrix, WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
+use crate::rows::SeparableRows;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
 pub use arrowhead::Workspace;
@@ -97,6 +98,13 @@ impl CtlsSolver {
     /// Minimises the CTLS cost of a general problem from `x0`, with `Σ`
     /// stored as [`SolverOptions::storage`] says.
     pub fn solve<P: CtlsProblem + ?Sized>(&self, problem: &P, x0: &[f64]) -> Result<Solution> {
+        if let Some(rows) = self.separable_statement(problem)? {
+            let mut solution = self.solve_separable(rows, x0)?;
+            if !solution.perturbation.is_empty() {
+                solution.perturbation = rows.perturbation(&solution.x, &solution.perturbation);
+            }
+            return Ok(solution);
+        }
         let ws = &mut Workspace::new();
         match general_objective(problem, &self.options, Use::Minimise)? {
             General::Dense(mut obj) => minimize(&mut obj, x0, &self.options, ws),
@@ -105,9 +113,12 @@ impl CtlsSolver {
     }
 
     /// Which storage of `Σ` [`solve`](Self::solve) takes for `problem`
-    /// under this solver's options ([`Storage::Dense`] or
-    /// [`Storage::Sparse`]).
+    /// under this solver's options ([`Storage::Dense`],
+    /// [`Storage::Sparse`] or [`Storage::Separable`]).
     pub fn storage_for<P: CtlsProblem + ?Sized>(&self, problem: &P) -> Result<Storage> {
+        if self.separable_statement(problem)?.is_some() {
+            return Ok(Storage::Separable);
+        }
         Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
             General::Dense(_) => Storage::Dense,
             General::Sparse(_) => Storage::Sparse,
@@ -145,6 +156,23 @@ impl CtlsSolver {
 }
 
 impl CtlsSolver {
+    /// The problem's separable statement, if the options take it.
+    fn separable_statement<'p, P: CtlsProblem + ?Sized>(
+        &self,
+        problem: &'p P,
+    ) -> Result<Option<&'p SeparableRows>> {
+        let ml = self.options.weighting == Weighting::MaximumLikelihood;
+        match (self.options.storage, problem.separable_rows()) {
+            (Storage::Auto, Some(rows)) if ml => Ok(Some(rows)),
+            (Storage::Separable, Some(rows)) if ml => Ok(Some(rows)),
+            (Storage::Separable, _) => Err(CtlsError::InvalidOption {
+                option: "storage",
+                reason: "the separable path needs a problem with a separable statement and the maximum-likelihood weighting",
+            }),
+            _ => Ok(None),
+        }
+    }
+
     /// The first-order covariance of the estimate at `x` for a general
     /// problem, under this solver's weighting (see [`Covariance`]). A
     /// covariance that is not available there (a singular information
@@ -152,6 +180,9 @@ impl CtlsSolver {
     pub fn covariance<P: CtlsProblem + ?Sized>(&self, problem: &P, x: &[f64]) -> Result<Covariance> {
         check_len("point", problem.dimensions().parameters, x.len())?;
         check_finite("point", x)?;
+        if let Some(rows) = self.separable_statement(problem)? {
+            return self.covariance_separable(rows, x);
+        }
         let ws = &mut Workspace::new();
         let weighting = self.options.weighting;
         Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
@@ -324,7 +355,7 @@ pub(crate) fn general_objective<'p, P: CtlsProblem + ?Sized>(
 ) -> Result<General<'p, P>> {
     let d = problem.dimensions();
     let wanted = match opts.storage {
-        Storage::Dense => false,
+        Storage::Dense | Storage::Separable => false,
         Storage::Sparse => true,
         Storage::Auto => d.equations >= Storage::SPARSE_FROM,
     };

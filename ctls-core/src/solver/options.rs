@@ -53,7 +53,9 @@ impl LinearSolver {
 /// stores and factors `Σ = B W Bᵀ`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Storage {
-    /// Sparse when the problem states the pattern of `B`
+    /// Separable when the problem has a separable statement and the
+    /// weighting is maximum likelihood; else sparse when the problem
+    /// states the pattern of `B`
     /// ([`CtlsProblem::perturbation_pattern`](crate::CtlsProblem::perturbation_pattern)),
     /// `W` (and `Q`, for the sandwich covariance) are diagonal and there
     /// are at least [`Storage::SPARSE_FROM`] equations; dense otherwise.
@@ -66,6 +68,12 @@ pub enum Storage {
     /// memory linear in `N` when `Σ` is banded. An error for a problem
     /// without a pattern or with a non-diagonal weighting.
     Sparse,
+    /// The problem's separable statement
+    /// ([`CtlsProblem::separable_rows`](crate::CtlsProblem::separable_rows)):
+    /// `Σ` diagonal, `O(N)` work. `Auto` takes it for the
+    /// maximum-likelihood weighting when the problem has one; an error
+    /// for a problem without one or for another weighting.
+    Separable,
 }
 
 impl Storage {
