@@ -45,7 +45,11 @@ pub struct DerivativeCheck {
     pub hessian_error: f64,
 }
 
-/// Checks the derivatives of a general problem's CTLS cost at `x`.
+/// Checks the derivatives of a general problem's CTLS cost at `x` (on the
+/// dense path). A problem that states `B` sparsely is first checked for
+/// agreement of [`perturbation_values`](CtlsProblem::perturbation_values)
+/// with [`perturbation_map`](CtlsProblem::perturbation_map): a
+/// disagreement is [`CtlsError::InvalidStructure`] naming the entry.
 pub fn check_derivatives<P: CtlsProblem + ?Sized>(
     problem: &P,
     x: &[f64],
@@ -53,6 +57,8 @@ pub fn check_derivatives<P: CtlsProblem + ?Sized>(
     relative_step: f64,
 ) -> Result<DerivativeCheck> {
     check_len("point", problem.dimensions().parameters, x.len())?;
+    check_finite("point", x)?;
+    check_pattern(problem, x)?;
     let mut obj = dense_objective(problem, weighting, Use::Evaluate)?;
     run(&mut obj, x, relative_step)
 }
@@ -69,6 +75,44 @@ pub fn check_separable_derivatives<P: SeparableProblem + ?Sized>(
     validate_rows(problem, x)?;
     let mut obj = separable_objective::<P, DenseSystem>(problem, weighting, Use::Evaluate)?;
     run(&mut obj, x, relative_step)
+}
+
+/// The sparse statement of `B` at `x` against the dense one.
+fn check_pattern<P: CtlsProblem + ?Sized>(problem: &P, x: &[f64]) -> Result<()> {
+    let Some(pattern) = problem.perturbation_pattern() else {
+        return Ok(());
+    };
+    let d = problem.dimensions();
+    let mut dense = Mat::<f64>::zeros(d.equations, d.noise);
+    problem.perturbation_map(x, dense.as_mut());
+    let mut values = vec![0.0; pattern.len()];
+    problem.perturbation_values(x, &mut values);
+    let mut sparse = Mat::<f64>::zeros(d.equations, d.noise);
+    for (&(i, k), v) in pattern.iter().zip(&values) {
+        if i >= d.equations || k >= d.noise {
+            return Err(CtlsError::InvalidStructure {
+                reason: format!(
+                    "perturbation pattern position ({i}, {k}) is outside B ({} × {})",
+                    d.equations, d.noise
+                ),
+            });
+        }
+        sparse[(i, k)] += v;
+    }
+    let scale = max_abs((0..d.equations * d.noise).map(|q| dense[(q % d.equations, q / d.equations)]));
+    for k in 0..d.noise {
+        for i in 0..d.equations {
+            let (a, b) = (dense[(i, k)], sparse[(i, k)]);
+            if (a - b).abs() > 1e-12 * scale.max(f64::MIN_POSITIVE) || !(a - b).is_finite() {
+                return Err(CtlsError::InvalidStructure {
+                    reason: format!(
+                        "B({i}, {k}) is {a} by perturbation_map but {b} by perturbation_pattern and perturbation_values"
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 fn max_abs(v: impl Iterator<Item = f64>) -> f64 {

@@ -312,3 +312,52 @@ fn a_run_to_infinity_is_reported_as_diverged_early() {
         );
     }
 }
+
+/// The derivative checker compares a sparse statement of `B` with the
+/// dense one and names the entry where they part.
+#[test]
+fn checker_finds_a_pattern_that_disagrees_with_the_map() {
+    struct Wrong(LinearCtls);
+    impl ctls_core::CtlsProblem for Wrong {
+        fn dimensions(&self) -> ctls_core::Dimensions {
+            self.0.dimensions()
+        }
+        fn residual(&self, x: &[f64], r: &mut [f64]) {
+            self.0.residual(x, r)
+        }
+        fn jacobian(&self, x: &[f64], j: ctls_core::faer::MatMut<'_, f64>) {
+            self.0.jacobian(x, j)
+        }
+        fn perturbation_map(&self, x: &[f64], b: ctls_core::faer::MatMut<'_, f64>) {
+            self.0.perturbation_map(x, b)
+        }
+        fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {
+            self.0.perturbation_pattern()
+        }
+        fn perturbation_values(&self, x: &[f64], v: &mut [f64]) {
+            self.0.perturbation_values(x, v);
+            v[3] += 0.5;
+        }
+        fn perturbation_map_derivatives(
+            &self,
+            x: &[f64],
+            e: &[f64],
+            l: &[f64],
+            be: ctls_core::faer::MatMut<'_, f64>,
+            bl: ctls_core::faer::MatMut<'_, f64>,
+        ) {
+            self.0.perturbation_map_derivatives(x, e, l, be, bl)
+        }
+        fn lagrangian_hessian(&self, x: &[f64], l: &[f64], e: &[f64], h: ctls_core::faer::MatMut<'_, f64>) {
+            self.0.lagrangian_hessian(x, l, e, h)
+        }
+        fn noise_covariance(&self) -> NoiseMatrix {
+            self.0.noise_covariance()
+        }
+    }
+    let (p, truth) = random_banded(5, 30, 2);
+    assert!(ctls_core::check_derivatives(&p, &truth, Weighting::MaximumLikelihood, 1e-4).is_ok());
+    let err = ctls_core::check_derivatives(&Wrong(p), &truth, Weighting::MaximumLikelihood, 1e-4)
+        .expect_err("a wrong value");
+    assert!(err.to_string().contains("by perturbation_map but"), "{err}");
+}
