@@ -114,10 +114,13 @@ impl SeparableRows {
     pub fn perturbation(&self, x: &[f64], e: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; self.k];
         for (i, &ei) in e.iter().enumerate().take(self.z.len()) {
-            let terms: Vec<(usize, f64, f64)> = self.coefficients_at(i, x).collect();
-            let beta = terms.iter().map(|&(_, b, w)| w * b * b).sum::<f64>().sqrt();
+            let beta = self
+                .coefficients_at(i, x)
+                .map(|(_, b, w)| w * b * b)
+                .sum::<f64>()
+                .sqrt();
             if beta > 0.0 {
-                for (c, b, w) in terms {
+                for (c, b, w) in self.coefficients_at(i, x) {
                     out[c] = w * b * ei / beta;
                 }
             }

@@ -49,36 +49,6 @@ fn rel(a: f64, b: f64, scale: f64) -> f64 {
     (a - b).abs() / (a.abs().max(b.abs()).max(1e-12 * scale)).max(f64::MIN_POSITIVE)
 }
 
-/// The solutions, costs, perturbations and covariances of both paths,
-/// compared: the worst relative difference.
-fn disagreement(p: &LinearCtls, x0: &[f64], w: Weighting) -> f64 {
-    let dense = solver_with(Storage::Dense, w).solve(p, x0).expect("dense solves");
-    let sparse = solver_with(Storage::Sparse, w)
-        .solve(p, x0)
-        .expect("sparse solves");
-    assert!(dense.report.termination.converged() && sparse.report.termination.converged());
-    let xs = dense.x.iter().map(|v| v.abs()).fold(1.0, f64::max);
-    let mut worst = rel(dense.cost, sparse.cost, 1.0);
-    for (a, b) in dense.x.iter().zip(&sparse.x) {
-        worst = worst.max(rel(*a, *b, xs));
-    }
-    let es = dense.perturbation.iter().map(|v| v.abs()).fold(0.0, f64::max);
-    for (a, b) in dense.perturbation.iter().zip(&sparse.perturbation) {
-        worst = worst.max((a - b).abs() / es.max(f64::MIN_POSITIVE));
-    }
-    let (cd, cs) = (
-        dense.covariance.as_ref().expect("covariance"),
-        sparse.covariance.as_ref().expect("covariance"),
-    );
-    for i in 0..x0.len() {
-        for j in 0..x0.len() {
-            let scale = (cd.get(i, i) * cd.get(j, j)).sqrt();
-            worst = worst.max((cd.get(i, j) - cs.get(i, j)).abs() / scale);
-        }
-    }
-    worst
-}
-
 /// Both paths do the same arithmetic up to the order of summation in
 /// `Σ`'s factor and the products of the derivative matrices: rounding of
 /// order 1e-15 relative per operation, amplified by the conditioning of
@@ -124,9 +94,9 @@ fn random_diagonal(seed: u64, n: usize, l: usize) -> (LinearCtls, Vec<f64>) {
     (LinearCtls::new(h, z, f, q).expect("valid"), truth)
 }
 
-/// The worst relative difference between two storages' solutions.
-fn disagreement_of(p: &LinearCtls, x0: &[f64], a: Storage, b: Storage) -> f64 {
-    let w = Weighting::MaximumLikelihood;
+/// The solutions, costs, perturbations and covariances of two storages
+/// under weighting `w`, compared: the worst relative difference.
+fn disagreement(p: &LinearCtls, x0: &[f64], w: Weighting, a: Storage, b: Storage) -> f64 {
     let da = solver_with(a, w).solve(p, x0).expect("solves");
     let db = solver_with(b, w).solve(p, x0).expect("solves");
     assert!(da.report.termination.converged() && db.report.termination.converged());
@@ -161,8 +131,9 @@ proptest! {
         let (p, truth) = random_diagonal(seed, n, l);
         let auto = CtlsSolver::new(SolverOptions::default()).expect("valid");
         prop_assert_eq!(auto.storage_for(&p).expect("valid"), Storage::Separable);
-        let d = disagreement_of(&p, &truth, Storage::Dense, Storage::Separable)
-            .max(disagreement_of(&p, &truth, Storage::Sparse, Storage::Separable));
+        let ml = Weighting::MaximumLikelihood;
+        let d = disagreement(&p, &truth, ml, Storage::Dense, Storage::Separable)
+            .max(disagreement(&p, &truth, ml, Storage::Sparse, Storage::Separable));
         prop_assert!(d < AGREE, "disagreement {d:e}");
     }
 
@@ -171,7 +142,7 @@ proptest! {
                              frobenius in any::<bool>()) {
         let (p, truth) = random_banded(seed, n, l);
         let w = if frobenius { Weighting::Frobenius } else { Weighting::MaximumLikelihood };
-        let d = disagreement(&p, &truth, w);
+        let d = disagreement(&p, &truth, w, Storage::Dense, Storage::Sparse);
         prop_assert!(d < AGREE, "disagreement {d:e}");
     }
 
@@ -180,7 +151,7 @@ proptest! {
         let mut r = rng(seed);
         let p = random_linear(&mut r, n, l, n + extra, false);
         let x0 = p.least_squares().expect("full rank");
-        let d = disagreement(&p, &x0, Weighting::MaximumLikelihood);
+        let d = disagreement(&p, &x0, Weighting::MaximumLikelihood, Storage::Dense, Storage::Sparse);
         prop_assert!(d < AGREE, "disagreement {d:e}");
     }
 }

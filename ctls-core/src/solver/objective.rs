@@ -158,14 +158,51 @@ impl<'p, P: CtlsProblem + ?Sized> DenseObjective<'p, P> {
     }
 
     fn jacobian(&self, x: &[f64]) -> Result<Mat<f64>, Breakdown> {
-        let mut jac = Mat::zeros(self.n, self.layout.len());
-        self.problem.jacobian(x, jac.as_mut());
-        if jac.is_all_finite() {
-            Ok(jac)
-        } else {
-            Err(Breakdown::NonFiniteEvaluation)
-        }
+        general_jacobian(self.problem, x, self.n, self.layout.len())
     }
+}
+
+/// `J = ∂r/∂X` (`n × l`) of a general problem at `x`, checked finite.
+pub(crate) fn general_jacobian<P: CtlsProblem + ?Sized>(
+    problem: &P,
+    x: &[f64],
+    n: usize,
+    l: usize,
+) -> Result<Mat<f64>, Breakdown> {
+    let mut jac = Mat::zeros(n, l);
+    problem.jacobian(x, jac.as_mut());
+    if jac.is_all_finite() {
+        Ok(jac)
+    } else {
+        Err(Breakdown::NonFiniteEvaluation)
+    }
+}
+
+/// A general problem's linearisation handed to the iteration: `∇f`
+/// (`grad`, `L × 1`) into `g`, `diag(GN)` into `gn_diag` and the
+/// symmetrised curvature into `sys`, once every part is finite.
+pub(crate) fn store_linearization(
+    f: f64,
+    grad: &Mat<f64>,
+    gn: &Mat<f64>,
+    hess: &Mat<f64>,
+    g: &mut [f64],
+    gn_diag: &mut [f64],
+    sys: &mut DenseSystem,
+) -> Result<(), Breakdown> {
+    if !(grad.is_all_finite() && hess.is_all_finite() && f.is_finite()) {
+        return Err(Breakdown::NonFiniteEvaluation);
+    }
+    let l = hess.nrows();
+    for i in 0..l {
+        g[i] = grad[(i, 0)];
+        gn_diag[i] = gn[(i, i)];
+    }
+    sys.clear();
+    // Symmetrise: rounding leaves the two triangles a few ulps apart.
+    let sym = Mat::from_fn(l, l, |i, j| 0.5 * (hess[(i, j)] + hess[(j, i)]));
+    sys.add_dense(&sym);
+    Ok(())
 }
 
 impl<P: CtlsProblem + ?Sized> Objective for DenseObjective<'_, P> {
@@ -217,17 +254,7 @@ impl<P: CtlsProblem + ?Sized> Objective for DenseObjective<'_, P> {
                 2.0 * (v.transpose() * &sinv_v - d.transpose() * &wd + &lh)
             }
         };
-        if !(grad.is_all_finite() && hess.is_all_finite() && f.is_finite()) {
-            return Err(Breakdown::NonFiniteEvaluation);
-        }
-        for i in 0..l {
-            g[i] = grad[(i, 0)];
-            gn_diag[i] = gn[(i, i)];
-        }
-        sys.clear();
-        // Symmetrise: rounding leaves the two triangles a few ulps apart.
-        let sym = Mat::from_fn(l, l, |i, j| 0.5 * (hess[(i, j)] + hess[(j, i)]));
-        sys.add_dense(&sym);
+        store_linearization(f, &grad, &gn, &hess, g, gn_diag, sys)?;
         Ok(f)
     }
 

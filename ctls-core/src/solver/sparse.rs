@@ -21,7 +21,7 @@ use faer::{Conj, Mat, MatMut, Par, Side};
 use crate::error::{Breakdown, CtlsError, Result};
 use crate::layout::ParameterLayout;
 use crate::problem::CtlsProblem;
-use crate::solver::objective::Objective;
+use crate::solver::objective::{Objective, general_jacobian, store_linearization};
 use crate::solver::options::Curvature;
 use crate::solver::system::{DenseSystem, NormalSystem};
 
@@ -342,9 +342,8 @@ impl<'p, P: CtlsProblem + ?Sized> SparseObjective<'p, P> {
     }
 
     /// `E* = −W Bᵀ λ`.
-    fn perturbation_of(&self, lam: &Mat<f64>) -> Vec<f64> {
-        let lam: Vec<f64> = (0..self.n).map(|i| lam[(i, 0)]).collect();
-        let mut e = self.bt_times(&lam);
+    fn perturbation_of(&self, lam: &[f64]) -> Vec<f64> {
+        let mut e = self.bt_times(lam);
         for (e, w) in e.iter_mut().zip(&self.w) {
             *e *= -w;
         }
@@ -365,15 +364,15 @@ impl<'p, P: CtlsProblem + ?Sized> SparseObjective<'p, P> {
         let l = self.layout.len();
         self.sigma(x)?;
         let (lam, f) = self.lambda();
-        let jac = self.jacobian(x)?;
-        let e = self.perturbation_of(&lam);
+        let jac = general_jacobian(self.problem, x, self.n, l)?;
         let lam_v: Vec<f64> = (0..self.n).map(|i| lam[(i, 0)]).collect();
+        let e = self.perturbation_of(&lam_v);
         let mut p = Mat::zeros(self.n, l);
         let mut d = Mat::zeros(self.k, l);
         self.problem
             .perturbation_map_derivatives(x, &e, &lam_v, p.as_mut(), d.as_mut());
         let a = &jac + &p;
-        let grad = a.transpose() * &lam;
+        let grad = 2.0 * (a.transpose() * &lam);
         let mut sinv_a = a.clone();
         self.solve(sinv_a.as_mut());
         let gn = 2.0 * (a.transpose() * &sinv_a);
@@ -406,16 +405,7 @@ impl<'p, P: CtlsProblem + ?Sized> SparseObjective<'p, P> {
                 2.0 * (v.transpose() * &sinv_v - d.transpose() * &wd + &lh)
             }
         };
-        if !(grad.is_all_finite() && hess.is_all_finite() && f.is_finite()) {
-            return Err(Breakdown::NonFiniteEvaluation);
-        }
-        for i in 0..l {
-            g[i] = 2.0 * grad[(i, 0)];
-            gn_diag[i] = gn[(i, i)];
-        }
-        sys.clear();
-        let sym = Mat::from_fn(l, l, |i, j| 0.5 * (hess[(i, j)] + hess[(j, i)]));
-        sys.add_dense(&sym);
+        store_linearization(f, &grad, &gn, &hess, g, gn_diag, sys)?;
         if let Some(info) = info {
             let mut sinv_j = jac.clone();
             self.solve(sinv_j.as_mut());
@@ -423,16 +413,6 @@ impl<'p, P: CtlsProblem + ?Sized> SparseObjective<'p, P> {
             info.add_dense(&(jac.transpose() * &sinv_j));
         }
         Ok(f)
-    }
-
-    fn jacobian(&self, x: &[f64]) -> Result<Mat<f64>, Breakdown> {
-        let mut jac = Mat::zeros(self.n, self.layout.len());
-        self.problem.jacobian(x, jac.as_mut());
-        if jac.is_all_finite() {
-            Ok(jac)
-        } else {
-            Err(Breakdown::NonFiniteEvaluation)
-        }
     }
 }
 
@@ -482,7 +462,7 @@ impl<P: CtlsProblem + ?Sized> Objective for SparseObjective<'_, P> {
         middle: Option<&mut DenseSystem>,
     ) -> Result<(), Breakdown> {
         self.sigma(x)?;
-        let jac = self.jacobian(x)?;
+        let jac = general_jacobian(self.problem, x, self.n, self.layout.len())?;
         let mut sinv_j = jac.clone();
         self.solve(sinv_j.as_mut());
         info.clear();
@@ -508,6 +488,7 @@ impl<P: CtlsProblem + ?Sized> Objective for SparseObjective<'_, P> {
     fn perturbation(&mut self, x: &[f64]) -> Result<Vec<f64>, Breakdown> {
         self.sigma(x)?;
         let (lam, _) = self.lambda();
+        let lam: Vec<f64> = (0..self.n).map(|i| lam[(i, 0)]).collect();
         Ok(self.perturbation_of(&lam))
     }
 }
