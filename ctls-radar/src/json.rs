@@ -150,6 +150,15 @@ impl AnglesJson {
         }
     }
 
+    /// An azimuth bias as written, in rad counter-clockwise (the inverse
+    /// of [`azimuth_bias_out`](Self::azimuth_bias_out)).
+    pub fn azimuth_bias_in(self, b: f64) -> f64 {
+        match self.azimuth {
+            AzimuthZero::CcwFromX => b * self.scale(),
+            AzimuthZero::CwFromNorth => -b * self.scale(),
+        }
+    }
+
     /// An elevation, a standard deviation or an elevation bias as written,
     /// in rad.
     pub fn magnitude_in(self, v: f64) -> f64 {

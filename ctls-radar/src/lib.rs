@@ -39,6 +39,7 @@
 //! # Ok::<(), ctls_radar::RadarError>(())
 //! ```
 
+pub mod command;
 mod covariance;
 mod crlb;
 mod detections;

@@ -418,3 +418,40 @@ fn simulate_rejects_bad_arguments() {
     assert_eq!(simulate(5, &[]), simulate(5, &[]));
     assert_ne!(simulate(5, &[]), simulate(6, &[]));
 }
+
+#[test]
+fn crlb_of_a_simulated_case_is_the_scenarios_bound() {
+    // The paper scenario's bound from the library, against the one the
+    // command computes from the written case and its truth: the case
+    // carries its noise levels and bias model, the truth its positions.
+    let bound = ctls_radar::Scenario::paper().crlb().expect("bound");
+    let case = simulate(4, &["--truth"]);
+    let out = run(&["crlb", "-"], &case);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let res: Value = serde_json::from_slice(&out.stdout).expect("json");
+    let targets = res["targets"].as_array().expect("targets");
+    assert_eq!(targets.len(), 8);
+    for (p, t) in targets.iter().enumerate() {
+        let rms = t["position_rms"].as_f64().expect("rms");
+        assert!(
+            (rms / bound.position_rms(p) - 1.0).abs() < 1e-6,
+            "target {p}: {rms} against {}",
+            bound.position_rms(p)
+        );
+    }
+    for (m, s) in res["range_bias_std"].as_array().expect("stds").iter().enumerate() {
+        let s = s.as_f64().expect("std");
+        assert!((s / bound.range_bias_std(m) - 1.0).abs() < 1e-6, "range bias {m}");
+    }
+    // Without its truth the case has no bound.
+    let plain = simulate(4, &[]);
+    let out = run(&["crlb", "-"], &plain);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.starts_with("error: truth:"), "{stderr}");
+}

@@ -6,14 +6,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ctls_radar::ctls_core::{Weighting, Workspace};
-use ctls_radar::json::ParsedCase;
-use ctls_radar::json::{self, CaseJson};
-use ctls_radar::{
-    AltitudeMode, DetectionOptions, DetectionScenario, Detections, Dimension, DoaForm, LocateOptions, Loss,
-    NoiseLevels, PipelineOptions, RadarError, RandomScenario, ReferenceMode, Refinement, Scenario,
-    locate_detections, locate_in,
+use ctls_radar::command::{
+    Estimator, LocateResult, LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude,
+    SimulateSettings, crlb, one_line, simulate,
 };
+use ctls_radar::ctls_core::{Weighting, Workspace};
+use ctls_radar::{DoaForm, Refinement};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -39,10 +37,23 @@ enum Command {
     Locate(LocateArgs),
     /// Write one noisy case of a scenario (a valid `locate` input).
     Simulate(SimulateArgs),
+    /// The Cramér–Rao bound of a case at its truth (a case written by
+    /// `simulate --truth`).
+    Crlb(CrlbArgs),
+}
+
+#[derive(Args)]
+struct CrlbArgs {
+    /// The case with its `truth` (JSON), or `-` / nothing for standard
+    /// input.
+    file: Option<PathBuf>,
+    /// Indent the output.
+    #[arg(long)]
+    pretty: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum Estimator {
+enum EstimatorArg {
     /// The paper's pipeline, then the exact-model ML refinement (with the
     /// azimuth-ray fallback).
     Default,
@@ -87,7 +98,7 @@ struct LocateArgs {
     batch: bool,
     /// Which estimator.
     #[arg(long, value_enum, default_value = "default")]
-    estimator: Estimator,
+    estimator: EstimatorArg,
     /// Form of the DOA equation in the pipeline.
     #[arg(long, value_enum, default_value = "robust")]
     doa_form: DoaFormArg,
@@ -137,13 +148,6 @@ enum LossArg {
     Huber,
     /// Cauchy's loss.
     Cauchy,
-}
-
-/// Everything a solve needs from the command line.
-struct Run {
-    options: LocateOptions,
-    loss: Loss,
-    residuals: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -248,26 +252,6 @@ enum AltitudeArg {
     Measured,
 }
 
-impl SimulateArgs {
-    /// Whether the case needs version 2 of the contract.
-    fn version_2(&self) -> bool {
-        self.dim != 2
-            || self.no_azimuth
-            || self.altitude != AltitudeArg::None
-            || self.missing_rate > 0.0
-            || self.noise_spread.is_some()
-            || self.elevation_std.is_some()
-            || self.coplanar
-            || self.scans != 1
-            || self.references > 0
-            || self.reference_std.is_some()
-            || self.ghost_rate > 0.0
-            || self.geodetic.is_some()
-            || self.degrees
-            || self.compass
-    }
-}
-
 /// Outcome of one case, ordered by severity (the exit code).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Outcome {
@@ -276,139 +260,51 @@ enum Outcome {
     Invalid = 2,
 }
 
-fn run_options(args: &LocateArgs) -> Result<Run, String> {
-    let loss = match (args.loss, args.loss_scale) {
-        (LossArg::Linear, None) => Loss::Linear,
-        (LossArg::Linear, Some(_)) => return Err("--loss-scale: needs --loss huber or cauchy".into()),
-        (LossArg::Huber, k) => Loss::Huber(k.unwrap_or(1.5)),
-        (LossArg::Cauchy, k) => Loss::Cauchy(k.unwrap_or(2.4)),
+fn locate_settings(args: &LocateArgs) -> LocateSettings {
+    let mut s = LocateSettings::default();
+    s.estimator = match args.estimator {
+        EstimatorArg::Default => Estimator::Default,
+        EstimatorArg::Pipeline => Estimator::Pipeline,
+        EstimatorArg::Ml => Estimator::Ml,
     };
-    if let Loss::Huber(k) | Loss::Cauchy(k) = loss
-        && !(k.is_finite() && k > 0.0)
-    {
-        return Err(format!("--loss-scale: must be a positive number of σ, got {k}"));
-    }
-    Ok(Run {
-        options: options(args),
-        loss,
-        residuals: args.residuals,
-    })
-}
-
-fn options(args: &LocateArgs) -> LocateOptions {
-    let pipeline = if args.paper {
-        PipelineOptions::paper()
-    } else {
-        let mut pipeline = PipelineOptions::default();
-        pipeline.doa_form = match args.doa_form {
-            DoaFormArg::Robust => DoaForm::Robust,
-            DoaFormArg::Tan => DoaForm::Tan,
-        };
-        pipeline.weighting = match args.weighting {
-            WeightingArg::Ml => Weighting::MaximumLikelihood,
-            WeightingArg::Frobenius => Weighting::Frobenius,
-        };
-        pipeline.refinement = match args.refinement {
-            RefinementArg::DependentLs => Refinement::DependentLs,
-            RefinementArg::EliminateRange => Refinement::EliminateRange,
-        };
-        pipeline
+    s.doa_form = match args.doa_form {
+        DoaFormArg::Robust => DoaForm::Robust,
+        DoaFormArg::Tan => DoaForm::Tan,
     };
-    let (use_pipeline, ml_refinement) = match (args.estimator, args.paper) {
-        (_, true) | (Estimator::Pipeline, _) => (true, false),
-        (Estimator::Default, false) => (true, true),
-        (Estimator::Ml, false) => (false, true),
+    s.weighting = match args.weighting {
+        WeightingArg::Ml => Weighting::MaximumLikelihood,
+        WeightingArg::Frobenius => Weighting::Frobenius,
     };
-    let mut options = LocateOptions::default();
-    options.pipeline = pipeline;
-    options.use_pipeline = use_pipeline;
-    options.ml_refinement = ml_refinement;
-    options.fallback = !args.no_fallback;
-    options.allow_ambiguous = args.allow_ambiguous;
-    options
-}
-
-fn estimator_name(args: &LocateArgs) -> &'static str {
-    match (args.paper, args.estimator) {
-        (true, _) => "paper",
-        (false, Estimator::Default) => "pipeline+ml",
-        (false, Estimator::Pipeline) => "pipeline",
-        (false, Estimator::Ml) => "ml",
-    }
-}
-
-/// A result of either kind of case.
-#[derive(Serialize)]
-#[serde(untagged)]
-enum Written {
-    Planar(json::ResultJson),
-    Detections(json::DetectionsResultJson),
+    s.refinement = match args.refinement {
+        RefinementArg::DependentLs => Refinement::DependentLs,
+        RefinementArg::EliminateRange => Refinement::EliminateRange,
+    };
+    s.paper = args.paper;
+    s.fallback = !args.no_fallback;
+    s.allow_ambiguous = args.allow_ambiguous;
+    s.loss = match args.loss {
+        LossArg::Linear => LossKind::Linear,
+        LossArg::Huber => LossKind::Huber,
+        LossArg::Cauchy => LossKind::Cauchy,
+    };
+    s.loss_scale = args.loss_scale;
+    s.residuals = args.residuals;
+    s
 }
 
 /// Solves one case; the error is the one-line message.
-fn solve(text: &str, run: &Run, name: &str, workspace: &mut Workspace) -> Result<(Written, Outcome), String> {
-    let options = &run.options;
-    let (case, ids, presentation) = json::parse_presented(text).map_err(|e| e.to_string())?;
-    // A robust loss and the residuals are the detections estimator's.
-    let case = match case {
-        ParsedCase::Planar(obs) if !run.loss.is_linear() || run.residuals => {
-            ParsedCase::Detections(Detections::from_observations(&obs))
-        }
-        other => other,
-    };
-    let (out, converged) = match case {
-        ParsedCase::Planar(obs) => {
-            let est = locate_in(&obs, options, workspace).map_err(|e: RadarError| e.to_string())?;
-            let out = json::result_json(&obs, &ids, &est, name);
-            let converged = out.diagnostics.converged;
-            (Written::Planar(out), converged)
-        }
-        ParsedCase::Detections(case) => {
-            if options.use_pipeline && !options.ml_refinement {
-                return Err(format!(
-                    "the paper's pipeline needs a 2D case with every azimuth and range sum present and one \
-                     noise level per kind; this case has {}: use --estimator default or ml",
-                    version_2_features(&case)
-                ));
-            }
-            let mut o = DetectionOptions::default();
-            o.solver = options.pipeline.solver.clone();
-            o.allow_ambiguous = options.allow_ambiguous;
-            o.loss = run.loss;
-            let est = locate_detections(&case, &o).map_err(|e| e.to_string())?;
-            let out = json::detections_result_json_in(&case, &ids, &est, "ml", &presentation, run.residuals);
-            let converged = out.diagnostics.converged;
-            (Written::Detections(out), converged)
-        }
-    };
-    let outcome = if converged {
+fn solve(
+    text: &str,
+    locator: &Locator,
+    workspace: &mut Workspace,
+) -> Result<(LocateResult, Outcome), String> {
+    let located = locator.locate(text, workspace).map_err(|e| e.to_string())?;
+    let outcome = if located.converged {
         Outcome::Converged
     } else {
         Outcome::NotConverged
     };
-    Ok((out, outcome))
-}
-
-/// What a detections case has that the paper's pipeline cannot take.
-fn version_2_features(case: &Detections) -> String {
-    let mut v = Vec::new();
-    if case.dimension() == Dimension::Three {
-        v.push("3D positions");
-    }
-    let ts = case.targets();
-    if ts.iter().any(|t| t.azimuth.is_none()) {
-        v.push("targets without azimuth");
-    }
-    if ts.iter().any(|t| t.bistatic_range.iter().any(Option::is_none)) {
-        v.push("missing range sums");
-    }
-    if ts.iter().any(|t| t.elevation.is_some() || t.altitude.is_some()) {
-        v.push("elevations or altitudes");
-    }
-    if v.is_empty() {
-        v.push("per-measurement noise");
-    }
-    v.join(", ")
+    Ok((located.result, outcome))
 }
 
 fn read_input(file: Option<&PathBuf>) -> Result<String, String> {
@@ -426,21 +322,16 @@ fn read_input(file: Option<&PathBuf>) -> Result<String, String> {
     Ok(text)
 }
 
-fn one_line(msg: &str) -> String {
-    msg.split_whitespace().collect::<Vec<_>>().join(" ")
-}
-
 fn run_locate(args: &LocateArgs) -> Outcome {
-    let options = match run_options(args) {
-        Ok(o) => o,
+    let locator = match Locator::new(&locate_settings(args)) {
+        Ok(l) => l,
         Err(e) => {
-            eprintln!("error: {}", one_line(&e));
+            eprintln!("error: {e}");
             return Outcome::Invalid;
         }
     };
-    let name = estimator_name(args);
     if args.batch {
-        return run_batch(args, &options, name);
+        return run_batch(args, &locator);
     }
     let text = match read_input(args.file.as_ref()) {
         Ok(t) => t,
@@ -449,7 +340,7 @@ fn run_locate(args: &LocateArgs) -> Outcome {
             return Outcome::Invalid;
         }
     };
-    match solve(&text, &options, name, &mut Workspace::new()) {
+    match solve(&text, &locator, &mut Workspace::new()) {
         Ok((out, outcome)) => {
             let written = if args.pretty {
                 serde_json::to_string_pretty(&out)
@@ -505,7 +396,7 @@ fn batch_line(raw: &[u8]) -> Result<&str, String> {
     }
 }
 
-fn run_batch(args: &LocateArgs, options: &Run, name: &str) -> Outcome {
+fn run_batch(args: &LocateArgs, locator: &Locator) -> Outcome {
     let mut input: Box<dyn BufRead> = match args.file.as_ref() {
         Some(p) if p.as_os_str() != "-" => match std::fs::File::open(p) {
             Ok(f) => Box::new(std::io::BufReader::new(f)),
@@ -567,7 +458,7 @@ fn run_batch(args: &LocateArgs, options: &Run, name: &str) -> Outcome {
                     slot.output.clear();
                     let output = &mut slot.output;
                     slot.outcome = batch_line(&slot.input)
-                        .and_then(|line| solve(line, options, name, workspace))
+                        .and_then(|line| solve(line, locator, workspace))
                         .map(|(res, outcome)| {
                             if let Err(e) = serde_json::to_writer(&mut *output, &res) {
                                 output.clear();
@@ -634,236 +525,67 @@ fn error_line(msg: &str) -> String {
         .unwrap_or_else(|_| "{\"error\":\"unprintable error\"}".into())
 }
 
-#[derive(Serialize)]
-struct TruthJson {
-    positions: Vec<[f64; 2]>,
-    azimuth_bias: Vec<f64>,
-    range_bias: Vec<f64>,
-}
-
-#[derive(Serialize)]
-struct SimulatedCase {
-    #[serde(flatten)]
-    case: CaseJson,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    truth: Option<TruthJson>,
+fn simulate_settings(args: &SimulateArgs) -> SimulateSettings {
+    let mut s = SimulateSettings::default();
+    s.scenario = match args.scenario {
+        ScenarioArg::Paper => ScenarioKind::Paper,
+        ScenarioArg::Random => ScenarioKind::Random,
+    };
+    s.seed = args.seed;
+    s.azimuth_std = args.azimuth_std;
+    s.tdoa_std = args.tdoa_std;
+    s.transmitters = args.transmitters;
+    s.targets = args.targets;
+    s.ranges = args.ranges;
+    s.truth = args.truth;
+    s.dim = args.dim;
+    s.elevation_std = args.elevation_std;
+    s.no_elevation = args.no_elevation;
+    s.no_azimuth = args.no_azimuth;
+    s.altitude = match args.altitude {
+        AltitudeArg::None => SimulateAltitude::None,
+        AltitudeArg::Exact => SimulateAltitude::Exact,
+        AltitudeArg::Measured => SimulateAltitude::Measured,
+    };
+    s.altitude_std = args.altitude_std;
+    s.missing_rate = args.missing_rate;
+    s.noise_spread = args.noise_spread;
+    s.coplanar = args.coplanar;
+    s.scans = args.scans;
+    s.interval = args.interval;
+    s.references = args.references;
+    s.reference_std = args.reference_std;
+    s.ghost_rate = args.ghost_rate;
+    s.geodetic = args.geodetic.clone();
+    s.degrees = args.degrees;
+    s.compass = args.compass;
+    s
 }
 
 fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
-    let positive = |name: &str, v: Option<f64>| -> Result<Option<f64>, String> {
-        match v {
-            Some(x) if !(x.is_finite() && x > 0.0) => {
-                Err(format!("--{name} must be a positive finite number"))
-            }
-            other => Ok(other),
-        }
-    };
-    let azimuth_std = positive("azimuth-std", args.azimuth_std)?;
-    let tdoa_std = positive("tdoa-std", args.tdoa_std)?;
-    let mut scenario = match args.scenario {
-        ScenarioArg::Paper => Scenario::paper(),
-        ScenarioArg::Random => {
-            if args.transmitters == 0 || args.targets == 0 {
-                return Err("--transmitters and --targets must be at least 1".into());
-            }
-            let mut s = Scenario::random(
-                &RandomScenario {
-                    transmitters: args.transmitters,
-                    targets: args.targets,
-                    ..Default::default()
-                },
-                args.seed,
-            )
-            .map_err(|e| e.to_string())?;
-            s.speed_of_light = 3e8;
-            s
-        }
-    };
-    let c = scenario.speed_of_light;
-    scenario = scenario.with_noise(NoiseLevels {
-        azimuth_std: azimuth_std.unwrap_or(scenario.noise.azimuth_std),
-        bistatic_range_std: tdoa_std.map_or(scenario.noise.bistatic_range_std, |t| c * t),
-    });
-    if args.version_2() {
-        return simulate_detections(args, &scenario);
-    }
-    let obs = scenario.observe(args.seed).map_err(|e| e.to_string())?;
-    let ids: Vec<Option<String>> = (0..obs.target_count())
-        .map(|p| Some(format!("t{}", p + 1)))
-        .collect();
-    let case = SimulatedCase {
-        case: json::case_json(
-            &obs,
-            &ids,
-            if args.ranges {
-                json::RangeForm::RangeSums
-            } else {
-                json::RangeForm::Delays { speed_of_light: c }
-            },
-        ),
-        truth: args.truth.then(|| TruthJson {
-            positions: scenario.truth.positions.iter().map(|r| [r.x, r.y]).collect(),
-            azimuth_bias: (0..obs.target_count())
-                .map(|p| scenario.truth.azimuth_bias_of(p))
-                .collect(),
-            range_bias: scenario.truth.range_bias.clone(),
-        }),
-    };
-    let s = serde_json::to_string(&case).map_err(|e| format!("cannot write the case: {e}"))?;
-    write_stdout(&s)
-}
-
-#[derive(Serialize)]
-struct DetectionTruthJson {
-    positions: Vec<Vec<f64>>,
-    azimuth_bias: Vec<f64>,
-    elevation_bias: Vec<f64>,
-    range_bias: Vec<Option<f64>>,
-}
-
-#[derive(Serialize)]
-struct SimulatedDetections {
-    #[serde(flatten)]
-    case: CaseJson,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    truth: Option<DetectionTruthJson>,
-}
-
-/// `simulate` for a case with version-2 features.
-fn simulate_detections(args: &SimulateArgs, scenario: &Scenario) -> Result<(), String> {
-    let mut s = DetectionScenario::from_scenario(scenario);
-    match args.dim {
-        2 => {
-            if args.altitude != AltitudeArg::None
-                || args.elevation_std.is_some()
-                || args.no_elevation
-                || args.coplanar
-            {
-                return Err("--altitude, --elevation-std, --no-elevation and --coplanar need --dim 3".into());
-            }
-        }
-        3 => {
-            s = s.lifted_to_3d();
-            if args.coplanar {
-                s = s.with_coplanar_sensors();
-            }
-        }
-        d => return Err(format!("--dim must be 2 or 3, got {d}")),
-    }
-    if !(0.0..1.0).contains(&args.missing_rate) {
-        return Err("--missing-rate must lie in [0, 1)".into());
-    }
-    if let Some(e) = args.elevation_std {
-        if !(e.is_finite() && e > 0.0) {
-            return Err("--elevation-std must be a positive finite number".into());
-        }
-        s.elevation_std = Some(e);
-    }
-    if args.no_elevation {
-        s.elevation_std = None;
-    }
-    if args.no_azimuth {
-        s.azimuth_std = None;
-    }
-    if !(args.altitude_std.is_finite() && args.altitude_std > 0.0) {
-        return Err("--altitude-std must be a positive finite number".into());
-    }
-    s.altitude = match args.altitude {
-        AltitudeArg::None => AltitudeMode::Absent,
-        AltitudeArg::Exact => AltitudeMode::Exact,
-        AltitudeArg::Measured => AltitudeMode::Measured(args.altitude_std),
-    };
-    if let Some(k) = args.noise_spread {
-        if !(k.is_finite() && k >= 1.0) {
-            return Err("--noise-spread must be a finite number >= 1".into());
-        }
-        s = s.with_noise_spread(k);
-    }
-    s = s.with_missing_pattern(args.missing_rate, args.seed);
-    if args.scans == 0 || !(args.interval.is_finite() && args.interval > 0.0) {
-        return Err("--scans must be at least 1 and --interval a positive number of seconds".into());
-    }
-    if args.scans > 1 {
-        s = s.tracks(args.scans, args.interval, args.seed);
-    }
-    if args.references > 0 {
-        let mode = match args.reference_std {
-            None => ReferenceMode::Exact,
-            Some(v) if v.is_finite() && v > 0.0 => ReferenceMode::Prior(v),
-            Some(_) => return Err("--reference-std must be a positive finite number".into()),
-        };
-        s = s.with_references(args.references, mode);
-    }
-    if !(0.0..1.0).contains(&args.ghost_rate) {
-        return Err("--ghost-rate must lie in [0, 1)".into());
-    }
-    s = s.with_ghosts(args.ghost_rate);
-    let mut presentation = json::Presentation::default();
-    if args.degrees {
-        presentation.angles.unit = json::AngleUnit::Deg;
-    }
-    if args.compass {
-        presentation.angles.azimuth = json::AzimuthZero::CwFromNorth;
-    }
-    if let Some(g) = &args.geodetic {
-        if args.dim != 3 {
-            return Err("--geodetic needs --dim 3".into());
-        }
-        if !(g.len() == 3 && g.iter().all(|v| v.is_finite()) && (-90.0..=90.0).contains(&g[0])) {
-            return Err("--geodetic: LAT,LON,H with the latitude in [−90, 90]".into());
-        }
-        let origin = ctls_radar::geodesy::Geodetic::new(g[0], g[1], g[2]);
-        // The scenario's frame becomes ENU at the receiver.
-        let shift = s.receiver;
-        s.receiver -= shift;
-        s.transmitters.iter_mut().for_each(|q| *q -= shift);
-        s.truth.positions.iter_mut().for_each(|r| *r -= shift);
-        let enu = ctls_radar::geodesy::Enu::at(&origin);
-        presentation.geodetic = Some(json::GeodeticFrame {
-            solve: enu,
-            output: enu,
-        });
-    }
-    let case = s.observe(args.seed).map_err(|e| e.to_string())?;
-    let ids: Vec<Option<String>> = (0..case.target_count())
-        .map(|p| Some(format!("t{}", p + 1)))
-        .collect();
-    let form = if args.ranges {
-        json::RangeForm::RangeSums
-    } else {
-        json::RangeForm::Delays {
-            speed_of_light: scenario.speed_of_light,
-        }
-    };
-    let dim = case.dimension().count();
-    let truth = s.effective_truth();
-    let a = presentation.angles;
-    let out = SimulatedDetections {
-        case: json::present_case(json::detections_case_json(&case, &ids, form), &presentation)
-            .map_err(|e| e.to_string())?,
-        truth: args.truth.then(|| DetectionTruthJson {
-            positions: truth
-                .positions
-                .iter()
-                .map(|r| match presentation.geodetic {
-                    Some(g) => {
-                        let p = g.solve.to_geodetic(r);
-                        vec![p.latitude, p.longitude, p.height]
-                    }
-                    None => r.iter().take(dim).copied().collect(),
-                })
-                .collect(),
-            azimuth_bias: truth
-                .azimuth_bias
-                .iter()
-                .map(|&b| a.azimuth_bias_out(b))
-                .collect(),
-            elevation_bias: truth.elevation_bias.iter().map(|&b| a.magnitude_out(b)).collect(),
-            range_bias: truth.range_bias.clone(),
-        }),
-    };
-    let text = serde_json::to_string(&out).map_err(|e| format!("cannot write the case: {e}"))?;
+    let text = simulate(&simulate_settings(args)).map_err(|e| e.to_string())?;
     write_stdout(&text)
+}
+
+fn run_crlb(args: &CrlbArgs) -> Result<(), String> {
+    let text = read_input(args.file.as_ref())?;
+    let bound = crlb(&text).map_err(|e| e.to_string())?;
+    let written = if args.pretty {
+        serde_json::to_string_pretty(&bound)
+    } else {
+        serde_json::to_string(&bound)
+    };
+    write_stdout(&written.map_err(|e| format!("cannot write the bound: {e}"))?)
+}
+
+fn exit_2_on_error(r: Result<(), String>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            ExitCode::from(2)
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -877,12 +599,7 @@ fn main() -> ExitCode {
     };
     match &cli.command {
         Command::Locate(args) => ExitCode::from(run_locate(args) as u8),
-        Command::Simulate(args) => match run_simulate(args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {}", one_line(&e));
-                ExitCode::from(2)
-            }
-        },
+        Command::Simulate(args) => exit_2_on_error(run_simulate(args)),
+        Command::Crlb(args) => exit_2_on_error(run_crlb(args)),
     }
 }

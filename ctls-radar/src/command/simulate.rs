@@ -1,0 +1,375 @@
+//! `ctls-radar simulate`: one seeded noisy case of a scenario, as the
+//! JSON text `locate` reads.
+
+use serde::Serialize;
+
+use super::CommandError;
+use crate::geodesy::{Enu, Geodetic};
+use crate::json::{self, CaseJson};
+use crate::{AltitudeMode, DetectionScenario, NoiseLevels, RandomScenario, ReferenceMode, Scenario};
+
+/// Which scenario `simulate` draws from (`--scenario`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ScenarioKind {
+    /// The paper's §4 scenario (`ctls-radar/data/paper.json`).
+    #[default]
+    Paper,
+    /// A random scenario with the paper's settings and the given sizes.
+    Random,
+}
+
+/// The heights of a 3D case (`--altitude`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SimulateAltitude {
+    /// Not given.
+    #[default]
+    None,
+    /// Known exactly.
+    Exact,
+    /// Measured with [`SimulateSettings::altitude_std`].
+    Measured,
+}
+
+/// Everything `simulate` can be told: the command line's options, one
+/// field each (see `ctls-radar simulate --help`).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct SimulateSettings {
+    /// `--scenario`.
+    pub scenario: ScenarioKind,
+    /// `--seed`: of the noise (and, for `random`, of the geometry).
+    pub seed: u64,
+    /// `--azimuth-std` (rad; the scenario's when `None`).
+    pub azimuth_std: Option<f64>,
+    /// `--tdoa-std` (s; the scenario's when `None`).
+    pub tdoa_std: Option<f64>,
+    /// `--transmitters` of a random scenario.
+    pub transmitters: usize,
+    /// `--targets` of a random scenario.
+    pub targets: usize,
+    /// `--ranges`: range sums instead of delays.
+    pub ranges: bool,
+    /// `--truth`: also write the truth.
+    pub truth: bool,
+    /// `--dim`: 2 or 3.
+    pub dim: u8,
+    /// `--elevation-std` in 3D (rad; the azimuth's when `None`).
+    pub elevation_std: Option<f64>,
+    /// `--no-elevation`.
+    pub no_elevation: bool,
+    /// `--no-azimuth`.
+    pub no_azimuth: bool,
+    /// `--altitude`.
+    pub altitude: SimulateAltitude,
+    /// `--altitude-std` (m).
+    pub altitude_std: f64,
+    /// `--missing-rate`.
+    pub missing_rate: f64,
+    /// `--noise-spread`.
+    pub noise_spread: Option<f64>,
+    /// `--coplanar`.
+    pub coplanar: bool,
+    /// `--scans`.
+    pub scans: usize,
+    /// `--interval` (s).
+    pub interval: f64,
+    /// `--references`.
+    pub references: usize,
+    /// `--reference-std` (m; exact references when `None`).
+    pub reference_std: Option<f64>,
+    /// `--ghost-rate`.
+    pub ghost_rate: f64,
+    /// `--geodetic LAT,LON,H`: the receiver's WGS84 position.
+    pub geodetic: Option<Vec<f64>>,
+    /// `--degrees`.
+    pub degrees: bool,
+    /// `--compass`.
+    pub compass: bool,
+}
+
+impl Default for SimulateSettings {
+    fn default() -> Self {
+        Self {
+            scenario: ScenarioKind::Paper,
+            seed: 1,
+            azimuth_std: None,
+            tdoa_std: None,
+            transmitters: 10,
+            targets: 8,
+            ranges: false,
+            truth: false,
+            dim: 2,
+            elevation_std: None,
+            no_elevation: false,
+            no_azimuth: false,
+            altitude: SimulateAltitude::None,
+            altitude_std: 30.0,
+            missing_rate: 0.0,
+            noise_spread: None,
+            coplanar: false,
+            scans: 1,
+            interval: 10.0,
+            references: 0,
+            reference_std: None,
+            ghost_rate: 0.0,
+            geodetic: None,
+            degrees: false,
+            compass: false,
+        }
+    }
+}
+
+impl SimulateSettings {
+    /// Whether the case needs version 2 of the contract.
+    fn version_2(&self) -> bool {
+        self.dim != 2
+            || self.no_azimuth
+            || self.altitude != SimulateAltitude::None
+            || self.missing_rate > 0.0
+            || self.noise_spread.is_some()
+            || self.elevation_std.is_some()
+            || self.coplanar
+            || self.scans != 1
+            || self.references > 0
+            || self.reference_std.is_some()
+            || self.ghost_rate > 0.0
+            || self.geodetic.is_some()
+            || self.degrees
+            || self.compass
+    }
+}
+
+#[derive(Serialize)]
+struct TruthJson {
+    positions: Vec<[f64; 2]>,
+    azimuth_bias: Vec<f64>,
+    range_bias: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct SimulatedCase<T> {
+    #[serde(flatten)]
+    case: CaseJson,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<T>,
+}
+
+#[derive(Serialize)]
+struct DetectionTruthJson {
+    positions: Vec<Vec<f64>>,
+    azimuth_bias: Vec<f64>,
+    elevation_bias: Vec<f64>,
+    range_bias: Vec<Option<f64>>,
+}
+
+fn written<T: Serialize>(case: &SimulatedCase<T>) -> Result<String, CommandError> {
+    serde_json::to_string(case).map_err(|e| CommandError::invalid(format!("cannot write the case: {e}")))
+}
+
+/// One noisy case, as the JSON text `ctls-radar simulate` writes (one
+/// line, no newline); with [`SimulateSettings::truth`] an extra `truth`
+/// field that `locate` ignores and [`crlb`](super::crlb) reads.
+pub fn simulate(settings: &SimulateSettings) -> Result<String, CommandError> {
+    let args = settings;
+    let positive = |name: &str, v: Option<f64>| -> Result<Option<f64>, CommandError> {
+        match v {
+            Some(x) if !(x.is_finite() && x > 0.0) => Err(CommandError::invalid(format!(
+                "--{name} must be a positive finite number"
+            ))),
+            other => Ok(other),
+        }
+    };
+    let azimuth_std = positive("azimuth-std", args.azimuth_std)?;
+    let tdoa_std = positive("tdoa-std", args.tdoa_std)?;
+    let mut scenario = match args.scenario {
+        ScenarioKind::Paper => Scenario::paper(),
+        ScenarioKind::Random => {
+            if args.transmitters == 0 || args.targets == 0 {
+                return Err(CommandError::invalid(
+                    "--transmitters and --targets must be at least 1",
+                ));
+            }
+            let mut s = Scenario::random(
+                &RandomScenario {
+                    transmitters: args.transmitters,
+                    targets: args.targets,
+                    ..Default::default()
+                },
+                args.seed,
+            )?;
+            s.speed_of_light = 3e8;
+            s
+        }
+    };
+    let c = scenario.speed_of_light;
+    scenario = scenario.with_noise(NoiseLevels {
+        azimuth_std: azimuth_std.unwrap_or(scenario.noise.azimuth_std),
+        bistatic_range_std: tdoa_std.map_or(scenario.noise.bistatic_range_std, |t| c * t),
+    });
+    if args.version_2() {
+        return simulate_detections(args, &scenario);
+    }
+    let obs = scenario.observe(args.seed)?;
+    let ids: Vec<Option<String>> = (0..obs.target_count())
+        .map(|p| Some(format!("t{}", p + 1)))
+        .collect();
+    let case = SimulatedCase {
+        case: json::case_json(
+            &obs,
+            &ids,
+            if args.ranges {
+                json::RangeForm::RangeSums
+            } else {
+                json::RangeForm::Delays { speed_of_light: c }
+            },
+        ),
+        truth: args.truth.then(|| TruthJson {
+            positions: scenario.truth.positions.iter().map(|r| [r.x, r.y]).collect(),
+            azimuth_bias: (0..obs.target_count())
+                .map(|p| scenario.truth.azimuth_bias_of(p))
+                .collect(),
+            range_bias: scenario.truth.range_bias.clone(),
+        }),
+    };
+    written(&case)
+}
+
+/// `simulate` for a case with version-2 features.
+fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<String, CommandError> {
+    let invalid = CommandError::invalid;
+    let mut s = DetectionScenario::from_scenario(scenario);
+    match args.dim {
+        2 => {
+            if args.altitude != SimulateAltitude::None
+                || args.elevation_std.is_some()
+                || args.no_elevation
+                || args.coplanar
+            {
+                return Err(invalid(
+                    "--altitude, --elevation-std, --no-elevation and --coplanar need --dim 3",
+                ));
+            }
+        }
+        3 => {
+            s = s.lifted_to_3d();
+            if args.coplanar {
+                s = s.with_coplanar_sensors();
+            }
+        }
+        d => return Err(CommandError::invalid(format!("--dim must be 2 or 3, got {d}"))),
+    }
+    if !(0.0..1.0).contains(&args.missing_rate) {
+        return Err(invalid("--missing-rate must lie in [0, 1)"));
+    }
+    if let Some(e) = args.elevation_std {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(invalid("--elevation-std must be a positive finite number"));
+        }
+        s.elevation_std = Some(e);
+    }
+    if args.no_elevation {
+        s.elevation_std = None;
+    }
+    if args.no_azimuth {
+        s.azimuth_std = None;
+    }
+    if !(args.altitude_std.is_finite() && args.altitude_std > 0.0) {
+        return Err(invalid("--altitude-std must be a positive finite number"));
+    }
+    s.altitude = match args.altitude {
+        SimulateAltitude::None => AltitudeMode::Absent,
+        SimulateAltitude::Exact => AltitudeMode::Exact,
+        SimulateAltitude::Measured => AltitudeMode::Measured(args.altitude_std),
+    };
+    if let Some(k) = args.noise_spread {
+        if !(k.is_finite() && k >= 1.0) {
+            return Err(invalid("--noise-spread must be a finite number >= 1"));
+        }
+        s = s.with_noise_spread(k);
+    }
+    s = s.with_missing_pattern(args.missing_rate, args.seed);
+    if args.scans == 0 || !(args.interval.is_finite() && args.interval > 0.0) {
+        return Err(invalid(
+            "--scans must be at least 1 and --interval a positive number of seconds",
+        ));
+    }
+    if args.scans > 1 {
+        s = s.tracks(args.scans, args.interval, args.seed);
+    }
+    if args.references > 0 {
+        let mode = match args.reference_std {
+            None => ReferenceMode::Exact,
+            Some(v) if v.is_finite() && v > 0.0 => ReferenceMode::Prior(v),
+            Some(_) => return Err(invalid("--reference-std must be a positive finite number")),
+        };
+        s = s.with_references(args.references, mode);
+    }
+    if !(0.0..1.0).contains(&args.ghost_rate) {
+        return Err(invalid("--ghost-rate must lie in [0, 1)"));
+    }
+    s = s.with_ghosts(args.ghost_rate);
+    let mut presentation = json::Presentation::default();
+    if args.degrees {
+        presentation.angles.unit = json::AngleUnit::Deg;
+    }
+    if args.compass {
+        presentation.angles.azimuth = json::AzimuthZero::CwFromNorth;
+    }
+    if let Some(g) = &args.geodetic {
+        if args.dim != 3 {
+            return Err(invalid("--geodetic needs --dim 3"));
+        }
+        if !(g.len() == 3 && g.iter().all(|v| v.is_finite()) && (-90.0..=90.0).contains(&g[0])) {
+            return Err(invalid("--geodetic: LAT,LON,H with the latitude in [−90, 90]"));
+        }
+        let origin = Geodetic::new(g[0], g[1], g[2]);
+        // The scenario's frame becomes ENU at the receiver.
+        let shift = s.receiver;
+        s.receiver -= shift;
+        s.transmitters.iter_mut().for_each(|q| *q -= shift);
+        s.truth.positions.iter_mut().for_each(|r| *r -= shift);
+        let enu = Enu::at(&origin);
+        presentation.geodetic = Some(json::GeodeticFrame {
+            solve: enu,
+            output: enu,
+        });
+    }
+    let case = s.observe(args.seed)?;
+    let ids: Vec<Option<String>> = (0..case.target_count())
+        .map(|p| Some(format!("t{}", p + 1)))
+        .collect();
+    let form = if args.ranges {
+        json::RangeForm::RangeSums
+    } else {
+        json::RangeForm::Delays {
+            speed_of_light: scenario.speed_of_light,
+        }
+    };
+    let dim = case.dimension().count();
+    let truth = s.effective_truth();
+    let a = presentation.angles;
+    let out = SimulatedCase {
+        case: json::present_case(json::detections_case_json(&case, &ids, form), &presentation)?,
+        truth: args.truth.then(|| DetectionTruthJson {
+            positions: truth
+                .positions
+                .iter()
+                .map(|r| match presentation.geodetic {
+                    Some(g) => {
+                        let p = g.solve.to_geodetic(r);
+                        vec![p.latitude, p.longitude, p.height]
+                    }
+                    None => r.iter().take(dim).copied().collect(),
+                })
+                .collect(),
+            azimuth_bias: truth
+                .azimuth_bias
+                .iter()
+                .map(|&b| a.azimuth_bias_out(b))
+                .collect(),
+            elevation_bias: truth.elevation_bias.iter().map(|&b| a.magnitude_out(b)).collect(),
+            range_bias: truth.range_bias.clone(),
+        }),
+    };
+    written(&out)
+}
