@@ -1043,6 +1043,18 @@ fn into_detections(mut case: CaseJson) -> Result<(Detections, Vec<Option<String>
     Ok((case, ids, presentation))
 }
 
+/// A fixed-size array written as a sequence, as JSON has it: serde
+/// calls it a tuple, which a serialiser into another data model (Python's)
+/// would keep.
+fn as_list<S: serde::Serializer>(v: &[f64; 2], s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.collect_seq(v)
+}
+
+/// [`as_list`] for a 2×2 matrix.
+fn as_lists<S: serde::Serializer>(v: &[[f64; 2]; 2], s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.collect_seq(v.iter().map(|row| row.as_slice()))
+}
+
 /// One result, as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResultJson {
@@ -1061,11 +1073,13 @@ pub struct TargetResultJson {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
     /// Position `[x, y]` (m), input frame.
+    #[serde(serialize_with = "as_list")]
     pub position: [f64; 2],
     /// The azimuth bias that applies to this target (rad).
     pub azimuth_bias: f64,
     /// First-order 2×2 position covariance (m²); for an ambiguous target
     /// it includes the spread to the other image.
+    #[serde(serialize_with = "as_lists")]
     pub covariance: [[f64; 2]; 2],
     /// `true` when the mirror image fits almost as well (only under
     /// `--allow-ambiguous`; absent otherwise).
@@ -1080,6 +1094,7 @@ pub struct TargetResultJson {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AlternativeJson {
     /// Its position `[x, y]` (m), input frame.
+    #[serde(serialize_with = "as_list")]
     pub position: [f64; 2],
     /// Its cost less the estimate's (≥ 0).
     pub cost_increase: f64,

@@ -1,0 +1,854 @@
+//! The native half of the Python package `ctls`: the radar estimator and
+//! the structured CTLS solver behind PyO3. The Python modules in
+//! `python/ctls/` hold the documented API; this module takes and returns
+//! JSON text and contiguous `float64` arrays, which those wrappers check
+//! and convert, and releases the GIL around every solve.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use ctls_core::{
+    CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, Storage, StructureMatrix, Termination, Weighting,
+    Workspace,
+};
+use ctls_radar::command::{
+    self, CommandError, CommandErrorKind, Estimator, LocateResult, LocateSettings, Locator, LossKind,
+    ScenarioKind, SimulateAltitude, SimulateSettings,
+};
+use ctls_radar::{
+    AzimuthBias, BiasModel, DoaForm, Geometry, NoiseLevels, Observations, Point, RangeBias, Refinement,
+    TargetObservation, json, locate_in,
+};
+use numpy::ndarray::Array;
+use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use rayon::prelude::*;
+
+// The estimators allocate many small vectors; mimalloc serves them
+// faster, as in the command-line tool.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+pyo3::create_exception!(
+    ctls,
+    NotIdentifiable,
+    PyValueError,
+    "The case is valid but does not determine its answer: too few measurements, a degenerate geometry, or a mirror image that fits almost as well."
+);
+
+fn py_error(e: CommandError) -> PyErr {
+    match e.kind() {
+        CommandErrorKind::NotIdentifiable => NotIdentifiable::new_err(e.message().to_string()),
+        CommandErrorKind::InvalidInput => PyValueError::new_err(e.message().to_string()),
+    }
+}
+
+fn invalid(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// A panic's message, for the exception that replaces it.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    let what = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into());
+    format!("internal error (please report): {what}")
+}
+
+fn locate_settings(
+    estimator: &str,
+    doa_form: &str,
+    weighting: &str,
+    refinement: &str,
+    paper: bool,
+    fallback: bool,
+    allow_ambiguous: bool,
+    loss: &str,
+    loss_scale: Option<f64>,
+    residuals: bool,
+) -> PyResult<LocateSettings> {
+    let choice = |field: &str, got: &str, allowed: &[&str]| {
+        invalid(format!("{field}: expected one of {}, got {got:?}", allowed.join(", ")))
+    };
+    let mut s = LocateSettings::default();
+    s.estimator = match estimator {
+        "default" => Estimator::Default,
+        "pipeline" => Estimator::Pipeline,
+        "ml" => Estimator::Ml,
+        other => return Err(choice("estimator", other, &["default", "pipeline", "ml"])),
+    };
+    s.doa_form = match doa_form {
+        "robust" => DoaForm::Robust,
+        "tan" => DoaForm::Tan,
+        other => return Err(choice("doa_form", other, &["robust", "tan"])),
+    };
+    s.weighting = parse_weighting(weighting)?;
+    s.refinement = match refinement {
+        "dependent-ls" | "dependent_ls" => Refinement::DependentLs,
+        "eliminate-range" | "eliminate_range" => Refinement::EliminateRange,
+        other => return Err(choice("refinement", other, &["dependent-ls", "eliminate-range"])),
+    };
+    s.paper = paper;
+    s.fallback = fallback;
+    s.allow_ambiguous = allow_ambiguous;
+    s.loss = match loss {
+        "linear" => LossKind::Linear,
+        "huber" => LossKind::Huber,
+        "cauchy" => LossKind::Cauchy,
+        other => return Err(choice("loss", other, &["linear", "huber", "cauchy"])),
+    };
+    s.loss_scale = loss_scale;
+    s.residuals = residuals;
+    Ok(s)
+}
+
+fn parse_weighting(weighting: &str) -> PyResult<Weighting> {
+    match weighting {
+        "ml" => Ok(Weighting::MaximumLikelihood),
+        "frobenius" => Ok(Weighting::Frobenius),
+        other => Err(invalid(format!("weighting: expected one of ml, frobenius, got {other:?}"))),
+    }
+}
+
+fn locator(settings: &LocateSettings) -> PyResult<Locator> {
+    Locator::new(settings).map_err(|e| invalid(e.message().replace("--loss-scale", "loss_scale")))
+}
+
+/// One case solved; a panic becomes an error.
+fn locate_one(locator: &Locator, text: &str, workspace: &mut Workspace) -> Result<LocateResult, CaseFailure> {
+    match catch_unwind(AssertUnwindSafe(|| locator.locate(text, workspace))) {
+        Ok(Ok(located)) => Ok(located.result),
+        Ok(Err(e)) => Err(CaseFailure::Invalid(e)),
+        Err(payload) => Err(CaseFailure::Panic(panic_message(payload.as_ref()))),
+    }
+}
+
+enum CaseFailure {
+    Invalid(CommandError),
+    Panic(String),
+}
+
+impl CaseFailure {
+    fn into_py(self) -> PyErr {
+        match self {
+            Self::Invalid(e) => py_error(e),
+            Self::Panic(m) => PyRuntimeError::new_err(m),
+        }
+    }
+
+    fn message(&self) -> &str {
+        match self {
+            Self::Invalid(e) => e.message(),
+            Self::Panic(m) => m,
+        }
+    }
+}
+
+fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, value).map_err(|e| PyRuntimeError::new_err(format!("cannot convert the result: {e}")))
+}
+
+/// locate(case, ...) -> dict: one case (a dict or its JSON text) in, the
+/// result document out.
+#[pyfunction]
+#[pyo3(signature = (case, estimator="default", doa_form="robust", weighting="ml", refinement="dependent-ls",
+    paper=false, fallback=true, allow_ambiguous=false, loss="linear", loss_scale=None, residuals=false))]
+fn locate<'py>(
+    py: Python<'py>,
+    case: &Bound<'py, PyAny>,
+    estimator: &str,
+    doa_form: &str,
+    weighting: &str,
+    refinement: &str,
+    paper: bool,
+    fallback: bool,
+    allow_ambiguous: bool,
+    loss: &str,
+    loss_scale: Option<f64>,
+    residuals: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let settings = locate_settings(
+        estimator,
+        doa_form,
+        weighting,
+        refinement,
+        paper,
+        fallback,
+        allow_ambiguous,
+        loss,
+        loss_scale,
+        residuals,
+    )?;
+    let locator = locator(&settings)?;
+    let text = case_text(case).map_err(invalid)?;
+    let result = py
+        .detach(|| locate_one(&locator, &text, &mut Workspace::new()))
+        .map_err(CaseFailure::into_py)?;
+    to_python(py, &result)
+}
+
+/// locate_batch(cases, jobs, ...) -> list[dict]: many cases in parallel,
+/// in input order, an `{"error": ...}` document in place of a bad one.
+#[pyfunction]
+#[pyo3(signature = (cases, jobs=None, estimator="default", doa_form="robust", weighting="ml",
+    refinement="dependent-ls", paper=false, fallback=true, allow_ambiguous=false, loss="linear",
+    loss_scale=None, residuals=false))]
+fn locate_batch<'py>(
+    py: Python<'py>,
+    cases: &Bound<'py, PyAny>,
+    jobs: Option<usize>,
+    estimator: &str,
+    doa_form: &str,
+    weighting: &str,
+    refinement: &str,
+    paper: bool,
+    fallback: bool,
+    allow_ambiguous: bool,
+    loss: &str,
+    loss_scale: Option<f64>,
+    residuals: bool,
+) -> PyResult<Bound<'py, PyList>> {
+    let settings = locate_settings(
+        estimator,
+        doa_form,
+        weighting,
+        refinement,
+        paper,
+        fallback,
+        allow_ambiguous,
+        loss,
+        loss_scale,
+        residuals,
+    )?;
+    let locator = locator(&settings)?;
+    let pool = match jobs {
+        Some(0) => return Err(invalid("jobs: must be at least 1")),
+        Some(n) => Some(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| PyRuntimeError::new_err(format!("cannot start {n} worker threads: {e}")))?,
+        ),
+        None => None,
+    };
+    let texts: Vec<Result<String, String>> = cases
+        .try_iter()
+        .map_err(|_| PyTypeError::new_err("cases: expected an iterable of cases"))?
+        .map(|case| case.map(|c| case_text(&c)))
+        .collect::<PyResult<_>>()?;
+    // The workers solve while this thread turns finished results into
+    // Python objects (the GIL released whenever it waits), so that the
+    // conversion overlaps the solves instead of following them.
+    let n = texts.len();
+    let mut slots: Vec<Option<Bound<'py, PyAny>>> = (0..n).map(|_| None).collect();
+    let mut failure = None;
+    std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::channel::<(usize, Result<LocateResult, String>)>();
+        let (locator, texts, pool) = (&locator, &texts, &pool);
+        scope.spawn(move || {
+            let work = || {
+                texts
+                    .par_iter()
+                    .enumerate()
+                    .for_each_init(
+                        || (Workspace::new(), tx.clone()),
+                        |(workspace, tx), (i, text)| {
+                            let r = match text {
+                                Ok(text) => {
+                                    locate_one(locator, text, workspace).map_err(|f| f.message().to_string())
+                                }
+                                Err(e) => Err(e.clone()),
+                            };
+                            // A closed channel means the caller gave up.
+                            let _ = tx.send((i, r));
+                        },
+                    )
+            };
+            match pool {
+                Some(pool) => pool.install(work),
+                None => work(),
+            }
+        });
+        let mut received = 0;
+        let mut rx = rx;
+        while received < n {
+            // The receiver goes to the detached closure and back: it is
+            // Send, not Sync.
+            let (next, back) = py.detach(move || (rx.recv(), rx));
+            rx = back;
+            let Ok(first) = next else {
+                break;
+            };
+            for (i, r) in std::iter::once(first).chain(rx.try_iter()) {
+                received += 1;
+                let obj = match &r {
+                    Ok(result) => to_python(py, result),
+                    Err(msg) => error_dict(py, msg),
+                };
+                match obj {
+                    Ok(obj) => slots[i] = Some(obj),
+                    Err(e) => {
+                        failure = Some(e);
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let out = PyList::empty(py);
+    for slot in slots {
+        match slot {
+            Some(obj) => out.append(obj)?,
+            None => return Err(PyRuntimeError::new_err("internal error (please report): a case was not solved")),
+        }
+    }
+    Ok(out)
+}
+
+fn error_dict<'py>(py: Python<'py>, msg: &str) -> PyResult<Bound<'py, PyAny>> {
+    let d = PyDict::new(py);
+    d.set_item("error", msg)?;
+    Ok(d.into_any())
+}
+
+/// A case's JSON text: a `str` or `bytes` as given, any other object
+/// written as JSON (dicts in their order, NumPy arrays and scalars as
+/// lists and numbers).
+fn case_text(case: &Bound<'_, PyAny>) -> Result<String, String> {
+    if let Ok(s) = case.cast::<PyString>() {
+        return s.to_cow().map(|c| c.into_owned()).map_err(|e| format!("input: {e}"));
+    }
+    if let Ok(b) = case.cast::<PyBytes>() {
+        return String::from_utf8(b.as_bytes().to_vec()).map_err(|e| format!("input: the case is not UTF-8 ({e})"));
+    }
+    let mut out = Vec::with_capacity(4096);
+    let mut path = Vec::new();
+    write_json(case, &mut out, &mut path, 0).map_err(|msg| {
+        let at: String = path
+            .iter()
+            .rev()
+            .map(|p: &PathSegment| match p {
+                PathSegment::Key(k) => format!(".{k}"),
+                PathSegment::Index(i) => format!("[{i}]"),
+            })
+            .collect();
+        match at.strip_prefix('.') {
+            Some(at) => format!("{at}: {msg}"),
+            None if at.is_empty() => format!("case: {msg}"),
+            None => format!("case{at}: {msg}"),
+        }
+    })?;
+    String::from_utf8(out).map_err(|e| format!("input: {e}"))
+}
+
+enum PathSegment {
+    Key(String),
+    Index(usize),
+}
+
+/// Deeper than any case: a self-referencing list is refused, not followed.
+const MAX_DEPTH: usize = 64;
+
+/// Writes `obj` as JSON; on an error `path` holds where, innermost first.
+fn write_json(
+    obj: &Bound<'_, PyAny>,
+    out: &mut Vec<u8>,
+    path: &mut Vec<PathSegment>,
+    depth: usize,
+) -> Result<(), String> {
+    if depth > MAX_DEPTH {
+        return Err(format!("nested deeper than {MAX_DEPTH} levels"));
+    }
+    let json_error = |e: serde_json::Error| e.to_string();
+    if obj.is_none() {
+        out.extend_from_slice(b"null");
+    } else if let Ok(b) = obj.cast::<PyBool>() {
+        out.extend_from_slice(if b.is_true() { b"true" } else { b"false" });
+    } else if let Ok(i) = obj.cast::<PyInt>() {
+        match i.extract::<i64>() {
+            Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
+            Err(_) => match i.extract::<u64>() {
+                Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
+                Err(_) => return Err("an integer too large for a JSON number".into()),
+            },
+        }
+    } else if let Ok(f) = obj.cast::<PyFloat>() {
+        let v = f.value();
+        if !v.is_finite() {
+            return Err(format!("must be a finite number, got {v}"));
+        }
+        serde_json::to_writer(&mut *out, &v).map_err(json_error)?;
+    } else if let Ok(s) = obj.cast::<PyString>() {
+        let s = s.to_cow().map_err(|e| e.to_string())?;
+        serde_json::to_writer(&mut *out, &*s).map_err(json_error)?;
+    } else if let Ok(d) = obj.cast::<PyDict>() {
+        out.push(b'{');
+        for (n, (k, v)) in d.iter().enumerate() {
+            let key = k
+                .cast::<PyString>()
+                .map_err(|_| "keys must be strings".to_string())?
+                .to_cow()
+                .map_err(|e| e.to_string())?;
+            if n > 0 {
+                out.push(b',');
+            }
+            serde_json::to_writer(&mut *out, &*key).map_err(json_error)?;
+            out.push(b':');
+            write_json(&v, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Key(key.to_string())))?;
+        }
+        out.push(b'}');
+    } else if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
+        out.push(b'[');
+        for (n, item) in obj.try_iter().map_err(|e| e.to_string())?.enumerate() {
+            let item = item.map_err(|e| e.to_string())?;
+            if n > 0 {
+                out.push(b',');
+            }
+            write_json(&item, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Index(n)))?;
+        }
+        out.push(b']');
+    } else if let Ok(tolist) = obj.getattr("tolist") {
+        // A NumPy array or scalar: its Python value.
+        let value = tolist.call0().map_err(|e| e.to_string())?;
+        write_json(&value, out, path, depth + 1)?;
+    } else {
+        let name = obj
+            .get_type()
+            .name()
+            .map_or_else(|_| "?".to_string(), |n| n.to_string());
+        return Err(format!("a {name} is not a JSON value"));
+    }
+    Ok(())
+}
+
+/// simulate(...) -> str: what `ctls-radar simulate` writes.
+#[pyfunction]
+#[pyo3(signature = (scenario="paper", seed=0, truth=false, azimuth_std=None, tdoa_std=None, transmitters=10,
+    targets=8, ranges=false, dim=2, elevation_std=None, no_elevation=false, no_azimuth=false, altitude="none",
+    altitude_std=30.0, missing_rate=0.0, noise_spread=None, coplanar=false, scans=1, interval=10.0,
+    references=0, reference_std=None, ghost_rate=0.0, geodetic=None, degrees=false, compass=false))]
+fn simulate(
+    scenario: &str,
+    seed: u64,
+    truth: bool,
+    azimuth_std: Option<f64>,
+    tdoa_std: Option<f64>,
+    transmitters: usize,
+    targets: usize,
+    ranges: bool,
+    dim: u8,
+    elevation_std: Option<f64>,
+    no_elevation: bool,
+    no_azimuth: bool,
+    altitude: &str,
+    altitude_std: f64,
+    missing_rate: f64,
+    noise_spread: Option<f64>,
+    coplanar: bool,
+    scans: usize,
+    interval: f64,
+    references: usize,
+    reference_std: Option<f64>,
+    ghost_rate: f64,
+    geodetic: Option<Vec<f64>>,
+    degrees: bool,
+    compass: bool,
+) -> PyResult<String> {
+    let mut s = SimulateSettings::default();
+    s.scenario = match scenario {
+        "paper" => ScenarioKind::Paper,
+        "random" => ScenarioKind::Random,
+        other => return Err(invalid(format!("scenario: expected paper or random, got {other:?}"))),
+    };
+    s.altitude = match altitude {
+        "none" => SimulateAltitude::None,
+        "exact" => SimulateAltitude::Exact,
+        "measured" => SimulateAltitude::Measured,
+        other => {
+            return Err(invalid(format!(
+                "altitude: expected none, exact or measured, got {other:?}"
+            )));
+        }
+    };
+    s.seed = seed;
+    s.truth = truth;
+    s.azimuth_std = azimuth_std;
+    s.tdoa_std = tdoa_std;
+    s.transmitters = transmitters;
+    s.targets = targets;
+    s.ranges = ranges;
+    s.dim = dim;
+    s.elevation_std = elevation_std;
+    s.no_elevation = no_elevation;
+    s.no_azimuth = no_azimuth;
+    s.altitude_std = altitude_std;
+    s.missing_rate = missing_rate;
+    s.noise_spread = noise_spread;
+    s.coplanar = coplanar;
+    s.scans = scans;
+    s.interval = interval;
+    s.references = references;
+    s.reference_std = reference_std;
+    s.ghost_rate = ghost_rate;
+    s.geodetic = geodetic;
+    s.degrees = degrees;
+    s.compass = compass;
+    command::simulate(&s).map_err(py_error)
+}
+
+/// crlb(case) -> dict: the bound of a case with its `truth`.
+#[pyfunction]
+fn crlb<'py>(py: Python<'py>, case: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let text = case_text(case).map_err(invalid)?;
+    let bound = py.detach(|| command::crlb(&text)).map_err(py_error)?;
+    to_python(py, &bound)
+}
+
+fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
+    a.as_slice().map_err(|_| invalid(format!("{name}: must be C-contiguous")))
+}
+
+fn slice2<'a>(name: &str, a: &'a PyReadonlyArray2<'_, f64>, cols: Option<usize>) -> PyResult<(&'a [f64], usize)> {
+    let shape = a.shape();
+    if let Some(c) = cols
+        && shape[1] != c
+    {
+        return Err(invalid(format!("{name}: expected {c} columns, got shape {shape:?}")));
+    }
+    let s = a.as_slice().map_err(|_| invalid(format!("{name}: must be C-contiguous")))?;
+    Ok((s, shape[1]))
+}
+
+/// locate_arrays(...) -> dict: a planar case from arrays, solved without
+/// JSON; the numbers are those `locate` writes for the same case.
+#[pyfunction]
+#[pyo3(signature = (receiver, transmitters, azimuth, bistatic_range, azimuth_std, range_std,
+    azimuth_bias="per_target", range_bias="per_transmitter", estimator="default", doa_form="robust",
+    weighting="ml", refinement="dependent-ls", paper=false, fallback=true, allow_ambiguous=false))]
+fn locate_arrays<'py>(
+    py: Python<'py>,
+    receiver: PyReadonlyArray1<'py, f64>,
+    transmitters: PyReadonlyArray2<'py, f64>,
+    azimuth: PyReadonlyArray1<'py, f64>,
+    bistatic_range: PyReadonlyArray2<'py, f64>,
+    azimuth_std: f64,
+    range_std: f64,
+    azimuth_bias: &str,
+    range_bias: &str,
+    estimator: &str,
+    doa_form: &str,
+    weighting: &str,
+    refinement: &str,
+    paper: bool,
+    fallback: bool,
+    allow_ambiguous: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let settings = locate_settings(
+        estimator,
+        doa_form,
+        weighting,
+        refinement,
+        paper,
+        fallback,
+        allow_ambiguous,
+        "linear",
+        None,
+        false,
+    )?;
+    let locator = locator(&settings)?;
+    let receiver = slice("receiver", &receiver)?;
+    if receiver.len() != 2 {
+        return Err(invalid(format!("receiver: expected 2 coordinates, got {}", receiver.len())));
+    }
+    let (tx, _) = slice2("transmitters", &transmitters, Some(2))?;
+    let az = slice("azimuth", &azimuth)?;
+    let (u, m) = slice2("bistatic_range", &bistatic_range, None)?;
+    let np = az.len();
+    if bistatic_range.shape()[0] != np || m != tx.len() / 2 {
+        return Err(invalid(format!(
+            "bistatic_range: expected shape ({np}, {}) (targets × transmitters), got {:?}",
+            tx.len() / 2,
+            bistatic_range.shape()
+        )));
+    }
+    let model = BiasModel {
+        azimuth: match azimuth_bias {
+            "per_target" => AzimuthBias::PerTarget,
+            "common" => AzimuthBias::Common,
+            "none" => AzimuthBias::None,
+            other => {
+                return Err(invalid(format!(
+                    "azimuth_bias: expected per_target, common or none, got {other:?}"
+                )));
+            }
+        },
+        range: match range_bias {
+            "per_transmitter" => RangeBias::PerTransmitter,
+            "none" => RangeBias::None,
+            other => {
+                return Err(invalid(format!(
+                    "range_bias: expected per_transmitter or none, got {other:?}"
+                )));
+            }
+        },
+    };
+    let geometry = Geometry {
+        receiver: Point::new(receiver[0], receiver[1]),
+        transmitters: tx.chunks_exact(2).map(|q| Point::new(q[0], q[1])).collect(),
+    };
+    let targets = az
+        .iter()
+        .zip(u.chunks_exact(m.max(1)))
+        .map(|(&azimuth, u)| TargetObservation {
+            azimuth,
+            bistatic_range: u.to_vec(),
+        })
+        .collect();
+    let noise = NoiseLevels {
+        azimuth_std,
+        bistatic_range_std: range_std,
+    };
+    let outcome = py.detach(|| {
+        catch_unwind(AssertUnwindSafe(|| -> Result<_, CommandError> {
+            let obs = Observations::new(geometry, targets, noise, model)?;
+            let est = locate_in(&obs, locator.options(), &mut Workspace::new())?;
+            let ids = vec![None; obs.target_count()];
+            let name = match (paper, estimator) {
+                (true, _) => "paper",
+                (false, "pipeline") => "pipeline",
+                (false, "ml") => "ml",
+                _ => "pipeline+ml",
+            };
+            Ok(json::result_json(&obs, &ids, &est, name))
+        }))
+    });
+    let result = match outcome {
+        Ok(r) => r.map_err(py_error)?,
+        Err(payload) => return Err(PyRuntimeError::new_err(panic_message(payload.as_ref()))),
+    };
+    let positions: Vec<f64> = result.targets.iter().flat_map(|t| t.position).collect();
+    let covariance: Vec<f64> = result.targets.iter().flat_map(|t| t.covariance.concat()).collect();
+    let d = result.diagnostics;
+    let out = PyDict::new(py);
+    let shaped = |v: Vec<f64>, shape: &[usize]| -> PyResult<_> {
+        Array::from_shape_vec(shape.to_vec(), v)
+            .map(|a| a.into_pyarray(py))
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    };
+    out.set_item("positions", shaped(positions, &[np, 2])?)?;
+    out.set_item("covariance", shaped(covariance, &[np, 2, 2])?)?;
+    out.set_item(
+        "azimuth_bias",
+        result.targets.iter().map(|t| t.azimuth_bias).collect::<Vec<_>>().into_pyarray(py),
+    )?;
+    out.set_item("range_bias", result.range_bias.into_pyarray(py))?;
+    out.set_item("azimuth_bias_std", d.azimuth_bias_std.into_pyarray(py))?;
+    out.set_item("range_bias_std", d.range_bias_std.into_pyarray(py))?;
+    out.set_item("converged", d.converged)?;
+    out.set_item("iterations", d.iterations)?;
+    out.set_item("cost", d.cost)?;
+    out.set_item("degrees_of_freedom", d.degrees_of_freedom)?;
+    out.set_item("estimator", d.estimator)?;
+    Ok(out)
+}
+
+/// One structure matrix as COO triplets.
+type Triplets<'py> = (usize, usize, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, f64>);
+
+fn structure(j: usize, (rows, cols, r, c, v): &Triplets<'_>) -> PyResult<StructureMatrix> {
+    let name = format!("F[{j}]");
+    let r = r.as_slice().map_err(|_| invalid(format!("{name}: rows must be C-contiguous")))?;
+    let c = c.as_slice().map_err(|_| invalid(format!("{name}: columns must be C-contiguous")))?;
+    let v = slice(&name, v)?;
+    if r.len() != v.len() || c.len() != v.len() {
+        return Err(invalid(format!("{name}: rows, columns and values differ in length")));
+    }
+    let index = |i: i64, what: &str| {
+        usize::try_from(i).map_err(|_| invalid(format!("{name}: negative {what} index {i}")))
+    };
+    let entries = r
+        .iter()
+        .zip(c)
+        .zip(v)
+        .map(|((&i, &k), &x)| Ok((index(i, "row")?, index(k, "column")?, x)))
+        .collect::<PyResult<Vec<_>>>()?;
+    StructureMatrix::from_triplets(*rows, *cols, entries).map_err(|e| invalid(format!("{name}: {e}")))
+}
+
+fn termination_name(t: Termination) -> String {
+    match t {
+        Termination::GradientTolerance => "gradient_tolerance".into(),
+        Termination::StepTolerance => "step_tolerance".into(),
+        Termination::CostTolerance => "cost_tolerance".into(),
+        Termination::MaxIterations => "max_iterations".into(),
+        Termination::LinearSolve => "linear_solve".into(),
+        Termination::Diverged => "diverged".into(),
+        Termination::NumericalBreakdown(b) => format!("numerical_breakdown: {b:?}"),
+    }
+}
+
+/// solve(H, z, F, ...) -> dict: the classical CTLS problem
+/// `(H + [F₁E … F_LE]) X = Z + F_{L+1}E`, `E ~ N(0, Q)`.
+#[pyfunction]
+#[pyo3(signature = (h, z, f, q_diagonal=None, q_dense=None, x0=None, weighting="ml", storage="auto",
+    max_iterations=None, covariance=true))]
+fn solve<'py>(
+    py: Python<'py>,
+    h: PyReadonlyArray2<'py, f64>,
+    z: PyReadonlyArray1<'py, f64>,
+    f: Vec<Triplets<'py>>,
+    q_diagonal: Option<PyReadonlyArray1<'py, f64>>,
+    q_dense: Option<PyReadonlyArray2<'py, f64>>,
+    x0: Option<PyReadonlyArray1<'py, f64>>,
+    weighting: &str,
+    storage: &str,
+    max_iterations: Option<usize>,
+    covariance: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (hs, l) = slice2("H", &h, None)?;
+    let n = h.shape()[0];
+    let h = faer::Mat::from_fn(n, l, |i, j| hs[i * l + j]);
+    let z = slice("z", &z)?.to_vec();
+    let f = f
+        .iter()
+        .enumerate()
+        .map(|(j, t)| structure(j, t))
+        .collect::<PyResult<Vec<_>>>()?;
+    let k = f.first().map_or(0, StructureMatrix::ncols);
+    let q = match (q_diagonal, q_dense) {
+        (Some(_), Some(_)) => return Err(invalid("Q: give a diagonal or a dense matrix, not both")),
+        (Some(d), None) => NoiseMatrix::Diagonal(slice("Q", &d)?.to_vec()),
+        (None, Some(m)) => {
+            let (s, c) = slice2("Q", &m, None)?;
+            NoiseMatrix::Dense(faer::Mat::from_fn(m.shape()[0], c, |i, j| s[i * c + j]))
+        }
+        (None, None) => NoiseMatrix::scaled_identity(k, 1.0),
+    };
+    let x0 = x0.map(|x| slice("x0", &x).map(<[f64]>::to_vec)).transpose()?;
+    let mut options = SolverOptions::default();
+    options.weighting = parse_weighting(weighting)?;
+    options.storage = match storage {
+        "auto" => Storage::Auto,
+        "dense" => Storage::Dense,
+        "sparse" => Storage::Sparse,
+        "separable" => Storage::Separable,
+        other => {
+            return Err(invalid(format!(
+                "storage: expected one of auto, dense, sparse, separable, got {other:?}"
+            )));
+        }
+    };
+    if let Some(m) = max_iterations {
+        options.max_iterations = m;
+    }
+    options.covariance = covariance;
+    let outcome = py.detach(|| {
+        catch_unwind(AssertUnwindSafe(|| -> Result<_, ctls_core::CtlsError> {
+            let problem = LinearCtls::new(h, z, f, q)?;
+            let x0 = match x0 {
+                Some(x) => x,
+                None => problem.least_squares()?,
+            };
+            let solver = CtlsSolver::new(options)?;
+            solver.solve(&problem, &x0)
+        }))
+    });
+    let solution = match outcome {
+        Ok(r) => r.map_err(|e| invalid(e.to_string()))?,
+        Err(payload) => return Err(PyRuntimeError::new_err(panic_message(payload.as_ref()))),
+    };
+    let out = PyDict::new(py);
+    out.set_item("x", solution.x.into_pyarray(py))?;
+    out.set_item("e", solution.perturbation.into_pyarray(py))?;
+    out.set_item("cost", solution.cost)?;
+    out.set_item("iterations", solution.report.iterations)?;
+    out.set_item("termination", termination_name(solution.report.termination))?;
+    out.set_item("converged", solution.report.termination.converged())?;
+    match solution.covariance {
+        Ok(c) => {
+            let d = c.dim();
+            let dense: Vec<f64> = (0..d * d).map(|i| c.get(i / d, i % d)).collect();
+            out.set_item(
+                "covariance",
+                Array::from_shape_vec((d, d), dense)
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                    .into_pyarray(py),
+            )?;
+            out.set_item("covariance_error", py.None())?;
+        }
+        Err(e) => {
+            out.set_item("covariance", py.None())?;
+            out.set_item("covariance_error", e.to_string())?;
+        }
+    }
+    Ok(out)
+}
+
+/// The structure builders of ctls-core, as COO triplets `(rows, cols,
+/// row_indices, col_indices, values)`.
+fn triplets_out(py: Python<'_>, m: &StructureMatrix) -> PyResult<Py<PyAny>> {
+    let e = m.entries();
+    let rows: Vec<i64> = e.iter().map(|t| t.0 as i64).collect();
+    let cols: Vec<i64> = e.iter().map(|t| t.1 as i64).collect();
+    let vals: Vec<f64> = e.iter().map(|t| t.2).collect();
+    let t = (
+        m.nrows(),
+        m.ncols(),
+        rows.into_pyarray(py),
+        cols.into_pyarray(py),
+        vals.into_pyarray(py),
+    );
+    Ok(t.into_pyobject(py)?.into_any().unbind())
+}
+
+/// toeplitz(rows, columns, cols, first) -> list of triplets.
+#[pyfunction]
+fn toeplitz(py: Python<'_>, rows: usize, columns: usize, cols: usize, first: usize) -> PyResult<Vec<Py<PyAny>>> {
+    let ms = StructureMatrix::toeplitz(rows, columns, cols, first).map_err(|e| invalid(e.to_string()))?;
+    ms.iter().map(|m| triplets_out(py, m)).collect()
+}
+
+/// hankel(rows, columns, cols, first) -> list of triplets.
+#[pyfunction]
+fn hankel(py: Python<'_>, rows: usize, columns: usize, cols: usize, first: usize) -> PyResult<Vec<Py<PyAny>>> {
+    let ms = StructureMatrix::hankel(rows, columns, cols, first).map_err(|e| invalid(e.to_string()))?;
+    ms.iter().map(|m| triplets_out(py, m)).collect()
+}
+
+/// selection(cols, columns) -> triplets.
+#[pyfunction]
+fn selection(py: Python<'_>, cols: usize, columns: Vec<usize>) -> PyResult<Py<PyAny>> {
+    let m = StructureMatrix::selection(cols, &columns).map_err(|e| invalid(e.to_string()))?;
+    triplets_out(py, &m)
+}
+
+/// shift(rows, cols, offset) -> triplets.
+#[pyfunction]
+fn shift(py: Python<'_>, rows: usize, cols: usize, offset: usize) -> PyResult<Py<PyAny>> {
+    let m = StructureMatrix::shift(rows, cols, offset).map_err(|e| invalid(e.to_string()))?;
+    triplets_out(py, &m)
+}
+
+/// The module `ctls._native`.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("NotIdentifiable", m.py().get_type::<NotIdentifiable>())?;
+    m.add_function(wrap_pyfunction!(locate, m)?)?;
+    m.add_function(wrap_pyfunction!(locate_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(crlb, m)?)?;
+    m.add_function(wrap_pyfunction!(locate_arrays, m)?)?;
+    m.add_function(wrap_pyfunction!(solve, m)?)?;
+    m.add_function(wrap_pyfunction!(toeplitz, m)?)?;
+    m.add_function(wrap_pyfunction!(hankel, m)?)?;
+    m.add_function(wrap_pyfunction!(selection, m)?)?;
+    m.add_function(wrap_pyfunction!(shift, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
