@@ -1,0 +1,99 @@
+"""ctls.radar.locate_arrays: NumPy in and out, the numbers of locate."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ctls import radar
+
+
+def arrays_of(case):
+    """A range-sum case's fields as arrays."""
+    return dict(
+        receiver=np.array(case["receiver"]),
+        transmitters=np.array(case["transmitters"]),
+        azimuth=np.array([t["azimuth"] for t in case["targets"]]),
+        bistatic_range=np.array([t["bistatic_range"] for t in case["targets"]]),
+        azimuth_std=case["noise"]["azimuth_std"],
+        range_std=case["noise"]["bistatic_range_std"],
+    )
+
+
+def assert_same(arrays_result, dict_result):
+    # The JSON route reads its numbers with serde_json's default parser,
+    # which may land one unit in the last place from the nearest double
+    # (its exact mode costs twice the parse); the arrays carry Python's
+    # correctly rounded values. Inputs a few ULP apart give results a few
+    # ULP apart on this well-conditioned problem: 1e-12 relative is a
+    # thousand times that, and a millionth of any real difference.
+    close = dict(rtol=1e-12, atol=0)
+    targets = dict_result["targets"]
+    np.testing.assert_allclose(arrays_result["positions"], [t["position"] for t in targets], **close)
+    np.testing.assert_allclose(arrays_result["covariance"], [t["covariance"] for t in targets], **close)
+    np.testing.assert_allclose(arrays_result["azimuth_bias"], [t["azimuth_bias"] for t in targets], rtol=1e-12,
+                               atol=1e-15)
+    np.testing.assert_allclose(arrays_result["range_bias"], dict_result["range_bias"], **close)
+    d = dict_result["diagnostics"]
+    np.testing.assert_allclose(arrays_result["range_bias_std"], d["range_bias_std"], **close)
+    assert arrays_result["converged"] == d["converged"]
+    # A stopping test met by a hair in one route can take one more
+    # iteration in the other.
+    assert abs(arrays_result["iterations"] - d["iterations"]) <= 1
+    # The cost sums squared residuals of a few centimetres left by range
+    # sums of tens of kilometres: an ULP of the latter (7e-12 m) moves a
+    # residual by 1e-10 of itself.
+    assert arrays_result["cost"] == pytest.approx(d["cost"], rel=1e-8)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    azimuth_std=st.floats(1e-4, 0.05),
+    tdoa_std=st.floats(1e-11, 1e-8),
+)
+def test_arrays_equal_the_dict_route(seed, azimuth_std, tdoa_std):
+    case = radar.simulate(seed=seed, ranges=True, azimuth_std=azimuth_std, tdoa_std=tdoa_std)
+    assert_same(radar.locate_arrays(**arrays_of(case)), radar.locate(case))
+
+
+def test_bias_models_and_estimators():
+    case = radar.simulate(scenario="random", seed=9, ranges=True, transmitters=6, targets=12)
+    for azimuth_bias in ("per_target", "common", "none"):
+        for estimator in ("default", "ml"):
+            c = dict(case, bias_model={"azimuth": azimuth_bias, "range": "per_transmitter"})
+            got = radar.locate_arrays(**arrays_of(c), azimuth_bias=azimuth_bias, estimator=estimator)
+            assert_same(got, radar.locate(c, estimator=estimator))
+
+
+def test_large_p_is_a_few_arrays():
+    case = radar.simulate(scenario="random", seed=10, ranges=True, transmitters=10, targets=2000)
+    got = radar.locate_arrays(**arrays_of(case))
+    assert got["positions"].shape == (2000, 2) and got["positions"].dtype == np.float64
+    assert got["covariance"].shape == (2000, 2, 2)
+    assert got["converged"]
+
+
+def test_dtype_shape_and_layout_errors_are_clear():
+    a = arrays_of(radar.simulate(seed=11, ranges=True))
+    with pytest.raises(TypeError, match="azimuth: expected real numbers, got an array of dtype complex128"):
+        radar.locate_arrays(**{**a, "azimuth": a["azimuth"] + 0j})
+    with pytest.raises(TypeError, match="transmitters: expected real numbers, got an array of dtype <U"):
+        radar.locate_arrays(**{**a, "transmitters": a["transmitters"].astype(str)})
+    with pytest.raises(ValueError, match=r"receiver: expected shape \(2,\), got \(3,\)"):
+        radar.locate_arrays(**{**a, "receiver": np.zeros(3)})
+    with pytest.raises(ValueError, match=r"transmitters: expected shape \(n, 2\), got \(10,\)"):
+        radar.locate_arrays(**{**a, "transmitters": a["transmitters"][:, 0]})
+    with pytest.raises(ValueError, match=r"bistatic_range: expected shape \(8, 10\), got \(8, 9\)"):
+        radar.locate_arrays(**{**a, "bistatic_range": a["bistatic_range"][:, :9]})
+    with pytest.raises(ValueError, match="targets\\[2\\].azimuth: must be a finite number"):
+        az = a["azimuth"].copy()
+        az[2] = np.nan
+        radar.locate_arrays(**{**a, "azimuth": az})
+    with pytest.raises(ValueError, match="azimuth_bias: expected per_target, common or none"):
+        radar.locate_arrays(**a, azimuth_bias="per_track")
+    # Views, Fortran order and float32 are converted, not refused.
+    base = radar.locate_arrays(**a)
+    fortran = radar.locate_arrays(**{**a, "bistatic_range": np.asfortranarray(a["bistatic_range"])})
+    np.testing.assert_array_equal(fortran["positions"], base["positions"])
+    strided = np.repeat(a["azimuth"], 2)[::2]
+    np.testing.assert_array_equal(radar.locate_arrays(**{**a, "azimuth": strided})["positions"], base["positions"])
