@@ -8,6 +8,7 @@ mod batch;
 mod detections;
 mod estimators;
 mod excerpts;
+mod inprocess;
 mod montecarlo;
 mod paper;
 mod plot;
@@ -126,6 +127,17 @@ enum Command {
         #[arg(long)]
         runs: usize,
     },
+    /// The in-process solve time of one planar case (JSON file): the
+    /// baseline of the Python package's `locate_arrays` (`ctls-py/bench.py`).
+    #[command(hide = true)]
+    InProcess {
+        /// The case.
+        #[arg(long)]
+        case: PathBuf,
+        /// Timed solves.
+        #[arg(long, default_value_t = 10)]
+        rounds: usize,
+    },
     /// One configuration of `scale` (run in a child process).
     #[command(hide = true)]
     ScaleOne {
@@ -173,6 +185,7 @@ fn main() -> ExitCode {
         } => print_or_fail(
             structured::measure_one(&problem, n, &path, runs).and_then(|m| Ok(serde_json::to_string(&m)?)),
         ),
+        Command::InProcess { case, rounds } => print_or_fail(inprocess::time_case(&case, rounds)),
         Command::Registration { quick } => print_or_fail(registration::speed_table(quick)),
         Command::Batch {
             cli,

@@ -71,7 +71,10 @@ fn locate_settings(
     residuals: bool,
 ) -> PyResult<LocateSettings> {
     let choice = |field: &str, got: &str, allowed: &[&str]| {
-        invalid(format!("{field}: expected one of {}, got {got:?}", allowed.join(", ")))
+        invalid(format!(
+            "{field}: expected one of {}, got {got:?}",
+            allowed.join(", ")
+        ))
     };
     let mut s = LocateSettings::default();
     s.estimator = match estimator {
@@ -109,7 +112,9 @@ fn parse_weighting(weighting: &str) -> PyResult<Weighting> {
     match weighting {
         "ml" => Ok(Weighting::MaximumLikelihood),
         "frobenius" => Ok(Weighting::Frobenius),
-        other => Err(invalid(format!("weighting: expected one of ml, frobenius, got {other:?}"))),
+        other => Err(invalid(format!(
+            "weighting: expected one of ml, frobenius, got {other:?}"
+        ))),
     }
 }
 
@@ -148,7 +153,8 @@ impl CaseFailure {
 }
 
 fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
-    pythonize::pythonize(py, value).map_err(|e| PyRuntimeError::new_err(format!("cannot convert the result: {e}")))
+    pythonize::pythonize(py, value)
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot convert the result: {e}")))
 }
 
 /// locate(case, ...) -> dict: one case (a dict or its JSON text) in, the
@@ -250,22 +256,19 @@ fn locate_batch<'py>(
         let (locator, texts, pool) = (&locator, &texts, &pool);
         scope.spawn(move || {
             let work = || {
-                texts
-                    .par_iter()
-                    .enumerate()
-                    .for_each_init(
-                        || (Workspace::new(), tx.clone()),
-                        |(workspace, tx), (i, text)| {
-                            let r = match text {
-                                Ok(text) => {
-                                    locate_one(locator, text, workspace).map_err(|f| f.message().to_string())
-                                }
-                                Err(e) => Err(e.clone()),
-                            };
-                            // A closed channel means the caller gave up.
-                            let _ = tx.send((i, r));
-                        },
-                    )
+                texts.par_iter().enumerate().for_each_init(
+                    || (Workspace::new(), tx.clone()),
+                    |(workspace, tx), (i, text)| {
+                        let r = match text {
+                            Ok(text) => {
+                                locate_one(locator, text, workspace).map_err(|f| f.message().to_string())
+                            }
+                            Err(e) => Err(e.clone()),
+                        };
+                        // A closed channel means the caller gave up.
+                        let _ = tx.send((i, r));
+                    },
+                )
             };
             match pool {
                 Some(pool) => pool.install(work),
@@ -305,7 +308,11 @@ fn locate_batch<'py>(
     for slot in slots {
         match slot {
             Some(obj) => out.append(obj)?,
-            None => return Err(PyRuntimeError::new_err("internal error (please report): a case was not solved")),
+            None => {
+                return Err(PyRuntimeError::new_err(
+                    "internal error (please report): a case was not solved",
+                ));
+            }
         }
     }
     Ok(out)
@@ -322,10 +329,14 @@ fn error_dict<'py>(py: Python<'py>, msg: &str) -> PyResult<Bound<'py, PyAny>> {
 /// lists and numbers).
 fn case_text(case: &Bound<'_, PyAny>) -> Result<String, String> {
     if let Ok(s) = case.cast::<PyString>() {
-        return s.to_cow().map(|c| c.into_owned()).map_err(|e| format!("input: {e}"));
+        return s
+            .to_cow()
+            .map(|c| c.into_owned())
+            .map_err(|e| format!("input: {e}"));
     }
     if let Ok(b) = case.cast::<PyBytes>() {
-        return String::from_utf8(b.as_bytes().to_vec()).map_err(|e| format!("input: the case is not UTF-8 ({e})"));
+        return String::from_utf8(b.as_bytes().to_vec())
+            .map_err(|e| format!("input: the case is not UTF-8 ({e})"));
     }
     let mut out = Vec::with_capacity(4096);
     let mut path = Vec::new();
@@ -400,7 +411,8 @@ fn write_json(
             }
             serde_json::to_writer(&mut *out, &*key).map_err(json_error)?;
             out.push(b':');
-            write_json(&v, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Key(key.to_string())))?;
+            write_json(&v, out, path, depth + 1)
+                .inspect_err(|_| path.push(PathSegment::Key(key.to_string())))?;
         }
         out.push(b'}');
     } else if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
@@ -464,7 +476,11 @@ fn simulate(
     s.scenario = match scenario {
         "paper" => ScenarioKind::Paper,
         "random" => ScenarioKind::Random,
-        other => return Err(invalid(format!("scenario: expected paper or random, got {other:?}"))),
+        other => {
+            return Err(invalid(format!(
+                "scenario: expected paper or random, got {other:?}"
+            )));
+        }
     };
     s.altitude = match altitude {
         "none" => SimulateAltitude::None,
@@ -511,17 +527,26 @@ fn crlb<'py>(py: Python<'py>, case: &Bound<'py, PyAny>) -> PyResult<Bound<'py, P
 }
 
 fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| invalid(format!("{name}: must be C-contiguous")))
+    a.as_slice()
+        .map_err(|_| invalid(format!("{name}: must be C-contiguous")))
 }
 
-fn slice2<'a>(name: &str, a: &'a PyReadonlyArray2<'_, f64>, cols: Option<usize>) -> PyResult<(&'a [f64], usize)> {
+fn slice2<'a>(
+    name: &str,
+    a: &'a PyReadonlyArray2<'_, f64>,
+    cols: Option<usize>,
+) -> PyResult<(&'a [f64], usize)> {
     let shape = a.shape();
     if let Some(c) = cols
         && shape[1] != c
     {
-        return Err(invalid(format!("{name}: expected {c} columns, got shape {shape:?}")));
+        return Err(invalid(format!(
+            "{name}: expected {c} columns, got shape {shape:?}"
+        )));
     }
-    let s = a.as_slice().map_err(|_| invalid(format!("{name}: must be C-contiguous")))?;
+    let s = a
+        .as_slice()
+        .map_err(|_| invalid(format!("{name}: must be C-contiguous")))?;
     Ok((s, shape[1]))
 }
 
@@ -564,7 +589,10 @@ fn locate_arrays<'py>(
     let locator = locator(&settings)?;
     let receiver = slice("receiver", &receiver)?;
     if receiver.len() != 2 {
-        return Err(invalid(format!("receiver: expected 2 coordinates, got {}", receiver.len())));
+        return Err(invalid(format!(
+            "receiver: expected 2 coordinates, got {}",
+            receiver.len()
+        )));
     }
     let (tx, _) = slice2("transmitters", &transmitters, Some(2))?;
     let az = slice("azimuth", &azimuth)?;
@@ -633,7 +661,11 @@ fn locate_arrays<'py>(
         Err(payload) => return Err(PyRuntimeError::new_err(panic_message(payload.as_ref()))),
     };
     let positions: Vec<f64> = result.targets.iter().flat_map(|t| t.position).collect();
-    let covariance: Vec<f64> = result.targets.iter().flat_map(|t| t.covariance.concat()).collect();
+    let covariance: Vec<f64> = result
+        .targets
+        .iter()
+        .flat_map(|t| t.covariance.concat())
+        .collect();
     let d = result.diagnostics;
     let out = PyDict::new(py);
     let shaped = |v: Vec<f64>, shape: &[usize]| -> PyResult<_> {
@@ -645,7 +677,12 @@ fn locate_arrays<'py>(
     out.set_item("covariance", shaped(covariance, &[np, 2, 2])?)?;
     out.set_item(
         "azimuth_bias",
-        result.targets.iter().map(|t| t.azimuth_bias).collect::<Vec<_>>().into_pyarray(py),
+        result
+            .targets
+            .iter()
+            .map(|t| t.azimuth_bias)
+            .collect::<Vec<_>>()
+            .into_pyarray(py),
     )?;
     out.set_item("range_bias", result.range_bias.into_pyarray(py))?;
     out.set_item("azimuth_bias_std", d.azimuth_bias_std.into_pyarray(py))?;
@@ -659,15 +696,27 @@ fn locate_arrays<'py>(
 }
 
 /// One structure matrix as COO triplets.
-type Triplets<'py> = (usize, usize, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, f64>);
+type Triplets<'py> = (
+    usize,
+    usize,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, f64>,
+);
 
 fn structure(j: usize, (rows, cols, r, c, v): &Triplets<'_>) -> PyResult<StructureMatrix> {
     let name = format!("F[{j}]");
-    let r = r.as_slice().map_err(|_| invalid(format!("{name}: rows must be C-contiguous")))?;
-    let c = c.as_slice().map_err(|_| invalid(format!("{name}: columns must be C-contiguous")))?;
+    let r = r
+        .as_slice()
+        .map_err(|_| invalid(format!("{name}: rows must be C-contiguous")))?;
+    let c = c
+        .as_slice()
+        .map_err(|_| invalid(format!("{name}: columns must be C-contiguous")))?;
     let v = slice(&name, v)?;
     if r.len() != v.len() || c.len() != v.len() {
-        return Err(invalid(format!("{name}: rows, columns and values differ in length")));
+        return Err(invalid(format!(
+            "{name}: rows, columns and values differ in length"
+        )));
     }
     let index = |i: i64, what: &str| {
         usize::try_from(i).map_err(|_| invalid(format!("{name}: negative {what} index {i}")))
@@ -809,14 +858,26 @@ fn triplets_out(py: Python<'_>, m: &StructureMatrix) -> PyResult<Py<PyAny>> {
 
 /// toeplitz(rows, columns, cols, first) -> list of triplets.
 #[pyfunction]
-fn toeplitz(py: Python<'_>, rows: usize, columns: usize, cols: usize, first: usize) -> PyResult<Vec<Py<PyAny>>> {
+fn toeplitz(
+    py: Python<'_>,
+    rows: usize,
+    columns: usize,
+    cols: usize,
+    first: usize,
+) -> PyResult<Vec<Py<PyAny>>> {
     let ms = StructureMatrix::toeplitz(rows, columns, cols, first).map_err(|e| invalid(e.to_string()))?;
     ms.iter().map(|m| triplets_out(py, m)).collect()
 }
 
 /// hankel(rows, columns, cols, first) -> list of triplets.
 #[pyfunction]
-fn hankel(py: Python<'_>, rows: usize, columns: usize, cols: usize, first: usize) -> PyResult<Vec<Py<PyAny>>> {
+fn hankel(
+    py: Python<'_>,
+    rows: usize,
+    columns: usize,
+    cols: usize,
+    first: usize,
+) -> PyResult<Vec<Py<PyAny>>> {
     let ms = StructureMatrix::hankel(rows, columns, cols, first).map_err(|e| invalid(e.to_string()))?;
     ms.iter().map(|m| triplets_out(py, m)).collect()
 }

@@ -8,15 +8,11 @@ from ctls import radar
 
 
 def arrays_of(case):
-    """A range-sum case's fields as arrays."""
-    return dict(
-        receiver=np.array(case["receiver"]),
-        transmitters=np.array(case["transmitters"]),
-        azimuth=np.array([t["azimuth"] for t in case["targets"]]),
-        bistatic_range=np.array([t["bistatic_range"] for t in case["targets"]]),
-        azimuth_std=case["noise"]["azimuth_std"],
-        range_std=case["noise"]["bistatic_range_std"],
-    )
+    """A range-sum case's fields as arrays (the bias model left to the
+    caller)."""
+    a = radar.case_arrays(case)
+    del a["azimuth_bias"], a["range_bias"]
+    return a
 
 
 def assert_same(arrays_result, dict_result):
@@ -97,3 +93,13 @@ def test_dtype_shape_and_layout_errors_are_clear():
     np.testing.assert_array_equal(fortran["positions"], base["positions"])
     strided = np.repeat(a["azimuth"], 2)[::2]
     np.testing.assert_array_equal(radar.locate_arrays(**{**a, "azimuth": strided})["positions"], base["positions"])
+
+
+def test_case_arrays_of_a_delay_case():
+    case = radar.simulate(seed=16)
+    a = radar.case_arrays(case)
+    assert a["bistatic_range"].shape == (8, 10) and a["azimuth_bias"] == "per_target"
+    got = radar.locate_arrays(**a)
+    want = radar.locate(case)
+    # Delays converted in NumPy rather than in Rust: equal to rounding.
+    np.testing.assert_allclose(got["positions"], [t["position"] for t in want["targets"]], rtol=1e-10)

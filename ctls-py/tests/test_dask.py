@@ -4,7 +4,6 @@ processes: the same results as one process."""
 import json
 import re
 
-import pytest
 
 from conftest import ROOT
 from ctls import radar

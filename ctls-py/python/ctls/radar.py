@@ -14,6 +14,8 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 
 from . import _native
+import numpy as np
+
 from ._arrays import float_array
 
 Case = Union[Mapping[str, Any], str, bytes]
@@ -204,4 +206,34 @@ def locate_arrays(
     )
 
 
-__all__ = ["Case", "crlb", "locate", "locate_arrays", "locate_batch", "simulate"]
+def case_arrays(case: Mapping[str, Any]) -> Dict[str, Any]:
+    """A planar version-1 case (dict) as the keyword arguments of
+    :func:`locate_arrays`: ``receiver``, ``transmitters``, ``azimuth``,
+    ``bistatic_range``, ``azimuth_std``, ``range_std`` and the bias model.
+    Delays become range sums ``c * tdoa + |q_m - receiver|`` (to rounding,
+    as the command line converts them)."""
+    receiver = np.asarray(case.get("receiver", [0.0, 0.0]), dtype=float)
+    transmitters = np.asarray(case["transmitters"], dtype=float)
+    targets = case["targets"]
+    noise = case["noise"]
+    out: Dict[str, Any] = dict(
+        receiver=receiver,
+        transmitters=transmitters,
+        azimuth=np.array([t["azimuth"] for t in targets], dtype=float),
+        azimuth_std=float(noise["azimuth_std"]),
+    )
+    if all("bistatic_range" in t for t in targets):
+        out["bistatic_range"] = np.array([t["bistatic_range"] for t in targets], dtype=float)
+        out["range_std"] = float(noise["bistatic_range_std"])
+    else:
+        c = float(case.get("speed_of_light", 299_792_458.0))
+        baseline = np.hypot(*(transmitters - receiver).T)
+        out["bistatic_range"] = c * np.array([t["tdoa"] for t in targets], dtype=float) + baseline
+        out["range_std"] = c * float(noise["tdoa_std"])
+    model = case.get("bias_model", {})
+    out["azimuth_bias"] = model.get("azimuth", "per_target")
+    out["range_bias"] = model.get("range", "per_transmitter")
+    return out
+
+
+__all__ = ["Case", "case_arrays", "crlb", "locate", "locate_arrays", "locate_batch", "simulate"]

@@ -1,0 +1,95 @@
+"""Type stubs of the native module; the documented API is ctls.radar and
+ctls.structured, which check their arguments and call these."""
+
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+__version__: str
+
+class NotIdentifiable(ValueError):
+    """The case is valid but does not determine its answer."""
+
+def locate(
+    case: Any,
+    estimator: str = ...,
+    doa_form: str = ...,
+    weighting: str = ...,
+    refinement: str = ...,
+    paper: bool = ...,
+    fallback: bool = ...,
+    allow_ambiguous: bool = ...,
+    loss: str = ...,
+    loss_scale: Optional[float] = ...,
+    residuals: bool = ...,
+) -> Dict[str, Any]:
+    """One case (a dict, str or bytes) solved to its result dict."""
+
+def locate_batch(
+    cases: Sequence[Any],
+    jobs: Optional[int] = ...,
+    estimator: str = ...,
+    doa_form: str = ...,
+    weighting: str = ...,
+    refinement: str = ...,
+    paper: bool = ...,
+    fallback: bool = ...,
+    allow_ambiguous: bool = ...,
+    loss: str = ...,
+    loss_scale: Optional[float] = ...,
+    residuals: bool = ...,
+) -> List[Dict[str, Any]]:
+    """Many cases in parallel, in input order; {"error": ...} for a bad one."""
+
+def simulate(scenario: str = ..., seed: int = ..., truth: bool = ..., **options: Any) -> str:
+    """The JSON text `ctls-radar simulate` writes."""
+
+def crlb(case: Any) -> Dict[str, Any]:
+    """The Cramér–Rao bound of a case with its truth."""
+
+def locate_arrays(
+    receiver: np.ndarray,
+    transmitters: np.ndarray,
+    azimuth: np.ndarray,
+    bistatic_range: np.ndarray,
+    azimuth_std: float,
+    range_std: float,
+    azimuth_bias: str = ...,
+    range_bias: str = ...,
+    estimator: str = ...,
+    doa_form: str = ...,
+    weighting: str = ...,
+    refinement: str = ...,
+    paper: bool = ...,
+    fallback: bool = ...,
+    allow_ambiguous: bool = ...,
+) -> Dict[str, Any]:
+    """A planar case from C-contiguous float64 arrays."""
+
+Triplets = Tuple[int, int, np.ndarray, np.ndarray, np.ndarray]
+
+def solve(
+    h: np.ndarray,
+    z: np.ndarray,
+    f: List[Triplets],
+    q_diagonal: Optional[np.ndarray] = ...,
+    q_dense: Optional[np.ndarray] = ...,
+    x0: Optional[np.ndarray] = ...,
+    weighting: str = ...,
+    storage: str = ...,
+    max_iterations: Optional[int] = ...,
+    covariance: bool = ...,
+) -> Dict[str, Any]:
+    """The classical CTLS problem from arrays and COO triplets."""
+
+def toeplitz(rows: int, columns: int, cols: int, first: int) -> List[Triplets]:
+    """Toeplitz structure matrices as COO triplets."""
+
+def hankel(rows: int, columns: int, cols: int, first: int) -> List[Triplets]:
+    """Hankel structure matrices as COO triplets."""
+
+def selection(cols: int, columns: List[int]) -> Triplets:
+    """A selection structure matrix as COO triplets."""
+
+def shift(rows: int, cols: int, offset: int) -> Triplets:
+    """A shift structure matrix as COO triplets."""
