@@ -4,10 +4,8 @@ processes: the same results as one process."""
 import json
 import re
 
-
 from conftest import ROOT
 from ctls import radar
-
 
 
 
