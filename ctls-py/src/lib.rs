@@ -376,66 +376,110 @@ fn write_json(
     if depth > MAX_DEPTH {
         return Err(format!("nested deeper than {MAX_DEPTH} levels"));
     }
-    let json_error = |e: serde_json::Error| e.to_string();
-    if obj.is_none() {
+    // The exact built-in types first: a pointer comparison each, where a
+    // subclass test is a call into the interpreter under the stable ABI.
+    if let Ok(f) = obj.cast_exact::<PyFloat>() {
+        write_float(f.value(), out)
+    } else if let Ok(l) = obj.cast_exact::<PyList>() {
+        write_seq(l.iter(), out, path, depth)
+    } else if let Ok(d) = obj.cast_exact::<PyDict>() {
+        write_dict(d, out, path, depth)
+    } else if let Ok(s) = obj.cast_exact::<PyString>() {
+        write_str(s, out)
+    } else if let Ok(i) = obj.cast_exact::<PyInt>() {
+        write_int(i, out)
+    } else if obj.is_none() {
         out.extend_from_slice(b"null");
+        Ok(())
     } else if let Ok(b) = obj.cast::<PyBool>() {
         out.extend_from_slice(if b.is_true() { b"true" } else { b"false" });
+        Ok(())
     } else if let Ok(i) = obj.cast::<PyInt>() {
-        match i.extract::<i64>() {
-            Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
-            Err(_) => match i.extract::<u64>() {
-                Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
-                Err(_) => return Err("an integer too large for a JSON number".into()),
-            },
-        }
+        write_int(i, out)
     } else if let Ok(f) = obj.cast::<PyFloat>() {
-        let v = f.value();
-        if !v.is_finite() {
-            return Err(format!("must be a finite number, got {v}"));
-        }
-        serde_json::to_writer(&mut *out, &v).map_err(json_error)?;
+        write_float(f.value(), out)
     } else if let Ok(s) = obj.cast::<PyString>() {
-        let s = s.to_cow().map_err(|e| e.to_string())?;
-        serde_json::to_writer(&mut *out, &*s).map_err(json_error)?;
+        write_str(s, out)
     } else if let Ok(d) = obj.cast::<PyDict>() {
-        out.push(b'{');
-        for (n, (k, v)) in d.iter().enumerate() {
-            let key = k
-                .cast::<PyString>()
-                .map_err(|_| "keys must be strings".to_string())?
-                .to_cow()
-                .map_err(|e| e.to_string())?;
-            if n > 0 {
-                out.push(b',');
-            }
-            serde_json::to_writer(&mut *out, &*key).map_err(json_error)?;
-            out.push(b':');
-            write_json(&v, out, path, depth + 1)
-                .inspect_err(|_| path.push(PathSegment::Key(key.to_string())))?;
-        }
-        out.push(b'}');
-    } else if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
-        out.push(b'[');
-        for (n, item) in obj.try_iter().map_err(|e| e.to_string())?.enumerate() {
-            let item = item.map_err(|e| e.to_string())?;
-            if n > 0 {
-                out.push(b',');
-            }
-            write_json(&item, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Index(n)))?;
-        }
-        out.push(b']');
+        write_dict(d, out, path, depth)
+    } else if let Ok(l) = obj.cast::<PyList>() {
+        write_seq(l.iter(), out, path, depth)
+    } else if let Ok(t) = obj.cast::<PyTuple>() {
+        write_seq(t.iter(), out, path, depth)
     } else if let Ok(tolist) = obj.getattr("tolist") {
         // A NumPy array or scalar: its Python value.
         let value = tolist.call0().map_err(|e| e.to_string())?;
-        write_json(&value, out, path, depth + 1)?;
+        write_json(&value, out, path, depth + 1)
     } else {
         let name = obj
             .get_type()
             .name()
             .map_or_else(|_| "?".to_string(), |n| n.to_string());
-        return Err(format!("a {name} is not a JSON value"));
+        Err(format!("a {name} is not a JSON value"))
     }
+}
+
+fn write_float(v: f64, out: &mut Vec<u8>) -> Result<(), String> {
+    if !v.is_finite() {
+        return Err(format!("must be a finite number, got {v}"));
+    }
+    serde_json::to_writer(&mut *out, &v).map_err(|e| e.to_string())
+}
+
+fn write_int(i: &Bound<'_, PyInt>, out: &mut Vec<u8>) -> Result<(), String> {
+    match i.extract::<i64>() {
+        Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
+        Err(_) => match i.extract::<u64>() {
+            Ok(v) => out.extend_from_slice(v.to_string().as_bytes()),
+            Err(_) => return Err("an integer too large for a JSON number".into()),
+        },
+    }
+    Ok(())
+}
+
+fn write_str(s: &Bound<'_, PyString>, out: &mut Vec<u8>) -> Result<(), String> {
+    let s = s.to_cow().map_err(|e| e.to_string())?;
+    serde_json::to_writer(&mut *out, &*s).map_err(|e| e.to_string())
+}
+
+fn write_dict(
+    d: &Bound<'_, PyDict>,
+    out: &mut Vec<u8>,
+    path: &mut Vec<PathSegment>,
+    depth: usize,
+) -> Result<(), String> {
+    out.push(b'{');
+    for (n, (k, v)) in d.iter().enumerate() {
+        if n > 0 {
+            out.push(b',');
+        }
+        let key = k
+            .cast::<PyString>()
+            .map_err(|_| "keys must be strings".to_string())?
+            .to_cow()
+            .map_err(|e| e.to_string())?;
+        serde_json::to_writer(&mut *out, &*key).map_err(|e| e.to_string())?;
+        out.push(b':');
+        write_json(&v, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Key(key.to_string())))?;
+    }
+    out.push(b'}');
+    Ok(())
+}
+
+fn write_seq<'py>(
+    items: impl Iterator<Item = Bound<'py, PyAny>>,
+    out: &mut Vec<u8>,
+    path: &mut Vec<PathSegment>,
+    depth: usize,
+) -> Result<(), String> {
+    out.push(b'[');
+    for (n, item) in items.enumerate() {
+        if n > 0 {
+            out.push(b',');
+        }
+        write_json(&item, out, path, depth + 1).inspect_err(|_| path.push(PathSegment::Index(n)))?;
+    }
+    out.push(b']');
     Ok(())
 }
 
