@@ -6,6 +6,8 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
+mod topython;
+
 use ctls_core::{
     CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, Storage, StructureMatrix, Termination, Weighting,
     Workspace,
@@ -153,7 +155,15 @@ impl CaseFailure {
 }
 
 fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
-    pythonize::pythonize(py, value)
+    to_python_with(&mut topython::Keys::new(py), value)
+}
+
+/// [`to_python`] with the field names of earlier results.
+fn to_python_with<'py, T: serde::Serialize>(
+    keys: &mut topython::Keys<'py>,
+    value: &T,
+) -> PyResult<Bound<'py, PyAny>> {
+    topython::to_python(keys, value)
         .map_err(|e| PyRuntimeError::new_err(format!("cannot convert the result: {e}")))
 }
 
@@ -277,6 +287,7 @@ fn locate_batch<'py>(
         });
         let mut received = 0;
         let mut rx = rx;
+        let mut keys = topython::Keys::new(py);
         while received < n {
             // The receiver goes to the detached closure and back: it is
             // Send, not Sync.
@@ -288,7 +299,7 @@ fn locate_batch<'py>(
             for (i, r) in std::iter::once(first).chain(rx.try_iter()) {
                 received += 1;
                 let obj = match &r {
-                    Ok(result) => to_python(py, result),
+                    Ok(result) => to_python_with(&mut keys, result),
                     Err(msg) => error_dict(py, msg),
                 };
                 match obj {
