@@ -250,83 +250,81 @@ fn locate_batch<'py>(
         ),
         None => None,
     };
-    let texts: Vec<Result<String, String>> = cases
+    let items: Vec<Bound<'py, PyAny>> = cases
         .try_iter()
         .map_err(|_| PyTypeError::new_err("cases: expected an iterable of cases"))?
-        .map(|case| case.map(|c| case_text(&c)))
         .collect::<PyResult<_>>()?;
-    // The workers solve while this thread turns finished results into
-    // Python objects (the GIL released whenever it waits), so that the
-    // conversion overlaps the solves instead of following them.
-    let n = texts.len();
-    let mut slots: Vec<Option<Bound<'py, PyAny>>> = (0..n).map(|_| None).collect();
-    let mut failure = None;
-    std::thread::scope(|scope| {
-        let (tx, rx) = std::sync::mpsc::channel::<(usize, Result<LocateResult, String>)>();
-        let (locator, texts, pool) = (&locator, &texts, &pool);
-        scope.spawn(move || {
-            let work = || {
-                texts.par_iter().enumerate().for_each_init(
-                    || (Workspace::new(), tx.clone()),
-                    |(workspace, tx), (i, text)| {
-                        let r = match text {
-                            Ok(text) => {
-                                locate_one(locator, text, workspace).map_err(|f| f.message().to_string())
-                            }
-                            Err(e) => Err(e.clone()),
-                        };
-                        // A closed channel means the caller gave up.
-                        let _ = tx.send((i, r));
-                    },
-                )
-            };
-            match pool {
-                Some(pool) => pool.install(work),
-                None => work(),
-            }
-        });
-        let mut received = 0;
-        let mut rx = rx;
-        let mut keys = topython::Keys::new(py);
-        while received < n {
-            // The receiver goes to the detached closure and back: it is
-            // Send, not Sync.
-            let (next, back) = py.detach(move || (rx.recv(), rx));
-            rx = back;
-            let Ok(first) = next else {
-                break;
-            };
-            for (i, r) in std::iter::once(first).chain(rx.try_iter()) {
-                received += 1;
-                let obj = match &r {
-                    Ok(result) => to_python_with(&mut keys, result),
-                    Err(msg) => error_dict(py, msg),
-                };
-                match obj {
-                    Ok(obj) => slots[i] = Some(obj),
-                    Err(e) => {
-                        failure = Some(e);
-                        return;
-                    }
-                }
-            }
-        }
-    });
-    if let Some(e) = failure {
-        return Err(e);
-    }
+    // A pipeline of chunks: while the workers solve chunk k (the GIL
+    // released), this thread writes chunk k + 1 as JSON and turns chunk
+    // k − 1's results into Python objects, so that neither conversion
+    // waits for the solves or the solves for it.
+    let chunks: Vec<&[Bound<'py, PyAny>]> = items.chunks(BATCH_CHUNK).collect();
+    let texts_of = |chunk: Option<&&[Bound<'py, PyAny>]>| -> Vec<Result<String, String>> {
+        chunk.map_or_else(Vec::new, |c| c.iter().map(case_text).collect())
+    };
+    let mut keys = topython::Keys::new(py);
     let out = PyList::empty(py);
-    for slot in slots {
-        match slot {
-            Some(obj) => out.append(obj)?,
-            None => {
-                return Err(PyRuntimeError::new_err(
-                    "internal error (please report): a case was not solved",
-                ));
+    let mut texts = texts_of(chunks.first());
+    let mut solved: Vec<Result<LocateResult, String>> = Vec::new();
+    for k in 0..chunks.len() {
+        let (locator, pool) = (&locator, &pool);
+        let (results, next) = std::thread::scope(|scope| -> PyResult<_> {
+            let current = &texts;
+            let workers = scope.spawn(move || solve_texts(locator, current, pool.as_ref()));
+            let next = texts_of(chunks.get(k + 1));
+            for r in solved.drain(..) {
+                out.append(converted(&mut keys, py, &r)?)?;
             }
-        }
+            let results = py
+                .detach(move || workers.join())
+                .map_err(|payload| PyRuntimeError::new_err(panic_message(payload.as_ref())))?;
+            Ok((results, next))
+        })?;
+        solved = results;
+        texts = next;
+    }
+    for r in &solved {
+        out.append(converted(&mut keys, py, r)?)?;
     }
     Ok(out)
+}
+
+/// Cases solved per step of `locate_batch`'s pipeline: enough to keep the
+/// workers busy, few enough that the first and last conversions, which
+/// nothing overlaps, stay short.
+const BATCH_CHUNK: usize = 128;
+
+/// One chunk solved on the workers.
+fn solve_texts(
+    locator: &Locator,
+    texts: &[Result<String, String>],
+    pool: Option<&rayon::ThreadPool>,
+) -> Vec<Result<LocateResult, String>> {
+    let work = || {
+        texts
+            .par_iter()
+            .map_init(Workspace::new, |workspace, text| match text {
+                Ok(text) => locate_one(locator, text, workspace).map_err(|f| f.message().to_string()),
+                Err(e) => Err(e.clone()),
+            })
+            .collect()
+    };
+    match pool {
+        Some(pool) => pool.install(work),
+        None => work(),
+    }
+}
+
+/// A result, or the `{"error": ...}` dict in its place.
+fn converted<'py>(
+    keys: &mut topython::Keys<'py>,
+    py: Python<'py>,
+    r: &Result<LocateResult, String>,
+) -> PyResult<Bound<'py, PyAny>> {
+    match r {
+        Ok(result) => to_python_with(keys, result),
+        Err(msg) => error_dict(py, msg),
+    }
 }
 
 fn error_dict<'py>(py: Python<'py>, msg: &str) -> PyResult<Bound<'py, PyAny>> {
