@@ -5,6 +5,20 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+__all__ = [
+    "NotIdentifiable",
+    "__version__",
+    "crlb",
+    "hankel",
+    "locate",
+    "locate_arrays",
+    "locate_batch",
+    "selection",
+    "shift",
+    "simulate",
+    "solve",
+    "toeplitz",
+]
 __version__: str
 
 class NotIdentifiable(ValueError):
@@ -41,7 +55,33 @@ def locate_batch(
 ) -> List[Dict[str, Any]]:
     """Many cases in parallel, in input order; {"error": ...} for a bad one."""
 
-def simulate(scenario: str = ..., seed: int = ..., truth: bool = ..., **options: Any) -> str:
+def simulate(
+    scenario: str = ...,
+    seed: int = ...,
+    truth: bool = ...,
+    azimuth_std: Optional[float] = ...,
+    tdoa_std: Optional[float] = ...,
+    transmitters: int = ...,
+    targets: int = ...,
+    ranges: bool = ...,
+    dim: int = ...,
+    elevation_std: Optional[float] = ...,
+    no_elevation: bool = ...,
+    no_azimuth: bool = ...,
+    altitude: str = ...,
+    altitude_std: float = ...,
+    missing_rate: float = ...,
+    noise_spread: Optional[float] = ...,
+    coplanar: bool = ...,
+    scans: int = ...,
+    interval: float = ...,
+    references: int = ...,
+    reference_std: Optional[float] = ...,
+    ghost_rate: float = ...,
+    geodetic: Optional[List[float]] = ...,
+    degrees: bool = ...,
+    compass: bool = ...,
+) -> str:
     """The JSON text `ctls-radar simulate` writes."""
 
 def crlb(case: Any) -> Dict[str, Any]:
@@ -66,12 +106,12 @@ def locate_arrays(
 ) -> Dict[str, Any]:
     """A planar case from C-contiguous float64 arrays."""
 
-Triplets = Tuple[int, int, np.ndarray, np.ndarray, np.ndarray]
+_Triplets = Tuple[int, int, np.ndarray, np.ndarray, np.ndarray]
 
 def solve(
     h: np.ndarray,
     z: np.ndarray,
-    f: List[Triplets],
+    f: List[_Triplets],
     q_diagonal: Optional[np.ndarray] = ...,
     q_dense: Optional[np.ndarray] = ...,
     x0: Optional[np.ndarray] = ...,
@@ -82,14 +122,14 @@ def solve(
 ) -> Dict[str, Any]:
     """The classical CTLS problem from arrays and COO triplets."""
 
-def toeplitz(rows: int, columns: int, cols: int, first: int) -> List[Triplets]:
+def toeplitz(rows: int, columns: int, cols: int, first: int) -> List[_Triplets]:
     """Toeplitz structure matrices as COO triplets."""
 
-def hankel(rows: int, columns: int, cols: int, first: int) -> List[Triplets]:
+def hankel(rows: int, columns: int, cols: int, first: int) -> List[_Triplets]:
     """Hankel structure matrices as COO triplets."""
 
-def selection(cols: int, columns: List[int]) -> Triplets:
+def selection(cols: int, columns: List[int]) -> _Triplets:
     """A selection structure matrix as COO triplets."""
 
-def shift(rows: int, cols: int, offset: int) -> Triplets:
+def shift(rows: int, cols: int, offset: int) -> _Triplets:
     """A shift structure matrix as COO triplets."""

@@ -104,7 +104,7 @@ def solve(
 
 def _sparse(t: Triplets) -> Any:
     try:
-        import scipy.sparse as sp
+        import scipy.sparse as sp  # type: ignore[import-untyped]
     except ImportError:
         raise ImportError("the structure builders return scipy.sparse matrices: pip install scipy") from None
     rows, cols, r, c, v = t
