@@ -257,3 +257,24 @@ fn cauchy_loss_meets_the_ghost_free_bound_with_five_percent_ghosts_at_10_ns() {
     assert!(out[0].1 > 100.0, "plain {:?}", out[0]);
     assert!(out[2].1 < 1.2, "Cauchy {:?}", out[2]);
 }
+
+#[test]
+fn cauchy_loss_meets_the_bound_with_ghosts_in_the_planar_paper_case() {
+    // The paper's 2D scenario (σ_τ = 0.1 ns, 3 cm): ghosts of 300–3000 m
+    // are 10⁴–10⁵ σ, and a target can have three of its ten range sums
+    // ghosted. Its height is known, which the robust per-target restarts
+    // (minimal sets of three range sums, Huber on the linear equations)
+    // take as one more linear row; without them one target in about 800
+    // ended kilometres off, at a minimum of the robust cost in another
+    // basin. 200 draws × 8 targets: the ghost-free RMSE/√CRLB spreads by
+    // about 3 % at this size, so 1.2 leaves room for what the ghosts cost.
+    let clean = ctls_radar::DetectionScenario::from_scenario(&ctls_radar::Scenario::paper());
+    let ghosts = clean.clone().with_ghosts(0.05);
+    let mut o = DetectionOptions::default();
+    o.loss = Loss::Cauchy(2.4);
+    let runs = 200;
+    let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
+    eprintln!("paper 2D, 5 % ghosts, Cauchy: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.3}");
+    assert_eq!(bad, 0, "RMSE/√CRLB {ratio:.3}");
+    assert!(ratio < 1.2, "RMSE/√CRLB {ratio:.3}");
+}

@@ -402,6 +402,12 @@ impl TargetEquation {
     }
 }
 
+/// The variance (m²) of the row `z = z₀` that states a known height
+/// among a target's linear equations: a millimetre, tight against range
+/// rows whose noise is metres at these ranges, loose enough to keep the
+/// normal equations well conditioned.
+const KNOWN_HEIGHT_VARIANCE: f64 = 1e-6;
+
 /// The exact model of a case.
 #[derive(Debug, Clone)]
 pub(crate) struct DetectionModel<'a> {
@@ -735,13 +741,24 @@ impl<'a> DetectionModel<'a> {
     /// Target `p`'s pseudo-linear equations with the biases of `x` held,
     /// which are then exactly linear in `(x, y, z, R)` (docs/radar.md §9):
     /// `2qᵀr − 2(u − δ)R = d² − (u − δ)²`, `z − R sin φ′ = 0`,
-    /// `sin θ′ x − cos θ′ y = 0`, `z = a`, a prior's `r_k = k`. `None`
-    /// when the target has fewer than three position unknowns.
+    /// `sin θ′ x − cos θ′ y = 0`, `z = a`, a prior's `r_k = k`; a height
+    /// that is known (a 2D case, an exact altitude) is a row `z = z₀` of
+    /// variance [`KNOWN_HEIGHT_VARIANCE`]. `None` for an exact reference.
     fn target_equations(&self, p: usize, x: &[f64]) -> Option<Vec<TargetEquation>> {
-        if self.unknowns.position_count(p) != 3 {
-            return None;
-        }
+        let known_height = match self.unknowns.position_count(p) {
+            3 => None,
+            2 => self.unknowns.z_fixed[p],
+            _ => return None,
+        };
         let mut out = Vec::new();
+        if let Some(z) = known_height {
+            out.push(TargetEquation {
+                a: Vector4::new(0.0, 0.0, 1.0, 0.0),
+                rhs: z,
+                variance: KNOWN_HEIGHT_VARIANCE,
+                noise: EquationNoise::Fixed,
+            });
+        }
         for s in self.target_rows(p) {
             if self.unknowns.own_angle_bias(p, s.kind) {
                 continue;
@@ -789,8 +806,8 @@ impl<'a> DetectionModel<'a> {
     /// A robust start for target `p` alone, the biases of `x` held: IRLS
     /// under `loss` on its exactly linear equations
     /// ([`target_equations`](Self::target_equations); weights on their
-    /// first-order whitened residuals) needs no start. `None` when the
-    /// target has a known height or too few rows.
+    /// first-order whitened residuals) needs no start. `None` for an exact
+    /// reference or with too few rows.
     pub fn linear_target_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<Vector3<f64>> {
         let rows = self.target_equations(p, x)?;
         if rows.len() < 5 {
@@ -835,7 +852,7 @@ impl<'a> DetectionModel<'a> {
     /// ([`target_equations`](Self::target_equations)); the position with
     /// the least robust cost over every row wins (RANSAC without the
     /// randomness: a target has at most a few hundred such sets). `None`
-    /// without a free height or with too few rows.
+    /// for an exact reference or with too few rows.
     pub fn minimal_sets_start(&self, p: usize, x: &[f64], loss: Loss) -> Option<(Vector3<f64>, f64)> {
         let rows = self.target_equations(p, x)?;
         // Each equation weighted by its inverse variance: a range sum's
@@ -860,12 +877,17 @@ impl<'a> DetectionModel<'a> {
             .iter()
             .map(|r| (r.a, r.rhs, weight(r), matches!(r.noise, EquationNoise::Range(_))))
             .partition(|r| r.3);
-        // Four range sums fix (x, y, z, R) alone; fewer with the other rows
-        // where there are not five.
-        let k = if ranges.len() >= 5 {
-            4
+        // Four range sums fix (x, y, z, R) alone, three with a known
+        // height; fewer with the other rows where there are not more.
+        let alone = if self.unknowns.position_count(p) == 2 {
+            3
         } else {
-            4usize.saturating_sub(others.len()).max(1)
+            4
+        };
+        let k = if ranges.len() > alone {
+            alone
+        } else {
+            alone.saturating_sub(others.len()).max(1)
         };
         if ranges.len() < k + 1 {
             return None;
