@@ -700,13 +700,7 @@ fn locate_arrays<'py>(
             let obs = Observations::new(geometry, targets, noise, model)?;
             let est = locate_in(&obs, locator.options(), &mut Workspace::new())?;
             let ids = vec![None; obs.target_count()];
-            let name = match (paper, estimator) {
-                (true, _) => "paper",
-                (false, "pipeline") => "pipeline",
-                (false, "ml") => "ml",
-                _ => "pipeline+ml",
-            };
-            Ok(json::result_json(&obs, &ids, &est, name))
+            Ok(json::result_json(&obs, &ids, &est, locator.estimator()))
         }))
     });
     let result = match outcome {

@@ -79,17 +79,15 @@ def test_crlb_equals_the_command_line(cli):
 
 
 def test_non_convergence_is_a_result(cli):
-    # Azimuths alone, a noise far beyond the geometry: the pipeline cannot
-    # converge; the answer still comes back with converged false.
+    # Delays with 1 ms of noise: the pipeline alone, without its fallback,
+    # stops short of its tolerances (the command line exits 1); the answer
+    # still comes back, with converged false.
     case = radar.simulate(seed=1, tdoa_std=1e-3)
     code, out, err = cli(["locate", "--estimator", "pipeline", "--no-fallback"], dumps(case))
-    result = radar.locate(case, estimator="pipeline", fallback=False) if code != 2 else None
-    if code == 2:
-        with pytest.raises(ValueError):
-            radar.locate(case, estimator="pipeline", fallback=False)
-    else:
-        assert result == json.loads(out)
-        assert result["diagnostics"]["converged"] == (code == 0)
+    assert code == 1, err
+    result = radar.locate(case, estimator="pipeline", fallback=False)
+    assert result == json.loads(out)
+    assert result["diagnostics"]["converged"] is False
 
 
 def test_numpy_values_inside_a_case():

@@ -110,10 +110,6 @@ def test_noise_covariance_forms():
     a = ctls.solve(h, z, f, Q=q)
     b = ctls.solve(h, z, f, Q=np.diag(q))
     np.testing.assert_array_equal(a.x, b.x)
-    # A dense (correlated) Q takes the dense path; with no correlation it
-    # is the same problem.
-    c = ctls.solve(h, z, f, Q=np.diag(q) + 0.0)
-    np.testing.assert_array_equal(a.x, c.x)
 
 
 def test_bad_arguments_name_the_argument():

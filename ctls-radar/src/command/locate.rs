@@ -148,6 +148,12 @@ impl Locator {
         &self.options
     }
 
+    /// The estimator's name, as `diagnostics.estimator` writes it for a
+    /// planar case.
+    pub fn estimator(&self) -> &'static str {
+        self.estimator
+    }
+
     /// Solves one case (`text` in the contract's input format); the
     /// solves of one thread may share `workspace`.
     pub fn locate(&self, text: &str, workspace: &mut Workspace) -> Result<Located, CommandError> {
