@@ -15,6 +15,7 @@ test-rust:
 	cargo test --workspace --release
 
 test-python:
+	@date +"[make %T] test-python" >&2
 	cargo build --release -p ctls-radar --bin ctls-radar
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
