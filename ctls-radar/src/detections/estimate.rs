@@ -65,8 +65,10 @@ pub struct MirrorChoice {
     pub target: usize,
     /// The other image (case frame, m).
     pub alternative: Point3,
-    /// The other image's cost less the reported one's (the target's own
-    /// measurements, shared biases held at the estimate). In 3D the
+    /// The other image's cost less the reported one's: of the whole
+    /// configuration when every target is mirrored with the biases
+    /// re-fitted, else of the target's own measurements with the shared
+    /// biases held at the estimate; under a robust loss, of `Σ ρ`. In 3D the
     /// reported image is the one above the sensors' plane even when the
     /// other fits marginally better; this is then clamped at 0 and the
     /// warning gives the signed value.
@@ -571,8 +573,14 @@ const REFLECTION_GATE: f64 = 1e3;
 /// follow), then each remaining target alone with the biases held. In 2D
 /// the better-fitting configuration is kept; in 3D the one with more
 /// targets above the sensors' plane.
+///
+/// Under a robust loss `model` is the IRLS's last weighted model, on which
+/// the other images are searched for, and `plain` the unweighted one: a
+/// cost increase is then one of `Σ ρ`, the cost the estimate minimises,
+/// with each single target's other image fitted under that loss too.
 fn settle_mirrors(
     model: &DetectionModel<'_>,
+    plain: &DetectionModel<'_>,
     solution: &mut ctls_core::Solution,
     stages: &mut Vec<StageReport>,
     plane: (Point3, Vector3<f64>),
@@ -585,10 +593,31 @@ fn settle_mirrors(
     let three = case.dimension() == Dimension::Three;
     let threshold = MIRROR_COST_THRESHOLD;
     let above = |x: &[f64], p: usize| reflect(&u.position(p, x), &rx, plane).1 >= 0.0;
+    let loss = options.loss;
     let total = |x: &[f64]| {
         (0..u.targets())
             .map(|p| model.target_cost(p, &u.position(p, x), x))
             .sum::<f64>()
+    };
+    // `Σ ρ` of every target's rows (the plain loss: the solver's cost).
+    let robust_total = |x: &[f64]| {
+        (0..u.targets())
+            .map(|p| plain.target_robust_cost(p, &u.position(p, x), x, loss))
+            .sum::<f64>()
+    };
+    let target_cost = |p: usize, r: &Vector3<f64>, x: &[f64]| {
+        if loss.is_linear() {
+            model.target_cost(p, r, x)
+        } else {
+            plain.target_robust_cost(p, r, x, loss)
+        }
+    };
+    let fit_target = |p: usize, start: Vector3<f64>, x: &[f64]| {
+        if loss.is_linear() {
+            model.fit_target(p, start, x, 50)
+        } else {
+            plain.fit_target_robust(p, start, x, loss)
+        }
     };
     let position_cov = |sol: &ctls_core::Solution, p: usize| {
         covariance_of(&sol.covariance, u).ok().map(|c| {
@@ -623,7 +652,11 @@ fn settle_mirrors(
                 )
             })
             .collect();
-        let d = other.cost - solution.cost;
+        let d = if loss.is_linear() {
+            other.cost - solution.cost
+        } else {
+            robust_total(&other.x) - robust_total(&solution.x)
+        };
         if !moved.is_empty() && d < threshold && other.report.termination.converged() {
             record(stages, &other.report);
             let count_above = |x: &[f64]| moved.iter().filter(|&&p| above(x, p)).count();
@@ -639,7 +672,7 @@ fn settle_mirrors(
             } else {
                 other
             };
-            let dc = alt.cost - solution.cost;
+            let dc = if keep_other { -d } else { d };
             for &p in &moved {
                 findings.push(MirrorFinding {
                     target: p,
@@ -660,11 +693,11 @@ fn settle_mirrors(
         }
         let r = u.position(p, &x);
         let (reflected, side) = reflect(&r, &rx, plane);
-        let here = model.target_cost(p, &r, &x);
-        if !(model.target_cost(p, &reflected, &x) - here < BARE_REFLECTION_GATE) {
+        let here = target_cost(p, &r, &x);
+        if !(target_cost(p, &reflected, &x) - here < BARE_REFLECTION_GATE) {
             continue;
         }
-        let (other, cost) = model.fit_target(p, reflected, &x, 50);
+        let (other, cost) = fit_target(p, reflected, &x);
         let dc = cost - here;
         if !(dc < threshold && distinct(&r, &other, position_cov(solution, p))) {
             continue;
@@ -698,10 +731,10 @@ fn settle_mirrors(
             continue;
         }
         let r = u.position(p, &x);
-        let here = model.target_cost(p, &r, &x);
+        let here = target_cost(p, &r, &x);
         let best = candidates(model, p)
             .into_iter()
-            .map(|c| model.fit_target(p, c, &x, 50))
+            .map(|c| fit_target(p, c, &x))
             .filter(|(o, c)| c - here < threshold && distinct(&r, o, position_cov(solution, p)))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         if let Some((other, cost)) = best {
@@ -1025,7 +1058,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     let plane = sensors_plane(case);
     let rx = *case.receiver();
     let mut warnings = Vec::new();
-    let findings = settle_mirrors(model, &mut solution, &mut stages, plane, options, &mut ws)?;
+    let findings = settle_mirrors(model, &plain, &mut solution, &mut stages, plane, options, &mut ws)?;
     let mut ambiguities = Vec::new();
     // Targets whose covariance spans their other position.
     let mut widen = Vec::new();

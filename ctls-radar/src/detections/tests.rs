@@ -496,3 +496,67 @@ fn altitudes_on_the_ellipsoid_agree_with_finite_differences_and_are_recovered() 
         .expect_err("refused");
     assert!(err.to_string().contains("targets[0].altitude"), "{err}");
 }
+
+/// Under a robust loss a mirror image's cost increase is one of `Σ ρ`,
+/// the cost the estimate minimises, not of the IRLS's last weighted LS.
+/// With the transmitters on a line through the receiver and no shared
+/// bias, each target's image is its own: the increase is that target's
+/// `Σ ρ` at the image less at the estimate.
+#[test]
+fn robust_mirror_cost_increases_are_increases_of_the_robust_cost() {
+    let mut scenario = crate::Scenario::near_line(0.0);
+    scenario.truth.range_bias.fill(0.0);
+    let obs = scenario.observe(3).expect("valid");
+    let plain = Detections::from_observations(&obs);
+    let mut targets = plain.targets().to_vec();
+    // A ghost of 30σ on one range sum, which Huber weights down by 1/20 at
+    // the estimate: the weighted LS and Σρ then tell different costs.
+    let ghost = targets[1].bistatic_range[2].as_mut().expect("present");
+    ghost.value += 30.0 * ghost.std;
+    let case = Detections::new(
+        plain.dimension(),
+        *plain.receiver(),
+        plain.transmitters().to_vec(),
+        targets,
+        DetectionBiases {
+            azimuth: AngleBias::PerTarget,
+            elevation: AngleBias::None,
+            range: RangeBias::None,
+        },
+    )
+    .expect("valid");
+    let loss = Loss::Huber(1.5);
+    let options = DetectionOptions {
+        loss,
+        allow_ambiguous: true,
+        ..DetectionOptions::default()
+    };
+    let est = locate_detections(&case, &options).expect("solvable");
+    assert_eq!(
+        est.ambiguities.len(),
+        case.target_count(),
+        "every target mirrored"
+    );
+    let model = DetectionModel::new(&case);
+    let rx = *case.receiver();
+    let x = model.unknowns.pack(&est.state, &rx);
+    let mut weighted = model.clone();
+    weighted.reweigh(&model, &pseudo_linear::robust_weights(&model, &x, loss));
+    for a in &est.ambiguities {
+        let p = a.target;
+        let (here, there) = (model.unknowns.position(p, &x), a.alternative - rx);
+        let robust =
+            model.target_robust_cost(p, &there, &x, loss) - model.target_robust_cost(p, &here, &x, loss);
+        assert!(
+            (a.cost_increase - robust).abs() <= 1e-9 * (1.0 + robust.abs()),
+            "target {p}: reported {} against Σρ {robust}",
+            a.cost_increase
+        );
+        // The ghost's target: the weighted LS at the same two positions
+        // tells another increase (8.85 against 8.18 here).
+        if p == 1 {
+            let wls = weighted.target_cost(p, &there, &x) - weighted.target_cost(p, &here, &x);
+            assert!((wls - robust).abs() > 0.1, "Σρ {robust}, weighted LS {wls}");
+        }
+    }
+}
