@@ -103,6 +103,10 @@ enum Command {
         /// Only the paper cases (not P = 1000 and 5000).
         #[arg(long)]
         small: bool,
+        /// Also count the CLI's instructions by stage (callgrind, 200
+        /// paper cases).
+        #[arg(long)]
+        instructions: bool,
     },
     /// ctls-core beyond radar: errors-in-variables ARX and Hankel linear
     /// prediction at n = 10²…10⁵ (sparse against dense), the circle fit
@@ -203,11 +207,13 @@ fn main() -> ExitCode {
             cases,
             rounds,
             small,
+            instructions,
         } => print_or_fail(scipy::run(&scipy::ScipyConfig {
             cli,
             cases,
             rounds,
             large: !small,
+            instructions,
         })),
         Command::ScaleOne {
             targets,

@@ -29,7 +29,42 @@ pub struct ScipyConfig {
     pub rounds: usize,
     /// Also the P = 1000 and P = 5000 cases.
     pub large: bool,
+    /// Also count instructions (callgrind, whole process, one thread) on
+    /// the first [`COUNTED_CASES`] paper cases, by stage.
+    pub instructions: bool,
 }
+
+/// Paper cases whose instructions are counted.
+pub const COUNTED_CASES: usize = 200;
+
+/// The stages counted, by the function that runs each (inclusive counts;
+/// the stages of the pipeline nest inside it).
+const STAGES: [(&str, &str); 9] = [
+    (
+        "reading the case (JSON to a case)",
+        "ctls_radar::json::parse_presented",
+    ),
+    ("the default estimator", "ctls_radar::estimate::locate::locate_in"),
+    (
+        "· the paper's pipeline",
+        "ctls_radar::estimate::pipeline::PipelinePlan::run",
+    ),
+    ("· · LS start", "ctls_radar::estimate::start::LsStart::run"),
+    ("· · CTLS Newton", "ctls_radar::estimate::ctls::CtlsStep::run"),
+    ("· · dependent LS", "ctls_radar::estimate::dls::DependentLs::run"),
+    (
+        "· the ML refinement",
+        "ctls_radar::estimate::ml::MlRefinement::run",
+    ),
+    (
+        "· · the covariance",
+        "ctls_core::solver::system::NormalSystem>::into_covariance",
+    ),
+    (
+        "the result's fields (estimate to JSON values)",
+        "ctls_radar::json::result_json",
+    ),
+];
 
 /// The virtual environment's Python, created with numpy and scipy if
 /// missing.
@@ -75,13 +110,13 @@ fn run_scipy(py: &Path, script: &Path, input: &Path) -> BoxResult<(Vec<f64>, Pos
     Ok((o.times, o.positions))
 }
 
-/// One timed `locate` (`--batch --jobs 1` for several cases) as a child
-/// process, with its positions.
-fn run_cli(cli: &Path, input: &Path, batch: bool) -> BoxResult<(f64, Positions)> {
+/// One timed `locate` (`--batch --jobs <jobs>` for several cases) as a
+/// child process, with its positions.
+fn run_cli(cli: &Path, input: &Path, batch: Option<usize>) -> BoxResult<(f64, Positions)> {
     let mut cmd = Command::new(cli);
     cmd.arg("locate");
-    if batch {
-        cmd.args(["--batch", "--jobs", "1"]);
+    if let Some(jobs) = batch {
+        cmd.args(["--batch", "--jobs", &jobs.to_string()]);
     }
     let start = Instant::now();
     let out = cmd.arg(input).stderr(Stdio::null()).output()?;
@@ -117,6 +152,57 @@ fn largest_difference(a: &[Vec<[f64; 2]>], b: &[Vec<[f64; 2]>]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Instructions of one `ctls-radar locate --batch --jobs 1` of `input`
+/// under callgrind: the whole process and, per entry of [`STAGES`], the
+/// inclusive count of its function. `None` without valgrind.
+fn count_instructions(cli: &Path, input: &Path, out: &Path) -> BoxResult<Option<(u64, Vec<u64>)>> {
+    let status = Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", out.display()))
+        .arg(cli)
+        .args(["locate", "--batch", "--jobs", "1"])
+        .arg(input)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+    match status {
+        Ok(s) if matches!(s.code(), Some(0 | 1)) => {}
+        Ok(s) => return Err(format!("valgrind {} locate failed ({s})", cli.display()).into()),
+        Err(_) => return Ok(None),
+    }
+    let annotated = Command::new("callgrind_annotate")
+        .args(["--inclusive=yes", "--threshold=100"])
+        .arg(out)
+        .output()?;
+    if !annotated.status.success() {
+        return Err("callgrind_annotate failed".into());
+    }
+    let text = String::from_utf8_lossy(&annotated.stdout);
+    // Lines `   1,234 (12.3%)  file:function [binary]`: the count of a
+    // function is the largest of the lines that name it (the others are
+    // the parts of it inlined from other files).
+    let count_of = |line: &str| -> Option<u64> {
+        let first = line.split_whitespace().next()?;
+        first.replace(',', "").parse().ok()
+    };
+    let total = text
+        .lines()
+        .find(|l| l.contains("PROGRAM TOTALS"))
+        .and_then(count_of)
+        .ok_or("no total in the callgrind output")?;
+    let stages = STAGES
+        .iter()
+        .map(|(_, function)| {
+            text.lines()
+                .filter(|l| l.contains(function))
+                .filter_map(count_of)
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    Ok(Some((total, stages)))
+}
+
 /// Runs the comparison; returns a Markdown report.
 pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
     let cli = match &cfg.cli {
@@ -137,29 +223,35 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
          (in process, from the same first guess), {rounds} rounds, medians.\n\n\
          | case | scipy | ctls-radar | ratio | largest position difference |\n|---|---|---|---|---|"
     );
-    // The paper cases: per case, over the batch.
+    // The paper cases: per case, over the batch, on one thread and on two
+    // (scipy on one either way).
     let paper = work.join("paper.jsonl");
     write_cases(&paper, cfg.cases)?;
-    let (mut scipy_t, mut ours_t) = (Vec::new(), Vec::new());
+    let (mut scipy_t, mut ours_t, mut ours_t2) = (Vec::new(), Vec::new(), Vec::new());
     let (mut scipy_pos, mut ours_pos) = (Vec::new(), Vec::new());
     for _ in 0..rounds {
         let (mut t, p) = run_scipy(&py, &script, &paper)?;
         scipy_t.push(median(&mut t));
         scipy_pos = p;
-        let (s, p) = run_cli(&cli, &paper, true)?;
+        let (s, p) = run_cli(&cli, &paper, Some(1))?;
         ours_t.push(s / cfg.cases as f64);
         ours_pos = p;
+        let (s, _) = run_cli(&cli, &paper, Some(2))?;
+        ours_t2.push(s / cfg.cases as f64);
     }
-    let (s, o) = (median(&mut scipy_t), median(&mut ours_t));
-    let _ = writeln!(
-        md,
-        "| paper (P = 8, M = 10), per case of {} | {:.3} ms | {:.1} µs | {:.0}× | {:.1e} m |",
-        cfg.cases,
-        1e3 * s,
-        1e6 * o,
-        s / o,
-        largest_difference(&scipy_pos, &ours_pos)
-    );
+    let s = median(&mut scipy_t);
+    for (threads, ours) in [("one thread", &mut ours_t), ("two threads", &mut ours_t2)] {
+        let o = median(ours);
+        let _ = writeln!(
+            md,
+            "| paper (P = 8, M = 10), per case of {}, {threads} | {:.3} ms | {:.1} µs | {:.0}× | {:.1e} m |",
+            cfg.cases,
+            1e3 * s,
+            1e6 * o,
+            s / o,
+            largest_difference(&scipy_pos, &ours_pos)
+        );
+    }
     if cfg.large {
         for targets in [1000usize, 5000] {
             let sc = Scenario::random(
@@ -180,7 +272,7 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                 let (t, p) = run_scipy(&py, &script, &path)?;
                 st.push(t[0]);
                 sp = p;
-                let (s, p) = run_cli(&cli, &path, false)?;
+                let (s, p) = run_cli(&cli, &path, None)?;
                 ot.push(s);
                 op = p;
             }
@@ -193,6 +285,37 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                 s / o,
                 largest_difference(&sp, &op)
             );
+        }
+    }
+    if cfg.instructions {
+        let counted = work.join("counted.jsonl");
+        write_cases(&counted, COUNTED_CASES)?;
+        match count_instructions(&cli, &counted, &work.join("callgrind.out"))? {
+            None => md.push_str("\n(valgrind not found: no instruction counts.)\n"),
+            Some((total, stages)) => {
+                let per = |n: u64| n as f64 / COUNTED_CASES as f64;
+                let _ = writeln!(
+                    md,
+                    "\nInstructions per paper case (callgrind, `locate --batch --jobs 1`, {COUNTED_CASES} cases, whole \
+                     process): **{:.0}k**.\n\n| stage | k instructions per case | share |\n|---|---|---|",
+                    per(total) / 1e3
+                );
+                for ((name, _), &n) in STAGES.iter().zip(&stages) {
+                    let _ = writeln!(
+                        md,
+                        "| {name} | {:.1} | {:.1} % |",
+                        per(n) / 1e3,
+                        100.0 * n as f64 / total as f64
+                    );
+                }
+                let outside = total.saturating_sub(stages[0] + stages[1] + stages[8]);
+                let _ = writeln!(
+                    md,
+                    "| the rest (process, reading the file, writing the results) | {:.1} | {:.1} % |",
+                    per(outside) / 1e3,
+                    100.0 * outside as f64 / total as f64
+                );
+            }
         }
     }
     Ok(md)
