@@ -14,9 +14,12 @@ test: test-rust test-python
 test-rust:
 	cargo test --workspace --release
 
+# The CLI the tests run against is the one `cargo test` builds (a
+# `cargo build -p ctls-radar` would resolve other features and compile the
+# crates again); after test-rust there is nothing left to build.
 test-python:
 	@date +"[make %T] test-python" >&2
-	cargo build --release -p ctls-radar --bin ctls-radar
+	cargo test --workspace --release --no-run
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet "./ctls-py[test]"
