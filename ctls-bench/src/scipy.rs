@@ -300,21 +300,31 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                      process): **{:.0}k**.\n\n| stage | k instructions per case | share |\n|---|---|---|",
                     per(total) / 1e3
                 );
+                // A stage whose function the build inlined away (whole-program
+                // optimisation: the `dist` profile) has no count of its own.
                 for ((name, _), &n) in STAGES.iter().zip(&stages) {
+                    if n == 0 {
+                        let _ = writeln!(md, "| {name} | — (inlined) | — |");
+                    } else {
+                        let _ = writeln!(
+                            md,
+                            "| {name} | {:.1} | {:.1} % |",
+                            per(n) / 1e3,
+                            100.0 * n as f64 / total as f64
+                        );
+                    }
+                }
+                if [0, 1, 8].iter().all(|&k| stages[k] > 0) {
+                    let outside = total.saturating_sub(stages[0] + stages[1] + stages[8]);
                     let _ = writeln!(
                         md,
-                        "| {name} | {:.1} | {:.1} % |",
-                        per(n) / 1e3,
-                        100.0 * n as f64 / total as f64
+                        "| the rest (process, reading the file, writing the results) | {:.1} | {:.1} % |",
+                        per(outside) / 1e3,
+                        100.0 * outside as f64 / total as f64
                     );
+                } else {
+                    md.push_str("\n(Inlined stages: split the count on a `release` build.)\n");
                 }
-                let outside = total.saturating_sub(stages[0] + stages[1] + stages[8]);
-                let _ = writeln!(
-                    md,
-                    "| the rest (process, reading the file, writing the results) | {:.1} | {:.1} % |",
-                    per(outside) / 1e3,
-                    100.0 * outside as f64 / total as f64
-                );
             }
         }
     }
