@@ -34,6 +34,10 @@ pub struct ScipyConfig {
     pub instructions: bool,
 }
 
+/// The entries of [`STAGES`] that do not nest in another: reading, the
+/// estimator, the result's fields.
+const TOP_LEVEL: [usize; 3] = [0, 1, 8];
+
 /// Paper cases whose instructions are counted.
 pub const COUNTED_CASES: usize = 200;
 
@@ -314,8 +318,8 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                         );
                     }
                 }
-                if [0, 1, 8].iter().all(|&k| stages[k] > 0) {
-                    let outside = total.saturating_sub(stages[0] + stages[1] + stages[8]);
+                if TOP_LEVEL.iter().all(|&k| stages[k] > 0) {
+                    let outside = total.saturating_sub(TOP_LEVEL.iter().map(|&k| stages[k]).sum());
                     let _ = writeln!(
                         md,
                         "| the rest (process, reading the file, writing the results) | {:.1} | {:.1} % |",

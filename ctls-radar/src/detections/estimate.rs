@@ -599,18 +599,18 @@ fn settle_mirrors(
             .map(|p| model.target_cost(p, &u.position(p, x), x))
             .sum::<f64>()
     };
-    // `Σ ρ` of every target's rows (the plain loss: the solver's cost).
-    let robust_total = |x: &[f64]| {
-        (0..u.targets())
-            .map(|p| plain.target_robust_cost(p, &u.position(p, x), x, loss))
-            .sum::<f64>()
-    };
     let target_cost = |p: usize, r: &Vector3<f64>, x: &[f64]| {
         if loss.is_linear() {
             model.target_cost(p, r, x)
         } else {
             plain.target_robust_cost(p, r, x, loss)
         }
+    };
+    // A configuration's cost under the loss (the plain loss: the solver's).
+    let loss_total = |x: &[f64]| {
+        (0..u.targets())
+            .map(|p| target_cost(p, &u.position(p, x), x))
+            .sum::<f64>()
     };
     let fit_target = |p: usize, start: Vector3<f64>, x: &[f64]| {
         if loss.is_linear() {
@@ -655,7 +655,7 @@ fn settle_mirrors(
         let d = if loss.is_linear() {
             other.cost - solution.cost
         } else {
-            robust_total(&other.x) - robust_total(&solution.x)
+            loss_total(&other.x) - loss_total(&solution.x)
         };
         if !moved.is_empty() && d < threshold && other.report.termination.converged() {
             record(stages, &other.report);
