@@ -220,6 +220,34 @@ const GEO: &str = r#"{"frame": {"type": "geodetic"}, "receiver": [48.1, 11.6, 50
  "noise": {"azimuth_std": 0.02, "elevation_std": 0.02, "bistatic_range_std": 5.0},
  "bias_model": {"azimuth": "none", "range": "none"}}"#;
 
+/// An exact altitude under a geodetic frame is a height above the
+/// ellipsoid: the target stays on that surface, and its covariance lies
+/// in the surface's tangent plane (none along the normal).
+#[test]
+fn an_exact_altitude_on_the_ellipsoid_holds_the_target_at_that_height() {
+    let out = ok_json(&run(
+        &["locate"],
+        &with(
+            GEO,
+            r#""azimuth": 0.8, "#,
+            r#""azimuth": 0.8, "altitude": 9000, "#,
+        ),
+    ));
+    let t = &out["targets"][0];
+    let g = numbers(&t["position"]);
+    assert!((g[2] - 9000.0).abs() < 1e-6, "height {}", g[2]);
+    let enu = Enu::at(&Geodetic::new(48.1, 11.6, 500.0));
+    let r = enu.from_geodetic(&Geodetic::new(g[0], g[1], g[2]));
+    let normal = enu.height(&r).1;
+    let c = nalgebra::Matrix3::from_fn(|i, j| t["covariance"][i][j].as_f64().expect("number"));
+    let across = normal.dot(&(c * normal));
+    assert!(
+        across.abs() < 1e-9 * c.trace(),
+        "variance across the surface {across:.3e}"
+    );
+    assert!(c.trace() > 0.0);
+}
+
 #[test]
 fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
     // The base cases are good, and so is a measured height on the
@@ -327,10 +355,10 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
         (
             with(
                 GEO,
-                r#""azimuth": 0.8, "#,
-                r#""azimuth": 0.8, "altitude": 9000, "#,
+                r#"{"type": "geodetic"}"#,
+                r#"{"type": "geodetic", "origin": [48, 11]}"#,
             ),
-            "targets[0].altitude: an exact altitude under a geodetic frame",
+            "frame.origin: expected [latitude_deg, longitude_deg, height_m] under a geodetic frame, got 2 values",
         ),
         (
             with(GOOD, r#""receiver""#, r#""angles": {"unit": "grad"}, "receiver""#),

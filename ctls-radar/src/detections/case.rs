@@ -428,7 +428,7 @@ impl Detections {
                 known.position = r;
             }
             match &mut t.altitude {
-                Some(Altitude::Exact(z)) => *z = r.z,
+                Some(Altitude::Exact(z)) => *z = self.height_of(&r),
                 Some(Altitude::Measured(a)) => a.value = self.height_of(&r),
                 None => {}
             }
@@ -450,22 +450,14 @@ impl Detections {
     /// and its measured altitudes as heights above the WGS84 ellipsoid (a
     /// surface, not a plane of the frame: they differ by 500 m at 80 km).
     ///
+    /// An exact altitude then holds its target on the surface of that
+    /// height, `z = ζ(x, y)`, and the target keeps two position unknowns.
+    ///
     /// # Errors
-    /// An exact altitude (not supported on the ellipsoid), or a 2D case.
+    /// A 2D case.
     pub fn with_ellipsoid_heights(mut self, frame: Enu) -> Result<Self> {
         if self.dimension != Dimension::Three {
             return Err(invalid("frame", "a geodetic frame needs a 3D case"));
-        }
-        if let Some(p) = self
-            .targets
-            .iter()
-            .position(|t| matches!(t.altitude, Some(Altitude::Exact(_))))
-        {
-            return Err(invalid(
-                format!("targets[{p}].altitude"),
-                "an exact altitude under a geodetic frame (a height above the ellipsoid) is not supported \
-                 yet: give its altitude_std",
-            ));
         }
         self.surface = Some(frame);
         Ok(self)

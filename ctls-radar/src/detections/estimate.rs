@@ -87,6 +87,10 @@ pub struct DetectionCovariance {
     /// gradient in the position, for `Var(bias) = σ² + ∇ᵀ Σ_p ∇` (the
     /// angle's noise is independent of the rows that fix the position).
     recovered: Vec<[Option<SpentAngle>; 2]>,
+    /// Per target held on a surface of constant ellipsoid height: the
+    /// surface's slopes `(ζ_x, ζ_y)` at the point, whose `z` varies with
+    /// `(x, y)` by `J = [I; ∇ζᵀ]`.
+    slopes: Vec<Option<[f64; 2]>>,
 }
 
 /// A spent angle's noise variance and its gradient in the position.
@@ -94,7 +98,10 @@ type SpentAngle = (f64, Vector3<f64>);
 
 impl DetectionCovariance {
     /// The 3×3 covariance of target `p`'s position; the rows of a known
-    /// coordinate (`z` in 2D or under an exact altitude) are zero.
+    /// coordinate (`z` in 2D or under an exact altitude in a local frame)
+    /// are zero. On a surface of constant ellipsoid height (an exact
+    /// altitude in a geodetic frame) it is `J C Jᵀ` with `J = [I; ∇ζᵀ]`:
+    /// singular across the surface, not along `z`.
     pub fn position(&self, p: usize) -> Matrix3<f64> {
         let idx = self.unknowns.position_indices(p);
         let mut c = Matrix3::zeros();
@@ -102,6 +109,13 @@ impl DetectionCovariance {
             for (b, j) in idx.clone().enumerate() {
                 c[(a, b)] = self.inner.get(i, j);
             }
+        }
+        if let Some([zx, zy]) = self.slopes.get(p).copied().flatten() {
+            for a in 0..2 {
+                c[(2, a)] = zx * c[(0, a)] + zy * c[(1, a)];
+                c[(a, 2)] = c[(2, a)];
+            }
+            c[(2, 2)] = zx * c[(2, 0)] + zy * c[(2, 1)];
         }
         self.widened
             .iter()
@@ -243,6 +257,7 @@ fn candidates(model: &DetectionModel<'_>, p: usize) -> Vec<Vector3<f64>> {
         None => (0..8).map(|k| f64::from(k) * PI / 4.0).collect(),
     };
     let z_known = model.unknowns.z_fixed[p].or(match t.altitude {
+        Some(Altitude::Exact(a)) if case.surface().is_some() => Some(model.altitude_as_z(a)),
         Some(Altitude::Measured(a)) if case.surface().is_some() => Some(model.altitude_as_z(a.value)),
         Some(Altitude::Measured(a)) => Some(a.value - rx.z),
         _ => None,
@@ -282,6 +297,10 @@ fn candidates(model: &DetectionModel<'_>, p: usize) -> Vec<Vector3<f64>> {
             {
                 let h = (range * range - z * z).max(floor * floor).sqrt();
                 r = Vector3::new(az.cos() * h, az.sin() * h, z);
+            }
+            // On its surface where the exact altitude holds it there.
+            if model.unknowns.on_surface(p) {
+                r = model.unknowns.complete(p, r);
             }
             out.push(r);
         }
@@ -495,13 +514,27 @@ fn distinct(a: &Vector3<f64>, b: &Vector3<f64>, cov: Option<Matrix3<f64>>) -> bo
 fn covariance_of(
     solution: &std::result::Result<ctls_core::Covariance, CovarianceError>,
     unknowns: &DetectionUnknowns,
+    x: &[f64],
 ) -> std::result::Result<DetectionCovariance, CovarianceError> {
     solution.clone().map(|inner| DetectionCovariance {
         inner,
         unknowns: unknowns.clone(),
         widened: Vec::new(),
         recovered: Vec::new(),
+        slopes: surface_slopes(unknowns, x),
     })
+}
+
+/// Per target on a surface of constant ellipsoid height, its slopes at `x`.
+fn surface_slopes(u: &DetectionUnknowns, x: &[f64]) -> Vec<Option<[f64; 2]>> {
+    (0..u.targets())
+        .map(|p| {
+            let i = u.position_indices(p).start;
+            u.on_surface(p)
+                .then(|| u.surface_at(p, x[i], x[i + 1]).map(|s| s.grad))
+                .flatten()
+        })
+        .collect()
 }
 
 /// The spent angle biases of `state` recovered from its positions —
@@ -620,7 +653,7 @@ fn settle_mirrors(
         }
     };
     let position_cov = |sol: &ctls_core::Solution, p: usize| {
-        covariance_of(&sol.covariance, u).ok().map(|c| {
+        covariance_of(&sol.covariance, u, &sol.x).ok().map(|c| {
             let mut c = c.position(p);
             // A known coordinate has zero variance: compare in the free ones.
             for k in 0..3 {
@@ -1145,7 +1178,7 @@ pub fn locate_detections(case: &Detections, options: &DetectionOptions) -> Resul
     }
     let mut state = u.unpack(&solution.x, &rx);
     let recovered = recover_spent_biases(model, &mut state);
-    let mut covariance = covariance_of(&solution.covariance, u);
+    let mut covariance = covariance_of(&solution.covariance, u, &solution.x);
     if let Ok(c) = &mut covariance {
         c.recovered = recovered;
         for a in ambiguities.iter().filter(|a| widen.contains(&a.target)) {
@@ -1198,6 +1231,7 @@ pub fn detections_crlb(case: &Detections, truth: &DetectionState) -> Result<Dete
                 unknowns: model.unknowns.clone(),
                 widened: Vec::new(),
                 recovered,
+                slopes: surface_slopes(&model.unknowns, &x),
             })
         }
         Err(CtlsError::Covariance(CovarianceError::Singular)) => Err(RadarError::DegenerateGeometry {
@@ -1234,7 +1268,7 @@ fn start_as_estimate(
     });
     let mut state = u.unpack(x, &rx);
     let recovered = recover_spent_biases(model, &mut state);
-    let covariance = covariance_of(&inner, u).map(|mut c| {
+    let covariance = covariance_of(&inner, u, x).map(|mut c| {
         c.recovered = recovered;
         c
     });
@@ -1267,7 +1301,7 @@ pub fn refine_detections(
     let solution = solve(&model, &u.pack(start, &rx), options, &mut Workspace::new())?;
     let mut state = u.unpack(&solution.x, &rx);
     let recovered = recover_spent_biases(&model, &mut state);
-    let covariance = covariance_of(&solution.covariance, u).map(|mut c| {
+    let covariance = covariance_of(&solution.covariance, u, &solution.x).map(|mut c| {
         c.recovered = recovered;
         c
     });

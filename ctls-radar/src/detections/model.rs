@@ -10,7 +10,10 @@
 //! u_mp = ‖r − q_m‖ + R + δ_m + e      (range sum, eq. 3)
 //! ```
 //!
-//! An exact altitude fixes `z` (two position unknowns). Each residual is
+//! An exact altitude fixes `z` (two position unknowns); under a geodetic
+//! frame it holds the target on the surface `h(r) = a` of constant
+//! ellipsoid height instead, `z = ζ(x, y)`, and every row is differentiated
+//! through `ζ` (docs/radar.md §10). Each residual is
 //! `measured − model` (angles wrapped) with perturbation coefficient −1, so
 //! the CTLS cost is the negative log-likelihood `Σ (z − h)²/σ²`.
 
@@ -19,6 +22,7 @@ use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 
 use super::robust::Loss;
 use super::{Altitude, AngleBias, DetectionState, Detections, Dimension, Point3, TargetDetections};
+use crate::geodesy::{Enu, WGS84_A};
 use crate::geometry::{RangeBias, wrap_angle};
 
 /// What a row measures.
@@ -61,6 +65,12 @@ pub(crate) struct DetectionUnknowns {
     /// Per target: the relative `z` when known (exact altitude or exact
     /// reference, or 0 in 2D).
     pub z_fixed: Vec<Option<f64>>,
+    /// Per target: the ellipsoid height of an exact altitude under a
+    /// geodetic frame, which holds it on that surface.
+    on_surface: Vec<Option<f64>>,
+    /// The geodetic case's frame, the receiver in it and the receiver's
+    /// ellipsoid height.
+    frame: Option<(Enu, Vector3<f64>, f64)>,
     /// Per target: the relative position of an exact reference.
     known: Vec<Option<Vector3<f64>>>,
     az_own: Vec<Option<usize>>,
@@ -131,17 +141,20 @@ impl DetectionUnknowns {
             has && model != AngleBias::Common && g.is_some_and(|g| count[g] == 1)
         };
         let mut sizes = Vec::with_capacity(np);
-        let (mut z_fixed, mut known, mut blocks, mut spent) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut z_fixed, mut on_surface, mut known, mut blocks, mut spent) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (p, t) in case.targets().iter().enumerate() {
             let exact = t.reference.filter(|r| r.std.is_none()).map(|r| r.position - rx);
-            let z = match (case.dimension(), t.altitude, exact) {
-                (Dimension::Two, ..) => Some(0.0),
-                (_, _, Some(r)) => Some(r.z),
-                (Dimension::Three, Some(Altitude::Exact(z)), None) => Some(z - rx.z),
-                _ => None,
+            let (z, height) = match (case.dimension(), t.altitude, exact) {
+                (Dimension::Two, ..) => (Some(0.0), None),
+                (_, _, Some(r)) => (Some(r.z), None),
+                (Dimension::Three, Some(Altitude::Exact(a)), None) if case.surface().is_some() => {
+                    (None, Some(a))
+                }
+                (Dimension::Three, Some(Altitude::Exact(z)), None) => (Some(z - rx.z), None),
+                _ => (None, None),
             };
-            let npos = match (exact, z) {
+            let npos = match (exact, z.or(height)) {
                 (Some(_), _) => 0,
                 (None, Some(_)) => 2,
                 (None, None) => 3,
@@ -151,6 +164,7 @@ impl DetectionUnknowns {
             spent.push([az, el]);
             let (az, el) = (az && keep_spent, el && keep_spent);
             z_fixed.push(z);
+            on_surface.push(height);
             known.push(exact);
             blocks.push((npos, az, el));
             sizes.push(npos + usize::from(az) + usize::from(el));
@@ -200,6 +214,8 @@ impl DetectionUnknowns {
             dimension: case.dimension(),
             block_start,
             z_fixed,
+            on_surface,
+            frame: case.surface().map(|enu| (*enu, rx, enu.to_geodetic(&rx).height)),
             known,
             az_own,
             el_own,
@@ -226,11 +242,61 @@ impl DetectionUnknowns {
 
     /// Number of position unknowns of target `p`.
     pub fn position_count(&self, p: usize) -> usize {
-        match (self.known[p], self.z_fixed[p]) {
+        match (self.known[p], self.z_fixed[p].or(self.on_surface[p])) {
             (Some(_), _) => 0,
             (None, Some(_)) => 2,
             (None, None) => 3,
         }
+    }
+
+    /// Whether target `p`'s exact altitude holds it on a surface of
+    /// constant ellipsoid height.
+    pub fn on_surface(&self, p: usize) -> bool {
+        self.on_surface[p].is_some()
+    }
+
+    /// The surface `z = ζ(x, y)` that holds target `p` at the horizontal
+    /// position `(x, y)`, with its derivatives; `None` unless
+    /// [`on_surface`](Self::on_surface).
+    ///
+    /// `ζ` solves `h(x, y, ζ) = a` by Newton's method in `z` (`∂h/∂z` is
+    /// the cosine of the normal's tilt, near 1). Differentiating the
+    /// identity, `ζ_a = −h_a/h_z` and, with the tangents
+    /// `v_a = e_a + ζ_a e_z`, `ζ_ab = −v_aᵀ ∇²h v_b / h_z`.
+    pub fn surface_at(&self, p: usize, x: f64, y: f64) -> Option<SurfacePoint> {
+        let a = self.on_surface[p]?;
+        let (enu, rx, h_rx) = self.frame.as_ref()?;
+        // Below the receiver's tangent plane by about s²/2R: the first step
+        // lands within centimetres, the second within nanometres.
+        let mut z = a - h_rx - 0.5 * (x * x + y * y) / WGS84_A;
+        for _ in 0..8 {
+            let (h, g, _) = enu.height(&(rx + Vector3::new(x, y, z)));
+            let step = (h - a) / g.z;
+            z -= step;
+            if !(step.abs() > 1e-9 * (1.0 + a.abs())) {
+                break;
+            }
+        }
+        let (_, g, hh) = enu.height(&(rx + Vector3::new(x, y, z)));
+        let grad = [-g.x / g.z, -g.y / g.z];
+        let v = [Vector3::new(1.0, 0.0, grad[0]), Vector3::new(0.0, 1.0, grad[1])];
+        let curv = |i: usize, j: usize| -v[i].dot(&(hh * v[j])) / g.z;
+        Some(SurfacePoint {
+            z,
+            grad,
+            hess: [curv(0, 0), curv(1, 1), curv(0, 1)],
+        })
+    }
+
+    /// `r` with the coordinate a target's altitude holds set: its plane's
+    /// `z`, or its surface's at `(r.x, r.y)`.
+    pub fn complete(&self, p: usize, mut r: Vector3<f64>) -> Vector3<f64> {
+        if let Some(z) = self.z_fixed[p] {
+            r.z = z;
+        } else if let Some(s) = self.surface_at(p, r.x, r.y) {
+            r.z = s.z;
+        }
+        r
     }
 
     /// Whether target `p` is an exact reference (no position unknown).
@@ -284,6 +350,9 @@ impl DetectionUnknowns {
             return r;
         }
         let i = self.block_start[p];
+        if self.on_surface[p].is_some() {
+            return self.complete(p, Vector3::new(x[i], x[i + 1], 0.0));
+        }
         Vector3::new(x[i], x[i + 1], self.z_fixed[p].unwrap_or_else(|| x[i + 2]))
     }
 
@@ -346,13 +415,46 @@ pub(crate) struct Terms {
     pub hess: [f64; 6],
 }
 
+/// The surface `z = ζ(x, y)` of constant ellipsoid height at a point:
+/// `ζ`, `(ζ_x, ζ_y)` and `(ζ_xx, ζ_yy, ζ_xy)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SurfacePoint {
+    pub z: f64,
+    pub grad: [f64; 2],
+    pub hess: [f64; 3],
+}
+
+impl Terms {
+    /// The terms of `ρ(x, y, ζ(x, y))` in `(x, y)`, the chain rule through
+    /// the surface: `∂_a = g_a + g_z ζ_a` and
+    /// `∂_ab = v_aᵀ H v_b + g_z ζ_ab` with `v_a = e_a + ζ_a e_z`.
+    fn on_surface(&self, s: &SurfacePoint) -> Self {
+        let [gx, gy, gz] = self.grad;
+        let [hxx, hyy, hzz, hxy, hxz, hyz] = self.hess;
+        let [zx, zy] = s.grad;
+        Self {
+            residual: self.residual,
+            grad: [gx + gz * zx, gy + gz * zy, 0.0],
+            hess: [
+                hxx + 2.0 * hxz * zx + hzz * zx * zx + gz * s.hess[0],
+                hyy + 2.0 * hyz * zy + hzz * zy * zy + gz * s.hess[1],
+                0.0,
+                hxy + hxz * zy + hyz * zx + hzz * zx * zy + gz * s.hess[2],
+                0.0,
+                0.0,
+            ],
+        }
+    }
+}
+
 /// A target's relative position with `‖r‖`, `1/‖r‖` and `1/‖r‖³`,
-/// computed once for all its rows.
+/// computed once for all its rows, and the surface that holds it.
 struct TargetAt {
     r: Vector3<f64>,
     big_r: f64,
     inv_r: f64,
     inv_r3: f64,
+    surface: Option<SurfacePoint>,
 }
 
 impl TargetAt {
@@ -365,6 +467,27 @@ impl TargetAt {
             big_r,
             inv_r,
             inv_r3: inv_r * inv_r * inv_r,
+            surface: None,
+        }
+    }
+
+    /// Target `p` at `x`.
+    #[inline]
+    fn of(u: &DetectionUnknowns, p: usize, x: &[f64]) -> Self {
+        if u.on_surface(p) {
+            let i = u.position_indices(p).start;
+            if let Some(s) = u.surface_at(p, x[i], x[i + 1]) {
+                return Self::at_surface(&Vector3::new(x[i], x[i + 1], s.z), s);
+            }
+        }
+        Self::new(&u.position(p, x))
+    }
+
+    /// At `r` on the surface point `s`.
+    fn at_surface(r: &Vector3<f64>, s: SurfacePoint) -> Self {
+        Self {
+            surface: Some(s),
+            ..Self::new(r)
         }
     }
 }
@@ -692,7 +815,10 @@ impl<'a> DetectionModel<'a> {
     fn push(&self, p: usize, spec: &RowSpec, at: &TargetAt, x: &[f64], out: &mut RowWriter<'_>) {
         let ip = self.unknowns.position_indices(p).start;
         let bias = self.bias_of(p, spec.kind);
-        let t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
+        let mut t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
+        if let Some(surface) = &at.surface {
+            t = t.on_surface(surface);
+        }
         match (self.unknowns.position_count(p), bias) {
             (0, None) => {}
             (0, Some(b)) => push_row(out, [b], &t, true),
@@ -747,7 +873,8 @@ impl<'a> DetectionModel<'a> {
     fn target_equations(&self, p: usize, x: &[f64]) -> Option<Vec<TargetEquation>> {
         let known_height = match self.unknowns.position_count(p) {
             3 => None,
-            2 => self.unknowns.z_fixed[p],
+            // On a surface, its height under the horizontal position of `x`.
+            2 => Some(self.unknowns.position(p, x).z),
             _ => return None,
         };
         let mut out = Vec::new();
@@ -1023,10 +1150,8 @@ impl<'a> DetectionModel<'a> {
             let r = self.unknowns.position(p, x);
             return (r, self.weighted_target_cost(p, &r, x, weights));
         }
-        let mut r = start;
-        if let Some(z) = self.unknowns.z_fixed[p] {
-            r.z = z;
-        }
+        let mut r = self.unknowns.complete(p, start);
+        let surface = self.unknowns.on_surface(p);
         let mut cost = self.weighted_target_cost(p, &r, x, weights);
         if !cost.is_finite() {
             return (r, f64::INFINITY);
@@ -1034,12 +1159,19 @@ impl<'a> DetectionModel<'a> {
         let mut mu = 1e-3;
         for _ in 0..iterations {
             let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+            let at = match self.unknowns.surface_at(p, r.x, r.y) {
+                Some(sp) if surface => TargetAt::at_surface(&r, sp),
+                _ => TargetAt::new(&r),
+            };
             for (j, s) in self.target_rows(p).iter().enumerate() {
                 if self.unknowns.own_angle_bias(p, s.kind) {
                     continue;
                 }
                 let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
-                let t = self.terms(s, &r, b);
+                let mut t = self.terms_at(s, &at, b);
+                if let Some(sp) = &at.surface {
+                    t = t.on_surface(sp);
+                }
                 let g = Vector3::from(t.grad);
                 let w = weights.map_or(1.0, |w| w[j]) / s.variance;
                 jtj += g * g.transpose() * w;
@@ -1063,7 +1195,11 @@ impl<'a> DetectionModel<'a> {
                     mu *= 10.0;
                     continue;
                 };
-                let trial = r + step;
+                let trial = if surface {
+                    self.unknowns.complete(p, r + step)
+                } else {
+                    r + step
+                };
                 let c = self.weighted_target_cost(p, &trial, x, weights);
                 if c.is_finite() && c < cost {
                     let done = cost - c <= 1e-12 * (1.0 + cost) || step.norm() <= 1e-9 * (1.0 + r.norm());
@@ -1136,7 +1272,7 @@ impl SeparableProblem for DetectionModel<'_> {
 
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
         let p = self.target_of(row);
-        let at = TargetAt::new(&self.unknowns.position(p, x));
+        let at = TargetAt::of(&self.unknowns, p, x);
         self.push(p, &self.rows[row], &at, x, out);
     }
 
@@ -1151,7 +1287,7 @@ impl BlockProblem for DetectionModel<'_> {
     }
 
     fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        let at = TargetAt::new(&self.unknowns.position(p, x));
+        let at = TargetAt::of(&self.unknowns, p, x);
         for spec in self.target_rows(p) {
             self.push(p, spec, &at, x, out);
         }

@@ -57,6 +57,10 @@ pub(super) struct System<'a> {
     /// badly (not at all when the sensors are coplanar), so it is held and
     /// set from `R` between passes.
     z_held: Vec<Option<f64>>,
+    /// Per target: its height where it is a constant of the pass — known
+    /// exactly, or on its surface of constant ellipsoid height under the
+    /// previous pass's horizontal position.
+    z_plane: Vec<Option<f64>>,
     /// Per transmitter: the index of `δ_m`, if it is an unknown.
     pub(super) delta: Vec<Option<usize>>,
     equations: Vec<Equation>,
@@ -87,7 +91,7 @@ impl System<'_> {
             return r;
         }
         let b = self.block_start[p];
-        let z = match (self.model.unknowns.z_fixed[p], self.z_held[p]) {
+        let z = match (self.z_plane[p], self.z_held[p]) {
             (Some(z), _) => z,
             (None, Some(z0)) => {
                 let range = x[self.range_index(p)].abs();
@@ -431,7 +435,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
     let nm = case.transmitter_count();
     let mut equations = Vec::new();
     let mut sizes = Vec::with_capacity(np);
-    let mut z_held = Vec::with_capacity(np);
+    let (mut z_held, mut z_plane) = (Vec::with_capacity(np), Vec::with_capacity(np));
     let rx = *case.receiver();
     let reference: Vec<Option<Vector3<f64>>> = case
         .targets()
@@ -441,6 +445,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
     for p in 0..np {
         if reference[p].is_some() {
             z_held.push(None);
+            z_plane.push(None);
             sizes.push(0);
             continue;
         }
@@ -448,7 +453,9 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
             .target_rows(p)
             .iter()
             .any(|s| matches!(s.kind, Kind::Elevation | Kind::Altitude) && !u.own_angle_bias(p, s.kind));
-        let held = u.z_fixed[p].or((!measured).then(|| first[p].z));
+        let plane = u.z_fixed[p].or(u.on_surface(p).then(|| u.complete(p, first[p]).z));
+        let held = plane.or((!measured).then(|| first[p].z));
+        z_plane.push(plane);
         z_held.push(held);
         sizes.push(if held.is_some() { 3 } else { 4 });
         for (j, s) in model.target_rows(p).iter().enumerate() {
@@ -493,6 +500,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
         layout,
         block_start,
         z_held,
+        z_plane,
         delta,
         equations,
         delta0: vec![0.0; nm],
@@ -538,6 +546,10 @@ pub(crate) fn linear_start(
         }
         for (p, r) in positions.iter_mut().enumerate() {
             *r = system.position(p, x);
+            if u.on_surface(p) {
+                *r = u.complete(p, *r);
+                system.z_plane[p] = Some(r.z);
+            }
             if system.z_held[p].is_some() && u.z_fixed[p].is_none() {
                 system.z_held[p] = Some(r.z);
             }
@@ -603,7 +615,7 @@ pub(crate) fn linear_start(
             .ok()?;
         let (x, system) = (&solution.x, &problem.0);
         return Some(LinearStart {
-            positions: (0..np).map(|p| system.position(p, x)).collect(),
+            positions: (0..np).map(|p| u.complete(p, system.position(p, x))).collect(),
             range_bias: system.delta.iter().map(|d| d.map(|i| x[i])).collect(),
             ctls: Some(solution.report.clone()),
         });

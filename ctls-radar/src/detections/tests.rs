@@ -3,7 +3,7 @@
 //! measurement combination.
 
 use ctls_core::{SolverOptions, Weighting, check_block_rows, check_separable_derivatives};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, Vector3};
 
 use super::model::DetectionModel;
 use super::pseudo_linear;
@@ -473,28 +473,178 @@ fn altitudes_on_the_ellipsoid_agree_with_finite_differences_and_are_recovered() 
         .map(|p| case.height_of(&truth.positions[p]) - 520.0 - truth.positions[p].z)
         .fold(0.0, f64::max);
     assert!(rise > 10.0, "{rise}");
-    let model = DetectionModel::new(&case);
-    let x = near_truth(&s, &model);
+    assert_derivatives_and_recovery("on the ellipsoid", &s, &case);
+}
+
+/// The model's rows agree with finite differences near the truth, and the
+/// noise-free `case` is recovered.
+fn assert_derivatives_and_recovery(name: &str, s: &DetectionScenario, case: &Detections) {
+    let model = DetectionModel::new(case);
+    let x = near_truth(s, &model);
     let check = check_separable_derivatives(&model, &x, Weighting::MaximumLikelihood, 1e-4).expect("finite");
     assert!(
         check.gradient_error < 1e-6,
-        "gradient {:.2e}",
+        "{name}: gradient {:.2e}",
         check.gradient_error
     );
-    assert!(check.hessian_error < 1e-5, "Hessian {:.2e}", check.hessian_error);
-    let est = locate_detections(&case, &tight()).expect("solvable");
-    assert_recovered("on the ellipsoid", &s, &case, &est);
-    // An exact altitude on the ellipsoid is refused, naming the target.
-    let exact = DetectionScenario::paper_3d()
-        .with_heights(None, AltitudeMode::Exact)
-        .noise_free()
+    assert!(
+        check.hessian_error < 1e-5,
+        "{name}: Hessian {:.2e}",
+        check.hessian_error
+    );
+    let est = locate_detections(case, &tight()).expect("solvable");
+    assert_recovered(name, s, case, &est);
+}
+
+/// The 3D scene with exact altitudes on the ellipsoid (heights above it,
+/// in the frame of `on_the_ellipsoid`): noise-free, and with the plane
+/// scene's noise of `seed` added to its angles and range sums.
+fn exact_on_the_ellipsoid(seed: u64) -> (DetectionScenario, Detections, Detections) {
+    use crate::geodesy::{Enu, Geodetic};
+    let s = DetectionScenario::paper_3d().with_heights(Some(0.02), AltitudeMode::Exact);
+    let enu = Enu::at(&Geodetic::new(48.1, 11.6, 520.0));
+    let plane = s.noise_free().expect("valid");
+    let exact = plane
+        .clone()
+        .with_ellipsoid_heights(enu)
+        .expect("3D")
+        .noise_free(&s.effective_truth())
         .expect("valid");
-    let err = exact
-        .with_ellipsoid_heights(crate::geodesy::Enu::at(&crate::geodesy::Geodetic::new(
-            0.0, 0.0, 0.0,
-        )))
-        .expect_err("refused");
-    assert!(err.to_string().contains("targets[0].altitude"), "{err}");
+    let noisy_plane = s.observe(seed).expect("valid");
+    let targets = exact
+        .targets()
+        .iter()
+        .zip(noisy_plane.targets().iter().zip(plane.targets()))
+        .map(|(t, (n, c))| {
+            let mut t = t.clone();
+            let shift = |m: &mut Option<Measured>, n: &Option<Measured>, c: &Option<Measured>| {
+                if let (Some(m), Some(n), Some(c)) = (m.as_mut(), n, c) {
+                    m.value += n.value - c.value;
+                }
+            };
+            shift(&mut t.azimuth, &n.azimuth, &c.azimuth);
+            shift(&mut t.elevation, &n.elevation, &c.elevation);
+            for (m, (n, c)) in t
+                .bistatic_range
+                .iter_mut()
+                .zip(n.bistatic_range.iter().zip(&c.bistatic_range))
+            {
+                shift(m, n, c);
+            }
+            t
+        })
+        .collect();
+    let noisy = Detections::new(
+        exact.dimension(),
+        *exact.receiver(),
+        exact.transmitters().to_vec(),
+        targets,
+        exact.biases(),
+    )
+    .expect("valid")
+    .with_ellipsoid_heights(enu)
+    .expect("3D");
+    (s, exact, noisy)
+}
+
+#[test]
+fn exact_altitudes_on_the_ellipsoid_hold_targets_on_their_surface() {
+    let (s, case, _) = exact_on_the_ellipsoid(1);
+    let model = DetectionModel::new(&case);
+    let u = &model.unknowns;
+    let enu = *case.surface().expect("geodetic");
+    let rx = *case.receiver();
+    for p in 0..case.target_count() {
+        assert!(u.on_surface(p) && u.position_count(p) == 2, "target {p}");
+        let Some(Altitude::Exact(a)) = case.targets()[p].altitude else {
+            panic!("target {p} has no exact altitude");
+        };
+        // ζ lies on the surface, and its slopes and curvatures are those
+        // of finite differences (steps of 10 m on a surface curving over
+        // 6400 km: truncation below 1e-12).
+        let (x, y) = (40_000.0 - 9_000.0 * p as f64, 25_000.0 + 4_000.0 * p as f64);
+        let at = u.surface_at(p, x, y).expect("on a surface");
+        let h = enu.height(&(rx + Vector3::new(x, y, at.z))).0;
+        assert!((h - a).abs() < 1e-6, "target {p}: height {h} against {a}");
+        let zeta = |dx: f64, dy: f64| u.surface_at(p, x + dx, y + dy).expect("on a surface");
+        let d = 10.0;
+        let slope = [
+            (zeta(d, 0.0).z - zeta(-d, 0.0).z) / (2.0 * d),
+            (zeta(0.0, d).z - zeta(0.0, -d).z) / (2.0 * d),
+        ];
+        let curvature = [
+            (zeta(d, 0.0).grad[0] - zeta(-d, 0.0).grad[0]) / (2.0 * d),
+            (zeta(0.0, d).grad[1] - zeta(0.0, -d).grad[1]) / (2.0 * d),
+            (zeta(0.0, d).grad[0] - zeta(0.0, -d).grad[0]) / (2.0 * d),
+        ];
+        for k in 0..2 {
+            assert!((slope[k] - at.grad[k]).abs() < 1e-9, "target {p}: slope {k}");
+        }
+        for k in 0..3 {
+            assert!(
+                (curvature[k] - at.hess[k]).abs() < 1e-12,
+                "target {p}: curvature {k}: {} against {}",
+                curvature[k],
+                at.hess[k]
+            );
+        }
+        // The surface falls away from the receiver's tangent plane.
+        assert!(at.z < a - 520.0, "target {p}");
+    }
+    assert_derivatives_and_recovery("exact on the ellipsoid", &s, &case);
+}
+
+/// An exact altitude is the limit of a measured one whose σ_h goes to
+/// zero: on noisy data the two estimates, their covariances and their
+/// bounds agree to the order of `σ_h²/σ_p²` (here σ_h = 1 µm against a
+/// position σ_p of about 1 cm: 1e-8).
+#[test]
+fn exact_altitudes_on_the_ellipsoid_are_the_limit_of_stiff_measured_ones() {
+    for seed in 1..=3 {
+        let (s, _, exact) = exact_on_the_ellipsoid(seed);
+        let stiff = Detections::new(
+            exact.dimension(),
+            *exact.receiver(),
+            exact.transmitters().to_vec(),
+            exact
+                .targets()
+                .iter()
+                .map(|t| {
+                    let mut t = t.clone();
+                    if let Some(Altitude::Exact(a)) = t.altitude {
+                        t.altitude = Some(Altitude::Measured(Measured::new(a, 1e-6)));
+                    }
+                    t
+                })
+                .collect(),
+            exact.biases(),
+        )
+        .expect("valid")
+        .with_ellipsoid_heights(*exact.surface().expect("geodetic"))
+        .expect("3D");
+        let a = locate_detections(&exact, &tight()).expect("solvable");
+        let b = locate_detections(&stiff, &tight()).expect("solvable");
+        let (ca, cb) = (
+            a.covariance.expect("covariance"),
+            b.covariance.expect("covariance"),
+        );
+        for p in 0..exact.target_count() {
+            let d = (a.state.positions[p] - b.state.positions[p]).norm();
+            assert!(d < 1e-7, "seed {seed}, target {p}: {d:.2e} m apart");
+            let (pa, pb) = (ca.position(p), cb.position(p));
+            let rel = (pa - pb).amax() / pb.amax();
+            assert!(rel < 1e-6, "seed {seed}, target {p}: covariances {rel:.2e} apart");
+        }
+        let truth = s.effective_truth();
+        let (ba, bb) = (
+            detections_crlb(&exact, &truth).expect("bound"),
+            detections_crlb(&stiff, &truth).expect("bound"),
+        );
+        for p in 0..exact.target_count() {
+            let rel = (ba.position(p) - bb.position(p)).amax() / bb.position(p).amax();
+            assert!(rel < 1e-6, "seed {seed}, target {p}: bounds {rel:.2e} apart");
+        }
+    }
 }
 
 /// Under a robust loss a mirror image's cost increase is one of `Σ ρ`,
