@@ -1,8 +1,10 @@
 //! Criterion benches of ctls-core beyond radar (the `structured` runner's
 //! problems): the errors-in-variables ARX and Hankel linear-prediction
 //! solves on the sparse path at n = 10³ and 10⁴ and on the dense path at
-//! n = 10², and the circle with two noise terms per row against the
-//! one-term geometric circle.
+//! n = 10², the circle with two noise terms per row against the
+//! one-term geometric circle, and experiments whose noise is coupled
+//! within each (by blocks at 10² and 10³ experiments, stated whole on the
+//! sparse path at 10²).
 #![allow(missing_docs)]
 
 #[global_allocator]
@@ -59,5 +61,25 @@ fn circles(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, toeplitz_hankel, circles);
+fn experiments(c: &mut Criterion) {
+    let mut group = c.benchmark_group("experiments");
+    group.sample_size(10);
+    let (auto, sparse) = (solver(Storage::Auto), solver(Storage::Sparse));
+    for n in [100, 1000] {
+        let (noisy, _, _) = problems::experiments(n, 0.3, 0.2, 1);
+        let start = noisy.least_squares();
+        group.bench_with_input(BenchmarkId::new("coupled", n), &n, |b, _| {
+            b.iter(|| auto.solve_coupled(&noisy, &start).expect("solves"))
+        });
+        if n == 100 {
+            let whole = noisy.whole();
+            group.bench_with_input(BenchmarkId::new("whole_sparse", n), &n, |b, _| {
+                b.iter(|| sparse.solve(&whole, &start).expect("solves"))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, toeplitz_hankel, circles, experiments);
 criterion_main!(benches);

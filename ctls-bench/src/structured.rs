@@ -20,12 +20,16 @@ mod problems;
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Row {
     /// `arx`, `hankel`, `line` (EIV straight line: diagonal `Σ`), `circle`
-    /// (two noise terms per row) or `circle-1`
-    /// (the same circle with only `x` noisy: one term per row).
+    /// (two noise terms per row), `circle-1`
+    /// (the same circle with only `x` noisy: one term per row) or
+    /// `experiments` (ARX experiments of 20 samples with an offset each:
+    /// noise coupled within an experiment, the coefficients shared).
     pub problem: String,
-    /// Samples (ARX, Hankel) or points (circle).
+    /// Samples (ARX, Hankel), points (circle) or experiments.
     pub n: usize,
-    /// `dense`, `sparse` or `separable` (the storage asked for).
+    /// `dense`, `sparse`, `separable` or `auto` (the storage asked for),
+    /// or `coupled` (the experiments stated by blocks, on the
+    /// block-arrowhead path).
     pub path: String,
     /// Median milliseconds per solve.
     pub ms: f64,
@@ -44,6 +48,7 @@ pub struct Row {
 const SIGMA_ARX: (f64, f64) = (0.5, 0.3);
 const SIGMA_HANKEL: f64 = 0.1;
 const SIGMA_CIRCLE: f64 = 0.3;
+const SIGMA_EXPERIMENTS: (f64, f64) = (0.3, 0.2);
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -62,11 +67,12 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
     options.storage = match path {
         "dense" => Storage::Dense,
         "separable" => Storage::Separable,
+        "auto" => Storage::Auto,
         _ => Storage::Sparse,
     };
     let solver = CtlsSolver::new(options)?;
     let (mut ms, mut its, mut ctls, mut ls) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (truth, bound) = match problem {
+    let (rmse_over_crlb, ls_over_crlb) = match problem {
         "arx" | "hankel" | "line" => {
             let make = |seed| match problem {
                 "arx" => problems::arx(n, SIGMA_ARX.0, SIGMA_ARX.1, seed),
@@ -90,7 +96,10 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
                 ls.push(inst.noisy.least_squares()?);
                 ctls.push(s.x);
             }
-            (first.truth, bound)
+            (
+                problems::rmse_over_bound(&ctls, &first.truth, bound),
+                problems::rmse_over_bound(&ls, &first.truth, bound),
+            )
         }
         "circle" | "circle-1" => {
             let single = problem == "circle-1";
@@ -106,7 +115,33 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
                 ls.push(start);
                 ctls.push(s.x);
             }
-            (truth, bound)
+            (
+                problems::rmse_over_bound(&ctls, &truth, bound),
+                problems::rmse_over_bound(&ls, &truth, bound),
+            )
+        }
+        "experiments" => {
+            // Each draw its own bound (its offsets and inputs are its own):
+            // the ratios are over θ, summed squared errors to summed bounds.
+            let (sy, su) = SIGMA_EXPERIMENTS;
+            let (mut bound, mut sq, mut sq_ls) = (0.0, 0.0, 0.0);
+            for seed in 0..runs as u64 {
+                let (noisy, exact, truth) = problems::experiments(n, sy, su, seed);
+                let crb = solver.cramer_rao_bound_coupled(&exact, &truth)?;
+                bound += (n..n + 4).map(|j| crb.get(j, j)).sum::<f64>();
+                let whole = (path != "coupled").then(|| noisy.whole());
+                let t = Instant::now();
+                let start = noisy.least_squares();
+                let s = match &whole {
+                    None => solver.solve_coupled(&noisy, &start)?,
+                    Some(w) => solver.solve(w, &start)?,
+                };
+                ms.push(t.elapsed().as_secs_f64() * 1e3);
+                its.push(s.report.iterations as f64);
+                sq += (n..n + 4).map(|j| (s.x[j] - truth[j]).powi(2)).sum::<f64>();
+                sq_ls += (n..n + 4).map(|j| (start[j] - truth[j]).powi(2)).sum::<f64>();
+            }
+            ((sq / bound).sqrt(), (sq_ls / bound).sqrt())
         }
         other => return Err(format!("unknown problem {other}").into()),
     };
@@ -118,9 +153,23 @@ pub fn measure_one(problem: &str, n: usize, path: &str, runs: usize) -> BoxResul
         peak_mb: crate::scale::status_kb("VmHWM:") as f64 / 1024.0,
         iterations: median(&mut its),
         runs,
-        rmse_over_crlb: problems::rmse_over_bound(&ctls, &truth, bound),
-        ls_over_crlb: problems::rmse_over_bound(&ls, &truth, bound),
+        rmse_over_crlb,
+        ls_over_crlb,
     })
+}
+
+/// The largest over the smallest time per unit of `n` of a problem's rows
+/// on one path from `from` up, if there are two.
+fn spread(rows: &[Row], problem: &str, path: &str, from: usize) -> Option<f64> {
+    let per: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.problem == problem && r.path == path && r.n >= from)
+        .map(|r| r.ms / r.n as f64)
+        .collect();
+    let (lo, hi) = per
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
+    (per.len() > 1).then_some(hi / lo)
 }
 
 fn child(problem: &str, n: usize, path: &str, runs: usize) -> BoxResult<Row> {
@@ -169,6 +218,30 @@ fn plan(quick: bool) -> Vec<(&'static str, usize, &'static str, usize)> {
                 if path == "dense" { 3 } else { 100 }
             },
         ));
+    }
+    // Noise coupled within blocks: by blocks, and stated whole (the sparse
+    // path's normal equations are dense in the offsets; the dense path's Σ
+    // only fits the smallest).
+    for (n, runs) in [(10, 100), (100, 50), (1000, 20), (10_000, 5)] {
+        if quick && n > 100 {
+            continue;
+        }
+        plan.push(("experiments", n, "coupled", if quick { runs / 5 } else { runs }));
+    }
+    for (n, runs) in [(10, 50), (100, 10), (1000, 1)] {
+        if quick && n > 100 {
+            continue;
+        }
+        plan.push(("experiments", n, "sparse", if quick { 2 } else { runs }));
+    }
+    plan.push(("experiments", 10, "dense", if quick { 2 } else { 10 }));
+    // Stated whole with the default storage: routed by blocks from 32
+    // local unknowns.
+    for (n, runs) in [(100, 50), (1000, 20)] {
+        if quick && n > 100 {
+            continue;
+        }
+        plan.push(("experiments", n, "auto", if quick { 5 } else { runs }));
     }
     for (n, runs) in [(20, 400), (200, 200)] {
         for problem in ["circle", "circle-1"] {
@@ -221,16 +294,8 @@ pub fn run(quick: bool, json: bool) -> BoxResult<String> {
                 d.ms / s.ms
             );
         }
-        let per: Vec<f64> = rows
-            .iter()
-            .filter(|r| r.problem == p && r.path == "sparse" && r.n >= 1000)
-            .map(|r| r.ms / r.n as f64)
-            .collect();
-        if per.len() > 1 {
-            let (lo, hi) = per
-                .iter()
-                .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
-            out += &format!("; time per sample from n = 10³ up varies {:.2}×", hi / lo);
+        if let Some(v) = spread(&rows, p, "sparse", 1000) {
+            out += &format!("; time per sample from n = 10³ up varies {v:.2}×");
         }
     }
     if let (Some(d), Some(sp), Some(se)) = (
@@ -244,6 +309,32 @@ pub fn run(quick: bool, json: bool) -> BoxResult<String> {
             sp.ms,
             se.ms,
             sp.ms / se.ms
+        );
+    }
+    for n in [100, 1000] {
+        if let (Some(w), Some(c)) = (
+            find("experiments", n, "sparse"),
+            find("experiments", n, "coupled"),
+        ) {
+            out += &format!(
+                "\nexperiments, {n} of them: whole on the sparse path {:.1} ms, by blocks {:.2} ms: {:.0}×",
+                w.ms,
+                c.ms,
+                w.ms / c.ms
+            );
+        }
+    }
+    if let Some(v) = spread(&rows, "experiments", "coupled", 100) {
+        out += &format!("; time per experiment by blocks from 10² up varies {v:.2}×");
+    }
+    if let (Some(a), Some(c)) = (
+        find("experiments", 1000, "auto"),
+        find("experiments", 1000, "coupled"),
+    ) {
+        out += &format!(
+            "\nexperiments, 1000 of them stated whole, default storage (routed by blocks): {:.2} ms, {:.2}× the statement by blocks",
+            a.ms,
+            a.ms / c.ms
         );
     }
     for n in [20, 200] {

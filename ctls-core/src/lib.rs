@@ -28,7 +28,12 @@
 //! problem whose equations group by local blocks also implements
 //! [`BlockProblem`], and the solver then eliminates the blocks (a Schur
 //! complement) in time linear in their number, reusing memory across
-//! solves through a [`Workspace`]. [`LinearCtls`] is the classical case
+//! solves through a [`Workspace`]. Where the noise enters several
+//! equations of one block but none of another's (`Σ` block diagonal), a
+//! [`CoupledBlockProblem`] states each block as a small [`CtlsProblem`]
+//! over its own and the shared unknowns, and the solver sums the blocks
+//! into the same block-arrowhead system ([`CtlsSolver::solve_coupled`]).
+//! [`LinearCtls`] is the classical case
 //! with constant `H`, `Z` and explicit `Fⱼ`, built with the
 //! [`StructureMatrix`] constructors (selection, shift, Toeplitz, Hankel).
 //! The noise-free data are the measured data plus `Fⱼ E` (for data
@@ -37,8 +42,8 @@
 //!
 //! The derivation is in `docs/ctls-derivation.md` of the repository, a
 //! guide to choosing the statement in `docs/structured.md`; the examples
-//! (`arx`, `linear_prediction`, `bearing_only`, `circle`, `tdoa`) state a
-//! problem of each class.
+//! (`arx`, `linear_prediction`, `bearing_only`, `circle`, `tdoa`,
+//! `experiments`) state a problem of each class.
 //!
 //! # Example: a straight line through points noisy in both coordinates
 //!
@@ -75,11 +80,13 @@
 //! ```
 
 mod check;
+mod coupled;
 mod covariance;
 mod dense_view;
 mod error;
 mod layout;
 mod linear;
+mod linear_blocks;
 mod linearized;
 mod noise;
 mod problem;
@@ -92,11 +99,13 @@ mod writer;
 pub use check::{
     BlockRowCheck, DerivativeCheck, check_block_rows, check_derivatives, check_separable_derivatives,
 };
+pub use coupled::CoupledBlockProblem;
 pub use covariance::{Covariance, CovarianceError};
 pub use dense_view::DenseView;
 pub use error::{Breakdown, CtlsError, Result};
 pub use layout::ParameterLayout;
 pub use linear::{LinearCtls, StructureMatrix};
+pub use linear_blocks::LinearBlocks;
 pub use linearized::{LinearWeights, Linearized};
 pub use noise::{NoiseMatrix, Weighting};
 pub use problem::{CtlsProblem, Dimensions};

@@ -5,6 +5,7 @@ use faer::reborrow::ReborrowMut;
 use faer::{Mat, MatMut, MatRef};
 
 use crate::error::{CtlsError, Result, check_finite, check_len};
+use crate::linear_blocks::LinearBlocks;
 use crate::noise::NoiseMatrix;
 use crate::problem::{CtlsProblem, Dimensions};
 use crate::rows::SeparableRows;
@@ -221,6 +222,10 @@ pub struct LinearCtls {
     /// The separable statement, when every noise component enters one
     /// equation and `Q` is diagonal.
     rows: Option<SeparableRows>,
+    /// The statement by blocks, when the noise couples small groups of
+    /// equations, many unknowns are local to one group and `Q` is
+    /// diagonal.
+    blocks: Option<Box<LinearBlocks>>,
 }
 
 impl LinearCtls {
@@ -261,14 +266,26 @@ impl LinearCtls {
             }
         }
         q.validate("noise covariance Q", k)?;
-        let rows = match &q {
+        let (rows, blocks) = match &q {
             NoiseMatrix::Diagonal(d) => {
                 let entries: Vec<&[(usize, usize, f64)]> = f.iter().map(|fj| fj.entries()).collect();
-                SeparableRows::new(h.as_ref(), &z, &entries, d)
+                let rows = SeparableRows::new(h.as_ref(), &z, &entries, d);
+                let blocks = match rows {
+                    None => LinearBlocks::of(h.as_ref(), &z, &f, d).map(Box::new),
+                    Some(_) => None,
+                };
+                (rows, blocks)
             }
-            NoiseMatrix::Dense(_) => None,
+            NoiseMatrix::Dense(_) => (None, None),
         };
-        Ok(Self { h, z, f, q, rows })
+        Ok(Self {
+            h,
+            z,
+            f,
+            q,
+            rows,
+            blocks,
+        })
     }
 
     /// The measured `H`.
@@ -359,6 +376,10 @@ impl CtlsProblem for LinearCtls {
 
     fn separable_rows(&self) -> Option<&SeparableRows> {
         self.rows.as_ref()
+    }
+
+    fn coupled_blocks(&self) -> Option<&LinearBlocks> {
+        self.blocks.as_deref()
     }
 
     fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {

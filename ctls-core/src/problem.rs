@@ -87,6 +87,15 @@ pub trait CtlsProblem {
         None
     }
 
+    /// The problem by blocks, when its noise couples the equations of
+    /// small groups only and many unknowns are local to one group:
+    /// [`CtlsSolver::solve`](crate::CtlsSolver::solve) then takes the
+    /// coupled-block path ([`Storage::Blocks`](crate::Storage::Blocks)).
+    /// [`LinearCtls`](crate::LinearCtls) of that shape answers.
+    fn coupled_blocks(&self) -> Option<&crate::LinearBlocks> {
+        None
+    }
+
     /// The values of `B(X)` at the positions of
     /// [`perturbation_pattern`](Self::perturbation_pattern), in its order,
     /// written into a zero-filled `values`. Called only when the problem
@@ -122,5 +131,54 @@ pub trait CtlsProblem {
     /// on `X`, the problem decides where they are evaluated.
     fn frobenius_gram(&self) -> Option<NoiseMatrix> {
         None
+    }
+}
+
+/// A reference states the problem it refers to (so that a
+/// [`CoupledBlockProblem`](crate::CoupledBlockProblem) can hand out its
+/// stored blocks).
+impl<P: CtlsProblem + ?Sized> CtlsProblem for &P {
+    fn dimensions(&self) -> Dimensions {
+        (**self).dimensions()
+    }
+    fn residual(&self, x: &[f64], r: &mut [f64]) {
+        (**self).residual(x, r);
+    }
+    fn jacobian(&self, x: &[f64], jac: MatMut<'_, f64>) {
+        (**self).jacobian(x, jac);
+    }
+    fn perturbation_map(&self, x: &[f64], b: MatMut<'_, f64>) {
+        (**self).perturbation_map(x, b);
+    }
+    fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {
+        (**self).perturbation_pattern()
+    }
+    fn separable_rows(&self) -> Option<&crate::SeparableRows> {
+        (**self).separable_rows()
+    }
+    fn coupled_blocks(&self) -> Option<&crate::LinearBlocks> {
+        (**self).coupled_blocks()
+    }
+    fn perturbation_values(&self, x: &[f64], values: &mut [f64]) {
+        (**self).perturbation_values(x, values);
+    }
+    fn perturbation_map_derivatives(
+        &self,
+        x: &[f64],
+        e: &[f64],
+        lambda: &[f64],
+        be_x: MatMut<'_, f64>,
+        btl_x: MatMut<'_, f64>,
+    ) {
+        (**self).perturbation_map_derivatives(x, e, lambda, be_x, btl_x);
+    }
+    fn lagrangian_hessian(&self, x: &[f64], lambda: &[f64], e: &[f64], hess: MatMut<'_, f64>) {
+        (**self).lagrangian_hessian(x, lambda, e, hess);
+    }
+    fn noise_covariance(&self) -> NoiseMatrix {
+        (**self).noise_covariance()
+    }
+    fn frobenius_gram(&self) -> Option<NoiseMatrix> {
+        (**self).frobenius_gram()
     }
 }

@@ -52,6 +52,51 @@ fn arx_reaches_the_bound_where_least_squares_does_not() {
     assert!(r_ls > 3.0, "LS {r_ls}");
 }
 
+/// 100 experiments of 20 samples sharing the ARX coefficients, each with
+/// an offset of its own (noise coupled within an experiment, the
+/// coupled-block path), 100 runs: θ's 4 unknowns give RL = 400, sd ≈
+/// 0.035 and a band of 1 ± 0.15 (the example, same seeds: 0.939); the
+/// 100 offsets give RL = 10⁴, sd ≈ 0.007, band 1 ± 0.05 (the example:
+/// 0.998). LS is biased on θ (5.07) and 18 % above the bound on the
+/// offsets.
+#[test]
+fn experiments_reach_the_bound_where_least_squares_does_not() {
+    let s = solver();
+    let count = 100;
+    let (mut bound, mut sq_ctls, mut sq_ls) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    for seed in 0..100 {
+        let (noisy, exact, truth) = problems::experiments(count, 0.3, 0.2, seed);
+        let crb = s.cramer_rao_bound_coupled(&exact, &truth).expect("bound");
+        let start = noisy.least_squares();
+        let sol = s.solve_coupled(&noisy, &start).expect("solves");
+        assert!(
+            sol.report.termination.converged(),
+            "seed {seed}: {:?}",
+            sol.report
+        );
+        for (k, range) in [(0, count..count + 4), (1, 0..count)] {
+            for j in range {
+                bound[k] += crb.get(j, j);
+                sq_ctls[k] += (sol.x[j] - truth[j]).powi(2);
+                sq_ls[k] += (start[j] - truth[j]).powi(2);
+            }
+        }
+    }
+    let ratio = |sq: [f64; 2], k: usize| (sq[k] / bound[k]).sqrt();
+    assert!(
+        (ratio(sq_ctls, 0) - 1.0).abs() < 0.15,
+        "CTLS θ {}",
+        ratio(sq_ctls, 0)
+    );
+    assert!(
+        (ratio(sq_ctls, 1) - 1.0).abs() < 0.05,
+        "CTLS offsets {}",
+        ratio(sq_ctls, 1)
+    );
+    assert!(ratio(sq_ls, 0) > 3.0, "LS θ {}", ratio(sq_ls, 0));
+    assert!(ratio(sq_ls, 1) > 1.1, "LS offsets {}", ratio(sq_ls, 1));
+}
+
 /// Linear prediction (Hankel), 200 samples, 200 runs × 4 unknowns: sd ≈
 /// 0.025, band 1 ± 0.12 (the example: 0.957). TLS and LS are far off.
 #[test]

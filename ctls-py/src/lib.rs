@@ -834,9 +834,10 @@ fn solve<'py>(
         "dense" => Storage::Dense,
         "sparse" => Storage::Sparse,
         "separable" => Storage::Separable,
+        "blocks" => Storage::Blocks,
         other => {
             return Err(invalid(format!(
-                "storage: expected one of auto, dense, sparse, separable, got {other:?}"
+                "storage: expected one of auto, dense, sparse, separable, blocks, got {other:?}"
             )));
         }
     };

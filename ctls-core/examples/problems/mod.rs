@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use ctls_core::faer::Mat;
-use ctls_core::{LinearCtls, NoiseMatrix, StructureMatrix};
+use ctls_core::{CoupledBlockProblem, LinearCtls, NoiseMatrix, ParameterLayout, StructureMatrix};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -513,5 +513,187 @@ pub fn line(n: usize, seed: u64) -> Instance {
         noisy: build(&x, &y),
         exact: build(&x0, &y0),
         truth: vec![2.0, 1.0],
+    }
+}
+
+/// Samples per experiment of [`experiments`].
+pub const EXPERIMENT_SAMPLES: usize = 20;
+
+/// Several experiments on one errors-in-variables ARX system
+/// ([`ARX_TRUTH`]), each with an output offset `c_b` of its own: experiment
+/// `b` is a [`LinearCtls`] in `[c_b, θ]` whose samples' noise enters up to
+/// three of its equations and none of another's (`Σ` block diagonal).
+pub struct Experiments {
+    pub layout: ParameterLayout,
+    pub blocks: Vec<LinearCtls>,
+}
+
+impl CoupledBlockProblem for Experiments {
+    type Block<'a> = &'a LinearCtls;
+
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    fn block(&self, b: usize) -> &LinearCtls {
+        &self.blocks[b]
+    }
+}
+
+/// One experiment's regression `y(t) = c + θᵀ[y(t−1) y(t−2) u(t−1) u(t−2)]`
+/// over its `t` samples, `E = [noise of y, noise of u]`.
+fn experiment(y: &[f64], u: &[f64], sigma_y: f64, sigma_u: f64) -> LinearCtls {
+    let t = y.len();
+    let n = t - 2;
+    let h = Mat::from_fn(n, 5, |i, j| match j {
+        0 => 1.0,
+        1 => y[i + 1],
+        2 => y[i],
+        3 => u[i + 1],
+        _ => u[i],
+    });
+    let z: Vec<f64> = (0..n).map(|i| y[i + 2]).collect();
+    let k = 2 * t;
+    // The offset's column is exact; the others are shifts of the signals.
+    let mut f = vec![StructureMatrix::zeros(n, k)];
+    f.extend(StructureMatrix::toeplitz(n, 2, k, 1).expect("in range"));
+    f.extend(StructureMatrix::toeplitz(n, 2, k, t + 1).expect("in range"));
+    f.push(StructureMatrix::shift(n, k, 2).expect("in range"));
+    let f = f.into_iter().map(|m| m.scaled(-1.0)).collect();
+    let q = NoiseMatrix::Diagonal([vec![sigma_y * sigma_y; t], vec![sigma_u * sigma_u; t]].concat());
+    LinearCtls::new(h, z, f, q).expect("a valid experiment")
+}
+
+/// `count` experiments of [`EXPERIMENT_SAMPLES`] samples each, seeded: the
+/// noisy problem, its noise-free twin and the truth `[c_0 … c_{count−1}, θ]`.
+pub fn experiments(
+    count: usize,
+    sigma_y: f64,
+    sigma_u: f64,
+    seed: u64,
+) -> (Experiments, Experiments, Vec<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let t = EXPERIMENT_SAMPLES;
+    let burn = 50;
+    let [a1, a2, b1, b2] = ARX_TRUTH;
+    let (mut noisy, mut exact, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..count {
+        let c = 2.0 * gaussian(&mut rng);
+        let u0: Vec<f64> = (0..t + burn).map(|_| gaussian(&mut rng)).collect();
+        let mut y0 = vec![c / (1.0 - a1 - a2); t + burn];
+        for k in 2..t + burn {
+            y0[k] = c + a1 * y0[k - 1] + a2 * y0[k - 2] + b1 * u0[k - 1] + b2 * u0[k - 2];
+        }
+        let (u0, y0) = (&u0[burn..], &y0[burn..]);
+        let y: Vec<f64> = y0.iter().map(|v| v + sigma_y * gaussian(&mut rng)).collect();
+        let u: Vec<f64> = u0.iter().map(|v| v + sigma_u * gaussian(&mut rng)).collect();
+        noisy.push(experiment(&y, &u, sigma_y, sigma_u));
+        exact.push(experiment(y0, u0, sigma_y, sigma_u));
+        offsets.push(c);
+    }
+    let layout = ParameterLayout::uniform(count, 1, 4);
+    let truth = [offsets, ARX_TRUTH.to_vec()].concat();
+    (
+        Experiments {
+            layout: layout.clone(),
+            blocks: noisy,
+        },
+        Experiments {
+            layout,
+            blocks: exact,
+        },
+        truth,
+    )
+}
+
+impl Experiments {
+    /// The whole problem as one [`LinearCtls`] in `[c_0 … c_{B−1}, θ]`:
+    /// the blocks' equations and noise stacked (what the dense and sparse
+    /// paths solve).
+    pub fn whole(&self) -> LinearCtls {
+        let count = self.blocks.len();
+        let (rows, noise): (Vec<usize>, Vec<usize>) = self
+            .blocks
+            .iter()
+            .map(|b| (b.h().nrows(), b.structure()[0].ncols()))
+            .unzip();
+        let (n, k) = (rows.iter().sum::<usize>(), noise.iter().sum::<usize>());
+        let l = count + 4;
+        let mut h = Mat::zeros(n, l);
+        let mut z = Vec::with_capacity(n);
+        let mut f: Vec<Vec<(usize, usize, f64)>> = vec![Vec::new(); l + 1];
+        let mut q = Vec::with_capacity(k);
+        let (mut r0, mut k0) = (0, 0);
+        for (b, block) in self.blocks.iter().enumerate() {
+            for i in 0..rows[b] {
+                h[(r0 + i, b)] = block.h()[(i, 0)];
+                for j in 0..4 {
+                    h[(r0 + i, count + j)] = block.h()[(i, j + 1)];
+                }
+            }
+            z.extend_from_slice(block.z());
+            // Block column 0 is c_b's, columns 1–4 θ's, column 5 Z's.
+            for (j, m) in block.structure().iter().enumerate() {
+                let target = match j {
+                    0 => b,
+                    5 => l,
+                    j => count + j - 1,
+                };
+                f[target].extend(m.entries().iter().map(|&(i, c, v)| (r0 + i, k0 + c, v)));
+            }
+            let NoiseMatrix::Diagonal(d) = ctls_core::CtlsProblem::noise_covariance(block) else {
+                panic!("the experiments' noise is diagonal");
+            };
+            q.extend(d);
+            r0 += rows[b];
+            k0 += noise[b];
+        }
+        let f = f
+            .into_iter()
+            .map(|e| StructureMatrix::from_triplets(n, k, e).expect("in range"))
+            .collect();
+        LinearCtls::new(h, z, f, NoiseMatrix::Diagonal(q)).expect("a valid stacked problem")
+    }
+
+    /// The least-squares estimate, `O(N)`: `θ` from the regressions with
+    /// each experiment's means removed, then each `c_b` from its
+    /// experiment's mean residual (the LS solution of the whole problem).
+    pub fn least_squares(&self) -> Vec<f64> {
+        let (mut ata, mut atb) = ([[0.0; 4]; 4], [0.0; 4]);
+        let mut means = Vec::with_capacity(self.blocks.len());
+        for block in &self.blocks {
+            let (h, z) = (block.h(), block.z());
+            let n = z.len() as f64;
+            let mut m = [0.0; 5];
+            for i in 0..z.len() {
+                for j in 0..4 {
+                    m[j] += h[(i, j + 1)] / n;
+                }
+                m[4] += z[i] / n;
+            }
+            for i in 0..z.len() {
+                let phi: Vec<f64> = (0..4).map(|j| h[(i, j + 1)] - m[j]).collect();
+                for a in 0..4 {
+                    for b in 0..4 {
+                        ata[a][b] += phi[a] * phi[b];
+                    }
+                    atb[a] += phi[a] * (z[i] - m[4]);
+                }
+            }
+            means.push(m);
+        }
+        let a = Mat::from_fn(4, 4, |i, j| ata[i][j]);
+        let rhs = Mat::from_fn(4, 1, |i, _| atb[i]);
+        let theta = ctls_core::faer::prelude::Solve::solve(
+            &a.llt(ctls_core::faer::Side::Lower)
+                .expect("informative regressors"),
+            &rhs,
+        );
+        let mut x: Vec<f64> = means
+            .iter()
+            .map(|m| m[4] - (0..4).map(|j| theta[(j, 0)] * m[j]).sum::<f64>())
+            .collect();
+        x.extend((0..4).map(|j| theta[(j, 0)]));
+        x
     }
 }

@@ -50,13 +50,16 @@ macro_rules! with_size {
 
 pub(crate) mod arrowhead;
 pub(crate) mod assembly;
+pub(crate) mod coupled;
 pub(crate) mod objective;
 pub(crate) mod options;
 pub(crate) mod sparse;
 pub(crate) mod system;
 
+use crate::coupled::CoupledBlockProblem;
 use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
+use crate::linear_blocks::LinearBlocks;
 use crate::noise::{NoiseMatrix, WeightOp, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::rows::SeparableRows;
@@ -64,6 +67,7 @@ use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
 pub use arrowhead::Workspace;
 use assembly::RowTarget;
+use coupled::CoupledObjective;
 use objective::{DenseObjective, Objective, SeparableObjective};
 pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination};
 use sparse::SparseObjective;
@@ -105,6 +109,11 @@ impl CtlsSolver {
             }
             return Ok(solution);
         }
+        if let Some(blocks) = self.block_statement(problem)? {
+            check_len("starting point", problem.dimensions().parameters, x0.len())?;
+            let solution = self.solve_coupled(blocks, &blocks.to_blocks(x0))?;
+            return Ok(blocks.solution_from_blocks(solution));
+        }
         let ws = &mut Workspace::new();
         match general_objective(problem, &self.options, Use::Minimise)? {
             General::Dense(mut obj) => minimize(&mut obj, x0, &self.options, ws),
@@ -118,6 +127,9 @@ impl CtlsSolver {
     pub fn storage_for<P: CtlsProblem + ?Sized>(&self, problem: &P) -> Result<Storage> {
         if self.separable_statement(problem)?.is_some() {
             return Ok(Storage::Separable);
+        }
+        if self.block_statement(problem)?.is_some() {
+            return Ok(Storage::Blocks);
         }
         Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
             General::Dense(_) => Storage::Dense,
@@ -156,6 +168,96 @@ impl CtlsSolver {
 }
 
 impl CtlsSolver {
+    /// Minimises the CTLS cost of a problem whose noise couples the
+    /// equations of one local block only (with a fresh [`Workspace`]):
+    /// each block's cost, gradient and exact Hessian by the general
+    /// formulas on its own equations, summed into the block-arrowhead
+    /// system and solved by a Schur complement on the shared unknowns
+    /// ([`SolverOptions::linear_solver`] decides, as on the separable
+    /// path).
+    pub fn solve_coupled<P: CoupledBlockProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x0: &[f64],
+    ) -> Result<Solution> {
+        self.solve_coupled_in(problem, x0, &mut Workspace::new())
+    }
+
+    /// [`solve_coupled`](Self::solve_coupled) with the memory of earlier
+    /// solves.
+    pub fn solve_coupled_in<P: CoupledBlockProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x0: &[f64],
+        workspace: &mut Workspace,
+    ) -> Result<Solution> {
+        check_len("starting point", problem.layout().len(), x0.len())?;
+        check_finite("starting point", x0)?;
+        let weighting = self.options.weighting;
+        if self.options.linear_solver.schur_for(problem.layout()) {
+            let mut obj = CoupledObjective::<P, ArrowheadSystem>::new(problem, weighting, Use::Minimise)?;
+            minimize(&mut obj, x0, &self.options, workspace)
+        } else {
+            let mut obj = CoupledObjective::<P, DenseSystem>::new(problem, weighting, Use::Minimise)?;
+            minimize(&mut obj, x0, &self.options, workspace)
+        }
+    }
+
+    /// The first-order covariance at `x` of a [`CoupledBlockProblem`]
+    /// under this solver's weighting.
+    pub fn covariance_coupled<P: CoupledBlockProblem + ?Sized>(
+        &self,
+        problem: &P,
+        x: &[f64],
+    ) -> Result<Covariance> {
+        check_len("point", problem.layout().len(), x.len())?;
+        check_finite("point", x)?;
+        let ws = &mut Workspace::new();
+        let weighting = self.options.weighting;
+        let covariance = if self.options.linear_solver.schur_for(problem.layout()) {
+            let mut obj = CoupledObjective::<P, ArrowheadSystem>::new(problem, weighting, Use::Evaluate)?;
+            covariance_at(&mut obj, x, weighting, None, ws)
+        } else {
+            let mut obj = CoupledObjective::<P, DenseSystem>::new(problem, weighting, Use::Evaluate)?;
+            covariance_at(&mut obj, x, weighting, None, ws)
+        };
+        Ok(covariance?)
+    }
+
+    /// [`cramer_rao_bound`](Self::cramer_rao_bound) for a
+    /// [`CoupledBlockProblem`] (its blocks stated on the noise-free data).
+    pub fn cramer_rao_bound_coupled<P: CoupledBlockProblem + ?Sized>(
+        &self,
+        noise_free: &P,
+        truth: &[f64],
+    ) -> Result<Covariance> {
+        self.maximum_likelihood().covariance_coupled(noise_free, truth)
+    }
+
+    /// This solver with the maximum-likelihood weighting (what a bound is
+    /// evaluated under).
+    fn maximum_likelihood(&self) -> Self {
+        let mut ml = self.clone();
+        ml.options.weighting = Weighting::MaximumLikelihood;
+        ml
+    }
+
+    /// The problem's statement by blocks, if the options take it.
+    fn block_statement<'p, P: CtlsProblem + ?Sized>(
+        &self,
+        problem: &'p P,
+    ) -> Result<Option<&'p LinearBlocks>> {
+        match (self.options.storage, problem.coupled_blocks()) {
+            (Storage::Auto | Storage::Blocks, Some(blocks)) => Ok(Some(blocks)),
+            (Storage::Blocks, None) => Err(CtlsError::InvalidOption {
+                option: "storage",
+                reason: "the block path needs a problem with a statement by blocks (a LinearCtls whose noise couples \
+                         small groups of equations and many of whose unknowns are local to one group)",
+            }),
+            _ => Ok(None),
+        }
+    }
+
     /// The problem's separable statement, if the options take it.
     fn separable_statement<'p, P: CtlsProblem + ?Sized>(
         &self,
@@ -183,6 +285,10 @@ impl CtlsSolver {
         if let Some(rows) = self.separable_statement(problem)? {
             return self.covariance_separable(rows, x);
         }
+        if let Some(blocks) = self.block_statement(problem)? {
+            let c = self.covariance_coupled(blocks, &blocks.to_blocks(x))?;
+            return Ok(blocks.covariance_from_blocks(&c));
+        }
         let ws = &mut Workspace::new();
         let weighting = self.options.weighting;
         Ok(match general_objective(problem, &self.options, Use::Evaluate)? {
@@ -204,9 +310,7 @@ impl CtlsSolver {
         noise_free: &P,
         truth: &[f64],
     ) -> Result<Covariance> {
-        let mut ml = self.clone();
-        ml.options.weighting = Weighting::MaximumLikelihood;
-        ml.covariance(noise_free, truth)
+        self.maximum_likelihood().covariance(noise_free, truth)
     }
 
     /// [`cramer_rao_bound`](Self::cramer_rao_bound) for a separable
@@ -216,9 +320,7 @@ impl CtlsSolver {
         noise_free: &P,
         truth: &[f64],
     ) -> Result<Covariance> {
-        let mut ml = self.clone();
-        ml.options.weighting = Weighting::MaximumLikelihood;
-        ml.covariance_separable(noise_free, truth)
+        self.maximum_likelihood().covariance_separable(noise_free, truth)
     }
 
     /// The first-order covariance at `x` for a separable problem. For a
@@ -357,7 +459,7 @@ pub(crate) fn general_objective<'p, P: CtlsProblem + ?Sized>(
     let wanted = match opts.storage {
         Storage::Dense | Storage::Separable => false,
         Storage::Sparse => true,
-        Storage::Auto => d.equations >= Storage::SPARSE_FROM,
+        Storage::Auto | Storage::Blocks => d.equations >= Storage::SPARSE_FROM,
     };
     let pattern = if wanted {
         problem.perturbation_pattern()

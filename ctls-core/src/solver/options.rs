@@ -54,7 +54,8 @@ impl LinearSolver {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Storage {
     /// Separable when the problem has a separable statement and the
-    /// weighting is maximum likelihood; else sparse when the problem
+    /// weighting is maximum likelihood; else by blocks when it has a
+    /// statement by blocks; else sparse when the problem
     /// states the pattern of `B`
     /// ([`CtlsProblem::perturbation_pattern`](crate::CtlsProblem::perturbation_pattern)),
     /// `W` (and `Q`, for the sandwich covariance) are diagonal and there
@@ -74,6 +75,15 @@ pub enum Storage {
     /// maximum-likelihood weighting when the problem has one; an error
     /// for a problem without one or for another weighting.
     Separable,
+    /// The problem's statement by blocks
+    /// ([`CtlsProblem::coupled_blocks`](crate::CtlsProblem::coupled_blocks)):
+    /// its noise couples the equations of small groups only and many
+    /// unknowns are local to one group, so the normal equations are
+    /// block-arrowhead (the coupled-block path,
+    /// [`CtlsSolver::solve_coupled`](crate::CtlsSolver::solve_coupled)).
+    /// `Auto` takes it when the problem has one and no separable
+    /// statement; an error for a problem without one.
+    Blocks,
 }
 
 impl Storage {

@@ -126,7 +126,7 @@ impl DenseSystem {
 
     /// `A_ij` from the lower triangle.
     #[inline]
-    fn at(&self, i: usize, j: usize) -> f64 {
+    pub(crate) fn at(&self, i: usize, j: usize) -> f64 {
         self.a[i.max(j) + i.min(j) * self.n]
     }
 

@@ -76,7 +76,9 @@ def solve(
     noise covariance: ``None`` (identity), a vector (its diagonal) or a
     (K, K) matrix. ``x0`` is the start (default: the least-squares
     solution). ``storage`` forces a path (``"dense"``, ``"sparse"``,
-    ``"separable"``; default ``"auto"``). Raises ``ValueError`` naming the
+    ``"separable"``, ``"blocks"``: the last for noise that couples small
+    groups of equations with many unknowns local to one group; default
+    ``"auto"``). Raises ``ValueError`` naming the
     argument that is wrong.
     """
     h = float_array("H", H, (None, None))
