@@ -142,3 +142,43 @@ def test_views_and_integer_arrays_are_accepted():
     np.testing.assert_array_equal(a.x, b.x)
     s = ctls.solve(np.array([[1], [2], [3]]), np.array([2, 4, 6]), unstructured(3, 1))
     np.testing.assert_allclose(s.x, [2.0], rtol=1e-12)
+
+
+def offsets(groups, seed):
+    """`groups` groups of three points on y = c_g + 2x, each point noisy in
+    x and y and each group sharing one more noise term (a reading common to
+    its three y values): the noise couples each group's equations only, and
+    every c_g is local to its group."""
+    rng = np.random.default_rng(seed)
+    n, l = 3 * groups, groups + 1
+    x0 = rng.uniform(0, 5, size=n)
+    c = rng.normal(size=groups)
+    g = np.repeat(np.arange(groups), 3)
+    y = c[g] + 2.0 * x0 + 0.05 * rng.normal(size=n) + np.repeat(0.05 * rng.normal(size=groups), 3)
+    x = x0 + 0.05 * rng.normal(size=n)
+    h = np.zeros((n, l))
+    h[np.arange(n), g] = 1.0
+    h[:, -1] = x
+    k = 2 * n + groups
+    zero = sp.csr_matrix((n, k))
+    fx = -sp.csr_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, k))
+    rows = np.concatenate([np.arange(n), np.arange(n)])
+    cols = np.concatenate([n + np.arange(n), 2 * n + g])
+    fz = -sp.csr_matrix((np.ones(2 * n), (rows, cols)), shape=(n, k))
+    return h, y, [zero] * groups + [fx, fz], np.full(k, 0.05**2)
+
+
+def test_noise_coupled_within_groups_takes_the_block_path_and_agrees():
+    h, z, f, q = offsets(40, 5)
+    blocks = ctls.solve(h, z, f, Q=q, storage="blocks")
+    auto = ctls.solve(h, z, f, Q=q)
+    sparse = ctls.solve(h, z, f, Q=q, storage="sparse")
+    assert blocks.converged and sparse.converged
+    np.testing.assert_allclose(blocks.x, sparse.x, rtol=1e-9)
+    np.testing.assert_allclose(auto.x, sparse.x, rtol=1e-9)
+    np.testing.assert_allclose(blocks.covariance, sparse.covariance, rtol=1e-8, atol=1e-14)
+    assert abs(blocks.x[-1] - 2.0) < 0.05
+    # Too few local unknowns for the block path: it is refused by name.
+    h, z, f, q = offsets(5, 5)
+    with pytest.raises(ValueError, match="statement by blocks"):
+        ctls.solve(h, z, f, Q=q, storage="blocks")
