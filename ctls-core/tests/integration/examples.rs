@@ -10,8 +10,7 @@
 //! plus the first-order theory's own error at that size (what the
 //! examples measure at larger `R`).
 
-#[path = "../examples/problems/mod.rs"]
-mod problems;
+use crate::problems;
 
 use ctls_core::{CtlsSolver, SolverOptions, Weighting, check_derivatives, check_separable_derivatives};
 

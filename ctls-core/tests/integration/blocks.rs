@@ -1,9 +1,7 @@
 //! Rows stated a block at a time against the same rows stated one at a
 //! time: the same numbers to the bit, and broken block statements reported.
 
-mod common;
-
-use common::*;
+use crate::common::{self, *};
 use ctls_core::{
     BlockProblem, Breakdown, CtlsError, LinearSolver, ParameterLayout, RowWriter, SeparableProblem,
     Weighting, check_block_rows,

@@ -3,9 +3,7 @@
 //! maps, under both weightings; and the errors of a badly stated
 //! structure.
 
-mod common;
-
-use common::*;
+use crate::common::{self, *};
 use ctls_core::faer::Mat;
 use ctls_core::{
     CtlsError, CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, Storage, StructureMatrix, Weighting,

@@ -1,9 +1,7 @@
 //! The linearisation of a separable problem: its rows against the inner
 //! problem's, and its solve against the normal equations formed directly.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use ctls_core::faer::Mat;
 use ctls_core::faer::linalg::solvers::Solve;
 use ctls_core::{

@@ -4,9 +4,7 @@
 //! the separable and the dense derivations must also agree with each
 //! other).
 
-mod common;
-
-use common::*;
+use crate::common::{self, *};
 use ctls_core::{DenseView, Weighting, check_derivatives, check_separable_derivatives};
 use proptest::prelude::*;
 

@@ -2,8 +2,7 @@
 //! against the dense and sparse paths on the same problem stated whole,
 //! and its input errors.
 
-#[path = "../examples/problems/mod.rs"]
-mod problems;
+use crate::problems;
 
 use ctls_core::{
     CoupledBlockProblem, CtlsError, CtlsSolver, LinearCtls, LinearSolver, ParameterLayout, SolverOptions,

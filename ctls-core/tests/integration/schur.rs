@@ -1,9 +1,7 @@
 //! The block (Schur complement) path against the dense path on random
 //! separable problems with local blocks and shared unknowns.
 
-mod common;
-
-use common::*;
+use crate::common::{self, *};
 use ctls_core::{CtlsSolver, LinearSolver, SolverOptions, Weighting};
 use proptest::prelude::*;
 

@@ -4,9 +4,7 @@
 //! that matches its Monte Carlo spread; and a solver that never returns a
 //! NaN from a poor start.
 
-mod common;
-
-use common::*;
+use crate::common::{self, *};
 use ctls_core::faer::Mat;
 use ctls_core::{CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, StructureMatrix, Termination};
 use proptest::prelude::*;
