@@ -1,5 +1,5 @@
 //! Cross-crate integration tests of the ctls workspace; the tests live in
-//! `tests/tests/`. The README's Rust examples are compiled and run as
+//! `tests/tests/radar/` (one binary). The README's Rust examples are compiled and run as
 //! doc-tests of this crate.
 
 #[doc = include_str!("../../README.md")]
