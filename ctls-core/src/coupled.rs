@@ -24,6 +24,8 @@
 //! separable path.
 
 use crate::layout::ParameterLayout;
+use crate::linear::LinearBlocks;
+use crate::linear::LinearCtls;
 use crate::problem::CtlsProblem;
 
 /// A CTLS problem whose equations and noise components group by local
@@ -97,4 +99,18 @@ pub trait CoupledBlockProblem {
     /// Block `b`'s equations as a CTLS problem over its unknowns followed
     /// by the shared ones.
     fn block(&self, b: usize) -> Self::Block<'_>;
+}
+
+/// A [`LinearCtls`] stated by its groups
+/// ([`CtlsProblem::coupled_blocks`]) is one.
+impl CoupledBlockProblem for LinearBlocks {
+    type Block<'a> = &'a LinearCtls;
+
+    fn layout(&self) -> &ParameterLayout {
+        LinearBlocks::layout(self)
+    }
+
+    fn block(&self, b: usize) -> &LinearCtls {
+        LinearBlocks::block(self, b)
+    }
 }

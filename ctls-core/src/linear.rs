@@ -1,13 +1,11 @@
 //! The classical CTLS problem: constant `H` and `Z`, explicit `F₁ … F_{L+1}`.
 
 use faer::linalg::solvers::SolveLstsq;
-use faer::reborrow::ReborrowMut;
-use faer::{Mat, MatMut, MatRef};
+use faer::{Mat, MatRef};
 
 use crate::error::{CtlsError, Result, check_finite, check_len};
-use crate::linear_blocks::LinearBlocks;
+use crate::layout::ParameterLayout;
 use crate::noise::NoiseMatrix;
-use crate::problem::{CtlsProblem, Dimensions};
 use crate::rows::SeparableRows;
 
 /// A sparse `N × K` structure matrix `Fⱼ`, stored as its non-zero entries.
@@ -215,17 +213,17 @@ impl StructureMatrix {
 /// ```
 #[derive(Debug, Clone)]
 pub struct LinearCtls {
-    h: Mat<f64>,
-    z: Vec<f64>,
-    f: Vec<StructureMatrix>,
-    q: NoiseMatrix,
+    pub(crate) h: Mat<f64>,
+    pub(crate) z: Vec<f64>,
+    pub(crate) f: Vec<StructureMatrix>,
+    pub(crate) q: NoiseMatrix,
     /// The separable statement, when every noise component enters one
     /// equation and `Q` is diagonal.
-    rows: Option<SeparableRows>,
+    pub(crate) rows: Option<SeparableRows>,
     /// The statement by blocks, when the noise couples small groups of
     /// equations, many unknowns are local to one group and `Q` is
     /// diagonal.
-    blocks: Option<Box<LinearBlocks>>,
+    pub(crate) blocks: Option<Box<LinearBlocks>>,
 }
 
 impl LinearCtls {
@@ -337,124 +335,20 @@ impl LinearCtls {
     }
 }
 
-impl CtlsProblem for LinearCtls {
-    fn dimensions(&self) -> Dimensions {
-        Dimensions {
-            equations: self.h.nrows(),
-            parameters: self.h.ncols(),
-            noise: self.q.dim(),
-        }
-    }
-
-    fn residual(&self, x: &[f64], r: &mut [f64]) {
-        // Column by column: each rᵢ sums hᵢⱼxⱼ in the order of j.
-        r.fill(0.0);
-        for (j, &xj) in x.iter().enumerate() {
-            let col = self.h.col(j);
-            for (i, ri) in r.iter_mut().enumerate() {
-                *ri += col[i] * xj;
-            }
-        }
-        for (ri, zi) in r.iter_mut().zip(&self.z) {
-            *ri -= zi;
-        }
-    }
-
-    fn jacobian(&self, _x: &[f64], mut jac: MatMut<'_, f64>) {
-        jac.copy_from(&self.h);
-    }
-
-    fn perturbation_map(&self, x: &[f64], mut b: MatMut<'_, f64>) {
-        let l = x.len();
-        for (j, fj) in self.f.iter().enumerate() {
-            let coef = if j < l { x[j] } else { -1.0 };
-            for &(r, c, v) in fj.entries() {
-                b[(r, c)] += coef * v;
-            }
-        }
-    }
-
-    fn separable_rows(&self) -> Option<&SeparableRows> {
-        self.rows.as_ref()
-    }
-
-    fn coupled_blocks(&self) -> Option<&LinearBlocks> {
-        self.blocks.as_deref()
-    }
-
-    fn perturbation_pattern(&self) -> Option<Vec<(usize, usize)>> {
-        Some(
-            self.f
-                .iter()
-                .flat_map(|fj| fj.entries().iter().map(|&(r, c, _)| (r, c)))
-                .collect(),
-        )
-    }
-
-    fn perturbation_values(&self, x: &[f64], values: &mut [f64]) {
-        let l = x.len();
-        let mut out = values.iter_mut();
-        for (j, fj) in self.f.iter().enumerate() {
-            let coef = if j < l { x[j] } else { -1.0 };
-            for (&(_, _, v), slot) in fj.entries().iter().zip(&mut out) {
-                *slot = coef * v;
-            }
-        }
-    }
-
-    fn perturbation_map_derivatives(
-        &self,
-        x: &[f64],
-        e: &[f64],
-        lambda: &[f64],
-        mut be_x: MatMut<'_, f64>,
-        mut btl_x: MatMut<'_, f64>,
-    ) {
-        for i in 0..x.len() {
-            let mut col_n = be_x.rb_mut().col_mut(i);
-            col_n.fill(0.0);
-            for &(row, c, f) in self.f[i].entries() {
-                col_n[row] += f * e[c];
-            }
-            let mut col_k = btl_x.rb_mut().col_mut(i);
-            col_k.fill(0.0);
-            for &(row, c, f) in self.f[i].entries() {
-                col_k[c] += f * lambda[row];
-            }
-        }
-    }
-
-    fn lagrangian_hessian(&self, _x: &[f64], _lambda: &[f64], _e: &[f64], _hess: MatMut<'_, f64>) {
-        // r is linear and B affine in X: no curvature.
-    }
-
-    fn noise_covariance(&self) -> NoiseMatrix {
-        self.q.clone()
-    }
-
-    fn frobenius_gram(&self) -> Option<NoiseMatrix> {
-        let k = self.q.dim();
-        let mut g = Mat::<f64>::zeros(k, k);
-        let mut diagonal = true;
-        for fj in &self.f {
-            // Group the entries of Fⱼ by row: (FⱼᵀFⱼ)_{ab} = Σ_r F(r,a) F(r,b).
-            let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); fj.nrows()];
-            for &(r, c, v) in fj.entries() {
-                by_row[r].push((c, v));
-            }
-            for row in &by_row {
-                for &(a, va) in row {
-                    for &(b, vb) in row {
-                        g[(a, b)] += va * vb;
-                        diagonal &= a == b;
-                    }
-                }
-            }
-        }
-        Some(if diagonal {
-            NoiseMatrix::Diagonal((0..k).map(|i| g[(i, i)]).collect())
-        } else {
-            NoiseMatrix::Dense(g)
-        })
-    }
+/// A [`LinearCtls`] restated by its groups: one [`LinearCtls`] per group
+/// over the group's local unknowns followed by the shared ones (built and
+/// used in `linear_blocks.rs`).
+#[derive(Debug, Clone)]
+pub struct LinearBlocks {
+    pub(crate) layout: ParameterLayout,
+    pub(crate) blocks: Vec<LinearCtls>,
+    /// The original index of each unknown of the block statement.
+    pub(crate) order: Vec<usize>,
+    /// The block statement's index of each original unknown.
+    pub(crate) position: Vec<usize>,
+    /// The original index of each noise component of the block
+    /// statement (the blocks' components, concatenated).
+    pub(crate) noise: Vec<usize>,
+    /// The original number of noise components.
+    pub(crate) k: usize,
 }

@@ -9,30 +9,12 @@
 //! them (`O(L³)` per iteration on the sparse path), while by blocks they
 //! are block-arrowhead and the solve is linear in the number of groups.
 
-use crate::coupled::CoupledBlockProblem;
 use crate::covariance::Covariance;
 use crate::layout::ParameterLayout;
-use crate::linear::{LinearCtls, StructureMatrix};
+use crate::linear::{LinearBlocks, LinearCtls, StructureMatrix};
 use crate::noise::NoiseMatrix;
 use crate::solver::Solution;
 use faer::{Mat, MatRef};
-
-/// A [`LinearCtls`] restated by its groups: one [`LinearCtls`] per group
-/// over the group's local unknowns followed by the shared ones.
-#[derive(Debug, Clone)]
-pub struct LinearBlocks {
-    layout: ParameterLayout,
-    blocks: Vec<LinearCtls>,
-    /// The original index of each unknown of the block statement.
-    order: Vec<usize>,
-    /// The block statement's index of each original unknown.
-    position: Vec<usize>,
-    /// The original index of each noise component of the block
-    /// statement (the blocks' components, concatenated).
-    noise: Vec<usize>,
-    /// The original number of noise components.
-    k: usize,
-}
 
 impl LinearBlocks {
     /// Unknowns local to some group needed before the block path pays
@@ -162,6 +144,17 @@ impl LinearBlocks {
         })
     }
 
+    /// The block statement's layout: each group's local unknowns, then
+    /// the shared ones.
+    pub fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    /// Group `b`'s equations over its local unknowns and the shared ones.
+    pub fn block(&self, b: usize) -> &LinearCtls {
+        &self.blocks[b]
+    }
+
     /// Original unknowns in the block statement's order.
     pub fn to_blocks(&self, x: &[f64]) -> Vec<f64> {
         self.order.iter().map(|&j| x[j]).collect()
@@ -190,18 +183,6 @@ impl LinearBlocks {
     /// A covariance of the block statement in the original unknowns.
     pub(crate) fn covariance_from_blocks(&self, c: &Covariance) -> Covariance {
         c.restrict(&self.position)
-    }
-}
-
-impl CoupledBlockProblem for LinearBlocks {
-    type Block<'a> = &'a LinearCtls;
-
-    fn layout(&self) -> &ParameterLayout {
-        &self.layout
-    }
-
-    fn block(&self, b: usize) -> &LinearCtls {
-        &self.blocks[b]
     }
 }
 

@@ -8,10 +8,9 @@ use crate::error::{Breakdown, CtlsError, Result};
 use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
 use crate::problem::CtlsProblem;
-use crate::solver::objective::{DenseObjective, Objective};
+use crate::solver::objective::{DenseObjective, Objective, Use, dense_objective};
 use crate::solver::options::Curvature;
 use crate::solver::system::{BlockPlace, DenseSystem, NormalSystem};
-use crate::solver::{Use, dense_objective};
 
 /// Scratch of one block's pass: its unknowns gathered, its gradient and
 /// Gauss–Newton diagonal, its dense system, and the parts scattered from

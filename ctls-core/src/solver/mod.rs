@@ -59,8 +59,8 @@ pub(crate) mod system;
 use crate::coupled::CoupledBlockProblem;
 use crate::covariance::{Covariance, CovarianceError};
 use crate::error::{Breakdown, CtlsError, Result, check_finite, check_len};
-use crate::linear_blocks::LinearBlocks;
-use crate::noise::{NoiseMatrix, WeightOp, Weighting, check_positive_diagonal};
+use crate::linear::LinearBlocks;
+use crate::noise::{NoiseMatrix, Weighting, check_positive_diagonal};
 use crate::problem::CtlsProblem;
 use crate::rows::SeparableRows;
 use crate::separable::{SeparableProblem, validate_rows};
@@ -69,6 +69,7 @@ pub use arrowhead::Workspace;
 use assembly::RowTarget;
 use coupled::CoupledObjective;
 use objective::{DenseObjective, Objective, SeparableObjective};
+pub(crate) use objective::{Use, dense_objective};
 pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination};
 use sparse::SparseObjective;
 use system::{DenseSystem, NormalSystem};
@@ -371,45 +372,6 @@ fn layout_error(e: CtlsError) -> CtlsError {
         },
         other => other,
     }
-}
-
-/// What an objective is built for: a minimisation needs at least as many
-/// equations as unknowns, an evaluation (cost, covariance, check) does
-/// not.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Use {
-    Minimise,
-    Evaluate,
-}
-
-pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
-    problem: &P,
-    weighting: Weighting,
-    purpose: Use,
-) -> Result<DenseObjective<'_, P>> {
-    let d = problem.dimensions();
-    if purpose == Use::Minimise && d.equations < d.parameters {
-        return Err(CtlsError::NotIdentifiable {
-            equations: d.equations,
-            unknowns: d.parameters,
-        });
-    }
-    let q = problem.noise_covariance();
-    q.validate("noise covariance Q", d.noise)?;
-    let (w, q_op) = match weighting {
-        Weighting::MaximumLikelihood => (WeightOp::from_matrix(&q), None),
-        Weighting::Frobenius => {
-            let g = problem.frobenius_gram().ok_or(CtlsError::WeightingUnavailable {
-                weighting: weighting.name(),
-            })?;
-            g.validate("Frobenius Gram matrix G", d.noise)?;
-            (
-                WeightOp::inverse_of(&g, "Frobenius Gram matrix G")?,
-                Some(WeightOp::from_matrix(&q)),
-            )
-        }
-    };
-    Ok(DenseObjective::new(problem, w, q_op))
 }
 
 /// The objective of a general problem, dense or sparse (built once per

@@ -13,9 +13,9 @@
 use faer::linalg::solvers::{Llt, Solve};
 use faer::{Mat, Side};
 
-use crate::error::Breakdown;
+use crate::error::{Breakdown, CtlsError, Result};
 use crate::layout::ParameterLayout;
-use crate::noise::WeightOp;
+use crate::noise::{WeightOp, Weighting};
 use crate::problem::CtlsProblem;
 use crate::row::Order;
 use crate::separable::{BlockProblem, SeparableProblem};
@@ -105,6 +105,45 @@ fn finite_or(v: f64, b: Breakdown) -> Result<f64, Breakdown> {
 
 // ---------------------------------------------------------------------------
 // General dense problems.
+
+/// What an objective is built for: a minimisation needs at least as many
+/// equations as unknowns, an evaluation (cost, covariance, check) does
+/// not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Use {
+    Minimise,
+    Evaluate,
+}
+
+pub(crate) fn dense_objective<P: CtlsProblem + ?Sized>(
+    problem: &P,
+    weighting: Weighting,
+    purpose: Use,
+) -> Result<DenseObjective<'_, P>> {
+    let d = problem.dimensions();
+    if purpose == Use::Minimise && d.equations < d.parameters {
+        return Err(CtlsError::NotIdentifiable {
+            equations: d.equations,
+            unknowns: d.parameters,
+        });
+    }
+    let q = problem.noise_covariance();
+    q.validate("noise covariance Q", d.noise)?;
+    let (w, q_op) = match weighting {
+        Weighting::MaximumLikelihood => (WeightOp::from_matrix(&q), None),
+        Weighting::Frobenius => {
+            let g = problem.frobenius_gram().ok_or(CtlsError::WeightingUnavailable {
+                weighting: weighting.name(),
+            })?;
+            g.validate("Frobenius Gram matrix G", d.noise)?;
+            (
+                WeightOp::inverse_of(&g, "Frobenius Gram matrix G")?,
+                Some(WeightOp::from_matrix(&q)),
+            )
+        }
+    };
+    Ok(DenseObjective::new(problem, w, q_op))
+}
 
 /// The CTLS cost of a general [`CtlsProblem`], `O(N²K + N³)` per
 /// evaluation.
