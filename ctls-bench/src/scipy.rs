@@ -27,7 +27,7 @@ pub struct ScipyConfig {
     pub cases: usize,
     /// Rounds of each measurement; medians are reported.
     pub rounds: usize,
-    /// Also the P = 1000 and P = 5000 cases.
+    /// Also the P = 100, 1000, 5000 and 10 000 cases (M = 10).
     pub large: bool,
     /// Also count instructions (callgrind, whole process, one thread) on
     /// the first [`COUNTED_CASES`] paper cases, by stage.
@@ -257,7 +257,8 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
         );
     }
     if cfg.large {
-        for targets in [1000usize, 5000] {
+        let (mut per_target, mut instructions) = (Vec::new(), Vec::new());
+        for targets in [100usize, 1000, 5000, 10_000] {
             let sc = Scenario::random(
                 &RandomScenario {
                     targets,
@@ -276,9 +277,13 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                 let (t, p) = run_scipy(&py, &script, &path)?;
                 st.push(t[0]);
                 sp = p;
-                let (s, p) = run_cli(&cli, &path, None)?;
-                ot.push(s);
-                op = p;
+                // A single process of tens of milliseconds: three per round,
+                // so that one disturbed start does not make the median.
+                for _ in 0..3 {
+                    let (s, p) = run_cli(&cli, &path, None)?;
+                    ot.push(s);
+                    op = p;
+                }
             }
             let (s, o) = (median(&mut st), median(&mut ot));
             let _ = writeln!(
@@ -288,6 +293,40 @@ pub fn run(cfg: &ScipyConfig) -> BoxResult<String> {
                 1e3 * o,
                 s / o,
                 largest_difference(&sp, &op)
+            );
+            per_target.push((targets, o / targets as f64));
+            if cfg.instructions
+                && let Some((total, _)) = count_instructions(&cli, &path, &work.join("callgrind-large.out"))?
+            {
+                instructions.push((targets, total as f64 / targets as f64));
+            }
+        }
+        let (lo, hi) = per_target
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &(_, v)| (a.min(v), b.max(v)));
+        let list: Vec<String> = per_target
+            .iter()
+            .map(|&(p, v)| format!("{:.1} µs at P = {p}", 1e6 * v))
+            .collect();
+        let _ = writeln!(
+            md,
+            "\nctls-radar's whole-process time per target: {}; the largest over the smallest {:.2}×.",
+            list.join(", "),
+            hi / lo
+        );
+        if !instructions.is_empty() {
+            let (lo, hi) = instructions
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &(_, v)| (a.min(v), b.max(v)));
+            let list: Vec<String> = instructions
+                .iter()
+                .map(|&(p, v)| format!("{:.0}k at P = {p}", v / 1e3))
+                .collect();
+            let _ = writeln!(
+                md,
+                "Its instructions per target (callgrind, whole process): {}; the largest over the smallest {:.2}×.",
+                list.join(", "),
+                hi / lo
             );
         }
     }
