@@ -9,8 +9,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 mod topython;
 
 use ctls_core::{
-    CtlsSolver, LinearCtls, NoiseMatrix, SolverOptions, Storage, StructureMatrix, Termination, Weighting,
-    Workspace,
+    CoupledBlockProblem, CtlsSolver, LinearCtls, NoiseMatrix, ParameterLayout, SolverOptions, Storage,
+    StructureMatrix, Termination, Weighting, Workspace,
 };
 use ctls_radar::command::{
     self, CommandError, CommandErrorKind, Estimator, LocateResult, LocateSettings, Locator, LossKind,
@@ -789,44 +789,54 @@ fn termination_name(t: Termination) -> String {
     }
 }
 
-/// solve(H, z, F, ...) -> dict: the classical CTLS problem
-/// `(H + [F₁E … F_LE]) X = Z + F_{L+1}E`, `E ~ N(0, Q)`.
-#[pyfunction]
-#[pyo3(signature = (h, z, f, q_diagonal=None, q_dense=None, x0=None, weighting="ml", storage="auto",
-    max_iterations=None, covariance=true))]
-fn solve<'py>(
-    py: Python<'py>,
-    h: PyReadonlyArray2<'py, f64>,
-    z: PyReadonlyArray1<'py, f64>,
-    f: Vec<Triplets<'py>>,
-    q_diagonal: Option<PyReadonlyArray1<'py, f64>>,
-    q_dense: Option<PyReadonlyArray2<'py, f64>>,
-    x0: Option<PyReadonlyArray1<'py, f64>>,
-    weighting: &str,
-    storage: &str,
-    max_iterations: Option<usize>,
-    covariance: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    let (hs, l) = slice2("H", &h, None)?;
+/// A `LinearCtls` from NumPy arrays: `H`, `Z`, the structure matrices'
+/// triplets and `Q` (its diagonal, a dense matrix, or neither: identity);
+/// `what` names it in errors.
+fn linear_ctls<'py>(
+    what: &str,
+    h: &PyReadonlyArray2<'py, f64>,
+    z: &PyReadonlyArray1<'py, f64>,
+    f: &[Triplets<'py>],
+    q_diagonal: Option<&PyReadonlyArray1<'py, f64>>,
+    q_dense: Option<&PyReadonlyArray2<'py, f64>>,
+) -> PyResult<LinearCtls> {
+    let named = |e: PyErr| -> PyErr {
+        if what.is_empty() {
+            e
+        } else {
+            invalid(format!("{what}: {e}"))
+        }
+    };
+    let (hs, l) = slice2("H", h, None).map_err(named)?;
     let n = h.shape()[0];
-    let h = faer::Mat::from_fn(n, l, |i, j| hs[i * l + j]);
-    let z = slice("z", &z)?.to_vec();
+    let hm = faer::Mat::from_fn(n, l, |i, j| hs[i * l + j]);
+    let z = slice("z", z).map_err(named)?.to_vec();
     let f = f
         .iter()
         .enumerate()
         .map(|(j, t)| structure(j, t))
-        .collect::<PyResult<Vec<_>>>()?;
+        .collect::<PyResult<Vec<_>>>()
+        .map_err(named)?;
     let k = f.first().map_or(0, StructureMatrix::ncols);
     let q = match (q_diagonal, q_dense) {
-        (Some(_), Some(_)) => return Err(invalid("Q: give a diagonal or a dense matrix, not both")),
-        (Some(d), None) => NoiseMatrix::Diagonal(slice("Q", &d)?.to_vec()),
+        (Some(_), Some(_)) => return Err(named(invalid("Q: give a diagonal or a dense matrix, not both"))),
+        (Some(d), None) => NoiseMatrix::Diagonal(slice("Q", d).map_err(named)?.to_vec()),
         (None, Some(m)) => {
-            let (s, c) = slice2("Q", &m, None)?;
+            let (s, c) = slice2("Q", m, None).map_err(named)?;
             NoiseMatrix::Dense(faer::Mat::from_fn(m.shape()[0], c, |i, j| s[i * c + j]))
         }
         (None, None) => NoiseMatrix::scaled_identity(k, 1.0),
     };
-    let x0 = x0.map(|x| slice("x0", &x).map(<[f64]>::to_vec)).transpose()?;
+    LinearCtls::new(hm, z, f, q).map_err(|e| named(invalid(e.to_string())))
+}
+
+/// The solver options of `solve` and `solve_blocks`.
+fn structured_options(
+    weighting: &str,
+    storage: &str,
+    max_iterations: Option<usize>,
+    covariance: bool,
+) -> PyResult<SolverOptions> {
     let mut options = SolverOptions::default();
     options.weighting = parse_weighting(weighting)?;
     options.storage = match storage {
@@ -845,17 +855,17 @@ fn solve<'py>(
         options.max_iterations = m;
     }
     options.covariance = covariance;
-    let outcome = py.detach(|| {
-        catch_unwind(AssertUnwindSafe(|| -> Result<_, ctls_core::CtlsError> {
-            let problem = LinearCtls::new(h, z, f, q)?;
-            let x0 = match x0 {
-                Some(x) => x,
-                None => problem.least_squares()?,
-            };
-            let solver = CtlsSolver::new(options)?;
-            solver.solve(&problem, &x0)
-        }))
-    });
+    Ok(options)
+}
+
+/// Runs `solve` off the interpreter's lock, a panic as a `RuntimeError`
+/// and a solver error as a `ValueError`, and returns the solution as the
+/// dict `ctls.Solution` takes.
+fn solution_dict<'py>(
+    py: Python<'py>,
+    solve: impl FnOnce() -> Result<ctls_core::Solution, ctls_core::CtlsError> + Send,
+) -> PyResult<Bound<'py, PyDict>> {
+    let outcome = py.detach(|| catch_unwind(AssertUnwindSafe(solve)));
     let solution = match outcome {
         Ok(r) => r.map_err(|e| invalid(e.to_string()))?,
         Err(payload) => return Err(PyRuntimeError::new_err(panic_message(payload.as_ref()))),
@@ -885,6 +895,100 @@ fn solve<'py>(
         }
     }
     Ok(out)
+}
+
+/// solve(H, z, F, ...) -> dict: the classical CTLS problem
+/// `(H + [F₁E … F_LE]) X = Z + F_{L+1}E`, `E ~ N(0, Q)`.
+#[pyfunction]
+#[pyo3(signature = (h, z, f, q_diagonal=None, q_dense=None, x0=None, weighting="ml", storage="auto",
+    max_iterations=None, covariance=true))]
+fn solve<'py>(
+    py: Python<'py>,
+    h: PyReadonlyArray2<'py, f64>,
+    z: PyReadonlyArray1<'py, f64>,
+    f: Vec<Triplets<'py>>,
+    q_diagonal: Option<PyReadonlyArray1<'py, f64>>,
+    q_dense: Option<PyReadonlyArray2<'py, f64>>,
+    x0: Option<PyReadonlyArray1<'py, f64>>,
+    weighting: &str,
+    storage: &str,
+    max_iterations: Option<usize>,
+    covariance: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let problem = linear_ctls("", &h, &z, &f, q_diagonal.as_ref(), q_dense.as_ref())?;
+    let x0 = x0.map(|x| slice("x0", &x).map(<[f64]>::to_vec)).transpose()?;
+    let options = structured_options(weighting, storage, max_iterations, covariance)?;
+    solution_dict(py, move || {
+        let x0 = match x0 {
+            Some(x) => x,
+            None => problem.least_squares()?,
+        };
+        CtlsSolver::new(options)?.solve(&problem, &x0)
+    })
+}
+
+/// One block of `solve_blocks`: `H`, `Z`, `F`, `Q`'s diagonal or matrix.
+type BlockArrays<'py> = (
+    PyReadonlyArray2<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    Vec<Triplets<'py>>,
+    Option<PyReadonlyArray1<'py, f64>>,
+    Option<PyReadonlyArray2<'py, f64>>,
+);
+
+/// Blocks stated as `LinearCtls`, each over its own unknowns then the
+/// shared ones.
+struct Blocks {
+    layout: ParameterLayout,
+    blocks: Vec<LinearCtls>,
+}
+
+impl CoupledBlockProblem for Blocks {
+    type Block<'a> = &'a LinearCtls;
+
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+
+    fn block(&self, b: usize) -> &LinearCtls {
+        &self.blocks[b]
+    }
+}
+
+/// solve_blocks(blocks, shared, x0, ...) -> dict: a CTLS problem whose
+/// noise couples the equations of one block only, each block a
+/// `LinearCtls` over its own unknowns followed by the `shared` ones.
+#[pyfunction]
+#[pyo3(signature = (blocks, shared, x0, weighting="ml", max_iterations=None, covariance=true))]
+fn solve_blocks<'py>(
+    py: Python<'py>,
+    blocks: Vec<BlockArrays<'py>>,
+    shared: usize,
+    x0: PyReadonlyArray1<'py, f64>,
+    weighting: &str,
+    max_iterations: Option<usize>,
+    covariance: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let mut sizes = Vec::with_capacity(blocks.len());
+    let mut stated = Vec::with_capacity(blocks.len());
+    for (b, (h, z, f, qd, qm)) in blocks.iter().enumerate() {
+        let what = format!("blocks[{b}]");
+        let columns = h.shape()[1];
+        if columns < shared {
+            return Err(invalid(format!(
+                "{what}: H has {columns} columns, fewer than the {shared} shared unknowns"
+            )));
+        }
+        sizes.push(columns - shared);
+        stated.push(linear_ctls(&what, h, z, f, qd.as_ref(), qm.as_ref())?);
+    }
+    let problem = Blocks {
+        layout: ParameterLayout::from_block_sizes(&sizes, shared),
+        blocks: stated,
+    };
+    let x0 = slice("x0", &x0)?.to_vec();
+    let options = structured_options(weighting, "auto", max_iterations, covariance)?;
+    solution_dict(py, move || CtlsSolver::new(options)?.solve_coupled(&problem, &x0))
 }
 
 /// The structure builders of ctls-core, as COO triplets `(rows, cols,
@@ -954,6 +1058,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(crlb, m)?)?;
     m.add_function(wrap_pyfunction!(locate_arrays, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
+    m.add_function(wrap_pyfunction!(solve_blocks, m)?)?;
     m.add_function(wrap_pyfunction!(toeplitz, m)?)?;
     m.add_function(wrap_pyfunction!(hankel, m)?)?;
     m.add_function(wrap_pyfunction!(selection, m)?)?;

@@ -182,3 +182,34 @@ def test_noise_coupled_within_groups_takes_the_block_path_and_agrees():
     h, z, f, q = offsets(5, 5)
     with pytest.raises(ValueError, match="statement by blocks"):
         ctls.solve(h, z, f, Q=q, storage="blocks")
+
+
+def test_blocks_stated_one_by_one_equal_the_problem_stated_whole():
+    groups = 40
+    h, z, f, q = offsets(groups, 9)
+    n = h.shape[0]
+    dense = [fj.toarray() for fj in f]
+    blocks = []
+    for g in range(groups):
+        rows = np.arange(3 * g, 3 * g + 3)
+        comps = np.concatenate([rows, n + rows, [2 * n + g]])
+        columns = [g, groups]  # the block's offset, then the shared slope
+        fb = [dense[j][np.ix_(rows, comps)] for j in columns + [groups + 1]]
+        blocks.append((h[np.ix_(rows, columns)], z[rows], fb, q[comps]))
+    by_blocks = ctls.solve_blocks(blocks, shared=1)
+    whole = ctls.solve(h, z, f, Q=q, storage="sparse")
+    assert by_blocks.converged and whole.converged
+    np.testing.assert_allclose(by_blocks.x, whole.x, rtol=1e-9)
+    np.testing.assert_allclose(by_blocks.covariance, whole.covariance, rtol=1e-8, atol=1e-14)
+    assert abs(by_blocks.cost - whole.cost) <= 1e-9 * whole.cost
+    # The block-by-block LS start is the whole problem's LS.
+    ls = np.linalg.lstsq(h, z, rcond=None)[0]
+    np.testing.assert_allclose(ctls.structured._block_least_squares(
+        [ctls.structured._arrays(*b) for b in blocks], 1), ls, rtol=1e-9)
+    # A block with too few columns, or a malformed one, is named.
+    bad = list(blocks)
+    bad[3] = (np.ones((3, 0)), z[:3], [np.zeros((3, 7))], q[:7])
+    with pytest.raises(ValueError, match=r"blocks\[3\]"):
+        ctls.solve_blocks(bad, shared=1)
+    with pytest.raises(ValueError, match=r"blocks\[0\]: expected \(H, z, F, Q\)"):
+        ctls.solve_blocks([blocks[0][:3]] + blocks[1:], shared=1)

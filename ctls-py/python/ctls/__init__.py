@@ -16,7 +16,7 @@ message; a valid case that does not determine its answer raises
 
 from ._native import NotIdentifiable, __version__
 from . import radar
-from .structured import Solution, hankel, selection, shift, solve, toeplitz
+from .structured import Solution, hankel, selection, shift, solve, solve_blocks, toeplitz
 
 __all__ = [
     "NotIdentifiable",
@@ -27,5 +27,6 @@ __all__ = [
     "selection",
     "shift",
     "solve",
+    "solve_blocks",
     "toeplitz",
 ]

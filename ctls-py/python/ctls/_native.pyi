@@ -17,6 +17,7 @@ __all__ = [
     "shift",
     "simulate",
     "solve",
+    "solve_blocks",
     "toeplitz",
 ]
 __version__: str
@@ -121,6 +122,16 @@ def solve(
     covariance: bool = ...,
 ) -> Dict[str, Any]:
     """The classical CTLS problem from arrays and COO triplets."""
+
+def solve_blocks(
+    blocks: List[Tuple[np.ndarray, np.ndarray, List[_Triplets], Optional[np.ndarray], Optional[np.ndarray]]],
+    shared: int,
+    x0: np.ndarray,
+    weighting: str = ...,
+    max_iterations: Optional[int] = ...,
+    covariance: bool = ...,
+) -> Dict[str, Any]:
+    """A CTLS problem by blocks whose noise is their own, sharing `shared` unknowns."""
 
 def toeplitz(rows: int, columns: int, cols: int, first: int) -> List[_Triplets]:
     """Toeplitz structure matrices as COO triplets."""

@@ -81,6 +81,16 @@ def solve(
     ``"auto"``). Raises ``ValueError`` naming the
     argument that is wrong.
     """
+    h, zz, f, q_diagonal, q_dense = _arrays(H, z, F, Q)
+    l_ = h.shape[1]
+    start = None if x0 is None else float_array("x0", x0, (l_,))
+    out = _native.solve(h, zz, f, q_diagonal, q_dense, start, weighting, storage, max_iterations, covariance)
+    return Solution(**out)
+
+
+def _arrays(H: Any, z: Any, F: Sequence[Any], Q: Any) -> Tuple[Any, ...]:
+    """``H``, ``z``, ``F`` as triplets and ``Q`` as its diagonal or matrix,
+    checked, as the native solvers take them."""
     h = float_array("H", H, (None, None))
     n, l_ = h.shape
     zz = float_array("z", z, (n,))
@@ -99,9 +109,70 @@ def solve(
                 q_diagonal = np.ascontiguousarray(np.diag(q))
             else:
                 q_dense = q
-    start = None if x0 is None else float_array("x0", x0, (l_,))
-    out = _native.solve(h, zz, f, q_diagonal, q_dense, start, weighting, storage, max_iterations, covariance)
+    return h, zz, f, q_diagonal, q_dense
+
+
+def solve_blocks(
+    blocks: Sequence[Tuple[Any, Any, Sequence[Any], Any]],
+    shared: int,
+    x0: Any = None,
+    weighting: str = "ml",
+    *,
+    max_iterations: Optional[int] = None,
+    covariance: bool = True,
+) -> Solution:
+    """Solves a CTLS problem whose noise couples the equations of one block
+    only: ``blocks`` is a sequence of ``(H, z, F, Q)``, each as
+    :func:`solve` takes it, whose columns are that block's own unknowns
+    followed by the ``shared`` unknowns common to every block (each
+    block's noise components are its own). The unknowns are every block's
+    own in block order, then the shared ones; ``e`` concatenates the
+    blocks' perturbations. The solve is linear in the number of blocks (the
+    block-arrowhead path). ``x0`` defaults to the least-squares solution,
+    found block by block. Raises ``ValueError`` naming the block or the
+    argument that is wrong.
+    """
+    native = []
+    for b, block in enumerate(blocks):
+        if len(block) != 4:
+            raise ValueError(f"blocks[{b}]: expected (H, z, F, Q), got {len(block)} items")
+        h, z, f, q = block
+        try:
+            native.append(_arrays(h, z, f, q))
+        except ValueError as e:
+            raise ValueError(f"blocks[{b}]: {e}") from None
+    if x0 is None:
+        start = _block_least_squares(native, shared)
+    else:
+        total = sum(h.shape[1] - shared for h, *_ in native) + shared
+        start = float_array("x0", x0, (total,))
+    out = _native.solve_blocks(native, shared, start, weighting, max_iterations, covariance)
     return Solution(**out)
+
+
+def _block_least_squares(blocks: Sequence[Tuple[Any, ...]], shared: int) -> np.ndarray:
+    """The least-squares solution of the stacked blocks, by eliminating each
+    block's own unknowns from the normal equations (a Schur complement on
+    the shared ones)."""
+    s = shared
+    schur = np.zeros((s, s))
+    rhs = np.zeros(s)
+    kept = []
+    for b, (h, z, *_) in enumerate(blocks):
+        if h.shape[1] < s:
+            raise ValueError(f"blocks[{b}]: H has {h.shape[1]} columns, fewer than the {s} shared unknowns")
+        own, common = h[:, : h.shape[1] - s], h[:, h.shape[1] - s :]
+        if own.shape[1]:
+            a = own.T @ own
+            solved = np.linalg.solve(a, np.column_stack([own.T @ common, own.T @ z]))
+            coupling, local = solved[:, :s], solved[:, s]
+        else:
+            coupling, local = np.zeros((0, s)), np.zeros(0)
+        schur += common.T @ common - (own.T @ common).T @ coupling
+        rhs += common.T @ z - (own.T @ common).T @ local
+        kept.append((coupling, local))
+    x_shared = np.linalg.solve(schur, rhs) if s else np.zeros(0)
+    return np.ascontiguousarray(np.concatenate([local - coupling @ x_shared for coupling, local in kept] + [x_shared]))
 
 
 def _sparse(t: Triplets) -> Any:
