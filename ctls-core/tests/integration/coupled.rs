@@ -238,3 +238,93 @@ fn problems_without_a_statement_by_blocks_keep_their_path() {
         "{err}"
     );
 }
+
+/// `groups` groups of three points on `y = c_g + 2x`, noisy in `x` and `y`,
+/// each group's three `y` sharing one more noise term (a common reading):
+/// by blocks over `[c_g, a]`, and stated whole over `[c_0 … c_{G−1}, a]`.
+/// The common term also enters the intercept's column (with half the
+/// weight), so that the Frobenius Gram matrix `Σⱼ FⱼᵀFⱼ` is invertible: with
+/// `y`'s alone its seven components would have six rows.
+fn common_readings(groups: usize) -> (problems::Experiments, LinearCtls, Vec<f64>) {
+    use ctls_core::faer::Mat;
+    use ctls_core::{NoiseMatrix, StructureMatrix};
+    let sigma2 = 0.05f64 * 0.05;
+    let jitter = |k: usize| 0.05 * ((k as f64 * 12.9898).sin() * 43_758.545).fract();
+    let (n, k) = (3 * groups, 7 * groups);
+    let (mut blocks, mut h, mut z) = (Vec::new(), Mat::zeros(n, groups + 1), Vec::new());
+    let mut f: Vec<Vec<(usize, usize, f64)>> = vec![Vec::new(); groups + 2];
+    let mut start = Vec::new();
+    for g in 0..groups {
+        let c = (g as f64 * 0.7).sin();
+        let x: Vec<f64> = (0..3).map(|i| 1.0 + 1.5 * i as f64 + jitter(7 * g + i)).collect();
+        let y: Vec<f64> = (0..3)
+            .map(|i| c + 2.0 * (1.0 + 1.5 * i as f64) + jitter(7 * g + 3 + i) + jitter(7 * g + 6))
+            .collect();
+        let hb = Mat::from_fn(3, 2, |i, j| if j == 0 { 1.0 } else { x[i] });
+        let fx: Vec<_> = (0..3).map(|i| (i, i, -1.0)).collect();
+        let fz: Vec<_> = (0..3).flat_map(|i| [(i, 3 + i, -1.0), (i, 6, -1.0)]).collect();
+        let fc: Vec<_> = (0..3).map(|i| (i, 6, -0.5)).collect();
+        let fb = vec![
+            StructureMatrix::from_triplets(3, 7, fc.clone()).expect("in range"),
+            StructureMatrix::from_triplets(3, 7, fx.clone()).expect("in range"),
+            StructureMatrix::from_triplets(3, 7, fz.clone()).expect("in range"),
+        ];
+        blocks
+            .push(LinearCtls::new(hb, y.clone(), fb, NoiseMatrix::Diagonal(vec![sigma2; 7])).expect("valid"));
+        for i in 0..3 {
+            h[(3 * g + i, g)] = 1.0;
+            h[(3 * g + i, groups)] = x[i];
+        }
+        z.extend_from_slice(&y);
+        f[g].extend(fc.iter().map(|&(i, c, v)| (3 * g + i, 7 * g + c, v)));
+        f[groups].extend(fx.iter().map(|&(i, c, v)| (3 * g + i, 7 * g + c, v)));
+        f[groups + 1].extend(fz.iter().map(|&(i, c, v)| (3 * g + i, 7 * g + c, v)));
+        start.push(c + 0.1);
+    }
+    start.push(1.9);
+    let f = f
+        .into_iter()
+        .map(|e| StructureMatrix::from_triplets(n, k, e).expect("in range"))
+        .collect();
+    let whole = LinearCtls::new(h, z, f, NoiseMatrix::Diagonal(vec![sigma2; k])).expect("valid");
+    let layout = ParameterLayout::uniform(groups, 1, 1);
+    (problems::Experiments { layout, blocks }, whole, start)
+}
+
+/// Under the paper's Frobenius weighting (`W = G⁻¹`, the sandwich
+/// covariance) the blocks agree with the whole problem on the dense path.
+#[test]
+fn coupled_blocks_agree_with_the_dense_path_under_the_frobenius_weighting() {
+    let (blocks, whole, start) = common_readings(6);
+    let frobenius = |storage, linear_solver| {
+        let mut o = SolverOptions::default();
+        o.storage = storage;
+        o.linear_solver = linear_solver;
+        o.gradient_tolerance = 1e-12;
+        o.weighting = ctls_core::Weighting::Frobenius;
+        CtlsSolver::new(o).expect("valid options")
+    };
+    let by_blocks = frobenius(Storage::Auto, LinearSolver::Schur)
+        .solve_coupled(&blocks, &start)
+        .expect("solves");
+    let dense = frobenius(Storage::Dense, LinearSolver::Auto)
+        .solve(&whole, &start)
+        .expect("solves");
+    assert!(by_blocks.report.termination.converged(), "{:?}", by_blocks.report);
+    assert!(
+        rel(&by_blocks.x, &dense.x) < 1e-9,
+        "x {:.2e}",
+        rel(&by_blocks.x, &dense.x)
+    );
+    assert!((by_blocks.x[6] - 2.0).abs() < 0.1, "slope {}", by_blocks.x[6]);
+    let (a, b) = (
+        by_blocks.covariance.as_ref().expect("covariance"),
+        dense.covariance.as_ref().expect("covariance"),
+    );
+    for i in 0..by_blocks.x.len() {
+        for j in 0..by_blocks.x.len() {
+            let d = (a.get(i, j) - b.get(i, j)).abs();
+            assert!(d <= 1e-9 * (b.get(i, i) * b.get(j, j)).sqrt(), "({i}, {j})");
+        }
+    }
+}
