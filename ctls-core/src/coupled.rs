@@ -24,8 +24,7 @@
 //! separable path.
 
 use crate::layout::ParameterLayout;
-use crate::linear::LinearBlocks;
-use crate::linear::LinearCtls;
+use crate::linear::{LinearBlocks, LinearCtls};
 use crate::problem::CtlsProblem;
 
 /// A CTLS problem whose equations and noise components group by local

@@ -26,6 +26,34 @@ impl LinearBlocks {
     /// solved by the dense formulas).
     pub const GROUP_UP_TO: usize = 256;
 
+    /// Blocks stated directly: `blocks[b]` over block `b`'s unknowns of
+    /// `layout` followed by its shared ones, the unknowns and noise
+    /// components in block order (the solver checks each block's unknowns
+    /// against the layout).
+    ///
+    /// # Errors
+    /// A number of blocks other than the layout's.
+    pub fn new(layout: ParameterLayout, blocks: Vec<LinearCtls>) -> crate::Result<Self> {
+        if blocks.len() != layout.blocks() {
+            return Err(crate::CtlsError::InvalidLayout {
+                reason: format!(
+                    "{} blocks stated for a layout of {}",
+                    blocks.len(),
+                    layout.blocks()
+                ),
+            });
+        }
+        let (l, k) = (layout.len(), blocks.iter().map(|b| b.q.dim()).sum());
+        Ok(Self {
+            layout,
+            blocks,
+            order: (0..l).collect(),
+            position: (0..l).collect(),
+            noise: (0..k).collect(),
+            k,
+        })
+    }
+
     /// The block statement of a problem with `H`, `Z`, structure matrices
     /// `f` and diagonal `Q = diag(q)`, if its noise couples small groups
     /// of equations and at least [`LOCAL_FROM`](Self::LOCAL_FROM) unknowns

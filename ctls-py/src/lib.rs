@@ -9,7 +9,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 mod topython;
 
 use ctls_core::{
-    CoupledBlockProblem, CtlsSolver, LinearCtls, NoiseMatrix, ParameterLayout, SolverOptions, Storage,
+    CtlsSolver, LinearBlocks, LinearCtls, NoiseMatrix, ParameterLayout, SolverOptions, Storage,
     StructureMatrix, Termination, Weighting, Workspace,
 };
 use ctls_radar::command::{
@@ -936,25 +936,6 @@ type BlockArrays<'py> = (
     Option<PyReadonlyArray2<'py, f64>>,
 );
 
-/// Blocks stated as `LinearCtls`, each over its own unknowns then the
-/// shared ones.
-struct Blocks {
-    layout: ParameterLayout,
-    blocks: Vec<LinearCtls>,
-}
-
-impl CoupledBlockProblem for Blocks {
-    type Block<'a> = &'a LinearCtls;
-
-    fn layout(&self) -> &ParameterLayout {
-        &self.layout
-    }
-
-    fn block(&self, b: usize) -> &LinearCtls {
-        &self.blocks[b]
-    }
-}
-
 /// solve_blocks(blocks, shared, x0, ...) -> dict: a CTLS problem whose
 /// noise couples the equations of one block only, each block a
 /// `LinearCtls` over its own unknowns followed by the `shared` ones.
@@ -982,10 +963,8 @@ fn solve_blocks<'py>(
         sizes.push(columns - shared);
         stated.push(linear_ctls(&what, h, z, f, qd.as_ref(), qm.as_ref())?);
     }
-    let problem = Blocks {
-        layout: ParameterLayout::from_block_sizes(&sizes, shared),
-        blocks: stated,
-    };
+    let problem = LinearBlocks::new(ParameterLayout::from_block_sizes(&sizes, shared), stated)
+        .map_err(|e| invalid(e.to_string()))?;
     let x0 = slice("x0", &x0)?.to_vec();
     let options = structured_options(weighting, "auto", max_iterations, covariance)?;
     solution_dict(py, move || CtlsSolver::new(options)?.solve_coupled(&problem, &x0))

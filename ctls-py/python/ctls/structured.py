@@ -162,14 +162,14 @@ def _block_least_squares(blocks: Sequence[Tuple[Any, ...]], shared: int) -> np.n
         if h.shape[1] < s:
             raise ValueError(f"blocks[{b}]: H has {h.shape[1]} columns, fewer than the {s} shared unknowns")
         own, common = h[:, : h.shape[1] - s], h[:, h.shape[1] - s :]
+        cross = own.T @ common
         if own.shape[1]:
-            a = own.T @ own
-            solved = np.linalg.solve(a, np.column_stack([own.T @ common, own.T @ z]))
+            solved = np.linalg.solve(own.T @ own, np.column_stack([cross, own.T @ z]))
             coupling, local = solved[:, :s], solved[:, s]
         else:
             coupling, local = np.zeros((0, s)), np.zeros(0)
-        schur += common.T @ common - (own.T @ common).T @ coupling
-        rhs += common.T @ z - (own.T @ common).T @ local
+        schur += common.T @ common - cross.T @ coupling
+        rhs += common.T @ z - cross.T @ local
         kept.append((coupling, local))
     x_shared = np.linalg.solve(schur, rhs) if s else np.zeros(0)
     return np.ascontiguousarray(np.concatenate([local - coupling @ x_shared for coupling, local in kept] + [x_shared]))

@@ -528,12 +528,7 @@ fn covariance_of(
 /// Per target on a surface of constant ellipsoid height, its slopes at `x`.
 fn surface_slopes(u: &DetectionUnknowns, x: &[f64]) -> Vec<Option<[f64; 2]>> {
     (0..u.targets())
-        .map(|p| {
-            let i = u.position_indices(p).start;
-            u.on_surface(p)
-                .then(|| u.surface_at(p, x[i], x[i + 1]).map(|s| s.grad))
-                .flatten()
-        })
+        .map(|p| u.surface_in(p, x).map(|s| s.grad))
         .collect()
 }
 

@@ -288,15 +288,31 @@ impl DetectionUnknowns {
         })
     }
 
+    /// The surface that holds target `p` under its horizontal position in
+    /// `x`; `None` unless [`on_surface`](Self::on_surface).
+    pub fn surface_in(&self, p: usize, x: &[f64]) -> Option<SurfacePoint> {
+        self.on_surface[p]?;
+        let i = self.block_start[p];
+        self.surface_at(p, x[i], x[i + 1])
+    }
+
     /// `r` with the coordinate a target's altitude holds set: its plane's
     /// `z`, or its surface's at `(r.x, r.y)`.
-    pub fn complete(&self, p: usize, mut r: Vector3<f64>) -> Vector3<f64> {
+    pub fn complete(&self, p: usize, r: Vector3<f64>) -> Vector3<f64> {
+        self.complete_at(p, r).0
+    }
+
+    /// [`complete`](Self::complete), and the surface point it lies on.
+    pub fn complete_at(&self, p: usize, mut r: Vector3<f64>) -> (Vector3<f64>, Option<SurfacePoint>) {
         if let Some(z) = self.z_fixed[p] {
             r.z = z;
-        } else if let Some(s) = self.surface_at(p, r.x, r.y) {
+            return (r, None);
+        }
+        let s = self.surface_at(p, r.x, r.y);
+        if let Some(s) = &s {
             r.z = s.z;
         }
-        r
+        (r, s)
     }
 
     /// Whether target `p` is an exact reference (no position unknown).
@@ -474,13 +490,13 @@ impl TargetAt {
     /// Target `p` at `x`.
     #[inline]
     fn of(u: &DetectionUnknowns, p: usize, x: &[f64]) -> Self {
-        if u.on_surface(p) {
-            let i = u.position_indices(p).start;
-            if let Some(s) = u.surface_at(p, x[i], x[i + 1]) {
-                return Self::at_surface(&Vector3::new(x[i], x[i + 1], s.z), s);
+        match u.surface_in(p, x) {
+            Some(s) => {
+                let i = u.position_indices(p).start;
+                Self::at_surface(&Vector3::new(x[i], x[i + 1], s.z), s)
             }
+            None => Self::new(&u.position(p, x)),
         }
-        Self::new(&u.position(p, x))
     }
 
     /// At `r` on the surface point `s`.
@@ -708,9 +724,20 @@ impl<'a> DetectionModel<'a> {
     }
 
     /// [`terms`](Self::terms) with the target's `‖r‖` and its powers
-    /// computed once for all its rows.
+    /// computed once for all its rows; on a surface that holds the target,
+    /// in `(x, y)` through it.
     #[inline]
     fn terms_at(&self, spec: &RowSpec, at: &TargetAt, bias: f64) -> Terms {
+        let t = self.space_terms(spec, at, bias);
+        match &at.surface {
+            Some(s) => t.on_surface(s),
+            None => t,
+        }
+    }
+
+    /// The row's terms in `(x, y, z)`.
+    #[inline]
+    fn space_terms(&self, spec: &RowSpec, at: &TargetAt, bias: f64) -> Terms {
         let r = &at.r;
         let (x, y, z) = (r.x, r.y, r.z);
         match spec.kind {
@@ -815,10 +842,7 @@ impl<'a> DetectionModel<'a> {
     fn push(&self, p: usize, spec: &RowSpec, at: &TargetAt, x: &[f64], out: &mut RowWriter<'_>) {
         let ip = self.unknowns.position_indices(p).start;
         let bias = self.bias_of(p, spec.kind);
-        let mut t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
-        if let Some(surface) = &at.surface {
-            t = t.on_surface(surface);
-        }
+        let t = self.terms_at(spec, at, bias.map_or(0.0, |i| x[i]));
         match (self.unknowns.position_count(p), bias) {
             (0, None) => {}
             (0, Some(b)) => push_row(out, [b], &t, true),
@@ -1150,7 +1174,7 @@ impl<'a> DetectionModel<'a> {
             let r = self.unknowns.position(p, x);
             return (r, self.weighted_target_cost(p, &r, x, weights));
         }
-        let mut r = self.unknowns.complete(p, start);
+        let (mut r, mut held) = self.unknowns.complete_at(p, start);
         let surface = self.unknowns.on_surface(p);
         let mut cost = self.weighted_target_cost(p, &r, x, weights);
         if !cost.is_finite() {
@@ -1159,19 +1183,16 @@ impl<'a> DetectionModel<'a> {
         let mut mu = 1e-3;
         for _ in 0..iterations {
             let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
-            let at = match self.unknowns.surface_at(p, r.x, r.y) {
-                Some(sp) if surface => TargetAt::at_surface(&r, sp),
-                _ => TargetAt::new(&r),
+            let at = match held {
+                Some(sp) => TargetAt::at_surface(&r, sp),
+                None => TargetAt::new(&r),
             };
             for (j, s) in self.target_rows(p).iter().enumerate() {
                 if self.unknowns.own_angle_bias(p, s.kind) {
                     continue;
                 }
                 let b = self.bias_of(p, s.kind).map_or(0.0, |i| x[i]);
-                let mut t = self.terms_at(s, &at, b);
-                if let Some(sp) = &at.surface {
-                    t = t.on_surface(sp);
-                }
+                let t = self.terms_at(s, &at, b);
                 let g = Vector3::from(t.grad);
                 let w = weights.map_or(1.0, |w| w[j]) / s.variance;
                 jtj += g * g.transpose() * w;
@@ -1195,15 +1216,15 @@ impl<'a> DetectionModel<'a> {
                     mu *= 10.0;
                     continue;
                 };
-                let trial = if surface {
-                    self.unknowns.complete(p, r + step)
+                let (trial, trial_held) = if surface {
+                    self.unknowns.complete_at(p, r + step)
                 } else {
-                    r + step
+                    (r + step, None)
                 };
                 let c = self.weighted_target_cost(p, &trial, x, weights);
                 if c.is_finite() && c < cost {
                     let done = cost - c <= 1e-12 * (1.0 + cost) || step.norm() <= 1e-9 * (1.0 + r.norm());
-                    r = trial;
+                    (r, held) = (trial, trial_held);
                     cost = c;
                     mu = (mu * 0.3).max(1e-12);
                     improved = !done;

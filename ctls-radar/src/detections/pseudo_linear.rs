@@ -453,7 +453,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
             .target_rows(p)
             .iter()
             .any(|s| matches!(s.kind, Kind::Elevation | Kind::Altitude) && !u.own_angle_bias(p, s.kind));
-        let plane = u.z_fixed[p].or(u.on_surface(p).then(|| u.complete(p, first[p]).z));
+        let plane = u.z_fixed[p].or_else(|| u.surface_at(p, first[p].x, first[p].y).map(|s| s.z));
         let held = plane.or((!measured).then(|| first[p].z));
         z_plane.push(plane);
         z_held.push(held);

@@ -597,7 +597,8 @@ fn exact_altitudes_on_the_ellipsoid_hold_targets_on_their_surface() {
 /// An exact altitude is the limit of a measured one whose σ_h goes to
 /// zero: on noisy data the two estimates, their covariances and their
 /// bounds agree to the order of `σ_h²/σ_p²` (here σ_h = 1 µm against a
-/// position σ_p of about 1 cm: 1e-8).
+/// position σ_p of about 1 cm: 1e-8, bound 5e-8) and the estimates to the
+/// solves' own convergence (about 1e-9 m, bound 1e-8 m).
 #[test]
 fn exact_altitudes_on_the_ellipsoid_are_the_limit_of_stiff_measured_ones() {
     for seed in 1..=3 {
@@ -630,10 +631,10 @@ fn exact_altitudes_on_the_ellipsoid_are_the_limit_of_stiff_measured_ones() {
         );
         for p in 0..exact.target_count() {
             let d = (a.state.positions[p] - b.state.positions[p]).norm();
-            assert!(d < 1e-7, "seed {seed}, target {p}: {d:.2e} m apart");
+            assert!(d < 1e-8, "seed {seed}, target {p}: {d:.2e} m apart");
             let (pa, pb) = (ca.position(p), cb.position(p));
             let rel = (pa - pb).amax() / pb.amax();
-            assert!(rel < 1e-6, "seed {seed}, target {p}: covariances {rel:.2e} apart");
+            assert!(rel < 5e-8, "seed {seed}, target {p}: covariances {rel:.2e} apart");
         }
         let truth = s.effective_truth();
         let (ba, bb) = (
@@ -642,7 +643,7 @@ fn exact_altitudes_on_the_ellipsoid_are_the_limit_of_stiff_measured_ones() {
         );
         for p in 0..exact.target_count() {
             let rel = (ba.position(p) - bb.position(p)).amax() / bb.position(p).amax();
-            assert!(rel < 1e-6, "seed {seed}, target {p}: bounds {rel:.2e} apart");
+            assert!(rel < 5e-8, "seed {seed}, target {p}: bounds {rel:.2e} apart");
         }
     }
 }
