@@ -4,9 +4,8 @@
 use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
-use crate::row::Order;
-use crate::separable::{BlockProblem, SeparableProblem, for_each_row};
-use crate::writer::{RecordedRow, RowWriter};
+use crate::separable::{BlockProblem, SeparableProblem};
+use crate::writer::RowWriter;
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,40 +24,37 @@ pub enum LinearWeights {
 /// takes one Newton step (the problem is linear) and returns the WLS
 /// solution with its covariance.
 ///
-/// Nothing but the weights is stored: each row is evaluated afresh at `x₀`
-/// when asked for (a solve asks once), so building the linearisation costs
-/// one cheap pass instead of a pass and a copy of every gradient.
+/// Nothing is stored but the point: each row is evaluated afresh at `x₀`
+/// when asked for (a solve asks once), with its perturbation coefficient
+/// frozen there — `bᵢ(x₀)` under the CTLS weights, −1 under unit weights,
+/// no gradient — and the noise variance of [`LinearWeights`]: the weight
+/// `1/(wᵢ bᵢ(x₀)²)` is then formed as the row is summed, and building the
+/// linearisation costs no pass over the rows of its own.
 #[derive(Debug, Clone)]
 pub struct Linearized<'a, P: ?Sized> {
     inner: &'a P,
     x0: Vec<f64>,
-    variance: Vec<f64>,
+    weights: LinearWeights,
 }
 
 impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
-    /// Linearises `inner` at `x0`.
+    /// Linearises `inner` at `x0`. A row whose frozen weight is not finite
+    /// and positive, or that names a parameter outside the layout, is
+    /// reported by the solve ([`CtlsError::BadStart`]).
     pub fn new(inner: &'a P, x0: &[f64], weights: LinearWeights) -> Result<Self> {
         check_len("linearisation point", inner.layout().len(), x0.len())?;
         check_finite("linearisation point", x0)?;
-        let n = inner.equations();
-        let layout = inner.layout();
-        let mut variance = Vec::with_capacity(n);
-        let mut failed = None;
-        for_each_row(inner, x0, Order::Value, |i, row| {
-            if failed.is_none() {
-                match linear_weight(inner, weights, layout, i, row) {
-                    Ok(w) => variance.push(w),
-                    Err(e) => failed = Some(e),
-                }
-            }
-        })?;
-        if let Some(e) = failed {
-            return Err(e);
+        if weights == LinearWeights::Ctls(Weighting::Frobenius)
+            && (0..inner.equations()).any(|i| inner.frobenius_gram(i).is_none())
+        {
+            return Err(CtlsError::WeightingUnavailable {
+                weighting: "frobenius",
+            });
         }
         Ok(Self {
             inner,
             x0: x0.to_vec(),
-            variance,
+            weights,
         })
     }
 
@@ -66,40 +62,11 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
     pub fn point(&self) -> &[f64] {
         &self.x0
     }
-}
 
-/// The frozen variance of row `i` of `inner`, stated as `row` at `x₀`.
-fn linear_weight<P: SeparableProblem + ?Sized>(
-    inner: &P,
-    weights: LinearWeights,
-    layout: &ParameterLayout,
-    i: usize,
-    row: &RecordedRow<'_>,
-) -> Result<f64> {
-    let w = match weights {
-        LinearWeights::Unit => 1.0,
-        LinearWeights::Ctls(Weighting::MaximumLikelihood) => {
-            row.perturbation.powi(2) * inner.noise_variance(i)
-        }
-        LinearWeights::Ctls(Weighting::Frobenius) => {
-            let g = inner.frobenius_gram(i).ok_or(CtlsError::WeightingUnavailable {
-                weighting: "frobenius",
-            })?;
-            row.perturbation.powi(2) / g
-        }
-    };
-    if !(w.is_finite() && w > 0.0 && row.residual.is_finite()) {
-        return Err(CtlsError::BadStart {
-            reason: crate::Breakdown::SingularPerturbationCovariance { equation: Some(i) },
-        });
+    /// Whether the rows keep their `bᵢ(x₀)` (the CTLS weights) or take −1.
+    fn keeps_perturbation(&self) -> bool {
+        matches!(self.weights, LinearWeights::Ctls(_))
     }
-    // (The solver checks the blocks on its first pass.)
-    if let Some(&v) = row.vars.iter().find(|&&v| v >= layout.len()) {
-        return Err(CtlsError::InvalidLayout {
-            reason: format!("equation {i} touches parameter {v} outside its layout"),
-        });
-    }
-    Ok(w)
 }
 
 impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
@@ -108,20 +75,29 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
     }
 
     fn equations(&self) -> usize {
-        self.variance.len()
+        self.inner.equations()
     }
 
+    /// `wᵢ` of the weights: 1, the inner problem's variance, or `1/gᵢ` of
+    /// its Frobenius Gram diagonal (the frozen `bᵢ(x₀)²` comes with the row).
     fn noise_variance(&self, row: usize) -> f64 {
-        self.variance[row]
+        match self.weights {
+            LinearWeights::Unit => 1.0,
+            LinearWeights::Ctls(Weighting::MaximumLikelihood) => self.inner.noise_variance(row),
+            LinearWeights::Ctls(Weighting::Frobenius) => {
+                self.inner.frobenius_gram(row).map_or(f64::NAN, |g| 1.0 / g)
+            }
+        }
     }
 
     fn is_linear(&self) -> bool {
         true
     }
 
-    /// The inner row at `x₀`, frozen: `r + ∇rᵀ(x − x₀)`, `b = −1`.
+    /// The inner row at `x₀`, frozen: `r + ∇rᵀ(x − x₀)`, `b = bᵢ(x₀)`
+    /// (or −1 under unit weights).
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        out.frozen(x, &self.x0, |frozen| {
+        out.frozen(x, &self.x0, self.keeps_perturbation(), |frozen| {
             self.inner.evaluate_row(row, &self.x0, frozen)
         });
     }
@@ -141,7 +117,9 @@ impl<P: SeparableProblem + ?Sized> BlockProblem for Linearized<'_, P> {
 
     fn evaluate_block(&self, b: usize, x: &[f64], out: &mut RowWriter<'_>) {
         if let Some(inner) = self.inner.blocks() {
-            out.frozen(x, &self.x0, |frozen| inner.evaluate_block(b, &self.x0, frozen));
+            out.frozen(x, &self.x0, self.keeps_perturbation(), |frozen| {
+                inner.evaluate_block(b, &self.x0, frozen)
+            });
         }
     }
 }

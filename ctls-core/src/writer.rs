@@ -21,9 +21,9 @@ pub struct RowWriter<'a> {
     next: usize,
     error: Option<Breakdown>,
     sink: Sink<'a>,
-    /// `(x, x0)`: rows are evaluated at `x0` and taken linearised at `x`
-    /// (see [`frozen`](Self::frozen)).
-    freeze: Option<(&'a [f64], &'a [f64])>,
+    /// `(x, x0, keep b)`: rows are evaluated at `x0` and taken linearised
+    /// at `x` (see [`frozen`](Self::frozen)).
+    freeze: Option<(&'a [f64], &'a [f64], bool)>,
 }
 
 /// What becomes of the rows.
@@ -76,9 +76,16 @@ impl<'a> RowWriter<'a> {
 
     /// Runs `f` on a view of the rows still to come whose pushed rows,
     /// evaluated at `x0`, are taken linearised at `x`: `r + ∇rᵀ(x − x0)`,
-    /// `b = −1`, no second derivatives. The view asks for
-    /// [`Order::Gradient`] (the shift needs the gradient).
-    pub(crate) fn frozen<R>(&mut self, x: &[f64], x0: &[f64], f: impl FnOnce(&mut RowWriter<'_>) -> R) -> R {
+    /// `b` frozen at its value at `x0` (`keep_b`) or −1, no gradient of `b`
+    /// and no second derivatives. The view asks for [`Order::Gradient`]
+    /// (the shift needs the gradient).
+    pub(crate) fn frozen<R>(
+        &mut self,
+        x: &[f64],
+        x0: &[f64],
+        keep_b: bool,
+        f: impl FnOnce(&mut RowWriter<'_>) -> R,
+    ) -> R {
         let (first_row, rows) = (self.first_row + self.next, self.rows.saturating_sub(self.next));
         let done = self.next.min(self.rows);
         let sink = match &mut self.sink {
@@ -93,7 +100,7 @@ impl<'a> RowWriter<'a> {
             next: 0,
             error: None,
             sink,
-            freeze: Some((x, x0)),
+            freeze: Some((x, x0, keep_b)),
         };
         let out = f(&mut view);
         let (next, error) = (view.next, view.error);
@@ -151,7 +158,7 @@ impl<'a> RowWriter<'a> {
         hess_residual: &[HessianEntry],
         hess_perturbation: &[HessianEntry],
     ) {
-        if let Some((x, x0)) = self.freeze {
+        if let Some((x, x0, keep_b)) = self.freeze {
             if row.vars.iter().any(|&v| v >= x.len().min(x0.len())) {
                 self.next += 1;
                 self.error.get_or_insert(Breakdown::InvalidRow {
@@ -168,13 +175,17 @@ impl<'a> RowWriter<'a> {
             let frozen = Row {
                 vars: row.vars,
                 residual: row.residual + shift,
-                perturbation: -1.0,
+                perturbation: if keep_b { row.perturbation } else { -1.0 },
                 grad_residual: row.grad_residual,
                 grad_perturbation: [0.0; N],
             };
-            self.take(&frozen, &[], &[]);
+            if keep_b {
+                self.take::<N, true>(&frozen, &[], &[]);
+            } else {
+                self.take::<N, false>(&frozen, &[], &[]);
+            }
         } else {
-            self.take(row, hess_residual, hess_perturbation);
+            self.take::<N, false>(row, hess_residual, hess_perturbation);
         }
     }
 
@@ -241,9 +252,17 @@ impl<'a> RowWriter<'a> {
         self.push(&folded, hess_residual, hess.as_flattened());
     }
 
-    /// [`push`](Self::push) after any freezing.
+    /// [`push`](Self::push) after any freezing; `FROZEN_B`: the row's `b`
+    /// is frozen at `x₀`, and is summed as `b = −1` with the variance
+    /// `b² w` (the weight of the frozen row, formed as the linearisation
+    /// always formed it).
     #[inline(always)]
-    fn take<const N: usize>(&mut self, row: &Row<N>, hess_r: &[HessianEntry], hess_b: &[HessianEntry]) {
+    fn take<const N: usize, const FROZEN_B: bool>(
+        &mut self,
+        row: &Row<N>,
+        hess_r: &[HessianEntry],
+        hess_b: &[HessianEntry],
+    ) {
         let k = self.next;
         self.next += 1;
         if self.error.is_some() {
@@ -257,8 +276,8 @@ impl<'a> RowWriter<'a> {
         // The block path is the hot one: a problem's block statement should
         // compile to it alone, the other sinks out of line.
         let outcome = match &mut self.sink {
-            Sink::Block(a) => a.add_row(equation, k, row, hess_r, hess_b),
-            Sink::Local(a) => a.add_row_out_of_line(equation, k, row, hess_r, hess_b),
+            Sink::Block(a) => a.add_row::<N, FROZEN_B>(equation, k, row, hess_r, hess_b),
+            Sink::Local(a) => a.add_row_out_of_line::<N, FROZEN_B>(equation, k, row, hess_r, hess_b),
             Sink::Visit(f) => visit(&mut **f, equation, row, hess_r, hess_b),
         };
         if let Err(e) = outcome {

@@ -2,6 +2,8 @@
 //! by bias.
 
 use ctls_core::Covariance;
+use std::sync::OnceLock;
+
 use nalgebra::Matrix2;
 
 use crate::state::Unknowns;
@@ -23,6 +25,9 @@ pub struct RadarCovariance {
     /// Spread added to a target's position for a second image the data
     /// cannot rule out (see [`widen_position`](Self::widen_position)).
     widened: Vec<(usize, Matrix2<f64>)>,
+    /// Every target's 2×2 block of `inner`, read once (the result's fields
+    /// and the azimuth-bias deviations each ask for it).
+    local_positions: OnceLock<Vec<Matrix2<f64>>>,
 }
 
 /// `σ_θ²` and the gradient `∇φ(r̂_p)` of each target's bearing, for
@@ -43,6 +48,7 @@ impl RadarCovariance {
             scale,
             recovered_azimuth: None,
             widened: Vec::new(),
+            local_positions: OnceLock::new(),
         }
     }
 
@@ -67,13 +73,20 @@ impl RadarCovariance {
     /// The 2×2 covariance of target `p`'s position (about the reported
     /// position, including a second image's spread when there is one).
     pub fn position(&self, p: usize) -> Matrix2<f64> {
-        let [ix, iy] = self.unknowns.position_indices(p);
-        let local = Matrix2::new(
-            self.entry(ix, ix),
-            self.entry(ix, iy),
-            self.entry(iy, ix),
-            self.entry(iy, iy),
-        );
+        let local = self.local_positions.get_or_init(|| {
+            (0..self.unknowns.targets)
+                .map(|q| {
+                    let [ix, iy] = self.unknowns.position_indices(q);
+                    Matrix2::new(
+                        self.entry(ix, ix),
+                        self.entry(ix, iy),
+                        self.entry(iy, ix),
+                        self.entry(iy, iy),
+                    )
+                })
+                .collect()
+        });
+        let local = local[p];
         self.widened
             .iter()
             .filter(|(q, _)| *q == p)

@@ -56,6 +56,13 @@ fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakd
     Ok((s, r * bw * s))
 }
 
+/// The `(b, w)` a row is summed with: as stated, or for a row whose `b`
+/// is frozen (no gradient), `b = −1` with the variance `b² w`.
+#[inline(always)]
+fn frozen_weight<const FROZEN_B: bool>(b: f64, w: f64) -> (f64, f64) {
+    if FROZEN_B { (-1.0, b.powi(2) * w) } else { (b, w) }
+}
+
 /// The row kernel: adds the row's gradient and Gauss–Newton diagonal into
 /// `g`, `gn_diag` (by global index) and returns its curvature, lower
 /// triangle `h[k][j]` for `j ≥ k`, into `h` (`false` if a
@@ -241,9 +248,10 @@ impl<'a> BlockSums<'a> {
         }
     }
 
-    /// Row `k` of the block (equation `equation`).
+    /// Row `k` of the block (equation `equation`); `FROZEN_B`: see
+    /// `RowWriter::take`.
     #[inline(always)]
-    pub(crate) fn add_row<const N: usize>(
+    pub(crate) fn add_row<const N: usize, const FROZEN_B: bool>(
         &mut self,
         equation: usize,
         k: usize,
@@ -265,7 +273,8 @@ impl<'a> BlockSums<'a> {
         if self.validate && (1..N).any(|j| row.vars[..j].contains(&row.vars[j])) {
             return Err(Breakdown::InvalidRow { equation });
         }
-        let (s, t) = weights(equation, row.residual, row.perturbation, self.w[k])?;
+        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k]);
+        let (s, t) = weights(equation, row.residual, b, w)?;
         self.f += s * row.residual * row.residual;
         let mut h = [[0.0; N]; N];
         match self.terms {
@@ -356,7 +365,7 @@ impl<'a> LocalSums<'a> {
     /// Row `k` (equation `equation`), not inlined into the problem's
     /// statement (the block path is the hot one).
     #[inline(never)]
-    pub(crate) fn add_row_out_of_line<const N: usize>(
+    pub(crate) fn add_row_out_of_line<const N: usize, const FROZEN_B: bool>(
         &mut self,
         equation: usize,
         k: usize,
@@ -367,8 +376,9 @@ impl<'a> LocalSums<'a> {
         if let Some(owner) = self.owner {
             check_row(owner, &row.vars, equation)?;
         }
-        let (r, b) = (row.residual, row.perturbation);
-        let (s, t) = weights(equation, r, b, self.w[k])?;
+        let r = row.residual;
+        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k]);
+        let (s, t) = weights(equation, r, b, w)?;
         self.f += s * r * r;
         match self.terms {
             Terms::Value => {}

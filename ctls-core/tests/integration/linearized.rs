@@ -40,14 +40,27 @@ fn rows_are_the_first_order_expansion_at_the_point() {
                 (r - expected).abs() <= 1e-13 * (1.0 + expected.abs()),
                 "row {row}: {r} vs {expected}"
             );
-            assert!((b + 1.0).abs() < f64::EPSILON, "b = {b}");
+            // b frozen at its value at x₀.
+            assert_eq!(b.to_bits(), b0.to_bits(), "b = {b} vs {b0}");
             assert_eq!(lv, vars);
             if order >= Order::Gradient {
                 assert!(lg.iter().zip(&g0).all(|(a, b)| (a - b).abs() <= 1e-15 * b.abs()));
             }
         }
-        let w = b0 * b0 * problem.noise_variance(row);
-        assert!((lin.noise_variance(row) - w).abs() <= 1e-15 * w);
+        // The row keeps b(x₀) and the inner variance: weight 1/(w b(x₀)²).
+        assert_eq!(
+            lin.noise_variance(row).to_bits(),
+            problem.noise_variance(row).to_bits()
+        );
+    }
+    // Unit weights: b = −1 and variance 1, every row weighted 1.
+    let unit = Linearized::new(&problem, &x0, LinearWeights::Unit).expect("valid");
+    for row in 0..problem.equations() {
+        let (_, b, _, _) = eval(&unit, row, &x, Order::Gradient);
+        assert_eq!(
+            (b.to_bits(), unit.noise_variance(row).to_bits()),
+            ((-1.0f64).to_bits(), 1.0f64.to_bits())
+        );
     }
 }
 
@@ -71,7 +84,8 @@ fn one_step_solves_the_weighted_normal_equations() {
     let (mut a, mut rhs) = (Mat::<f64>::zeros(l, l), Mat::<f64>::zeros(l, 1));
     for row in 0..problem.equations() {
         let (r, _, vars, g) = eval(&problem, row, &x0, Order::Gradient);
-        let w = 1.0 / lin.noise_variance(row);
+        let (_, b0, _, _) = eval(&problem, row, &x0, Order::Value);
+        let w = 1.0 / (lin.noise_variance(row) * b0 * b0);
         for (j, &vj) in vars.iter().enumerate() {
             rhs[(vj, 0)] -= w * g[j] * r;
             for (k, &vk) in vars.iter().enumerate() {

@@ -144,11 +144,17 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     let aux = &ctls.unknowns;
     let model = PseudoLinear::new(frame, aux.clone(), ctls.form, &ctls.x);
     let x = &ctls.x;
+    let rows_per_target = model.rows_per_target();
     let mut rows = Vec::with_capacity(model.equations());
     let mut failed = None;
+    let mut target = TargetTerms::new(aux, exact, x, 0);
     let stated = ctls_core::for_each_row(&model, x, Order::Gradient, |i, jet| {
         if failed.is_none() {
-            match dependent_row(&model, ctls, exact, i, jet) {
+            let p = i / rows_per_target;
+            if p != target.p {
+                target = TargetTerms::new(aux, exact, x, p);
+            }
+            match dependent_row(&model, ctls, exact, &target, i, jet) {
                 Some(row) => rows.push(row),
                 None => failed = Some(i),
             }
@@ -169,8 +175,43 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     Ok(DependentRows {
         layout: exact.layout(),
         rows,
-        rows_per_target: model.rows_per_target(),
+        rows_per_target,
     })
+}
+
+/// What the dependent rows of target `p` share: where its unknowns are in
+/// both models, and eq. 17's `B` at the CTLS estimate, `(x̂, ŷ, R̂)` kept
+/// away from zero, with `2·` of each (computed once per target, not per
+/// row).
+struct TargetTerms {
+    p: usize,
+    /// The target's first auxiliary unknown.
+    first: usize,
+    /// `(x̂, ŷ, R̂)` and `2x̂, 2ŷ, 2R̂`.
+    at: [f64; 3],
+    twice: [f64; 3],
+    /// Its `x`, `y` and azimuth bias in the exact unknowns.
+    ex: usize,
+    ey: usize,
+    azimuth: usize,
+}
+
+impl TargetTerms {
+    fn new(aux: &Unknowns, exact: &Unknowns, x: &[f64], p: usize) -> Self {
+        let first = aux.x(p);
+        let (xh, yh, rh) = (x[first], x[first + 1], x[aux.range(p)]);
+        let floor = 1e-9 * rh.abs().max(1.0);
+        let at = [xh, yh, rh].map(|v| away_from_zero(v, floor));
+        Self {
+            p,
+            first,
+            at,
+            twice: at.map(|v| 2.0 * v),
+            ex: exact.x(p),
+            ey: exact.y(p),
+            azimuth: exact.azimuth_bias(p).unwrap_or(0),
+        }
+    }
 }
 
 /// Row `i` of the dependent LS from the CTLS step's row `jet` at its
@@ -180,12 +221,11 @@ fn dependent_row(
     model: &PseudoLinear<'_>,
     ctls: &CtlsEstimate,
     exact: &Unknowns,
+    target: &TargetTerms,
     i: usize,
     jet: &ctls_core::RecordedRow<'_>,
 ) -> Option<Row> {
     let (aux, x) = (&ctls.unknowns, &ctls.x);
-    // Which target owns each local unknown, and what it is.
-    let bs = aux.block_size();
     let (b, r) = (jet.perturbation, jet.residual);
     let w = match ctls.weighting {
         Weighting::MaximumLikelihood => model.noise_variance(i),
@@ -204,34 +244,28 @@ fn dependent_row(
         variance,
         weight,
     };
+    let (at, twice) = (&target.at, &target.twice);
     // (Indexed, not copied: two variable-length copies per row were
     // two calls to memcpy.)
     for k in 0..jet.vars.len() {
         let (v, g) = (jet.vars[k], jet.grad_r[k]);
         if v < aux.shared_start() {
-            let p = v / bs;
-            let rr = x[aux.range(p)].abs().max(1.0);
-            let floor = 1e-9 * rr;
-            match v % bs {
+            match v.wrapping_sub(target.first) {
                 0 => {
-                    let xh = away_from_zero(x[v], floor);
-                    row.add(exact.x(p), g / (2.0 * xh));
-                    row.d += g * xh / 2.0;
+                    row.add(target.ex, g / twice[0]);
+                    row.d += g * at[0] / 2.0;
                 }
                 1 => {
-                    let yh = away_from_zero(x[v], floor);
-                    row.add(exact.y(p), g / (2.0 * yh));
-                    row.d += g * yh / 2.0;
+                    row.add(target.ey, g / twice[1]);
+                    row.d += g * at[1] / 2.0;
                 }
                 2 => {
-                    let rh = away_from_zero(x[v], floor);
-                    row.add(exact.x(p), g / (2.0 * rh));
-                    row.add(exact.y(p), g / (2.0 * rh));
-                    row.d += g * rh / 2.0;
+                    row.add(target.ex, g / twice[2]);
+                    row.add(target.ey, g / twice[2]);
+                    row.d += g * at[2] / 2.0;
                 }
                 _ => {
-                    let ia = exact.azimuth_bias(p).unwrap_or(0);
-                    row.add(ia, g);
+                    row.add(target.azimuth, g);
                     row.d += g * x[v];
                 }
             }
