@@ -5,7 +5,7 @@ use crate::error::{CtlsError, Result, check_finite, check_len};
 use crate::layout::ParameterLayout;
 use crate::noise::Weighting;
 use crate::separable::{BlockProblem, SeparableProblem};
-use crate::writer::RowWriter;
+use crate::writer::{Frozen, RowWriter};
 
 /// The weights of a [`Linearized`] problem.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,6 +35,9 @@ pub struct Linearized<'a, P: ?Sized> {
     inner: &'a P,
     x0: Vec<f64>,
     weights: LinearWeights,
+    /// The inner Frobenius Gram diagonal `gᵢ` under the Frobenius weights
+    /// (empty otherwise).
+    grams: Vec<f64>,
 }
 
 impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
@@ -44,17 +47,21 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
     pub fn new(inner: &'a P, x0: &[f64], weights: LinearWeights) -> Result<Self> {
         check_len("linearisation point", inner.layout().len(), x0.len())?;
         check_finite("linearisation point", x0)?;
-        if weights == LinearWeights::Ctls(Weighting::Frobenius)
-            && (0..inner.equations()).any(|i| inner.frobenius_gram(i).is_none())
-        {
-            return Err(CtlsError::WeightingUnavailable {
-                weighting: "frobenius",
-            });
-        }
+        let grams = if weights == LinearWeights::Ctls(Weighting::Frobenius) {
+            (0..inner.equations())
+                .map(|i| inner.frobenius_gram(i))
+                .collect::<Option<Vec<f64>>>()
+                .ok_or(CtlsError::WeightingUnavailable {
+                    weighting: "frobenius",
+                })?
+        } else {
+            Vec::new()
+        };
         Ok(Self {
             inner,
             x0: x0.to_vec(),
             weights,
+            grams,
         })
     }
 
@@ -63,9 +70,29 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
         &self.x0
     }
 
-    /// Whether the rows keep their `bᵢ(x₀)` (the CTLS weights) or take −1.
-    fn keeps_perturbation(&self) -> bool {
-        matches!(self.weights, LinearWeights::Ctls(_))
+    /// The frozen variance `bᵢ(x₀)² wᵢ` of row `row` whose frozen
+    /// coefficient is `b` (as its rows state it), formed as the solver
+    /// forms it: 1 under unit weights, `b² wᵢ` under the ML weights,
+    /// `b²/gᵢ` under the Frobenius weights.
+    pub fn frozen_variance(&self, row: usize, b: f64) -> f64 {
+        match self.weights {
+            LinearWeights::Unit => 1.0,
+            LinearWeights::Ctls(Weighting::MaximumLikelihood) => b.powi(2) * self.inner.noise_variance(row),
+            LinearWeights::Ctls(Weighting::Frobenius) => {
+                self.grams.get(row).map_or(f64::NAN, |g| b.powi(2) / g)
+            }
+        }
+    }
+
+    /// How the rows are frozen: `bᵢ(x₀)` kept under the CTLS weights, −1
+    /// under unit weights; the sums form the variance `bᵢ(x₀)² wᵢ` (or
+    /// `bᵢ(x₀)²/gᵢ`) as a stored weight would be formed.
+    fn frozen(&self) -> Frozen<'_> {
+        match self.weights {
+            LinearWeights::Unit => Frozen::MinusOne,
+            LinearWeights::Ctls(Weighting::MaximumLikelihood) => Frozen::KeepB,
+            LinearWeights::Ctls(Weighting::Frobenius) => Frozen::Gram(&self.grams),
+        }
     }
 }
 
@@ -84,9 +111,7 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
         match self.weights {
             LinearWeights::Unit => 1.0,
             LinearWeights::Ctls(Weighting::MaximumLikelihood) => self.inner.noise_variance(row),
-            LinearWeights::Ctls(Weighting::Frobenius) => {
-                self.inner.frobenius_gram(row).map_or(f64::NAN, |g| 1.0 / g)
-            }
+            LinearWeights::Ctls(Weighting::Frobenius) => self.grams.get(row).map_or(f64::NAN, |g| 1.0 / g),
         }
     }
 
@@ -97,7 +122,7 @@ impl<P: SeparableProblem + ?Sized> SeparableProblem for Linearized<'_, P> {
     /// The inner row at `x₀`, frozen: `r + ∇rᵀ(x − x₀)`, `b = bᵢ(x₀)`
     /// (or −1 under unit weights).
     fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        out.frozen(x, &self.x0, self.keeps_perturbation(), |frozen| {
+        out.frozen(x, &self.x0, self.frozen(), |frozen| {
             self.inner.evaluate_row(row, &self.x0, frozen)
         });
     }
@@ -117,7 +142,7 @@ impl<P: SeparableProblem + ?Sized> BlockProblem for Linearized<'_, P> {
 
     fn evaluate_block(&self, b: usize, x: &[f64], out: &mut RowWriter<'_>) {
         if let Some(inner) = self.inner.blocks() {
-            out.frozen(x, &self.x0, self.keeps_perturbation(), |frozen| {
+            out.frozen(x, &self.x0, self.frozen(), |frozen| {
                 inner.evaluate_block(b, &self.x0, frozen)
             });
         }

@@ -21,9 +21,21 @@ pub struct RowWriter<'a> {
     next: usize,
     error: Option<Breakdown>,
     sink: Sink<'a>,
-    /// `(x, x0, keep b)`: rows are evaluated at `x0` and taken linearised
-    /// at `x` (see [`frozen`](Self::frozen)).
-    freeze: Option<(&'a [f64], &'a [f64], bool)>,
+    /// `(x, x0, b)`: rows are evaluated at `x0` and taken linearised at `x`
+    /// (see [`frozen`](Self::frozen)).
+    freeze: Option<(&'a [f64], &'a [f64], Frozen<'a>)>,
+}
+
+/// What a frozen row's `b` becomes, and the variance it is summed with.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Frozen<'a> {
+    /// `b = −1`, the stated variance.
+    MinusOne,
+    /// `b(x₀)`, summed as `b = −1` with the variance `b(x₀)² w`.
+    KeepB,
+    /// `b(x₀)`, summed as `b = −1` with the variance `b(x₀)²/gᵢ`, `gᵢ`
+    /// indexed by equation.
+    Gram(&'a [f64]),
 }
 
 /// What becomes of the rows.
@@ -76,14 +88,14 @@ impl<'a> RowWriter<'a> {
 
     /// Runs `f` on a view of the rows still to come whose pushed rows,
     /// evaluated at `x0`, are taken linearised at `x`: `r + ∇rᵀ(x − x0)`,
-    /// `b` frozen at its value at `x0` (`keep_b`) or −1, no gradient of `b`
-    /// and no second derivatives. The view asks for [`Order::Gradient`]
-    /// (the shift needs the gradient).
+    /// `b` frozen as `how` says, no gradient of `b` and no second
+    /// derivatives. The view asks for [`Order::Gradient`] (the shift needs
+    /// the gradient).
     pub(crate) fn frozen<R>(
         &mut self,
         x: &[f64],
         x0: &[f64],
-        keep_b: bool,
+        how: Frozen<'_>,
         f: impl FnOnce(&mut RowWriter<'_>) -> R,
     ) -> R {
         let (first_row, rows) = (self.first_row + self.next, self.rows.saturating_sub(self.next));
@@ -100,7 +112,7 @@ impl<'a> RowWriter<'a> {
             next: 0,
             error: None,
             sink,
-            freeze: Some((x, x0, keep_b)),
+            freeze: Some((x, x0, how)),
         };
         let out = f(&mut view);
         let (next, error) = (view.next, view.error);
@@ -158,7 +170,7 @@ impl<'a> RowWriter<'a> {
         hess_residual: &[HessianEntry],
         hess_perturbation: &[HessianEntry],
     ) {
-        if let Some((x, x0, keep_b)) = self.freeze {
+        if let Some((x, x0, how)) = self.freeze {
             if row.vars.iter().any(|&v| v >= x.len().min(x0.len())) {
                 self.next += 1;
                 self.error.get_or_insert(Breakdown::InvalidRow {
@@ -175,17 +187,24 @@ impl<'a> RowWriter<'a> {
             let frozen = Row {
                 vars: row.vars,
                 residual: row.residual + shift,
-                perturbation: if keep_b { row.perturbation } else { -1.0 },
+                perturbation: match how {
+                    Frozen::MinusOne => -1.0,
+                    Frozen::KeepB | Frozen::Gram(_) => row.perturbation,
+                },
                 grad_residual: row.grad_residual,
                 grad_perturbation: [0.0; N],
             };
-            if keep_b {
-                self.take::<N, true>(&frozen, &[], &[]);
-            } else {
-                self.take::<N, false>(&frozen, &[], &[]);
+            match how {
+                Frozen::MinusOne => self.take::<N, false>(&frozen, &[], &[], None),
+                Frozen::KeepB => self.take::<N, true>(&frozen, &[], &[], None),
+                Frozen::Gram(g) => {
+                    let equation = self.first_row + self.next;
+                    let variance = g.get(equation).map_or(f64::NAN, |g| row.perturbation.powi(2) / g);
+                    self.take::<N, false>(&frozen, &[], &[], Some(variance));
+                }
             }
         } else {
-            self.take::<N, false>(row, hess_residual, hess_perturbation);
+            self.take::<N, false>(row, hess_residual, hess_perturbation, None);
         }
     }
 
@@ -254,14 +273,16 @@ impl<'a> RowWriter<'a> {
 
     /// [`push`](Self::push) after any freezing; `FROZEN_B`: the row's `b`
     /// is frozen at `x₀`, and is summed as `b = −1` with the variance
-    /// `b² w` (the weight of the frozen row, formed as the linearisation
-    /// always formed it).
+    /// `b² w`; `variance`: summed as `b = −1` with this variance (the
+    /// weights of a frozen row, formed as the linearisation always formed
+    /// them).
     #[inline(always)]
     fn take<const N: usize, const FROZEN_B: bool>(
         &mut self,
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
+        variance: Option<f64>,
     ) {
         let k = self.next;
         self.next += 1;
@@ -276,8 +297,10 @@ impl<'a> RowWriter<'a> {
         // The block path is the hot one: a problem's block statement should
         // compile to it alone, the other sinks out of line.
         let outcome = match &mut self.sink {
-            Sink::Block(a) => a.add_row::<N, FROZEN_B>(equation, k, row, hess_r, hess_b),
-            Sink::Local(a) => a.add_row_out_of_line::<N, FROZEN_B>(equation, k, row, hess_r, hess_b),
+            Sink::Block(a) => a.add_row::<N, FROZEN_B>(equation, k, row, hess_r, hess_b, variance),
+            Sink::Local(a) => {
+                a.add_row_out_of_line::<N, FROZEN_B>(equation, k, row, hess_r, hess_b, variance)
+            }
             Sink::Visit(f) => visit(&mut **f, equation, row, hess_r, hess_b),
         };
         if let Err(e) = outcome {

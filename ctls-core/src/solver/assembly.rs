@@ -57,10 +57,15 @@ fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakd
 }
 
 /// The `(b, w)` a row is summed with: as stated, or for a row whose `b`
-/// is frozen (no gradient), `b = −1` with the variance `b² w`.
+/// is frozen (no gradient), `b = −1` with the variance `b² w`, or with the
+/// `variance` given.
 #[inline(always)]
-fn frozen_weight<const FROZEN_B: bool>(b: f64, w: f64) -> (f64, f64) {
-    if FROZEN_B { (-1.0, b.powi(2) * w) } else { (b, w) }
+fn frozen_weight<const FROZEN_B: bool>(b: f64, w: f64, variance: Option<f64>) -> (f64, f64) {
+    match variance {
+        Some(v) => (-1.0, v),
+        None if FROZEN_B => (-1.0, b.powi(2) * w),
+        None => (b, w),
+    }
 }
 
 /// The row kernel: adds the row's gradient and Gauss–Newton diagonal into
@@ -258,6 +263,7 @@ impl<'a> BlockSums<'a> {
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
+        variance: Option<f64>,
     ) -> Result<(), Breakdown> {
         let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
         let mut place = [Place::Local(0); N];
@@ -273,7 +279,7 @@ impl<'a> BlockSums<'a> {
         if self.validate && (1..N).any(|j| row.vars[..j].contains(&row.vars[j])) {
             return Err(Breakdown::InvalidRow { equation });
         }
-        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k]);
+        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k], variance);
         let (s, t) = weights(equation, row.residual, b, w)?;
         self.f += s * row.residual * row.residual;
         let mut h = [[0.0; N]; N];
@@ -372,12 +378,13 @@ impl<'a> LocalSums<'a> {
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
+        variance: Option<f64>,
     ) -> Result<(), Breakdown> {
         if let Some(owner) = self.owner {
             check_row(owner, &row.vars, equation)?;
         }
         let r = row.residual;
-        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k]);
+        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k], variance);
         let (s, t) = weights(equation, r, b, w)?;
         self.f += s * r * r;
         match self.terms {

@@ -293,7 +293,7 @@ fn scaling(obs: &Observations, at: &CtlsEstimate, weights: LinearWeights) -> Res
     let linear = Linearized::new(&model, &at.x, weights).map_err(stage)?;
     let mut d2 = vec![0.0; at.x.len()];
     ctls_core::for_each_row(&linear, &at.x, ctls_core::Order::Gradient, |i, row| {
-        let v = ctls_core::SeparableProblem::noise_variance(&linear, i);
+        let v = linear.frozen_variance(i, row.perturbation);
         for (&j, g) in row.vars.iter().zip(row.grad_r) {
             d2[j] += 2.0 * g * g / v;
         }
