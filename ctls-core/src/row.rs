@@ -79,6 +79,10 @@ impl<const N: usize> Row<N> {
 /// twice are summed).
 pub type HessianEntry = (usize, usize, f64);
 
+/// The `L` of a row whose places are not declared (see
+/// [`RowWriter::push_local_first`](crate::RowWriter::push_local_first)).
+pub(crate) const ANY_PLACES: usize = usize::MAX;
+
 /// One of several noise terms of an equation: `∂rᵢ/∂e_t`, its gradient,
 /// and the term's variance relative to the row's
 /// [`noise_variance`](crate::SeparableProblem::noise_variance).

@@ -2,7 +2,7 @@
 //! and the records of rows as stated.
 
 use crate::error::Breakdown;
-use crate::row::{HessianEntry, NoiseTerm, Order, Row};
+use crate::row::{ANY_PLACES, HessianEntry, NoiseTerm, Order, Row};
 use crate::solver::assembly::{BlockSums, LocalSums};
 
 /// Where a problem pushes its rows, in equation order.
@@ -170,6 +170,33 @@ impl<'a> RowWriter<'a> {
         hess_residual: &[HessianEntry],
         hess_perturbation: &[HessianEntry],
     ) {
+        self.push_placed::<N, ANY_PLACES>(row, hess_residual, hess_perturbation);
+    }
+
+    /// [`push`](Self::push) for a row of a block statement whose first `L`
+    /// parameters are the block's own and the rest shared ones, in that
+    /// order: the solver then sums it into the block's normal equations
+    /// with no test of where each parameter lives. A row that is not so
+    /// placed is reported as [`Breakdown::InvalidRow`].
+    #[inline(always)]
+    pub fn push_local_first<const N: usize, const L: usize>(
+        &mut self,
+        row: &Row<N>,
+        hess_residual: &[HessianEntry],
+        hess_perturbation: &[HessianEntry],
+    ) {
+        self.push_placed::<N, L>(row, hess_residual, hess_perturbation);
+    }
+
+    /// [`push`](Self::push) with the places of the row's parameters
+    /// declared (`L` local first) or not (`ANY_PLACES`).
+    #[inline(always)]
+    fn push_placed<const N: usize, const L: usize>(
+        &mut self,
+        row: &Row<N>,
+        hess_residual: &[HessianEntry],
+        hess_perturbation: &[HessianEntry],
+    ) {
         if let Some((x, x0, how)) = self.freeze {
             if row.vars.iter().any(|&v| v >= x.len().min(x0.len())) {
                 self.next += 1;
@@ -195,16 +222,16 @@ impl<'a> RowWriter<'a> {
                 grad_perturbation: [0.0; N],
             };
             match how {
-                Frozen::MinusOne => self.take::<N, false>(&frozen, &[], &[], None),
-                Frozen::KeepB => self.take::<N, true>(&frozen, &[], &[], None),
+                Frozen::MinusOne => self.take::<N, false, L>(&frozen, &[], &[], None),
+                Frozen::KeepB => self.take::<N, true, L>(&frozen, &[], &[], None),
                 Frozen::Gram(g) => {
                     let equation = self.first_row + self.next;
                     let variance = g.get(equation).map_or(f64::NAN, |g| row.perturbation.powi(2) / g);
-                    self.take::<N, false>(&frozen, &[], &[], Some(variance));
+                    self.take::<N, false, L>(&frozen, &[], &[], Some(variance));
                 }
             }
         } else {
-            self.take::<N, false>(row, hess_residual, hess_perturbation, None);
+            self.take::<N, false, L>(row, hess_residual, hess_perturbation, None);
         }
     }
 
@@ -277,7 +304,7 @@ impl<'a> RowWriter<'a> {
     /// weights of a frozen row, formed as the linearisation always formed
     /// them).
     #[inline(always)]
-    fn take<const N: usize, const FROZEN_B: bool>(
+    fn take<const N: usize, const FROZEN_B: bool, const L: usize>(
         &mut self,
         row: &Row<N>,
         hess_r: &[HessianEntry],
@@ -297,7 +324,7 @@ impl<'a> RowWriter<'a> {
         // The block path is the hot one: a problem's block statement should
         // compile to it alone, the other sinks out of line.
         let outcome = match &mut self.sink {
-            Sink::Block(a) => a.add_row::<N, FROZEN_B>(equation, k, row, hess_r, hess_b, variance),
+            Sink::Block(a) => a.add_row::<N, FROZEN_B, L>(equation, k, row, hess_r, hess_b, variance),
             Sink::Local(a) => {
                 a.add_row_out_of_line::<N, FROZEN_B>(equation, k, row, hess_r, hess_b, variance)
             }

@@ -11,7 +11,7 @@
 //! same bits.
 
 use crate::error::Breakdown;
-use crate::row::{HessianEntry, Row};
+use crate::row::{ANY_PLACES, HessianEntry, Row};
 use crate::solver::arrowhead::ArrowheadSystem;
 use crate::solver::options::Curvature;
 use crate::solver::system::{DenseSystem, NormalSystem};
@@ -234,6 +234,41 @@ impl Parts<'_> {
     }
 }
 
+impl Parts<'_> {
+    /// Adds the lower triangle `h` of a row whose first `L` parameters are
+    /// the block's (`index`: in the block) and the rest shared (`index`:
+    /// among the shared), entry by entry in the order of [`Parts::scatter`]
+    /// with every destination known without a test.
+    #[inline(always)]
+    fn scatter_placed<const N: usize, const L: usize>(
+        &mut self,
+        nl: usize,
+        s_count: usize,
+        index: &[usize; N],
+        h: &[[f64; N]; N],
+    ) {
+        let Parts { d, c, sh } = self;
+        let (d, c, sh): (&mut [f64], &mut [f64], &mut [f64]) = (d, c, sh);
+        let l = L.min(N);
+        for k in 0..l {
+            let ak = index[k];
+            for j in k..l {
+                let aj = index[j];
+                d[aj.max(ak) + aj.min(ak) * nl] += h[k][j];
+            }
+            for j in l..N {
+                c[ak * s_count + index[j]] += h[k][j];
+            }
+        }
+        for k in l..N {
+            for j in k..N {
+                let (i, i2) = (index[j], index[k]);
+                sh[i.max(i2) + i.min(i2) * s_count] += h[k][j];
+            }
+        }
+    }
+}
+
 impl<'a> BlockSums<'a> {
     /// The same sums for the rows from `done` on.
     pub(crate) fn reborrow(&mut self, done: usize) -> BlockSums<'_> {
@@ -254,9 +289,11 @@ impl<'a> BlockSums<'a> {
     }
 
     /// Row `k` of the block (equation `equation`); `FROZEN_B`: see
-    /// `RowWriter::take`.
+    /// `RowWriter::take`; `L`: the row's first `L` parameters are the
+    /// block's own and the rest shared (`ANY_PLACES`: not declared).
     #[inline(always)]
-    pub(crate) fn add_row<const N: usize, const FROZEN_B: bool>(
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn add_row<const N: usize, const FROZEN_B: bool, const L: usize>(
         &mut self,
         equation: usize,
         k: usize,
@@ -267,14 +304,28 @@ impl<'a> BlockSums<'a> {
     ) -> Result<(), Breakdown> {
         let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
         let mut place = [Place::Local(0); N];
-        for (p, &v) in place.iter_mut().zip(&row.vars) {
-            *p = if v.wrapping_sub(o) < nl {
-                Place::Local(v - o)
-            } else if v.wrapping_sub(ss) < s_count {
-                Place::Shared(v - ss)
-            } else {
+        let mut index = [0usize; N];
+        if L == ANY_PLACES {
+            for (p, &v) in place.iter_mut().zip(&row.vars) {
+                *p = if v.wrapping_sub(o) < nl {
+                    Place::Local(v - o)
+                } else if v.wrapping_sub(ss) < s_count {
+                    Place::Shared(v - ss)
+                } else {
+                    return Err(Breakdown::InvalidRow { equation });
+                };
+            }
+        } else {
+            // Declared places: one test for the whole row.
+            let mut placed = L <= N;
+            for (j, (i, &v)) in index.iter_mut().zip(&row.vars).enumerate() {
+                let (base, count) = if j < L { (o, nl) } else { (ss, s_count) };
+                *i = v.wrapping_sub(base);
+                placed &= *i < count;
+            }
+            if !placed {
                 return Err(Breakdown::InvalidRow { equation });
-            };
+            }
         }
         if self.validate && (1..N).any(|j| row.vars[..j].contains(&row.vars[j])) {
             return Err(Breakdown::InvalidRow { equation });
@@ -291,10 +342,17 @@ impl<'a> BlockSums<'a> {
                 }
             }
         }
-        if let Some(info) = self.info.as_mut() {
-            info.scatter(nl, s_count, &place, &information_terms(s, &row.grad_residual));
+        if L == ANY_PLACES {
+            if let Some(info) = self.info.as_mut() {
+                info.scatter(nl, s_count, &place, &information_terms(s, &row.grad_residual));
+            }
+            self.sums.scatter(nl, s_count, &place, &h);
+        } else {
+            if let Some(info) = self.info.as_mut() {
+                info.scatter_placed::<N, L>(nl, s_count, &index, &information_terms(s, &row.grad_residual));
+            }
+            self.sums.scatter_placed::<N, L>(nl, s_count, &index, &h);
         }
-        self.sums.scatter(nl, s_count, &place, &h);
         Ok(())
     }
 }

@@ -264,3 +264,128 @@ fn the_checker_finds_a_wrong_derivative() {
         check.max_relative_difference
     );
 }
+
+/// How [`Declared`] states its rows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Declaration {
+    /// `push`: the solver finds where each parameter lives.
+    Plain,
+    /// `push_local_first::<3, 2>`: two of the block's, then a shared one.
+    LocalFirst,
+    /// `push_local_first::<3, 3>`, though the last parameter is shared.
+    Wrong,
+}
+
+/// Rows `a x_{b,0}² + c x_{b,1} + x_s − z` over blocks of two unknowns
+/// and two shared ones (`s` alternating), a block at a time.
+struct Declared {
+    layout: ParameterLayout,
+    a: Vec<f64>,
+    c: Vec<f64>,
+    z: Vec<f64>,
+    rows_per_block: usize,
+    how: Declaration,
+}
+
+impl Declared {
+    fn row(&self, i: usize, x: &[f64]) -> ctls_core::Row<3> {
+        let b = i / self.rows_per_block;
+        let (i0, i1, is) = (2 * b, 2 * b + 1, self.layout.shared_start() + i % 2);
+        let (a, c) = (self.a[i], self.c[i]);
+        ctls_core::Row {
+            vars: [i0, i1, is],
+            residual: a * x[i0] * x[i0] + c * x[i1] + x[is] - self.z[i],
+            perturbation: -1.0,
+            grad_residual: [2.0 * a * x[i0], c, 1.0],
+            grad_perturbation: [0.0; 3],
+        }
+    }
+}
+
+impl SeparableProblem for Declared {
+    fn layout(&self) -> &ParameterLayout {
+        &self.layout
+    }
+    fn equations(&self) -> usize {
+        self.z.len()
+    }
+    fn noise_variance(&self, _row: usize) -> f64 {
+        0.01
+    }
+    fn evaluate_row(&self, row: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        out.push(&self.row(row, x), &[(0, 0, 2.0 * self.a[row])], &[]);
+    }
+    fn blocks(&self) -> Option<&dyn BlockProblem> {
+        Some(self)
+    }
+}
+
+impl BlockProblem for Declared {
+    fn block_rows(&self, b: usize) -> std::ops::Range<usize> {
+        b * self.rows_per_block..(b + 1) * self.rows_per_block
+    }
+    fn evaluate_block(&self, b: usize, x: &[f64], out: &mut RowWriter<'_>) {
+        for i in self.block_rows(b) {
+            let row = self.row(i, x);
+            let hess = [(0, 0, 2.0 * self.a[i])];
+            match self.how {
+                Declaration::Plain => out.push(&row, &hess, &[]),
+                Declaration::LocalFirst => out.push_local_first::<3, 2>(&row, &hess, &[]),
+                Declaration::Wrong => out.push_local_first::<3, 3>(&row, &hess, &[]),
+            }
+        }
+    }
+}
+
+/// Rows with their places declared solve to the same bits as the same
+/// rows pushed plainly; a wrong declaration is an invalid row, named.
+#[test]
+fn declared_places_solve_exactly_as_undeclared_ones() {
+    for seed in 0..12 {
+        let mut r = rng(2000 + seed);
+        let (blocks, rows_per_block) = (3 + (seed as usize % 3), 5);
+        let n = blocks * rows_per_block;
+        let z: Vec<f64> = (0..n).map(|_| 2.0 + 0.3 * normal(&mut r)).collect();
+        let stated = |how| Declared {
+            layout: ParameterLayout::uniform(blocks, 2, 2),
+            a: (0..n)
+                .map(|i| 1.0 + 0.3 * ((i % rows_per_block) as f64).powi(2))
+                .collect(),
+            c: (0..n).map(|i| 1.0 + 0.1 * i as f64).collect(),
+            z: z.clone(),
+            rows_per_block,
+            how,
+        };
+        let (plain, declared, wrong) = (
+            stated(Declaration::Plain),
+            stated(Declaration::LocalFirst),
+            stated(Declaration::Wrong),
+        );
+        let x0: Vec<f64> = (0..plain.layout.len())
+            .map(|_| 1.0 + 0.2 * normal(&mut r))
+            .collect();
+        {
+            let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood);
+            let (a, b) = (s.solve_separable(&plain, &x0), s.solve_separable(&declared, &x0));
+            let (Ok(a), Ok(b)) = (a, b) else {
+                panic!("seed {seed}: both statements solve");
+            };
+            assert_eq!(a.x, b.x, "seed {seed}");
+            assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "seed {seed}");
+            assert_eq!(a.report.iterations, b.report.iterations, "seed {seed}");
+            let (ca, cb) = (
+                a.covariance.expect("covariance"),
+                b.covariance.expect("covariance"),
+            );
+            for i in 0..plain.layout.len() {
+                assert_eq!(ca.get(i, i).to_bits(), cb.get(i, i).to_bits(), "seed {seed}");
+            }
+            match s.solve_separable(&wrong, &x0) {
+                Err(CtlsError::InvalidLayout { reason }) => {
+                    assert_eq!(reason, Breakdown::InvalidRow { equation: 0 }.to_string());
+                }
+                other => panic!("seed {seed}: expected an invalid row, got {other:?}"),
+            }
+        }
+    }
+}

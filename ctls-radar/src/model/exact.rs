@@ -90,8 +90,8 @@ impl<'a> Exact<'a> {
         let ia = self.unknowns.azimuth_bias(p);
         let t = self.doa_terms(p, px, py, ia.map_or(0.0, |i| x[i]));
         match ia {
-            Some(ia) => push_row(out, [ix, iy, ia], &t),
-            None => push_row(out, [ix, iy], &t),
+            Some(ia) => push_row::<3, false>(out, [ix, iy, ia], &t),
+            None => push_row::<2, false>(out, [ix, iy], &t),
         }
     }
 
@@ -109,8 +109,8 @@ impl<'a> Exact<'a> {
     ) {
         let t = Self::tdoa_terms(q, u, at, id.map_or(0.0, |i| x[i]));
         match id {
-            Some(id) => push_row(out, [ix, iy, id], &t),
-            None => push_row(out, [ix, iy], &t),
+            Some(id) => push_row::<3, true>(out, [ix, iy, id], &t),
+            None => push_row::<2, true>(out, [ix, iy], &t),
         }
     }
 }
@@ -148,9 +148,15 @@ struct RowTerms {
 }
 
 /// Pushes `t` as a row over `vars` = `(x, y)` or `(x, y, bias)`
-/// (the bias entering with coefficient −1).
+/// (the bias entering with coefficient −1); `SHARED_BIAS`: the bias, if
+/// any, is a shared unknown (a range bias), so the row's places are
+/// declared.
 #[inline(always)]
-fn push_row<const N: usize>(out: &mut RowWriter<'_>, vars: [usize; N], t: &RowTerms) {
+fn push_row<const N: usize, const SHARED_BIAS: bool>(
+    out: &mut RowWriter<'_>,
+    vars: [usize; N],
+    t: &RowTerms,
+) {
     let mut grad = [0.0; N];
     if out.order() >= Order::Gradient {
         grad[0] = t.grad[0];
@@ -168,7 +174,11 @@ fn push_row<const N: usize>(out: &mut RowWriter<'_>, vars: [usize; N], t: &RowTe
     };
     let hess = [(0, 0, t.hess[0]), (1, 1, t.hess[1]), (0, 1, t.hess[2])];
     let hess: &[_] = if out.order() >= Order::Hessian { &hess } else { &[] };
-    out.push(&row, hess, &[]);
+    if SHARED_BIAS {
+        out.push_local_first::<N, 2>(&row, hess, &[]);
+    } else {
+        out.push(&row, hess, &[]);
+    }
 }
 
 impl SeparableProblem for Exact<'_> {

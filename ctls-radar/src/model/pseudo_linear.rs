@@ -203,7 +203,7 @@ impl<'a> PseudoLinear<'a> {
             let gr = [-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl), 2.0 * (u - rr - dl)];
             let gb = [0.0, 0.0, -2.0, -2.0];
             match id {
-                Some(id) => push(
+                Some(id) => push_placed::<4, 4, 3>(
                     out,
                     [ix, iy, ir, id],
                     r,
@@ -213,7 +213,7 @@ impl<'a> PseudoLinear<'a> {
                     &[(2, 3, -2.0), (3, 3, -2.0)],
                     &[],
                 ),
-                None => push(out, [ix, iy, ir], r, b, gr, gb, &[], &[]),
+                None => push_placed::<3, 4, 3>(out, [ix, iy, ir], r, b, gr, gb, &[], &[]),
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
@@ -234,8 +234,8 @@ impl<'a> PseudoLinear<'a> {
                 (2, 2, -2.0),
             ];
             match id {
-                Some(id) => push(out, [ix, iy, id], r, b, gr, gb, &hr, &hb),
-                None => push(out, [ix, iy], r, b, gr, gb, &hr[..3], &hb),
+                Some(id) => push_placed::<3, 3, 2>(out, [ix, iy, id], r, b, gr, gb, &hr, &hb),
+                None => push_placed::<2, 3, 2>(out, [ix, iy], r, b, gr, gb, &hr[..3], &hb),
             }
         }
     }
@@ -265,6 +265,23 @@ fn push<const N: usize, const M: usize>(
     hr: &[HessianEntry],
     hb: &[HessianEntry],
 ) {
+    push_placed::<N, M, { usize::MAX }>(out, vars, residual, perturbation, gr, gb, hr, hb);
+}
+
+/// [`push`] for a range-sum row: its first `L` parameters are the
+/// target's, the rest (a range bias) shared.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn push_placed<const N: usize, const M: usize, const L: usize>(
+    out: &mut RowWriter<'_>,
+    vars: [usize; N],
+    residual: f64,
+    perturbation: f64,
+    gr: [f64; M],
+    gb: [f64; M],
+    hr: &[HessianEntry],
+    hb: &[HessianEntry],
+) {
     let row = Row {
         vars,
         residual,
@@ -272,7 +289,11 @@ fn push<const N: usize, const M: usize>(
         grad_residual: std::array::from_fn(|k| gr[k]),
         grad_perturbation: std::array::from_fn(|k| gb[k]),
     };
-    out.push(&row, hr, hb);
+    if L == usize::MAX {
+        out.push(&row, hr, hb);
+    } else {
+        out.push_local_first::<N, L>(&row, hr, hb);
+    }
 }
 
 impl SeparableProblem for PseudoLinear<'_> {
