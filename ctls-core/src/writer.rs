@@ -176,8 +176,10 @@ impl<'a> RowWriter<'a> {
     /// [`push`](Self::push) for a row of a block statement whose first `L`
     /// parameters are the block's own and the rest shared ones, in that
     /// order: the solver then sums it into the block's normal equations
-    /// with no test of where each parameter lives. A row that is not so
-    /// placed is reported as [`Breakdown::InvalidRow`].
+    /// with one test for the whole row instead of one per parameter, and
+    /// at fixed offsets when the local parameters are the block's first
+    /// ones in order. A row that is not so placed is reported as
+    /// [`Breakdown::InvalidRow`].
     #[inline(always)]
     pub fn push_local_first<const N: usize, const L: usize>(
         &mut self,

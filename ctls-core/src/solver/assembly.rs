@@ -240,7 +240,7 @@ impl Parts<'_> {
     /// among the shared), entry by entry in the order of [`Parts::scatter`]
     /// with every destination known without a test.
     #[inline(always)]
-    fn scatter_placed<const N: usize, const L: usize>(
+    fn scatter_placed<const N: usize, const L: usize, const PREFIX: bool>(
         &mut self,
         nl: usize,
         s_count: usize,
@@ -251,9 +251,11 @@ impl Parts<'_> {
         let (d, c, sh): (&mut [f64], &mut [f64], &mut [f64]) = (d, c, sh);
         let l = L.min(N);
         for k in 0..l {
-            let ak = index[k];
+            // (`PREFIX`: the local parameters are the block's first ones,
+            // in order, and D_b's entries sit at fixed offsets.)
+            let ak = if PREFIX { k } else { index[k] };
             for j in k..l {
-                let aj = index[j];
+                let aj = if PREFIX { j } else { index[j] };
                 d[aj.max(ak) + aj.min(ak) * nl] += h[k][j];
             }
             for j in l..N {
@@ -305,6 +307,7 @@ impl<'a> BlockSums<'a> {
         let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
         let mut place = [Place::Local(0); N];
         let mut index = [0usize; N];
+        let mut prefix = true;
         if L == ANY_PLACES {
             for (p, &v) in place.iter_mut().zip(&row.vars) {
                 *p = if v.wrapping_sub(o) < nl {
@@ -322,6 +325,7 @@ impl<'a> BlockSums<'a> {
                 let (base, count) = if j < L { (o, nl) } else { (ss, s_count) };
                 *i = v.wrapping_sub(base);
                 placed &= *i < count;
+                prefix &= j >= L || *i == j;
             }
             if !placed {
                 return Err(Breakdown::InvalidRow { equation });
@@ -347,11 +351,18 @@ impl<'a> BlockSums<'a> {
                 info.scatter(nl, s_count, &place, &information_terms(s, &row.grad_residual));
             }
             self.sums.scatter(nl, s_count, &place, &h);
+        } else if prefix {
+            if let Some(info) = self.info.as_mut() {
+                let hi = information_terms(s, &row.grad_residual);
+                info.scatter_placed::<N, L, true>(nl, s_count, &index, &hi);
+            }
+            self.sums.scatter_placed::<N, L, true>(nl, s_count, &index, &h);
         } else {
             if let Some(info) = self.info.as_mut() {
-                info.scatter_placed::<N, L>(nl, s_count, &index, &information_terms(s, &row.grad_residual));
+                let hi = information_terms(s, &row.grad_residual);
+                info.scatter_placed::<N, L, false>(nl, s_count, &index, &hi);
             }
-            self.sums.scatter_placed::<N, L>(nl, s_count, &index, &h);
+            self.sums.scatter_placed::<N, L, false>(nl, s_count, &index, &h);
         }
         Ok(())
     }

@@ -272,6 +272,11 @@ enum Declaration {
     Plain,
     /// `push_local_first::<3, 2>`: two of the block's, then a shared one.
     LocalFirst,
+    /// `push` with the block's two unknowns swapped.
+    SwappedPlain,
+    /// `push_local_first::<3, 2>` with the block's two unknowns swapped
+    /// (not the block's first ones in order).
+    Swapped,
     /// `push_local_first::<3, 3>`, though the last parameter is shared.
     Wrong,
 }
@@ -331,6 +336,19 @@ impl BlockProblem for Declared {
             match self.how {
                 Declaration::Plain => out.push(&row, &hess, &[]),
                 Declaration::LocalFirst => out.push_local_first::<3, 2>(&row, &hess, &[]),
+                Declaration::SwappedPlain | Declaration::Swapped => {
+                    let swapped = ctls_core::Row {
+                        vars: [row.vars[1], row.vars[0], row.vars[2]],
+                        grad_residual: [row.grad_residual[1], row.grad_residual[0], row.grad_residual[2]],
+                        ..row
+                    };
+                    let hess = [(1, 1, hess[0].2)];
+                    if self.how == Declaration::Swapped {
+                        out.push_local_first::<3, 2>(&swapped, &hess, &[]);
+                    } else {
+                        out.push(&swapped, &hess, &[]);
+                    }
+                }
                 Declaration::Wrong => out.push_local_first::<3, 3>(&row, &hess, &[]),
             }
         }
@@ -356,36 +374,42 @@ fn declared_places_solve_exactly_as_undeclared_ones() {
             rows_per_block,
             how,
         };
-        let (plain, declared, wrong) = (
-            stated(Declaration::Plain),
-            stated(Declaration::LocalFirst),
-            stated(Declaration::Wrong),
-        );
+        let (plain, wrong) = (stated(Declaration::Plain), stated(Declaration::Wrong));
         let x0: Vec<f64> = (0..plain.layout.len())
             .map(|_| 1.0 + 0.2 * normal(&mut r))
             .collect();
-        {
-            let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood);
-            let (a, b) = (s.solve_separable(&plain, &x0), s.solve_separable(&declared, &x0));
-            let (Ok(a), Ok(b)) = (a, b) else {
-                panic!("seed {seed}: both statements solve");
-            };
-            assert_eq!(a.x, b.x, "seed {seed}");
-            assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "seed {seed}");
-            assert_eq!(a.report.iterations, b.report.iterations, "seed {seed}");
+        let s = solver(LinearSolver::Schur, Weighting::MaximumLikelihood);
+        // (The order of a row's parameters is part of its statement: the
+        // curvature's products are formed in that order.)
+        for (undeclared, declared) in [
+            (Declaration::Plain, Declaration::LocalFirst),
+            (Declaration::SwappedPlain, Declaration::Swapped),
+        ] {
+            let a = s.solve_separable(&stated(undeclared), &x0).expect("solves");
+            let b = s.solve_separable(&stated(declared), &x0).expect("solves");
+            assert_eq!(a.x, b.x, "seed {seed} {declared:?}");
+            assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "seed {seed} {declared:?}");
+            assert_eq!(
+                a.report.iterations, b.report.iterations,
+                "seed {seed} {declared:?}"
+            );
             let (ca, cb) = (
-                a.covariance.expect("covariance"),
-                b.covariance.expect("covariance"),
+                a.covariance.as_ref().expect("covariance"),
+                b.covariance.as_ref().expect("covariance"),
             );
             for i in 0..plain.layout.len() {
-                assert_eq!(ca.get(i, i).to_bits(), cb.get(i, i).to_bits(), "seed {seed}");
+                assert_eq!(
+                    ca.get(i, i).to_bits(),
+                    cb.get(i, i).to_bits(),
+                    "seed {seed} {declared:?}"
+                );
             }
-            match s.solve_separable(&wrong, &x0) {
-                Err(CtlsError::InvalidLayout { reason }) => {
-                    assert_eq!(reason, Breakdown::InvalidRow { equation: 0 }.to_string());
-                }
-                other => panic!("seed {seed}: expected an invalid row, got {other:?}"),
+        }
+        match s.solve_separable(&wrong, &x0) {
+            Err(CtlsError::InvalidLayout { reason }) => {
+                assert_eq!(reason, Breakdown::InvalidRow { equation: 0 }.to_string());
             }
+            other => panic!("seed {seed}: expected an invalid row, got {other:?}"),
         }
     }
 }
