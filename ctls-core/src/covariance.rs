@@ -1,6 +1,6 @@
 //! First-order covariance of the estimate.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use faer::linalg::solvers::DenseSolveCore;
 use faer::{Mat, Side};
@@ -28,6 +28,9 @@ pub(crate) trait FactoredCovariance: std::fmt::Debug + Send + Sync {
     fn dim(&self) -> usize;
     /// Entry `(i, j)`.
     fn get(&self, i: usize, j: usize) -> f64;
+    /// The reciprocal condition number of the equilibrated information
+    /// matrix, when it was left to be estimated on request.
+    fn reciprocal_condition(&self) -> f64;
 }
 
 #[derive(Debug)]
@@ -69,7 +72,9 @@ pub struct Covariance {
     inner: Arc<Inner>,
     /// When this is a marginal of a larger covariance: its indices there.
     map: Option<Arc<[usize]>>,
-    reciprocal_condition: f64,
+    /// Known, or estimated on the first request (from the factorisation,
+    /// shared by the clones and marginals).
+    reciprocal_condition: Arc<OnceLock<f64>>,
 }
 
 impl Covariance {
@@ -112,15 +117,17 @@ impl Covariance {
         Ok(Self {
             inner: Arc::new(Inner::Dense(matrix)),
             map: None,
-            reciprocal_condition,
+            reciprocal_condition: Arc::new(OnceLock::from(reciprocal_condition)),
         })
     }
 
-    pub(crate) fn from_factored(a: Box<dyn FactoredCovariance>, reciprocal_condition: f64) -> Self {
+    /// From a factorisation, with its reciprocal condition number, or
+    /// `None` to estimate it on request.
+    pub(crate) fn from_factored(a: Box<dyn FactoredCovariance>, reciprocal_condition: Option<f64>) -> Self {
         Self {
             inner: Arc::new(Inner::Factored(a)),
             map: None,
-            reciprocal_condition,
+            reciprocal_condition: Arc::new(reciprocal_condition.map_or_else(OnceLock::new, OnceLock::from)),
         }
     }
 
@@ -165,7 +172,7 @@ impl Covariance {
         Self {
             inner: Arc::clone(&self.inner),
             map: Some(indices.iter().map(|&i| self.index(i)).collect()),
-            reciprocal_condition: self.reciprocal_condition,
+            reciprocal_condition: Arc::clone(&self.reciprocal_condition),
         }
     }
 
@@ -180,8 +187,14 @@ impl Covariance {
     /// well-posed problem, near machine precision when some combination of
     /// unknowns is barely determined. Exact on the dense path; on the block
     /// path a Hager–Higham estimate (as LAPACK's `dpocon`), typically
-    /// within a factor of a few.
+    /// within a factor of a few, made on the first request when the
+    /// inverse's trace already bounds the conditioning away from
+    /// singular (its solves are then not spent on every covariance).
     pub fn reciprocal_condition(&self) -> f64 {
-        self.reciprocal_condition
+        *self.reciprocal_condition.get_or_init(|| match &*self.inner {
+            Inner::Factored(f) => f.reciprocal_condition(),
+            // (Always known.)
+            Inner::Dense(_) => f64::NAN,
+        })
     }
 }

@@ -413,3 +413,34 @@ fn declared_places_solve_exactly_as_undeclared_ones() {
         }
     }
 }
+
+/// An information matrix with an exact null direction (each block's
+/// `x_{b,1}` against the two shared unknowns, when every `c` is 1) has no
+/// covariance on either path: the block path's bound on the conditioning
+/// does not let it through.
+#[test]
+fn a_singular_information_matrix_has_no_covariance_on_either_path() {
+    let (blocks, rows_per_block) = (4, 5);
+    let n = blocks * rows_per_block;
+    let p = Declared {
+        layout: ParameterLayout::uniform(blocks, 2, 2),
+        a: (0..n)
+            .map(|i| 1.0 + 0.3 * ((i % rows_per_block) as f64).powi(2))
+            .collect(),
+        c: vec![1.0; n],
+        z: vec![2.0; n],
+        rows_per_block,
+        how: Declaration::LocalFirst,
+    };
+    let x: Vec<f64> = (0..p.layout.len()).map(|i| 1.0 + 0.1 * i as f64).collect();
+    for ls in [LinearSolver::Schur, LinearSolver::Dense] {
+        let c = solver(ls, Weighting::MaximumLikelihood).covariance_separable(&p, &x);
+        assert!(
+            matches!(
+                c,
+                Err(CtlsError::Covariance(ctls_core::CovarianceError::Singular))
+            ),
+            "{ls:?}: {c:?}"
+        );
+    }
+}

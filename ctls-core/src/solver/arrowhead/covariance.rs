@@ -29,18 +29,25 @@ impl ArrowheadSystem {
             return Err(CovarianceError::Singular);
         }
         let norm = self.scaled_norm1(&scale);
-        let inv_norm = self.inverse_norm1_estimate();
-        let reciprocal_condition = if norm > 0.0 && inv_norm > 0.0 {
-            1.0 / (norm * inv_norm)
-        } else {
-            0.0
-        };
-        if !(reciprocal_condition > 64.0 * f64::EPSILON * n as f64) {
+        let threshold = 64.0 * f64::EPSILON * n as f64;
+        let cov = ArrowheadCovariance::new(self, scale, middle, norm);
+        // ‖Ã⁻¹‖₁ ≤ √n ‖Ã⁻¹‖₂ ≤ √n trace(Ã⁻¹) (Ã⁻¹ is positive definite): when
+        // that bound already keeps the reciprocal condition number above the
+        // threshold (with a margin for rounding), the estimate, which is
+        // never below the true value, would pass too, and is left for a
+        // request.
+        let trace: f64 = (0..n).map(|i| cov.inverse_scaled(i, i)).sum();
+        let bound = 1.0 / (norm * (n as f64).sqrt() * trace);
+        if bound.is_finite() && bound > 4.0 * threshold {
+            return Ok(Covariance::from_factored(Box::new(cov), None));
+        }
+        let reciprocal_condition = cov.reciprocal_condition_estimate();
+        if !(reciprocal_condition > threshold) {
             return Err(CovarianceError::Singular);
         }
         Ok(Covariance::from_factored(
-            Box::new(ArrowheadCovariance::new(self, scale, middle)),
-            reciprocal_condition,
+            Box::new(cov),
+            Some(reciprocal_condition),
         ))
     }
 }
@@ -60,10 +67,12 @@ pub(crate) struct ArrowheadCovariance {
     v: Vec<f64>,
     sinv: Vec<f64>,
     middle: Option<ArrowheadSystem>,
+    /// `‖Ã‖₁`, for the condition estimate.
+    norm: f64,
 }
 
 impl ArrowheadCovariance {
-    fn new(sys: ArrowheadSystem, scale: Vec<f64>, middle: Option<ArrowheadSystem>) -> Self {
+    fn new(sys: ArrowheadSystem, scale: Vec<f64>, middle: Option<ArrowheadSystem>, norm: f64) -> Self {
         let s = sys.st.s;
         let mut dinv = vec![0.0; sys.st.c0];
         let mut w = sys.fy.clone();
@@ -93,6 +102,18 @@ impl ArrowheadCovariance {
             v,
             sinv,
             middle,
+            norm,
+        }
+    }
+
+    /// `1/(‖Ã‖₁ est‖Ã⁻¹‖₁)`, the Hager–Higham estimate (0 if either norm
+    /// vanishes).
+    fn reciprocal_condition_estimate(&self) -> f64 {
+        let inv_norm = self.sys.inverse_norm1_estimate();
+        if self.norm > 0.0 && inv_norm > 0.0 {
+            1.0 / (self.norm * inv_norm)
+        } else {
+            0.0
         }
     }
 
@@ -157,5 +178,9 @@ impl FactoredCovariance for ArrowheadCovariance {
 
     fn get(&self, i: usize, j: usize) -> f64 {
         ArrowheadCovariance::get(self, i, j)
+    }
+
+    fn reciprocal_condition(&self) -> f64 {
+        self.reciprocal_condition_estimate()
     }
 }

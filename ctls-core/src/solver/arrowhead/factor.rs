@@ -69,7 +69,7 @@ impl ArrowheadSystem {
 
     /// `rhs ← (S A S + μI)⁻¹ rhs` in scaled coordinates, with the current
     /// factor.
-    pub(super) fn solve_scaled(&mut self, rhs: &mut [f64]) {
+    pub(super) fn solve_scaled(&self, rhs: &mut [f64]) {
         let s = self.st.s;
         let ss = self.st.shared_start;
         let (head, rs) = rhs.split_at_mut(ss);
@@ -146,7 +146,7 @@ impl ArrowheadSystem {
     }
 
     /// Hager–Higham estimate of `‖Ã⁻¹‖₁` from solves with the factor.
-    pub(super) fn inverse_norm1_estimate(&mut self) -> f64 {
+    pub(super) fn inverse_norm1_estimate(&self) -> f64 {
         let n = self.st.owner.len();
         if n == 0 {
             return 0.0;
