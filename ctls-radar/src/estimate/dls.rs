@@ -3,7 +3,7 @@
 //! the equations with `R_p` eliminated.
 
 use ctls_core::{
-    BlockProblem, Order, ParameterLayout, RowWriter, SeparableProblem, SolverOptions, Weighting, Workspace,
+    BlockProblem, ParameterLayout, RowWriter, SeparableProblem, SolverOptions, Weighting, Workspace,
 };
 
 use super::ctls::CtlsEstimate;
@@ -147,23 +147,22 @@ fn build_rows(frame: &Frame, ctls: &CtlsEstimate, exact: &Unknowns) -> Result<De
     let rows_per_target = model.rows_per_target();
     let mut rows = Vec::with_capacity(model.equations());
     let mut failed = None;
-    let mut target = TargetTerms::new(aux, exact, x, 0);
-    let stated = ctls_core::for_each_row(&model, x, Order::Gradient, |i, jet| {
+    let mut target: Option<TargetTerms> = None;
+    // (Read straight from the model: the rows the CTLS step solved, at its
+    // estimate, with no writer between.)
+    model.for_each_gradient_row(x, |i, vars, r, b, grad_r| {
         if failed.is_none() {
             let p = i / rows_per_target;
-            if p != target.p {
-                target = TargetTerms::new(aux, exact, x, p);
-            }
-            match dependent_row(&model, ctls, exact, &target, i, jet) {
+            let target = match &mut target {
+                Some(t) if t.p == p => t,
+                slot => slot.insert(TargetTerms::new(aux, exact, x, p)),
+            };
+            match dependent_row(&model, ctls, exact, target, i, (vars, grad_r, r, b)) {
                 Some(row) => rows.push(row),
                 None => failed = Some(i),
             }
         }
     });
-    stated.map_err(|source| RadarError::Stage {
-        stage: "the dependent LS",
-        source,
-    })?;
     if let Some(i) = failed {
         return Err(RadarError::Stage {
             stage: "the dependent LS",
@@ -223,10 +222,9 @@ fn dependent_row(
     exact: &Unknowns,
     target: &TargetTerms,
     i: usize,
-    jet: &ctls_core::RecordedRow<'_>,
+    (vars, grad_r, r, b): (&[usize], &[f64], f64, f64),
 ) -> Option<Row> {
     let (aux, x) = (&ctls.unknowns, &ctls.x);
-    let (b, r) = (jet.perturbation, jet.residual);
     let w = match ctls.weighting {
         Weighting::MaximumLikelihood => model.noise_variance(i),
         Weighting::Frobenius => 1.0 / model.frobenius_gram(i).unwrap_or(1.0),
@@ -245,10 +243,7 @@ fn dependent_row(
         weight,
     };
     let (at, twice) = (&target.at, &target.twice);
-    // (Indexed, not copied: two variable-length copies per row were
-    // two calls to memcpy.)
-    for k in 0..jet.vars.len() {
-        let (v, g) = (jet.vars[k], jet.grad_r[k]);
+    for (&v, &g) in vars.iter().zip(grad_r) {
         if v < aux.shared_start() {
             match v.wrapping_sub(target.first) {
                 0 => {

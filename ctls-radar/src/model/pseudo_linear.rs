@@ -127,7 +127,7 @@ impl<'a> PseudoLinear<'a> {
 
     /// Target `p`'s DOA row.
     #[inline(always)]
-    fn doa_row(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
+    fn doa_row(&self, p: usize, x: &[f64], out: &mut impl RowSink) {
         let (ix, iy) = (self.unknowns.x(p), self.unknowns.y(p));
         let ia = self.unknowns.azimuth_bias(p);
         let (px, py) = (x[ix], x[iy]);
@@ -162,8 +162,8 @@ impl<'a> PseudoLinear<'a> {
                 }
             };
         match ia {
-            Some(ia) => push(out, [ix, iy, ia], r, b, gr, gb, hr, hb),
-            None => push(out, [ix, iy], r, b, gr, gb, &[], &[]),
+            Some(ia) => out.row::<3, 3, ANY>([ix, iy, ia], r, b, gr, gb, hr, hb),
+            None => out.row::<2, 3, ANY>([ix, iy], r, b, gr, gb, &[], &[]),
         }
     }
 
@@ -192,7 +192,7 @@ impl<'a> PseudoLinear<'a> {
         m: usize,
         (q, u, d2): (Point, f64, f64),
         x: &[f64],
-        out: &mut RowWriter<'_>,
+        out: &mut impl RowSink,
     ) {
         let (ix, iy, px, py) = (t.ix, t.iy, t.px, t.py);
         let id = self.unknowns.range_bias(m);
@@ -203,17 +203,10 @@ impl<'a> PseudoLinear<'a> {
             let gr = [-2.0 * q.x, -2.0 * q.y, 2.0 * (u - dl), 2.0 * (u - rr - dl)];
             let gb = [0.0, 0.0, -2.0, -2.0];
             match id {
-                Some(id) => push_placed::<4, 4, 3>(
-                    out,
-                    [ix, iy, ir, id],
-                    r,
-                    b,
-                    gr,
-                    gb,
-                    &[(2, 3, -2.0), (3, 3, -2.0)],
-                    &[],
-                ),
-                None => push_placed::<3, 4, 3>(out, [ix, iy, ir], r, b, gr, gb, &[], &[]),
+                Some(id) => {
+                    out.row::<4, 4, 3>([ix, iy, ir, id], r, b, gr, gb, &[(2, 3, -2.0), (3, 3, -2.0)], &[])
+                }
+                None => out.row::<3, 4, 3>([ix, iy, ir], r, b, gr, gb, &[], &[]),
             }
         } else {
             // R = ‖p‖ substituted: ∇R = n, ∇²R = (I − nnᵀ)/R.
@@ -234,8 +227,8 @@ impl<'a> PseudoLinear<'a> {
                 (2, 2, -2.0),
             ];
             match id {
-                Some(id) => push_placed::<3, 3, 2>(out, [ix, iy, id], r, b, gr, gb, &hr, &hb),
-                None => push_placed::<2, 3, 2>(out, [ix, iy], r, b, gr, gb, &hr[..3], &hb),
+                Some(id) => out.row::<3, 3, 2>([ix, iy, id], r, b, gr, gb, &hr, &hb),
+                None => out.row::<2, 3, 2>([ix, iy], r, b, gr, gb, &hr[..3], &hb),
             }
         }
     }
@@ -251,48 +244,110 @@ struct TargetVars {
     range: Option<(usize, f64)>,
 }
 
-/// Pushes a row over `vars` with the first `N` gradient entries and the
-/// Hessian entries (which the solver reads only when it asks for them).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn push<const N: usize, const M: usize>(
-    out: &mut RowWriter<'_>,
+/// `L` of a row whose places are not declared.
+const ANY: usize = usize::MAX;
+
+/// One row as the model states it: its parameters, value, perturbation
+/// coefficient, their gradients (the first `N` of `M` entries) and Hessian
+/// entries.
+pub(crate) struct RowTerms<'h, const N: usize, const M: usize> {
     vars: [usize; N],
     residual: f64,
     perturbation: f64,
     gr: [f64; M],
     gb: [f64; M],
-    hr: &[HessianEntry],
-    hb: &[HessianEntry],
-) {
-    push_placed::<N, M, { usize::MAX }>(out, vars, residual, perturbation, gr, gb, hr, hb);
+    hr: &'h [HessianEntry],
+    hb: &'h [HessianEntry],
 }
 
-/// [`push`] for a range-sum row: its first `L` parameters are the
-/// target's, the rest (a range bias) shared.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn push_placed<const N: usize, const M: usize, const L: usize>(
-    out: &mut RowWriter<'_>,
-    vars: [usize; N],
-    residual: f64,
-    perturbation: f64,
-    gr: [f64; M],
-    gb: [f64; M],
-    hr: &[HessianEntry],
-    hb: &[HessianEntry],
-) {
-    let row = Row {
-        vars,
-        residual,
-        perturbation,
-        grad_residual: std::array::from_fn(|k| gr[k]),
-        grad_perturbation: std::array::from_fn(|k| gb[k]),
-    };
-    if L == usize::MAX {
-        out.push(&row, hr, hb);
-    } else {
-        out.push_local_first::<N, L>(&row, hr, hb);
+/// Where the model's rows go: the solver's writer, or a stage that reads
+/// their values and gradients (the dependent LS) without the writer.
+pub(crate) trait RowSink {
+    /// Takes a row whose first `L` parameters are the target's and the
+    /// rest shared (`ANY`: not declared).
+    fn take<const N: usize, const M: usize, const L: usize>(&mut self, row: RowTerms<'_, N, M>);
+
+    /// [`take`](Self::take) of the row with these terms.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn row<const N: usize, const M: usize, const L: usize>(
+        &mut self,
+        vars: [usize; N],
+        residual: f64,
+        perturbation: f64,
+        gr: [f64; M],
+        gb: [f64; M],
+        hr: &[HessianEntry],
+        hb: &[HessianEntry],
+    ) {
+        self.take::<N, M, L>(RowTerms {
+            vars,
+            residual,
+            perturbation,
+            gr,
+            gb,
+            hr,
+            hb,
+        });
+    }
+}
+
+impl RowSink for RowWriter<'_> {
+    /// Pushes the row (the solver reads the Hessian entries only when it
+    /// asks for them).
+    #[inline(always)]
+    fn take<const N: usize, const M: usize, const L: usize>(&mut self, t: RowTerms<'_, N, M>) {
+        let row = Row {
+            vars: t.vars,
+            residual: t.residual,
+            perturbation: t.perturbation,
+            grad_residual: std::array::from_fn(|k| t.gr[k]),
+            grad_perturbation: std::array::from_fn(|k| t.gb[k]),
+        };
+        if L == ANY {
+            self.push(&row, t.hr, t.hb);
+        } else {
+            self.push_local_first::<N, L>(&row, t.hr, t.hb);
+        }
+    }
+}
+
+/// The rows' parameters, values, perturbation coefficients and residual
+/// gradients, handed to `f` with their equation.
+struct Reader<F> {
+    next: usize,
+    f: F,
+}
+
+impl<F: FnMut(usize, &[usize], f64, f64, &[f64])> RowSink for Reader<F> {
+    #[inline(always)]
+    fn take<const N: usize, const M: usize, const L: usize>(&mut self, t: RowTerms<'_, N, M>) {
+        (self.f)(self.next, &t.vars, t.residual, t.perturbation, &t.gr[..N.min(M)]);
+        self.next += 1;
+    }
+}
+
+impl PseudoLinear<'_> {
+    /// Calls `f(equation, parameters, r, b, ∇r)` for every row at `x`, in
+    /// equation order: the rows the solver is given, read without it.
+    pub(crate) fn for_each_gradient_row(&self, x: &[f64], f: impl FnMut(usize, &[usize], f64, f64, &[f64])) {
+        let mut reader = Reader { next: 0, f };
+        for p in 0..self.frame.targets() {
+            self.target_rows(p, x, &mut reader);
+        }
+    }
+
+    /// Target `p`'s rows: the azimuth (if kept), then the range sums.
+    #[inline(always)]
+    fn target_rows(&self, p: usize, x: &[f64], out: &mut impl RowSink) {
+        if self.unknowns.doa_rows {
+            self.doa_row(p, x, out);
+        }
+        let t = self.target(p, x);
+        let (q, d2) = (&self.frame.q, &self.frame.d2);
+        for (m, ((&q, &u), &d2)) in q.iter().zip(self.frame.u(p)).zip(d2).enumerate() {
+            self.tdoa_row(&t, m, (q, u, d2), x, out);
+        }
     }
 }
 
@@ -343,13 +398,6 @@ impl BlockProblem for PseudoLinear<'_> {
 
     /// A target's rows: the azimuth (if kept), then the range sums.
     fn evaluate_block(&self, p: usize, x: &[f64], out: &mut RowWriter<'_>) {
-        if self.unknowns.doa_rows {
-            self.doa_row(p, x, out);
-        }
-        let t = self.target(p, x);
-        let (q, d2) = (&self.frame.q, &self.frame.d2);
-        for (m, ((&q, &u), &d2)) in q.iter().zip(self.frame.u(p)).zip(d2).enumerate() {
-            self.tdoa_row(&t, m, (q, u, d2), x, out);
-        }
+        self.target_rows(p, x, out);
     }
 }
