@@ -41,9 +41,10 @@ pub struct Linearized<'a, P: ?Sized> {
 }
 
 impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
-    /// Linearises `inner` at `x0`. A row whose frozen weight is not finite
-    /// and positive, or that names a parameter outside the layout, is
-    /// reported by the solve ([`CtlsError::BadStart`]).
+    /// Linearises `inner` at `x0`. The rows are checked by the solve: a
+    /// frozen weight that is not finite and positive is a
+    /// [`CtlsError::BadStart`], a row naming a parameter outside the layout
+    /// an [`CtlsError::InvalidLayout`].
     pub fn new(inner: &'a P, x0: &[f64], weights: LinearWeights) -> Result<Self> {
         check_len("linearisation point", inner.layout().len(), x0.len())?;
         check_finite("linearisation point", x0)?;
@@ -73,7 +74,8 @@ impl<'a, P: SeparableProblem + ?Sized> Linearized<'a, P> {
     /// The frozen variance `bᵢ(x₀)² wᵢ` of row `row` whose frozen
     /// coefficient is `b` (as its rows state it), formed as the solver
     /// forms it: 1 under unit weights, `b² wᵢ` under the ML weights,
-    /// `b²/gᵢ` under the Frobenius weights.
+    /// `b²/gᵢ` under the Frobenius weights (NaN for a row beyond the
+    /// problem's).
     pub fn frozen_variance(&self, row: usize, b: f64) -> f64 {
         match self.weights {
             LinearWeights::Unit => 1.0,
