@@ -3,7 +3,7 @@
 
 use crate::error::Breakdown;
 use crate::row::{ANY_PLACES, HessianEntry, NoiseTerm, Order, Row};
-use crate::solver::assembly::{BlockSums, LocalSums};
+use crate::solver::assembly::{BlockSums, LocalSums, RowVariance};
 
 /// Where a problem pushes its rows, in equation order.
 ///
@@ -223,17 +223,17 @@ impl<'a> RowWriter<'a> {
                 grad_residual: row.grad_residual,
                 grad_perturbation: [0.0; N],
             };
-            match how {
-                Frozen::MinusOne => self.take::<N, false, L>(&frozen, &[], &[], None),
-                Frozen::KeepB => self.take::<N, true, L>(&frozen, &[], &[], None),
+            let variance = match how {
+                Frozen::MinusOne => RowVariance::Stated,
+                Frozen::KeepB => RowVariance::FrozenB,
                 Frozen::Gram(g) => {
                     let equation = self.first_row + self.next;
-                    let variance = g.get(equation).map_or(f64::NAN, |g| row.perturbation.powi(2) / g);
-                    self.take::<N, false, L>(&frozen, &[], &[], Some(variance));
+                    RowVariance::Frozen(g.get(equation).map_or(f64::NAN, |g| row.perturbation.powi(2) / g))
                 }
-            }
+            };
+            self.take::<N, L>(&frozen, &[], &[], variance);
         } else {
-            self.take::<N, false, L>(row, hess_residual, hess_perturbation, None);
+            self.take::<N, L>(row, hess_residual, hess_perturbation, RowVariance::Stated);
         }
     }
 
@@ -300,18 +300,16 @@ impl<'a> RowWriter<'a> {
         self.push(&folded, hess_residual, hess.as_flattened());
     }
 
-    /// [`push`](Self::push) after any freezing; `FROZEN_B`: the row's `b`
-    /// is frozen at `x₀`, and is summed as `b = −1` with the variance
-    /// `b² w`; `variance`: summed as `b = −1` with this variance (the
-    /// weights of a frozen row, formed as the linearisation always formed
-    /// them).
+    /// [`push`](Self::push) after any freezing, the row summed with
+    /// `variance` (a frozen row's weight formed as the linearisation always
+    /// formed it).
     #[inline(always)]
-    fn take<const N: usize, const FROZEN_B: bool, const L: usize>(
+    fn take<const N: usize, const L: usize>(
         &mut self,
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
-        variance: Option<f64>,
+        variance: RowVariance,
     ) {
         let k = self.next;
         self.next += 1;
@@ -326,10 +324,8 @@ impl<'a> RowWriter<'a> {
         // The block path is the hot one: a problem's block statement should
         // compile to it alone, the other sinks out of line.
         let outcome = match &mut self.sink {
-            Sink::Block(a) => a.add_row::<N, FROZEN_B, L>(equation, k, row, hess_r, hess_b, variance),
-            Sink::Local(a) => {
-                a.add_row_out_of_line::<N, FROZEN_B>(equation, k, row, hess_r, hess_b, variance)
-            }
+            Sink::Block(a) => a.add_row::<N, L>(equation, k, row, hess_r, hess_b, variance),
+            Sink::Local(a) => a.add_row_out_of_line(equation, k, row, hess_r, hess_b, variance),
             Sink::Visit(f) => visit(&mut **f, equation, row, hess_r, hess_b),
         };
         if let Err(e) = outcome {

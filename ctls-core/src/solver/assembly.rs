@@ -56,15 +56,27 @@ fn weights(equation: usize, r: f64, b: f64, w: f64) -> Result<(f64, f64), Breakd
     Ok((s, r * bw * s))
 }
 
-/// The `(b, w)` a row is summed with: as stated, or for a row whose `b`
-/// is frozen (no gradient), `b = −1` with the variance `b² w`, or with the
-/// `variance` given.
-#[inline(always)]
-fn frozen_weight<const FROZEN_B: bool>(b: f64, w: f64, variance: Option<f64>) -> (f64, f64) {
-    match variance {
-        Some(v) => (-1.0, v),
-        None if FROZEN_B => (-1.0, b.powi(2) * w),
-        None => (b, w),
+/// The variance a row is summed with.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum RowVariance {
+    /// Its own `b` and the stated `w`.
+    Stated,
+    /// A row whose `b` is frozen (no gradient): `b = −1` with the variance
+    /// `b² w`.
+    FrozenB,
+    /// A frozen row: `b = −1` with this variance.
+    Frozen(f64),
+}
+
+impl RowVariance {
+    /// The `(b, w)` a row stated with `b` and `w` is summed with.
+    #[inline(always)]
+    fn of(self, b: f64, w: f64) -> (f64, f64) {
+        match self {
+            Self::Stated => (b, w),
+            Self::FrozenB => (-1.0, b.powi(2) * w),
+            Self::Frozen(v) => (-1.0, v),
+        }
     }
 }
 
@@ -235,6 +247,29 @@ impl Parts<'_> {
 }
 
 impl Parts<'_> {
+    /// Adds a row's lower triangle `h`: by `place` (`L == ANY_PLACES`) or
+    /// by its declared places `index` (`prefix`: at the block's first
+    /// unknowns, in order).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn scatter_row<const N: usize, const L: usize>(
+        &mut self,
+        nl: usize,
+        s_count: usize,
+        place: &[Place; N],
+        index: &[usize; N],
+        prefix: bool,
+        h: &[[f64; N]; N],
+    ) {
+        if L == ANY_PLACES {
+            self.scatter(nl, s_count, place, h);
+        } else if prefix {
+            self.scatter_placed::<N, L, true>(nl, s_count, index, h);
+        } else {
+            self.scatter_placed::<N, L, false>(nl, s_count, index, h);
+        }
+    }
+
     /// Adds the lower triangle `h` of a row whose first `L` parameters are
     /// the block's (`index`: in the block) and the rest shared (`index`:
     /// among the shared), entry by entry in the order of [`Parts::scatter`]
@@ -290,19 +325,19 @@ impl<'a> BlockSums<'a> {
         }
     }
 
-    /// Row `k` of the block (equation `equation`); `FROZEN_B`: see
-    /// `RowWriter::take`; `L`: the row's first `L` parameters are the
-    /// block's own and the rest shared (`ANY_PLACES`: not declared).
+    /// Row `k` of the block (equation `equation`), summed with `variance`;
+    /// `L`: the row's first `L` parameters are the block's own and the rest
+    /// shared (`ANY_PLACES`: not declared).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn add_row<const N: usize, const FROZEN_B: bool, const L: usize>(
+    pub(crate) fn add_row<const N: usize, const L: usize>(
         &mut self,
         equation: usize,
         k: usize,
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
-        variance: Option<f64>,
+        variance: RowVariance,
     ) -> Result<(), Breakdown> {
         let (o, nl, ss, s_count) = (self.start, self.local, self.shared_start, self.shared);
         let mut place = [Place::Local(0); N];
@@ -334,7 +369,7 @@ impl<'a> BlockSums<'a> {
         if self.validate && (1..N).any(|j| row.vars[..j].contains(&row.vars[j])) {
             return Err(Breakdown::InvalidRow { equation });
         }
-        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k], variance);
+        let (b, w) = variance.of(row.perturbation, self.w[k]);
         let (s, t) = weights(equation, row.residual, b, w)?;
         self.f += s * row.residual * row.residual;
         let mut h = [[0.0; N]; N];
@@ -346,24 +381,12 @@ impl<'a> BlockSums<'a> {
                 }
             }
         }
-        if L == ANY_PLACES {
-            if let Some(info) = self.info.as_mut() {
-                info.scatter(nl, s_count, &place, &information_terms(s, &row.grad_residual));
-            }
-            self.sums.scatter(nl, s_count, &place, &h);
-        } else if prefix {
-            if let Some(info) = self.info.as_mut() {
-                let hi = information_terms(s, &row.grad_residual);
-                info.scatter_placed::<N, L, true>(nl, s_count, &index, &hi);
-            }
-            self.sums.scatter_placed::<N, L, true>(nl, s_count, &index, &h);
-        } else {
-            if let Some(info) = self.info.as_mut() {
-                let hi = information_terms(s, &row.grad_residual);
-                info.scatter_placed::<N, L, false>(nl, s_count, &index, &hi);
-            }
-            self.sums.scatter_placed::<N, L, false>(nl, s_count, &index, &h);
+        if let Some(info) = self.info.as_mut() {
+            let hi = information_terms(s, &row.grad_residual);
+            info.scatter_row::<N, L>(nl, s_count, &place, &index, prefix, &hi);
         }
+        self.sums
+            .scatter_row::<N, L>(nl, s_count, &place, &index, prefix, &h);
         Ok(())
     }
 }
@@ -440,20 +463,20 @@ impl<'a> LocalSums<'a> {
     /// Row `k` (equation `equation`), not inlined into the problem's
     /// statement (the block path is the hot one).
     #[inline(never)]
-    pub(crate) fn add_row_out_of_line<const N: usize, const FROZEN_B: bool>(
+    pub(crate) fn add_row_out_of_line<const N: usize>(
         &mut self,
         equation: usize,
         k: usize,
         row: &Row<N>,
         hess_r: &[HessianEntry],
         hess_b: &[HessianEntry],
-        variance: Option<f64>,
+        variance: RowVariance,
     ) -> Result<(), Breakdown> {
         if let Some(owner) = self.owner {
             check_row(owner, &row.vars, equation)?;
         }
         let r = row.residual;
-        let (b, w) = frozen_weight::<FROZEN_B>(row.perturbation, self.w[k], variance);
+        let (b, w) = variance.of(row.perturbation, self.w[k]);
         let (s, t) = weights(equation, r, b, w)?;
         self.f += s * r * r;
         match self.terms {

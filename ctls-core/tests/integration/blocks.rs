@@ -416,8 +416,9 @@ fn declared_places_solve_exactly_as_undeclared_ones() {
 
 /// An information matrix with an exact null direction (each block's
 /// `x_{b,1}` against the two shared unknowns, when every `c` is 1) has no
-/// covariance on either path: the block path's bound on the conditioning
-/// does not let it through.
+/// covariance on either path (on the block path, whether its factorisation
+/// or its condition test stops it: the bound that skips the estimate must
+/// not let it through).
 #[test]
 fn a_singular_information_matrix_has_no_covariance_on_either_path() {
     let (blocks, rows_per_block) = (4, 5);

@@ -213,8 +213,9 @@ impl TargetTerms {
     }
 }
 
-/// Row `i` of the dependent LS from the CTLS step's row `jet` at its
-/// estimate (`None` if its weight is not finite and positive).
+/// Row `i` of the dependent LS from the CTLS step's row at its estimate,
+/// given as its parameters, `∇r`, `r` and `b` (`None` if its weight is not
+/// finite and positive).
 #[inline(always)]
 fn dependent_row(
     model: &PseudoLinear<'_>,
