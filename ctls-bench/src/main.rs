@@ -13,6 +13,7 @@ mod montecarlo;
 mod paper;
 mod plot;
 mod registration;
+mod rounding;
 mod scale;
 mod scipy;
 mod structured;
@@ -108,6 +109,20 @@ enum Command {
         #[arg(long)]
         instructions: bool,
     },
+    /// How far the golden cases' results are determined by their inputs
+    /// (one-ulp nudges of every input number), and how a build's results
+    /// differ from a reference build's there.
+    Rounding {
+        /// The `ctls-radar` binary (default: the one beside this executable).
+        #[arg(long)]
+        cli: Option<PathBuf>,
+        /// A reference `ctls-radar` binary to compare with.
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// The relative tolerance.
+        #[arg(long, default_value_t = 1e-9)]
+        tolerance: f64,
+    },
     /// ctls-core beyond radar: errors-in-variables ARX and Hankel linear
     /// prediction at n = 10²…10⁵ (sparse against dense), the circle fit
     /// with two noise terms per row against one.
@@ -180,6 +195,10 @@ fn main() -> ExitCode {
             }
         }
         Command::Scale { quick } => print_or_fail(scale::run(quick)),
+        Command::Rounding { cli, base, tolerance } => print_or_fail(
+            cli.map_or_else(batch::default_cli, Ok)
+                .and_then(|cli| rounding::run(&rounding::RoundingConfig { cli, base, tolerance })),
+        ),
         Command::Structured { quick, json } => print_or_fail(structured::run(quick, json)),
         Command::StructuredOne {
             problem,

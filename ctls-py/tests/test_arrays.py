@@ -16,29 +16,20 @@ def arrays_of(case):
 
 
 def assert_same(arrays_result, dict_result):
-    # The JSON route reads its numbers with serde_json's default parser,
-    # which may land one unit in the last place from the nearest double
-    # (its exact mode costs twice the parse); the arrays carry Python's
-    # correctly rounded values. Inputs a few ULP apart give results a few
-    # ULP apart on this well-conditioned problem: 1e-12 relative is a
-    # thousand times that, and a millionth of any real difference.
-    close = dict(rtol=1e-12, atol=0)
+    # The JSON route reads its numbers correctly rounded, as Python wrote
+    # them, and the arrays carry the same doubles: the two routes solve the
+    # same case and must agree to the bit.
+    same = np.testing.assert_array_equal
     targets = dict_result["targets"]
-    np.testing.assert_allclose(arrays_result["positions"], [t["position"] for t in targets], **close)
-    np.testing.assert_allclose(arrays_result["covariance"], [t["covariance"] for t in targets], **close)
-    np.testing.assert_allclose(arrays_result["azimuth_bias"], [t["azimuth_bias"] for t in targets], rtol=1e-12,
-                               atol=1e-15)
-    np.testing.assert_allclose(arrays_result["range_bias"], dict_result["range_bias"], **close)
+    same(arrays_result["positions"], [t["position"] for t in targets])
+    same(arrays_result["covariance"], [t["covariance"] for t in targets])
+    same(arrays_result["azimuth_bias"], [t["azimuth_bias"] for t in targets])
+    same(arrays_result["range_bias"], dict_result["range_bias"])
     d = dict_result["diagnostics"]
-    np.testing.assert_allclose(arrays_result["range_bias_std"], d["range_bias_std"], **close)
+    same(arrays_result["range_bias_std"], d["range_bias_std"])
     assert arrays_result["converged"] == d["converged"]
-    # A stopping test met by a hair in one route can take one more
-    # iteration in the other.
-    assert abs(arrays_result["iterations"] - d["iterations"]) <= 1
-    # The cost sums squared residuals of a few centimetres left by range
-    # sums of tens of kilometres: an ULP of the latter (7e-12 m) moves a
-    # residual by 1e-10 of itself.
-    assert arrays_result["cost"] == pytest.approx(d["cost"], rel=1e-8)
+    assert arrays_result["iterations"] == d["iterations"]
+    assert arrays_result["cost"] == d["cost"]
 
 
 @settings(max_examples=25, deadline=None)

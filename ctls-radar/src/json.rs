@@ -524,9 +524,10 @@ pub struct GeodeticFrame {
 
 /// [`parse`], and how the case writes its angles and positions.
 pub fn parse_presented(text: &str) -> Result<(ParsedCase, Vec<Option<String>>, Presentation)> {
-    // Valid input takes the plain parser; only a failure is parsed again
-    // with path tracking, to name the field.
-    let raw = match serde_json::from_str::<ObjectOnly<RawCase>>(text) {
+    // Valid input takes the fast parser; only a failure is parsed again,
+    // by serde_json with path tracking, to name the field. Both round
+    // every number correctly, so they read the same case.
+    let raw = match sonic_rs::from_str::<ObjectOnly<RawCase>>(text) {
         Ok(raw) => raw,
         Err(_) => parse_with_path(text)?,
     };

@@ -6,10 +6,12 @@
 //! binary itself (`simulate`), so the chain simulate → parse → solve →
 //! write is covered; each output line is hashed (64-bit FNV-1a, enough to
 //! see any change, not a checksum against tampering) so that a failure
-//! names the case that moved. The hashes were written by the build before
-//! the restructuring of the row API; a change that is *meant* to move
-//! results regenerates them with `CTLS_GOLDEN_BLESS=1 cargo test --release
-//! -p ctls-radar --test golden` and says why in its commit.
+//! names the case that moved. A change that is *meant* to move results
+//! regenerates them with `CTLS_GOLDEN_BLESS=1 cargo test --release -p
+//! ctls-radar --test golden`, says why in its commit, and shows with
+//! `ctls-bench rounding --base <previous build>` that every case it moves
+//! beyond 1e-9 relative is one that a one-ulp nudge of its inputs moves
+//! as far (docs/results.md, "Rounding").
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -45,9 +47,10 @@ fn run(args: &[&str], stdin: Option<&[u8]>) -> Vec<u8> {
         }
     }
     let out = child.wait_with_output().expect("runs");
-    // 0: every case converged; 1: some did not (a result, hashed too).
+    // 0: every case converged; 1: some did not; 2: some case was refused
+    // (its line says why). Each is a result, hashed too.
     assert!(
-        matches!(out.status.code(), Some(0 | 1)),
+        matches!(out.status.code(), Some(0..=2)) && !out.stdout.is_empty(),
         "ctls-radar {args:?}: {:?}: {}",
         out.status,
         String::from_utf8_lossy(&out.stderr)

@@ -1,0 +1,415 @@
+//! How far the command line's results are determined by their inputs, and
+//! how two builds' results differ, on the golden test's cases.
+//!
+//! A result that moves by more than a tolerance when every input number is
+//! moved by one unit in the last place is not determined to that
+//! tolerance by its data: no implementation that rounds differently can be
+//! held to it there. The runner nudges each case's inputs one ulp up and
+//! one ulp down and calls a case *rounding-sensitive* when either nudge
+//! moves its result beyond the tolerance. Given a second build, it
+//! compares the two builds' results on the unnudged inputs: every case
+//! beyond the tolerance should be one that rounding alone moves.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use serde_json::Value;
+
+use crate::BoxResult;
+
+/// One family of cases of the golden test (`ctls-radar/tests/golden.rs`):
+/// how `simulate` makes them and which `locate` options solve them.
+struct CaseSet {
+    name: &'static str,
+    simulate: &'static [&'static str],
+    seeds: std::ops::RangeInclusive<u64>,
+    estimators: &'static [(&'static str, &'static [&'static str])],
+}
+
+const SETS: &[CaseSet] = &[
+    CaseSet {
+        name: "paper",
+        simulate: &["--scenario", "paper"],
+        seeds: 1..=200,
+        estimators: &[
+            ("default", &[]),
+            ("pipeline", &["--estimator", "pipeline"]),
+            ("ml", &["--estimator", "ml"]),
+            ("--paper", &["--paper"]),
+            (
+                "eliminate-range",
+                &["--estimator", "pipeline", "--refinement", "eliminate-range"],
+            ),
+        ],
+    },
+    CaseSet {
+        name: "noisy (σ_τ = 10 µs)",
+        simulate: &["--scenario", "paper", "--tdoa-std", "1e-5"],
+        seeds: 1..=50,
+        estimators: &[("default", &[]), ("pipeline", &["--estimator", "pipeline"])],
+    },
+    CaseSet {
+        name: "random (M = 6, P = 12)",
+        simulate: &["--scenario", "random", "--transmitters", "6", "--targets", "12"],
+        seeds: 1..=30,
+        estimators: &[("default", &[])],
+    },
+    CaseSet {
+        name: "large (P = 1000)",
+        simulate: &["--scenario", "random", "--targets", "1000"],
+        seeds: 7..=7,
+        estimators: &[("default", &[]), ("pipeline", &["--estimator", "pipeline"])],
+    },
+];
+
+/// The runner's configuration.
+pub struct RoundingConfig {
+    /// The build whose sensitivity is measured.
+    pub cli: PathBuf,
+    /// A reference build to compare `cli` with (its sensitivity is
+    /// measured too).
+    pub base: Option<PathBuf>,
+    /// The relative tolerance.
+    pub tolerance: f64,
+}
+
+/// Runs every set through the builds; returns the markdown table.
+pub fn run(cfg: &RoundingConfig) -> BoxResult<String> {
+    let tol = cfg.tolerance;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "Relative tolerance {tol:.0e} (normwise over each array of numbers in a result, elementwise \
+         otherwise; any other change counts as beyond it). *Sensitive*: one of the two one-ulp nudges of \
+         every input number moves the result beyond the tolerance{}.\n",
+        if cfg.base.is_some() {
+            " under either build"
+        } else {
+            ""
+        }
+    );
+    if cfg.base.is_some() {
+        md.push_str(
+            "| cases | estimator | n | sensitive | identical | within tolerance (largest) | beyond | beyond, not sensitive | fields beyond |\n\
+             |---|---|---|---|---|---|---|---|---|\n",
+        );
+    } else {
+        md.push_str(
+            "| cases | estimator | n | sensitive | largest move of the rest | fields moved (per nudge) |\n\
+             |---|---|---|---|---|---|\n",
+        );
+    }
+    for set in SETS {
+        let input = simulate(&cfg.cli, set)?;
+        let nudged = [
+            nudge_lines(&input, f64::next_up)?,
+            nudge_lines(&input, f64::next_down)?,
+        ];
+        for &(label, options) in set.estimators {
+            let mut builds = vec![cfg.cli.as_path()];
+            builds.extend(cfg.base.as_deref());
+            let mut sensitive = Vec::new();
+            let mut moved_fields = BTreeMap::new();
+            // The largest move under a nudge, per case.
+            let mut moves: Vec<f64> = Vec::new();
+            let mut outputs = Vec::new();
+            for build in &builds {
+                let out = locate(build, options, &input)?;
+                for n in &nudged {
+                    let diffs = compare_lines(&out, &locate(build, options, n)?)?;
+                    sensitive.resize(diffs.len(), false);
+                    moves.resize(diffs.len(), 0.0);
+                    for (m, d) in moves.iter_mut().zip(&diffs) {
+                        *m = m.max(d.largest);
+                    }
+                    for (flag, d) in sensitive.iter_mut().zip(&diffs) {
+                        if d.beyond(tol) {
+                            *flag = true;
+                            *moved_fields.entry(d.field.clone()).or_insert(0usize) += 1;
+                        }
+                    }
+                }
+                outputs.push(out);
+            }
+            let n = sensitive.len();
+            let count = sensitive.iter().filter(|&&s| s).count();
+            match outputs.as_slice() {
+                [new, base] => {
+                    let diffs = compare_lines(base, new)?;
+                    let identical = diffs.iter().filter(|d| d.identical).count();
+                    let beyond: Vec<usize> = (0..diffs.len()).filter(|&i| diffs[i].beyond(tol)).collect();
+                    let unexplained = beyond.iter().filter(|&&i| !sensitive[i]).count();
+                    let largest_within = diffs
+                        .iter()
+                        .filter(|d| !d.beyond(tol))
+                        .fold(0.0f64, |m, d| m.max(d.largest));
+                    let mut fields = BTreeMap::new();
+                    for &i in &beyond {
+                        *fields.entry(diffs[i].field.clone()).or_insert(0usize) += 1;
+                    }
+                    let _ = writeln!(
+                        md,
+                        "| {} | {label} | {n} | {count} | {identical} | {} ({largest_within:.1e}) | {} | **{unexplained}** | {} |",
+                        set.name,
+                        diffs.len() - identical - beyond.len(),
+                        beyond.len(),
+                        field_list(&fields)
+                    );
+                }
+                _ => {
+                    let rest = moves
+                        .iter()
+                        .zip(&sensitive)
+                        .filter(|(_, s)| !**s)
+                        .fold(0.0f64, |m, (v, _)| m.max(*v));
+                    let _ = writeln!(
+                        md,
+                        "| {} | {label} | {n} | {count} | {rest:.1e} | {} |",
+                        set.name,
+                        field_list(&moved_fields)
+                    );
+                }
+            }
+        }
+    }
+    Ok(md)
+}
+
+fn field_list(fields: &BTreeMap<String, usize>) -> String {
+    if fields.is_empty() {
+        return "—".into();
+    }
+    fields
+        .iter()
+        .map(|(f, n)| format!("`{f}` {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn simulate(cli: &Path, set: &CaseSet) -> BoxResult<Vec<u8>> {
+    let mut lines = Vec::new();
+    for seed in set.seeds.clone() {
+        let out = Command::new(cli)
+            .arg("simulate")
+            .args(set.simulate)
+            .args(["--seed", &seed.to_string()])
+            .output()?;
+        if !out.status.success() {
+            return Err(format!(
+                "simulate {:?}: {}",
+                set.simulate,
+                String::from_utf8_lossy(&out.stderr)
+            )
+            .into());
+        }
+        lines.extend_from_slice(out.stdout.trim_ascii_end());
+        lines.push(b'\n');
+    }
+    Ok(lines)
+}
+
+fn locate(cli: &Path, options: &[&str], input: &[u8]) -> BoxResult<Vec<u8>> {
+    let mut child = Command::new(cli)
+        .args(["locate", "--batch"])
+        .args(options)
+        .arg("-")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    child.stdin.take().ok_or("no stdin")?.write_all(input)?;
+    let out = child.wait_with_output()?;
+    // 0: all converged, 1: some did not, 2: some case was refused (its
+    // line says why): all results, compared line by line.
+    if !matches!(out.status.code(), Some(0..=2)) || out.stdout.is_empty() {
+        return Err(format!(
+            "{} locate {options:?}: {}",
+            cli.display(),
+            String::from_utf8_lossy(&out.stderr)
+        )
+        .into());
+    }
+    Ok(out.stdout)
+}
+
+/// Every line of a JSON Lines text with each non-integral number moved by
+/// `step` (one ulp up or down).
+pub fn nudge_lines(text: &[u8], step: fn(f64) -> f64) -> BoxResult<Vec<u8>> {
+    let mut out = Vec::with_capacity(text.len());
+    for line in text.split(|&b| b == b'\n').filter(|l| !l.trim_ascii().is_empty()) {
+        let mut v: Value = serde_json::from_slice(line)?;
+        nudge(&mut v, step);
+        serde_json::to_writer(&mut out, &v)?;
+        out.push(b'\n');
+    }
+    Ok(out)
+}
+
+fn nudge(v: &mut Value, step: fn(f64) -> f64) {
+    match v {
+        Value::Number(n) => {
+            if let Some(x) = n.as_f64().filter(|x| n.is_f64() && x.fract() != 0.0)
+                && let Some(moved) = serde_json::Number::from_f64(step(x))
+            {
+                *n = moved;
+            }
+        }
+        Value::Array(a) => a.iter_mut().for_each(|x| nudge(x, step)),
+        Value::Object(o) => o.values_mut().for_each(|x| nudge(x, step)),
+        _ => {}
+    }
+}
+
+/// How one result line differs from another.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineDiff {
+    /// The lines are the same bytes.
+    pub identical: bool,
+    /// The largest relative difference (`∞` for a change that is not a
+    /// number's).
+    pub largest: f64,
+    /// Where it is: the path of object keys, without array indices.
+    pub field: String,
+}
+
+impl LineDiff {
+    /// Whether the lines differ by more than `tol`.
+    pub fn beyond(&self, tol: f64) -> bool {
+        !(self.largest <= tol)
+    }
+}
+
+/// Line-by-line differences of two JSON Lines results.
+pub fn compare_lines(a: &[u8], b: &[u8]) -> BoxResult<Vec<LineDiff>> {
+    let lines = |t: &'_ [u8]| -> Vec<Vec<u8>> {
+        t.split(|&c| c == b'\n')
+            .filter(|l| !l.is_empty())
+            .map(<[u8]>::to_vec)
+            .collect()
+    };
+    let (la, lb) = (lines(a), lines(b));
+    if la.len() != lb.len() {
+        return Err(format!("{} lines against {}", la.len(), lb.len()).into());
+    }
+    la.iter()
+        .zip(&lb)
+        .map(|(x, y)| {
+            if x == y {
+                return Ok(LineDiff {
+                    identical: true,
+                    largest: 0.0,
+                    field: String::new(),
+                });
+            }
+            let (va, vb): (Value, Value) = (serde_json::from_slice(x)?, serde_json::from_slice(y)?);
+            let mut d = LineDiff {
+                identical: false,
+                largest: 0.0,
+                field: String::new(),
+            };
+            diff(&va, &vb, "", &mut d);
+            Ok(d)
+        })
+        .collect()
+}
+
+fn record(d: &mut LineDiff, rel: f64, path: &str) {
+    if !(rel <= d.largest) {
+        d.largest = rel;
+        d.field = if path.is_empty() {
+            "(line)".into()
+        } else {
+            path.into()
+        };
+    }
+}
+
+fn relative(scale: f64, delta: f64) -> f64 {
+    if delta == 0.0 {
+        0.0
+    } else if scale > 0.0 {
+        delta / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn diff(a: &Value, b: &Value, path: &str, d: &mut LineDiff) {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap_or(f64::NAN), y.as_f64().unwrap_or(f64::NAN));
+            record(d, relative(x.abs(), (x - y).abs()), path);
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            let numbers = |v: &[Value]| v.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>();
+            match (numbers(x), numbers(y)) {
+                (Some(x), Some(y)) if !x.is_empty() => {
+                    let scale = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let delta = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+                    record(d, relative(scale, delta), path);
+                }
+                _ => x.iter().zip(y).for_each(|(p, q)| diff(p, q, path, d)),
+            }
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, v) in x {
+                let sub = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match y.get(k) {
+                    Some(w) => diff(v, w, &sub, d),
+                    None => record(d, f64::INFINITY, &sub),
+                }
+            }
+            for k in y.keys().filter(|k| !x.contains_key(*k)) {
+                let sub = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                record(d, f64::INFINITY, &sub);
+            }
+        }
+        _ if a == b => {}
+        _ => record(d, f64::INFINITY, path),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn differences_are_relative_per_array_and_named_by_field() {
+        let a = br#"{"x":[1000.0,1.0],"d":{"passes":3,"ok":true}}
+{"x":[1.0,2.0],"d":{"passes":3,"ok":true}}
+"#;
+        let b = br#"{"x":[1000.0,1.0001],"d":{"passes":3,"ok":true}}
+{"x":[1.0,2.0],"d":{"passes":4,"ok":false}}
+"#;
+        let d = compare_lines(a, b).expect("same line counts");
+        // 1e-4 against the array's largest entry, 1000.
+        assert!((d[0].largest - 1e-7).abs() < 1e-12 && d[0].field == "x");
+        assert!(!d[0].beyond(1e-6) && d[0].beyond(1e-9));
+        assert!(d[1].largest.is_infinite() && d[1].field == "d.ok");
+        assert!(compare_lines(a, a).expect("same").iter().all(|l| l.identical));
+        assert!(compare_lines(a, &a[..a.len() / 2]).is_err());
+    }
+
+    #[test]
+    fn a_nudge_moves_each_fraction_by_one_ulp_and_nothing_else() {
+        let text = b"{\"a\":0.1,\"b\":[3.0,-2.5e-7],\"c\":7,\"s\":\"0.5\"}\n";
+        let up = nudge_lines(text, f64::next_up).expect("valid JSON");
+        let v: Value = serde_json::from_slice(&up).expect("valid JSON");
+        assert_eq!(v["a"].as_f64(), Some(0.1f64.next_up()));
+        assert_eq!(v["b"][0].as_f64(), Some(3.0));
+        assert_eq!(v["b"][1].as_f64(), Some((-2.5e-7f64).next_up()));
+        assert_eq!(v["c"].as_u64(), Some(7));
+        assert_eq!(v["s"], "0.5");
+    }
+}
