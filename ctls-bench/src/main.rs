@@ -56,6 +56,10 @@ enum Command {
         /// Monte Carlo runs per point (default 200, or 20 with --quick).
         #[arg(long)]
         runs: Option<usize>,
+        /// Move every measurement of every draw one ulp (to see which
+        /// results rounding alone decides).
+        #[arg(long, value_enum, default_value_t)]
+        nudge: montecarlo::Nudge,
     },
     /// Registration speed: time per (scan, target) of a window of 100
     /// scans of 50 tracks against one scan, the robust loss against the
@@ -123,6 +127,14 @@ enum Command {
         #[arg(long, default_value_t = 1e-9)]
         tolerance: f64,
     },
+    /// The table cells of a study summary that differ in other summaries
+    /// (e.g. of runs with `paper --nudge up` and `--nudge down`).
+    CompareSummaries {
+        /// The reference `summary.md`.
+        base: PathBuf,
+        /// The summaries to compare with it (named by their directories).
+        others: Vec<PathBuf>,
+    },
     /// ctls-core beyond radar: errors-in-variables ARX and Hankel linear
     /// prediction at n = 10²…10⁵ (sparse against dense), the circle fit
     /// with two noise terms per row against one.
@@ -176,11 +188,17 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Paper { quick, out, runs } => {
+        Command::Paper {
+            quick,
+            out,
+            runs,
+            nudge,
+        } => {
             let cfg = paper::PaperConfig {
                 runs: runs.unwrap_or(if quick { 20 } else { 200 }),
                 quick,
                 out: out.clone(),
+                nudge,
             };
             match paper::run(&cfg) {
                 Ok(summary) => {
@@ -199,6 +217,9 @@ fn main() -> ExitCode {
             cli.map_or_else(batch::default_cli, Ok)
                 .and_then(|cli| rounding::run(&rounding::RoundingConfig { cli, base, tolerance })),
         ),
+        Command::CompareSummaries { base, others } => {
+            print_or_fail(rounding::compare_summaries(&base, &others))
+        }
         Command::Structured { quick, json } => print_or_fail(structured::run(quick, json)),
         Command::StructuredOne {
             problem,

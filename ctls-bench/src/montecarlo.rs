@@ -3,7 +3,7 @@
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 
-use ctls_radar::Scenario;
+use ctls_radar::{Observations, Scenario, TargetObservation};
 
 use crate::estimators::Estimator;
 
@@ -64,6 +64,39 @@ pub struct PointStats {
     pub estimators: Vec<EstimatorStats>,
 }
 
+/// A one-ulp move of every measurement of a draw (azimuths and range
+/// sums), to see which results rounding alone decides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Nudge {
+    /// The draws as simulated.
+    #[default]
+    None,
+    /// Every measurement one ulp up.
+    Up,
+    /// Every measurement one ulp down.
+    Down,
+}
+
+impl Nudge {
+    /// `obs` with every measurement moved.
+    fn apply(self, obs: Observations) -> ctls_radar::Result<Observations> {
+        let step: fn(f64) -> f64 = match self {
+            Self::None => return Ok(obs),
+            Self::Up => f64::next_up,
+            Self::Down => f64::next_down,
+        };
+        let targets = obs
+            .targets()
+            .iter()
+            .map(|t| TargetObservation {
+                azimuth: step(t.azimuth),
+                bistatic_range: t.bistatic_range.iter().map(|&u| step(u)).collect(),
+            })
+            .collect();
+        Observations::new(obs.geometry().clone(), targets, obs.noise(), obs.bias_model())
+    }
+}
+
 /// An outlier is an estimate more than this many √CRLB off.
 pub const OUTLIER_SIGMAS: f64 = 20.0;
 
@@ -76,6 +109,7 @@ pub fn run_point(
     estimators: &[Estimator],
     runs: usize,
     base_seed: u64,
+    nudge: Nudge,
     progress: &ProgressBar,
 ) -> PointStats {
     let np = scenario.truth.positions.len();
@@ -90,7 +124,9 @@ pub fn run_point(
     let outcomes: Vec<Vec<Outcome>> = (0..runs)
         .into_par_iter()
         .map(|r| {
-            let draw = scenario.observe(base_seed + r as u64);
+            let draw = scenario
+                .observe(base_seed + r as u64)
+                .and_then(|obs| nudge.apply(obs));
             let row = estimators
                 .iter()
                 .map(|e| match draw.as_ref().ok().map(|obs| (e.run)(obs)) {

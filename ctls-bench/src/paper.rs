@@ -14,7 +14,7 @@ use crate::ambiguity;
 use crate::detections;
 use crate::estimators::{self, Estimator};
 use crate::excerpts::{self, Excerpts};
-use crate::montecarlo::{OUTLIER_SIGMAS, PointStats, run_point};
+use crate::montecarlo::{Nudge, OUTLIER_SIGMAS, PointStats, run_point};
 use crate::plot::{Series, line_chart, track_chart};
 use crate::registration;
 
@@ -27,6 +27,8 @@ pub struct PaperConfig {
     pub quick: bool,
     /// Output directory.
     pub out: PathBuf,
+    /// Moves every measurement of every draw by one ulp.
+    pub nudge: Nudge,
 }
 
 struct Sweep {
@@ -60,6 +62,7 @@ fn sweep(
     estimators: &[Estimator],
     runs: usize,
     seed: u64,
+    nudge: Nudge,
 ) -> Sweep {
     let pb = progress((xs.len() * runs) as u64, name);
     let points = xs
@@ -71,6 +74,7 @@ fn sweep(
                 estimators,
                 runs,
                 seed + 1_000_000 * i as u64,
+                nudge,
                 &pb,
             )
         })
@@ -358,7 +362,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
 
     // Figs. 2 and 4: at the paper's noise.
     let pb = progress(runs as u64, "fig2/4");
-    let at_paper = run_point(&base, &all, runs, 10_000, &pb);
+    let at_paper = run_point(&base, &all, runs, 10_000, cfg.nudge, &pb);
     pb.finish_and_clear();
     write_point_csv(&cfg.out.join("fig2_fig4.csv"), &at_paper)?;
     line_chart(
@@ -441,6 +445,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         &all,
         runs,
         20_000_000,
+        cfg.nudge,
     );
     write_sweep_csv(&cfg.out.join("fig5.csv"), "sigma_tau_ns", &s5)?;
     line_chart(
@@ -478,6 +483,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         &all,
         runs,
         40_000_000,
+        cfg.nudge,
     );
     write_sweep_csv(&cfg.out.join("fig6.csv"), "sigma_theta_rad", &s6)?;
     line_chart(
@@ -516,6 +522,7 @@ One pass of LS start and CTLS without \
         &ablations,
         runs,
         50_000_000,
+        cfg.nudge,
     );
     ex.add("ablations", excerpts::sweep("σ_τ (ns)", &s7.x, &s7.points, &s7.x));
     ex.add(
@@ -583,6 +590,7 @@ One pass of LS start and CTLS without \
             &ml,
             runs,
             60_000_000 + 100_000_000 * i as u64,
+            cfg.nudge,
         );
         write_sweep_csv(
             &cfg.out.join(format!("azimuth_{name}.csv")),

@@ -8,7 +8,9 @@
 //! one ulp down and calls a case *rounding-sensitive* when either nudge
 //! moves its result beyond the tolerance. Given a second build, it
 //! compares the two builds' results on the unnudged inputs: every case
-//! beyond the tolerance should be one that rounding alone moves.
+//! beyond the tolerance should be one that rounding alone moves. The same
+//! question for the paper study (`ctls-bench paper --nudge up`) is
+//! answered cell by cell by [`compare_summaries`].
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -380,6 +382,85 @@ fn diff(a: &Value, b: &Value, path: &str, d: &mut LineDiff) {
     }
 }
 
+/// The cells of the markdown tables of a study's summary, keyed by
+/// (section, row label, column).
+fn summary_cells(text: &str) -> BTreeMap<(String, String, String), String> {
+    let mut cells = BTreeMap::new();
+    let (mut section, mut header): (String, Option<Vec<String>>) = (String::new(), None);
+    for line in text.lines() {
+        if let Some(h) = line.strip_prefix('#') {
+            section = h.trim_start_matches('#').trim().to_string();
+            header = None;
+        } else if line.starts_with('|') {
+            let parts: Vec<String> = line
+                .trim()
+                .trim_matches('|')
+                .split('|')
+                .map(|c| c.trim().to_string())
+                .collect();
+            match &header {
+                None => header = Some(parts),
+                Some(_)
+                    if parts
+                        .iter()
+                        .all(|c| c.chars().all(|ch| matches!(ch, '-' | ':' | ' '))) => {}
+                Some(h) => {
+                    for (col, cell) in h.iter().zip(&parts).skip(1) {
+                        cells.insert((section.clone(), parts[0].clone(), col.clone()), cell.clone());
+                    }
+                }
+            }
+        } else if line.trim().is_empty() {
+            header = None;
+        }
+    }
+    cells
+}
+
+/// The table cells of the study summary `base` that differ in any of
+/// `others` (each named by its directory), as a markdown table.
+pub fn compare_summaries(base: &Path, others: &[PathBuf]) -> BoxResult<String> {
+    let read = |p: &Path| -> BoxResult<_> { Ok(summary_cells(&std::fs::read_to_string(p)?)) };
+    let reference = read(base)?;
+    let others: Vec<(String, BTreeMap<_, _>)> = others
+        .iter()
+        .map(|p| {
+            let name = p
+                .parent()
+                .and_then(Path::file_name)
+                .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+            read(p).map(|c| (name, c))
+        })
+        .collect::<BoxResult<_>>()?;
+    let mut md = String::from("| section | row | column | reference |");
+    for (name, _) in &others {
+        let _ = write!(md, " {name} |");
+    }
+    md.push_str("\n|---|---|---|---|");
+    md.push_str(&"---|".repeat(others.len()));
+    md.push('\n');
+    let mut moved = 0;
+    for (key, value) in &reference {
+        if others.iter().all(|(_, o)| o.get(key) == Some(value)) {
+            continue;
+        }
+        moved += 1;
+        let _ = write!(md, "| {} | {} | {} | {value} |", key.0, key.1, key.2);
+        for (_, o) in &others {
+            match o.get(key) {
+                Some(v) if v == value => md.push_str(" = |"),
+                Some(v) => {
+                    let _ = write!(md, " {v} |");
+                }
+                None => md.push_str(" (missing) |"),
+            }
+        }
+        md.push('\n');
+    }
+    let _ = write!(md, "\n{moved} of {} cells differ.", reference.len());
+    Ok(md)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -399,6 +480,25 @@ mod tests {
         assert!(d[1].largest.is_infinite() && d[1].field == "d.ok");
         assert!(compare_lines(a, a).expect("same").iter().all(|l| l.identical));
         assert!(compare_lines(a, &a[..a.len() / 2]).is_err());
+    }
+
+    #[test]
+    fn summary_cells_are_keyed_by_section_row_and_column() {
+        let a = "# S\n\n| x | p | q |\n|---|---|---|\n| 1 | 2.0 | 3 |\n| 2 | 4.0 | 5 |\n";
+        let b = a.replace("| 2 | 4.0 |", "| 2 | 4.1 |");
+        let cells = summary_cells(&b);
+        assert_eq!(cells.len(), 4);
+        assert_eq!(cells[&("S".into(), "2".into(), "p".into())], "4.1");
+        let dir = std::env::temp_dir().join(format!("ctls-bench-cells-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("b")).expect("temp dir");
+        std::fs::write(dir.join("a.md"), a).expect("writes");
+        std::fs::write(dir.join("b").join("summary.md"), &b).expect("writes");
+        let md = compare_summaries(&dir.join("a.md"), &[dir.join("b").join("summary.md")]).expect("reads");
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(
+            md.contains("| S | 2 | p | 4.0 | 4.1 |") && md.contains("1 of 4 cells differ"),
+            "{md}"
+        );
     }
 
     #[test]
