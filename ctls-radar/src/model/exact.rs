@@ -11,7 +11,7 @@
 //! `b = −1`, so the optimal perturbation is the residual itself: the
 //! estimated noise.
 
-use ctls_core::{BlockProblem, Order, ParameterLayout, Row, RowWriter, SeparableProblem};
+use ctls_core::{BlockProblem, ParameterLayout, Row, RowWriter, SeparableProblem};
 
 use crate::geometry::{Frame, Point, norm2, wrap_angle};
 use crate::state::Unknowns;
@@ -150,7 +150,8 @@ struct RowTerms {
 /// Pushes `t` as a row over `vars` = `(x, y)` or `(x, y, bias)`
 /// (the bias entering with coefficient −1); `SHARED_BIAS`: the bias, if
 /// any, is a shared unknown (a range bias), so the row's places are
-/// declared.
+/// declared. The derivatives go with every row (the solver reads only
+/// those it asks for): fixed entries let the row's sums unroll.
 #[inline(always)]
 fn push_row<const N: usize, const SHARED_BIAS: bool>(
     out: &mut RowWriter<'_>,
@@ -158,12 +159,10 @@ fn push_row<const N: usize, const SHARED_BIAS: bool>(
     t: &RowTerms,
 ) {
     let mut grad = [0.0; N];
-    if out.order() >= Order::Gradient {
-        grad[0] = t.grad[0];
-        grad[1] = t.grad[1];
-        if N == 3 {
-            grad[N - 1] = -1.0;
-        }
+    grad[0] = t.grad[0];
+    grad[1] = t.grad[1];
+    if N == 3 {
+        grad[N - 1] = -1.0;
     }
     let row = Row {
         vars,
@@ -173,11 +172,10 @@ fn push_row<const N: usize, const SHARED_BIAS: bool>(
         grad_perturbation: [0.0; N],
     };
     let hess = [(0, 0, t.hess[0]), (1, 1, t.hess[1]), (0, 1, t.hess[2])];
-    let hess: &[_] = if out.order() >= Order::Hessian { &hess } else { &[] };
     if SHARED_BIAS {
-        out.push_local_first::<N, 2>(&row, hess, &[]);
+        out.push_local_first::<N, 2>(&row, &hess, &[]);
     } else {
-        out.push(&row, hess, &[]);
+        out.push(&row, &hess, &[]);
     }
 }
 
