@@ -66,6 +66,31 @@ fn seed_corpus() -> Vec<String> {
         .collect()
 }
 
+/// A case written as JSON reads back as the same doubles: the parser
+/// rounds every number correctly, as the writer's shortest form assumes
+/// (serde_json's default parser misrounds about one in ten of the
+/// simulator's numbers by one ulp).
+#[test]
+fn written_cases_read_back_bit_for_bit() {
+    let sc = Scenario::paper();
+    for seed in 1..=50 {
+        let obs = sc.observe(seed).expect("valid");
+        let ids: Vec<Option<String>> = (0..obs.target_count()).map(|_| None).collect();
+        let text =
+            serde_json::to_string(&json::case_json(&obs, &ids, json::RangeForm::RangeSums)).expect("json");
+        let (read, _) = json::parse_case(&text).expect("parses");
+        let bits = |o: &ctls_radar::Observations| -> Vec<u64> {
+            o.targets()
+                .iter()
+                .flat_map(|t| std::iter::once(t.azimuth).chain(t.bistatic_range.iter().copied()))
+                .map(f64::to_bits)
+                .collect()
+        };
+        assert_eq!(bits(&read), bits(&obs), "seed {seed}");
+        assert_eq!(read, obs, "seed {seed}");
+    }
+}
+
 /// One edit of a case's text.
 #[derive(Debug, Clone)]
 enum Mutation {
