@@ -9,6 +9,8 @@ use rayon::prelude::*;
 
 use ctls_radar::{LocateOptions, MirrorAxis, NoiseLevels, RadarError, Scenario, locate};
 
+use crate::montecarlo::Nudge;
+
 /// The outcomes of `runs` seeded draws of one scenario under the default
 /// estimator.
 #[derive(Debug, Clone, Default)]
@@ -38,14 +40,17 @@ enum Draw {
 }
 
 /// Runs draw `base_seed + r`, `r < runs`, of `scenario`.
-pub fn count(scenario: &Scenario, runs: usize, base_seed: u64) -> Counts {
+pub fn count(scenario: &Scenario, runs: usize, base_seed: u64, nudge: Nudge) -> Counts {
     let axis = MirrorAxis::of(&scenario.geometry);
     let crlb = scenario.crlb().ok();
     let truth = &scenario.truth.positions;
     let draws: Vec<Draw> = (0..runs)
         .into_par_iter()
         .map(|r| {
-            let Ok(obs) = scenario.observe(base_seed + r as u64) else {
+            let Ok(obs) = scenario
+                .observe(base_seed + r as u64)
+                .and_then(|obs| nudge.apply(obs))
+            else {
                 return Draw::Error;
             };
             match locate(&obs, &LocateOptions::default()) {
@@ -97,7 +102,7 @@ pub const OFFSETS: [f64; 9] = [0.0, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0
 
 /// The table of [`Scenario::near_line`] against the offset, at range-sum
 /// noise σ_u = c·σ_τ for each `tdoa_ns` (a row group each).
-pub fn offset_table(runs: usize, tdoa_ns: &[f64]) -> String {
+pub fn offset_table(runs: usize, tdoa_ns: &[f64], nudge: Nudge) -> String {
     let mut s = String::from(
         "| σ_τ (ns) | offset (m) | refused as ambiguous | answered | targets on the wrong image | mean ‖e‖²/tr CRLB ± s.e. |\n\
          |---|---|---|---|---|---|\n",
@@ -110,7 +115,12 @@ pub fn offset_table(runs: usize, tdoa_ns: &[f64]) -> String {
                 bistatic_range_std: line.speed_of_light * t * 1e-9,
             });
             let seed = 80_000_000 + 100_000_000 * k as u64 + 1_000_000 * i as u64;
-            offset_row(&mut s, &format!("{t}"), offset, &count(&scenario, runs, seed));
+            offset_row(
+                &mut s,
+                &format!("{t}"),
+                offset,
+                &count(&scenario, runs, seed, nudge),
+            );
         }
     }
     s
@@ -131,14 +141,14 @@ fn offset_row(s: &mut String, tau: &str, offset: f64, c: &Counts) {
 
 /// The paper's scenario at each σ_τ of `tau_ns` (the draws of Fig. 5,
 /// seeds `base_seed + 10⁶·i + r`): draws refused as ambiguous.
-pub fn paper_table(base: &Scenario, tau_ns: &[f64], runs: usize, base_seed: u64) -> String {
+pub fn paper_table(base: &Scenario, tau_ns: &[f64], runs: usize, base_seed: u64, nudge: Nudge) -> String {
     let mut s = String::from("| σ_τ (ns) | refused as ambiguous |\n|---|---|\n");
     for (i, &t) in tau_ns.iter().enumerate() {
         let scenario = base.with_noise(NoiseLevels {
             azimuth_std: base.noise.azimuth_std,
             bistatic_range_std: base.speed_of_light * t * 1e-9,
         });
-        let c = count(&scenario, runs, base_seed + 1_000_000 * i as u64);
+        let c = count(&scenario, runs, base_seed + 1_000_000 * i as u64, nudge);
         let _ = writeln!(s, "| {t:.0e} | {} of {runs} |", c.flagged);
     }
     s

@@ -14,6 +14,7 @@ use ctls_radar::{
 };
 
 use crate::BoxResult;
+use crate::montecarlo::Nudge;
 use crate::plot::{Series, line_chart};
 
 /// A solve is a failure when it does not converge, or ends this far above
@@ -61,8 +62,14 @@ enum Draw {
 
 /// Runs draws `seed + r`, `r < runs`; with `missing_rate`, each draw has
 /// its own pattern of missed range sums (and its own bound).
-pub fn run(s: &DetectionScenario, runs: usize, seed: u64, missing_rate: Option<f64>) -> Outcome {
-    run_with(s, runs, seed, missing_rate, &DetectionOptions::default())
+pub fn run(
+    s: &DetectionScenario,
+    runs: usize,
+    seed: u64,
+    missing_rate: Option<f64>,
+    nudge: Nudge,
+) -> Outcome {
+    run_with(s, runs, seed, missing_rate, &DetectionOptions::default(), nudge)
 }
 
 /// [`run`] with these options; without the ML solve a draw fails only by
@@ -73,6 +80,7 @@ pub fn run_with(
     seed: u64,
     missing_rate: Option<f64>,
     options: &DetectionOptions,
+    nudge: Nudge,
 ) -> Outcome {
     let draws: Vec<Draw> = (0..runs as u64)
         .into_par_iter()
@@ -84,7 +92,7 @@ pub fn run_with(
             let Ok(crlb) = scenario.crlb() else {
                 return Draw::Refused;
             };
-            let Ok(case) = scenario.observe(seed + r) else {
+            let Ok(case) = scenario.observe(seed + r).and_then(|c| nudge.apply_detections(c)) else {
                 return Draw::Refused;
             };
             let est = match locate_detections(&case, options) {
@@ -189,7 +197,7 @@ fn cell(o: &Outcome) -> String {
 
 /// RMSE (√CRLB), their ratio and the failures for every combination at
 /// each σ_τ.
-pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
+pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64, nudge: Nudge) -> String {
     let mut s = String::from("| measurements |");
     for t in tau_ns {
         let _ = write!(s, " σ_τ {t} ns: RMSE (√CRLB) | RMSE/√CRLB | failures |");
@@ -201,7 +209,7 @@ pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
         let _ = write!(s, "| {name} |");
         for (k, &t) in tau_ns.iter().enumerate() {
             let sc = scene(t).with_heights(el, alt);
-            let o = run(&sc, runs, seed + 1_000_000 * (10 * i + k) as u64, None);
+            let o = run(&sc, runs, seed + 1_000_000 * (10 * i + k) as u64, None, nudge);
             let _ = write!(s, " {} |", cell(&o));
         }
         s.push('\n');
@@ -211,7 +219,7 @@ pub fn combinations_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
 
 /// The paper's steps on the 3D scene with elevations: the pseudo-linear
 /// LS start alone, with the CTLS step, and each followed by the ML solve.
-pub fn pipeline_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
+pub fn pipeline_table(runs: usize, tau_ns: &[f64], seed: u64, nudge: Nudge) -> String {
     let mut s = String::from("| estimator |");
     for t in tau_ns {
         let _ = write!(s, " σ_τ {t} ns: RMSE (√CRLB) | RMSE/√CRLB | failures |");
@@ -231,7 +239,14 @@ pub fn pipeline_table(runs: usize, tau_ns: &[f64], seed: u64) -> String {
         o.ml_refinement = ml;
         let _ = write!(s, "| {name} |");
         for (k, &t) in tau_ns.iter().enumerate() {
-            let out = run_with(&scene(t), runs, seed + 1_000_000 * (10 * i + k) as u64, None, &o);
+            let out = run_with(
+                &scene(t),
+                runs,
+                seed + 1_000_000 * (10 * i + k) as u64,
+                None,
+                &o,
+                nudge,
+            );
             let _ = write!(s, " {} |", cell(&out));
         }
         s.push('\n');
@@ -244,7 +259,7 @@ pub const MISSING: [f64; 6] = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
 
 /// RMSE against the fraction of range sums missing (a new pattern per
 /// draw), and the figure.
-pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxResult<String> {
+pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path, nudge: Nudge) -> BoxResult<String> {
     let mut s = String::from(
         "| missing | RMSE | √CRLB | RMSE/√CRLB | horizontal RMSE | vertical RMSE | not identifiable | failed | outside their 99.9 % ellipsoid |\n\
          |---|---|---|---|---|---|---|---|---|\n",
@@ -253,7 +268,7 @@ pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path) -> BoxR
     let mut rmse = Vec::new();
     let mut bound = Vec::new();
     for (i, &rate) in MISSING.iter().enumerate() {
-        let o = run(&sc, runs, seed + 1_000_000 * i as u64, Some(rate));
+        let o = run(&sc, runs, seed + 1_000_000 * i as u64, Some(rate), nudge);
         let _ = writeln!(
             s,
             "| {:.0} % | {} | {} | {:.3} | {} | {} | {} | {} | {} of {} |",
@@ -331,7 +346,7 @@ type FlatDraw = (Vec<f64>, Vec<f64>, f64, usize);
 /// Per target: the horizontal error of the 2D model on 3D data against
 /// the 3D estimator's, and the 2D model's cost against its degrees of
 /// freedom.
-pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64) -> String {
+pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64, nudge: Nudge) -> String {
     let sc = scene(tau_ns);
     let np = sc.truth.positions.len();
     let noise = NoiseLevels {
@@ -341,7 +356,10 @@ pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64) -> String {
     let per_draw: Vec<Option<FlatDraw>> = (0..runs as u64)
         .into_par_iter()
         .map(|r| {
-            let case = sc.observe(seed + r).ok()?;
+            let case = sc
+                .observe(seed + r)
+                .and_then(|c| nudge.apply_detections(c))
+                .ok()?;
             let est3 = locate_detections(&case, &DetectionOptions::default()).ok()?;
             let obs = flattened(&case, noise, sc.biases.planar()?).ok()?;
             let est2 = locate(&obs, &LocateOptions::default()).ok()?;

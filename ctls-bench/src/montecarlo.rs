@@ -3,7 +3,9 @@
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 
-use ctls_radar::{Observations, Scenario, TargetObservation};
+use ctls_radar::{
+    Altitude, Detections, Measured, Observations, Scenario, TargetDetections, TargetObservation,
+};
 
 use crate::estimators::Estimator;
 
@@ -64,8 +66,8 @@ pub struct PointStats {
     pub estimators: Vec<EstimatorStats>,
 }
 
-/// A one-ulp move of every measurement of a draw (azimuths and range
-/// sums), to see which results rounding alone decides.
+/// A one-ulp move of every measurement of a draw (angles, measured
+/// heights, range sums), to see which results rounding alone decides.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Nudge {
     /// The draws as simulated.
@@ -78,12 +80,18 @@ pub enum Nudge {
 }
 
 impl Nudge {
+    fn step(self) -> Option<fn(f64) -> f64> {
+        match self {
+            Self::None => None,
+            Self::Up => Some(f64::next_up),
+            Self::Down => Some(f64::next_down),
+        }
+    }
+
     /// `obs` with every measurement moved.
-    fn apply(self, obs: Observations) -> ctls_radar::Result<Observations> {
-        let step: fn(f64) -> f64 = match self {
-            Self::None => return Ok(obs),
-            Self::Up => f64::next_up,
-            Self::Down => f64::next_down,
+    pub fn apply(self, obs: Observations) -> ctls_radar::Result<Observations> {
+        let Some(step) = self.step() else {
+            return Ok(obs);
         };
         let targets = obs
             .targets()
@@ -94,6 +102,37 @@ impl Nudge {
             })
             .collect();
         Observations::new(obs.geometry().clone(), targets, obs.noise(), obs.bias_model())
+    }
+
+    /// `case` with every measured value moved (angles, measured heights,
+    /// range sums; not their standard deviations, exact heights or
+    /// reference positions).
+    pub fn apply_detections(self, case: Detections) -> ctls_radar::Result<Detections> {
+        let Some(step) = self.step() else {
+            return Ok(case);
+        };
+        let moved = |m: Measured| Measured::new(step(m.value), m.std);
+        let targets = case
+            .targets()
+            .iter()
+            .map(|t| TargetDetections {
+                azimuth: t.azimuth.map(moved),
+                elevation: t.elevation.map(moved),
+                altitude: t.altitude.map(|a| match a {
+                    Altitude::Measured(m) => Altitude::Measured(moved(m)),
+                    exact => exact,
+                }),
+                bistatic_range: t.bistatic_range.iter().map(|u| u.map(moved)).collect(),
+                ..t.clone()
+            })
+            .collect();
+        Detections::new(
+            case.dimension(),
+            *case.receiver(),
+            case.transmitters().to_vec(),
+            targets,
+            case.biases(),
+        )
     }
 }
 

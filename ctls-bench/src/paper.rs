@@ -639,8 +639,8 @@ One pass of LS start and CTLS without \
     ex.add("azimuth", excerpts::pairs("σ_θ (rad)", &theta7, &az_rows));
 
     // Beyond the paper: the near-ambiguity rule (docs/radar.md §8).
-    let offsets = ambiguity::offset_table(runs, &[0.1, 10.0]);
-    let refused = ambiguity::paper_table(&base, &tau_ns, runs, 20_000_000);
+    let offsets = ambiguity::offset_table(runs, &[0.1, 10.0], cfg.nudge);
+    let refused = ambiguity::paper_table(&base, &tau_ns, runs, 20_000_000, cfg.nudge);
     let _ = write!(
         md,
         "## Beyond the paper — near-ambiguity\n\nSix illuminators on a line through the receiver, \
@@ -651,10 +651,16 @@ One pass of LS start and CTLS without \
     ex.add("ambiguity_paper", refused);
 
     // Beyond the paper: 3D detections (docs/radar.md §9).
-    let combos = detections::combinations_table(runs, &[0.1, 10.0], 90_000_000);
-    let steps = detections::pipeline_table(runs, &[0.1, 10.0], 93_000_000);
-    let missing = detections::missing_table(runs, 10.0, 95_000_000, &cfg.out.join("detections_missing.svg"))?;
-    let flat = detections::flat_model_table(runs, 10.0, 97_000_000);
+    let combos = detections::combinations_table(runs, &[0.1, 10.0], 90_000_000, cfg.nudge);
+    let steps = detections::pipeline_table(runs, &[0.1, 10.0], 93_000_000, cfg.nudge);
+    let missing = detections::missing_table(
+        runs,
+        10.0,
+        95_000_000,
+        &cfg.out.join("detections_missing.svg"),
+        cfg.nudge,
+    )?;
+    let flat = detections::flat_model_table(runs, 10.0, 97_000_000, cfg.nudge);
     let _ = write!(
         md,
         "## Beyond the paper — 3D detections\n\nThe paper's geometry in 3D (`DetectionScenario::paper_3d`: \
