@@ -113,29 +113,25 @@ pub fn run(cfg: &RoundingConfig) -> BoxResult<String> {
         for &(label, options) in set.estimators {
             let mut builds = vec![cfg.cli.as_path()];
             builds.extend(cfg.base.as_deref());
-            let mut sensitive = Vec::new();
             let mut moved_fields = BTreeMap::new();
-            // The largest move under a nudge, per case.
+            // The largest move under a nudge, per case, over the builds.
             let mut moves: Vec<f64> = Vec::new();
             let mut outputs = Vec::new();
             for build in &builds {
                 let out = locate(build, options, &input)?;
                 for n in &nudged {
                     let diffs = compare_lines(&out, &locate(build, options, n)?)?;
-                    sensitive.resize(diffs.len(), false);
                     moves.resize(diffs.len(), 0.0);
                     for (m, d) in moves.iter_mut().zip(&diffs) {
                         *m = m.max(d.largest);
-                    }
-                    for (flag, d) in sensitive.iter_mut().zip(&diffs) {
                         if d.beyond(tol) {
-                            *flag = true;
                             *moved_fields.entry(d.field.clone()).or_insert(0usize) += 1;
                         }
                     }
                 }
                 outputs.push(out);
             }
+            let sensitive: Vec<bool> = moves.iter().map(|&m| !(m <= tol)).collect();
             let n = sensitive.len();
             let count = sensitive.iter().filter(|&&s| s).count();
             match outputs.as_slice() {
@@ -162,11 +158,7 @@ pub fn run(cfg: &RoundingConfig) -> BoxResult<String> {
                     );
                 }
                 _ => {
-                    let rest = moves
-                        .iter()
-                        .zip(&sensitive)
-                        .filter(|(_, s)| !**s)
-                        .fold(0.0f64, |m, (v, _)| m.max(*v));
+                    let rest = moves.iter().filter(|&&m| m <= tol).fold(0.0f64, |a, &m| a.max(m));
                     let _ = writeln!(
                         md,
                         "| {} | {label} | {n} | {count} | {rest:.1e} | {} |",
@@ -319,6 +311,8 @@ pub fn compare_lines(a: &[u8], b: &[u8]) -> BoxResult<Vec<LineDiff>> {
 }
 
 fn record(d: &mut LineDiff, rel: f64, path: &str) {
+    // (A difference that is not a number is as far as it gets.)
+    let rel = if rel.is_nan() { f64::INFINITY } else { rel };
     if !(rel <= d.largest) {
         d.largest = rel;
         d.field = if path.is_empty() {
