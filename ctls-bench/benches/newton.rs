@@ -11,11 +11,11 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ctls_core::{LinearSolver, LinearWeights, SolverOptions, Weighting};
 use ctls_radar::{
-    CtlsEstimate, DoaForm, InitialGuess, LocateOptions, Observations, RandomScenario, Scenario, ctls_step,
+    Case, CtlsEstimate, DoaForm, InitialGuess, LocateOptions, RandomScenario, Scenario, ctls_step,
     initial_guess, locate, ls_start,
 };
 
-fn cases() -> Vec<(String, Observations)> {
+fn cases() -> Vec<(String, Case)> {
     let mut v = vec![("paper".to_string(), Scenario::paper().observe(1).expect("valid"))];
     for (p, m) in [(8, 10), (100, 10), (1000, 10), (8, 50), (100, 50), (1000, 50)] {
         let sc = Scenario::random(
@@ -32,8 +32,8 @@ fn cases() -> Vec<(String, Observations)> {
     v
 }
 
-fn start(obs: &Observations) -> CtlsEstimate {
-    let guess = initial_guess(obs, InitialGuess::Paper);
+fn start(obs: &Case) -> CtlsEstimate {
+    let guess = initial_guess(obs, InitialGuess::Paper).expect("regular");
     ls_start(
         obs,
         DoaForm::Robust,

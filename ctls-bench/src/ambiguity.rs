@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 
 use rayon::prelude::*;
 
-use ctls_radar::{LocateOptions, MirrorAxis, NoiseLevels, RadarError, Scenario, locate};
+use ctls_radar::{LocateOptions, RadarError, Scenario, locate};
 
 use crate::montecarlo::Nudge;
 
@@ -41,7 +41,6 @@ enum Draw {
 
 /// Runs draw `base_seed + r`, `r < runs`, of `scenario`.
 pub fn count(scenario: &Scenario, runs: usize, base_seed: u64, nudge: Nudge) -> Counts {
-    let axis = MirrorAxis::of(&scenario.geometry);
     let crlb = scenario.crlb().ok();
     let truth = &scenario.truth.positions;
     let draws: Vec<Draw> = (0..runs)
@@ -57,7 +56,7 @@ pub fn count(scenario: &Scenario, runs: usize, base_seed: u64, nudge: Nudge) -> 
                 Ok(est) => {
                     let pairs = || est.state.positions.iter().zip(truth);
                     let wrong = pairs()
-                        .filter(|(e, t)| (*e - axis.reflect(t)).norm() < (*e - *t).norm())
+                        .filter(|(e, t)| (*e - scenario.mirror_image(t)).norm() < (*e - *t).norm())
                         .count();
                     let ratio = crlb.as_ref().map(|b| {
                         pairs()
@@ -110,10 +109,7 @@ pub fn offset_table(runs: usize, tdoa_ns: &[f64], nudge: Nudge) -> String {
     for (k, &t) in tdoa_ns.iter().enumerate() {
         for (i, &offset) in OFFSETS.iter().enumerate() {
             let line = Scenario::near_line(offset);
-            let scenario = line.with_noise(NoiseLevels {
-                azimuth_std: line.noise.azimuth_std,
-                bistatic_range_std: line.speed_of_light * t * 1e-9,
-            });
+            let scenario = line.with_noise(line.azimuth_std.unwrap_or(0.0), line.speed_of_light * t * 1e-9);
             let seed = 80_000_000 + 100_000_000 * k as u64 + 1_000_000 * i as u64;
             offset_row(
                 &mut s,
@@ -144,10 +140,7 @@ fn offset_row(s: &mut String, tau: &str, offset: f64, c: &Counts) {
 pub fn paper_table(base: &Scenario, tau_ns: &[f64], runs: usize, base_seed: u64, nudge: Nudge) -> String {
     let mut s = String::from("| σ_τ (ns) | refused as ambiguous |\n|---|---|\n");
     for (i, &t) in tau_ns.iter().enumerate() {
-        let scenario = base.with_noise(NoiseLevels {
-            azimuth_std: base.noise.azimuth_std,
-            bistatic_range_std: base.speed_of_light * t * 1e-9,
-        });
+        let scenario = base.with_noise(base.azimuth_std.unwrap_or(0.0), base.speed_of_light * t * 1e-9);
         let c = count(&scenario, runs, base_seed + 1_000_000 * i as u64, nudge);
         let _ = writeln!(s, "| {t:.0e} | {} of {runs} |", c.flagged);
     }

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use ctls_radar::{Scenario, json};
+use ctls_radar::{Scenario, io as json};
 
 use crate::BoxResult;
 
@@ -178,7 +178,7 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3);
         for (seed, line) in (1..).zip(&lines) {
-            let (obs, ids) = json::parse_case(line).expect("a valid case");
+            let json::Parsed { case: obs, ids, .. } = json::parse(line).expect("a valid case");
             let expected = Scenario::paper().observe(seed).expect("valid scenario");
             assert_eq!(obs.target_count(), expected.target_count());
             assert_eq!(ids[0].as_deref(), Some("t1"));
@@ -186,7 +186,14 @@ mod tests {
                 // Delays in seconds and back (u = c·τ + d, τ printed to the
                 // shortest round trip, read back within an ulp): a few
                 // roundings of u, d and c·τ, 10⁻¹² relative at most.
-                for (u, v) in a.bistatic_range.iter().zip(&b.bistatic_range) {
+                let (a, b) = (a.sighting(), b.sighting());
+                for (u, v) in a
+                    .bistatic_range
+                    .iter()
+                    .flatten()
+                    .zip(b.bistatic_range.iter().flatten())
+                {
+                    let (u, v) = (u.value, v.value);
                     assert!((u - v).abs() <= 1e-12 * v.abs(), "{u} against {v}");
                 }
             }

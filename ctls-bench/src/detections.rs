@@ -1,4 +1,4 @@
-//! Detections in 3D measured: RMSE against √CRLB for every combination of
+//! Case in 3D measured: RMSE against √CRLB for every combination of
 //! elevation and altitude, against the fraction of missed detections, and
 //! what a 2D model costs a user who ignores the altitude.
 
@@ -8,10 +8,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use ctls_radar::ctls_core::SolverOptions;
-use ctls_radar::{
-    AltitudeMode, BiasModel, DetectionOptions, DetectionScenario, Geometry, LocateOptions, NoiseLevels,
-    Observations, Point, RadarError, TargetObservation, locate, locate_detections, refine_detections,
-};
+use ctls_radar::{AltitudeMode, BiasModel, Case, LocateOptions, RadarError, Scenario, locate, ml_refine};
 
 use crate::BoxResult;
 use crate::montecarlo::Nudge;
@@ -62,24 +59,18 @@ enum Draw {
 
 /// Runs draws `seed + r`, `r < runs`; with `missing_rate`, each draw has
 /// its own pattern of missed range sums (and its own bound).
-pub fn run(
-    s: &DetectionScenario,
-    runs: usize,
-    seed: u64,
-    missing_rate: Option<f64>,
-    nudge: Nudge,
-) -> Outcome {
-    run_with(s, runs, seed, missing_rate, &DetectionOptions::default(), nudge)
+pub fn run(s: &Scenario, runs: usize, seed: u64, missing_rate: Option<f64>, nudge: Nudge) -> Outcome {
+    run_with(s, runs, seed, missing_rate, &LocateOptions::default(), nudge)
 }
 
 /// [`run`] with these options; without the ML solve a draw fails only by
 /// not converging (the start is not meant to be at the minimum).
 pub fn run_with(
-    s: &DetectionScenario,
+    s: &Scenario,
     runs: usize,
     seed: u64,
     missing_rate: Option<f64>,
-    options: &DetectionOptions,
+    options: &LocateOptions,
     nudge: Nudge,
 ) -> Outcome {
     let draws: Vec<Draw> = (0..runs as u64)
@@ -95,14 +86,14 @@ pub fn run_with(
             let Ok(case) = scenario.observe(seed + r).and_then(|c| nudge.apply_detections(c)) else {
                 return Draw::Refused;
             };
-            let est = match locate_detections(&case, options) {
+            let est = match locate(&case, options) {
                 Ok(e) => e,
                 Err(RadarError::Stage { .. }) => return Draw::Failed,
                 Err(_) => return Draw::Refused,
             };
             let truth = scenario.effective_truth();
-            let from_truth = refine_detections(&case, &truth, &SolverOptions::default())
-                .map_or(f64::INFINITY, |e| e.report.cost);
+            let from_truth =
+                ml_refine(&case, &truth, &SolverOptions::default()).map_or(f64::INFINITY, |e| e.report.cost);
             let elsewhere = options.ml_refinement && est.report.cost > from_truth + FAILURE_COST;
             if !est.report.converged || elsewhere {
                 return Draw::Failed;
@@ -160,8 +151,8 @@ pub fn run_with(
 }
 
 /// The 3D scene at range-sum noise `c·σ_τ`.
-fn scene(tau_ns: f64) -> DetectionScenario {
-    let mut s = DetectionScenario::paper_3d();
+fn scene(tau_ns: f64) -> Scenario {
+    let mut s = Scenario::paper_3d();
     let sigma = 3e8 * tau_ns * 1e-9;
     for v in &mut s.range_std {
         *v = sigma;
@@ -234,7 +225,7 @@ pub fn pipeline_table(runs: usize, tau_ns: &[f64], seed: u64, nudge: Nudge) -> S
         ("LS + ML (the default)", false, true),
     ];
     for (i, (name, ctls, ml)) in variants.into_iter().enumerate() {
-        let mut o = DetectionOptions::default();
+        let mut o = LocateOptions::default();
         o.ctls_step = ctls;
         o.ml_refinement = ml;
         let _ = write!(s, "| {name} |");
@@ -313,29 +304,25 @@ pub fn missing_table(runs: usize, tau_ns: f64, seed: u64, figure: &Path, nudge: 
 /// The same measurements as a user who ignores the altitude would state
 /// them: every position projected to the plane, the 3D range sums and
 /// azimuths kept, one noise level.
-fn flattened(
-    case: &ctls_radar::Detections,
-    noise: NoiseLevels,
-    model: BiasModel,
-) -> ctls_radar::Result<Observations> {
-    let flat = |p: &ctls_radar::Point3| Point::new(p.x, p.y);
-    let geometry = Geometry {
-        receiver: flat(case.receiver()),
-        transmitters: case.transmitters().iter().map(flat).collect(),
-    };
-    let targets = case
+fn flattened(case: &Case, noise: (f64, f64), model: BiasModel) -> ctls_radar::Result<Case> {
+    let flat = |p: &ctls_radar::Point| [p.x, p.y];
+    let tx: Vec<[f64; 2]> = case.transmitters().iter().map(flat).collect();
+    let (azimuths, ranges): (Vec<f64>, Vec<Vec<f64>>) = case
         .targets()
         .iter()
-        .map(|t| TargetObservation {
-            azimuth: t.azimuth.map_or(0.0, |a| a.value),
-            bistatic_range: t
-                .bistatic_range
-                .iter()
-                .map(|u| u.map_or(0.0, |u| u.value))
-                .collect(),
+        .map(|t| {
+            let s = t.sighting();
+            (
+                s.azimuth.map_or(0.0, |a| a.value),
+                s.bistatic_range
+                    .iter()
+                    .map(|u| u.map_or(0.0, |u| u.value))
+                    .collect(),
+            )
         })
-        .collect();
-    Observations::new(geometry, targets, noise, model)
+        .unzip();
+    let model = BiasModel::new(model.azimuth, model.range);
+    Case::planar(flat(case.receiver()), &tx, &azimuths, &ranges, noise, model)
 }
 
 /// One draw of the flat-model comparison: squared horizontal errors per
@@ -349,10 +336,7 @@ type FlatDraw = (Vec<f64>, Vec<f64>, f64, usize);
 pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64, nudge: Nudge) -> String {
     let sc = scene(tau_ns);
     let np = sc.truth.positions.len();
-    let noise = NoiseLevels {
-        azimuth_std: sc.azimuth_std.unwrap_or(0.02),
-        bistatic_range_std: sc.range_std[0],
-    };
+    let noise = (sc.azimuth_std.unwrap_or(0.02), sc.range_std[0]);
     let per_draw: Vec<Option<FlatDraw>> = (0..runs as u64)
         .into_par_iter()
         .map(|r| {
@@ -360,10 +344,11 @@ pub fn flat_model_table(runs: usize, tau_ns: f64, seed: u64, nudge: Nudge) -> St
                 .observe(seed + r)
                 .and_then(|c| nudge.apply_detections(c))
                 .ok()?;
-            let est3 = locate_detections(&case, &DetectionOptions::default()).ok()?;
-            let obs = flattened(&case, noise, sc.biases.planar()?).ok()?;
+            let est3 = locate(&case, &LocateOptions::default()).ok()?;
+            let obs = flattened(&case, noise, sc.biases).ok()?;
             let est2 = locate(&obs, &LocateOptions::default()).ok()?;
-            let (m, u) = ctls_radar::exact_model_counts(&obs);
+            let counts = ctls_radar::measurement_counts(&obs);
+            let (m, u) = (counts.measurements, counts.unknowns);
             let h = |a: f64, b: f64| a * a + b * b;
             let e2 = (0..np)
                 .map(|p| {

@@ -3,8 +3,8 @@
 use ctls_core::{Curvature, LinearWeights, SolverOptions, Weighting};
 use ctls_radar::baselines::{dependent_posterior_ils, ignore_biases, two_step_wls};
 use ctls_radar::{
-    DoaForm, Estimate, InitialGuess, LocateOptions, Observations, PipelineOptions, Refinement, Result,
-    ctls_step, dependent_ls, initial_guess, locate, ls_start, paper_pipeline,
+    Case, DoaForm, Estimate, InitialGuess, LocateOptions, PipelineOptions, Refinement, Result, ctls_step,
+    dependent_ls, initial_guess, locate, ls_start, paper_pipeline,
 };
 
 /// A named estimator.
@@ -15,7 +15,7 @@ pub struct Estimator {
     /// Legend label.
     pub label: &'static str,
     /// Runs it.
-    pub run: fn(&Observations) -> Result<Estimate>,
+    pub run: fn(&Case) -> Result<Estimate>,
 }
 
 fn pipeline(form: DoaForm, weighting: Weighting) -> PipelineOptions {
@@ -87,8 +87,8 @@ pub fn all() -> Vec<Estimator> {
 
 /// One pass of the pseudo-linear pipeline from the azimuth-ray guess: the
 /// LS start and the CTLS step.
-fn ctls_pass(o: &Observations, curvature: Curvature) -> Result<ctls_radar::CtlsEstimate> {
-    let guess = initial_guess(o, InitialGuess::AzimuthRay);
+fn ctls_pass(o: &Case, curvature: Curvature) -> Result<ctls_radar::CtlsEstimate> {
+    let guess = initial_guess(o, InitialGuess::AzimuthRay)?;
     let ml = Weighting::MaximumLikelihood;
     let start = ls_start(o, DoaForm::Robust, ml, LinearWeights::Ctls(ml), &guess)?;
     let mut solver = SolverOptions::default();

@@ -7,14 +7,14 @@ use std::path::Path;
 use std::time::Instant;
 
 use ctls_radar::ctls_core::Workspace;
-use ctls_radar::{LocateOptions, json, locate_in};
+use ctls_radar::{LocateOptions, io as json, locate_in};
 
 use crate::BoxResult;
 
 /// `{"median_ms": …, "rounds": …, "targets": …}` for the case in `path`.
 pub fn time_case(path: &Path, rounds: usize) -> BoxResult<String> {
     let text = std::fs::read_to_string(path)?;
-    let (obs, _) = json::parse_case(&text)?;
+    let obs = json::parse(&text)?.case;
     let options = LocateOptions::default();
     let mut times = Vec::with_capacity(rounds);
     for _ in 0..rounds.max(1) {

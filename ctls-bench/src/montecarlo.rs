@@ -3,9 +3,7 @@
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 
-use ctls_radar::{
-    Altitude, Detections, Measured, Observations, Scenario, TargetDetections, TargetObservation,
-};
+use ctls_radar::{Altitude, Case, Measured, Scenario, Sighting, Target};
 
 use crate::estimators::Estimator;
 
@@ -88,26 +86,16 @@ impl Nudge {
         }
     }
 
-    /// `obs` with every measurement moved.
-    pub fn apply(self, obs: Observations) -> ctls_radar::Result<Observations> {
-        let Some(step) = self.step() else {
-            return Ok(obs);
-        };
-        let targets = obs
-            .targets()
-            .iter()
-            .map(|t| TargetObservation {
-                azimuth: step(t.azimuth),
-                bistatic_range: t.bistatic_range.iter().map(|&u| step(u)).collect(),
-            })
-            .collect();
-        Observations::new(obs.geometry().clone(), targets, obs.noise(), obs.bias_model())
+    /// `obs` with every measurement moved (the paper's cases: the same as
+    /// [`apply_detections`](Self::apply_detections)).
+    pub fn apply(self, obs: Case) -> ctls_radar::Result<Case> {
+        self.apply_detections(obs)
     }
 
     /// `case` with every measured value moved (angles, measured heights,
     /// range sums; not their standard deviations, exact heights or
     /// reference positions).
-    pub fn apply_detections(self, case: Detections) -> ctls_radar::Result<Detections> {
+    pub fn apply_detections(self, case: Case) -> ctls_radar::Result<Case> {
         let Some(step) = self.step() else {
             return Ok(case);
         };
@@ -115,20 +103,26 @@ impl Nudge {
         let targets = case
             .targets()
             .iter()
-            .map(|t| TargetDetections {
-                azimuth: t.azimuth.map(moved),
-                elevation: t.elevation.map(moved),
+            .map(|t| Target {
+                sightings: t
+                    .sightings
+                    .iter()
+                    .map(|s| Sighting {
+                        azimuth: s.azimuth.map(moved),
+                        elevation: s.elevation.map(moved),
+                        bistatic_range: s.bistatic_range.iter().map(|u| u.map(moved)).collect(),
+                    })
+                    .collect(),
                 altitude: t.altitude.map(|a| match a {
                     Altitude::Measured(m) => Altitude::Measured(moved(m)),
                     exact => exact,
                 }),
-                bistatic_range: t.bistatic_range.iter().map(|u| u.map(moved)).collect(),
                 ..t.clone()
             })
             .collect();
-        Detections::new(
+        Case::new(
             case.dimension(),
-            *case.receiver(),
+            case.receivers().to_vec(),
             case.transmitters().to_vec(),
             targets,
             case.biases(),

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use ctls_radar::{AzimuthBias, BiasModel, NoiseLevels, Point, RangeBias, Scenario};
+use ctls_radar::{AngleBias, BiasModel, Point, RangeBias, Scenario};
 
 use crate::BoxResult;
 use crate::ambiguity;
@@ -58,7 +58,7 @@ fn sweep(
     name: &str,
     base: &Scenario,
     xs: &[f64],
-    noise: impl Fn(f64) -> NoiseLevels,
+    noise: impl Fn(f64) -> (f64, f64),
     estimators: &[Estimator],
     runs: usize,
     seed: u64,
@@ -70,7 +70,10 @@ fn sweep(
         .enumerate()
         .map(|(i, &x)| {
             run_point(
-                &base.with_noise(noise(x)),
+                &{
+                    let (a, r) = noise(x);
+                    base.with_noise(a, r)
+                },
                 estimators,
                 runs,
                 seed + 1_000_000 * i as u64,
@@ -268,7 +271,10 @@ fn write_point_csv(path: &Path, p: &PointStats) -> BoxResult<()> {
 /// with and without bias correction.
 fn fig3(cfg: &PaperConfig, base: &Scenario, md: &mut String) -> BoxResult<()> {
     let scans = if cfg.quick { 10 } else { 40 };
-    let (start, end) = (Point::new(-27_000.0, 12_000.0), Point::new(-3_000.0, 26_000.0));
+    let (start, end) = (
+        Point::new(-27_000.0, 12_000.0, 0.0),
+        Point::new(-3_000.0, 26_000.0, 0.0),
+    );
     let with = estimators::by_keys(&["ml_refined"])[0];
     let without = estimators::by_keys(&["ignore_biases"])[0];
     let mut w = csv::Writer::from_path(cfg.out.join("fig3.csv"))?;
@@ -307,7 +313,7 @@ fn fig3(cfg: &PaperConfig, base: &Scenario, md: &mut String) -> BoxResult<()> {
         uncorrected.push((pu.x, pu.y));
     }
     w.flush()?;
-    let g = &base.geometry;
+    let g = base;
     track_chart(
         &cfg.out.join("fig3.svg"),
         "Fig. 3 — a target on a straight line, scan by scan",
@@ -438,10 +444,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         "fig5",
         &base,
         &tau_ns,
-        |t| NoiseLevels {
-            azimuth_std: base.noise.azimuth_std,
-            bistatic_range_std: c * t * 1e-9,
-        },
+        |t| (base.azimuth_std.unwrap_or(0.0), c * t * 1e-9),
         &all,
         runs,
         20_000_000,
@@ -476,10 +479,7 @@ pub fn run(cfg: &PaperConfig) -> BoxResult<String> {
         "fig6",
         &base,
         &theta,
-        |a| NoiseLevels {
-            azimuth_std: a,
-            bistatic_range_std: base.noise.bistatic_range_std,
-        },
+        |a| (a, base.range_std[0]),
         &all,
         runs,
         40_000_000,
@@ -515,10 +515,7 @@ One pass of LS start and CTLS without \
         "ablations",
         &base,
         &[0.1, 1e3, 1e4],
-        |t| NoiseLevels {
-            azimuth_std: base.noise.azimuth_std,
-            bistatic_range_std: c * t * 1e-9,
-        },
+        |t| (base.azimuth_std.unwrap_or(0.0), c * t * 1e-9),
         &ablations,
         runs,
         50_000_000,
@@ -567,26 +564,20 @@ One pass of LS start and CTLS without \
     md.push_str("|\n");
     let ml = estimators::by_keys(&["ml_refined"]);
     for (i, (az, name, doc_name)) in [
-        (AzimuthBias::PerTarget, "per_target", "per-target azimuth bias"),
-        (AzimuthBias::Common, "common", "common azimuth bias"),
-        (AzimuthBias::None, "none", "no azimuth bias"),
+        (AngleBias::PerTarget, "per_target", "per-target azimuth bias"),
+        (AngleBias::Common, "common", "common azimuth bias"),
+        (AngleBias::None, "none", "no azimuth bias"),
     ]
     .into_iter()
     .enumerate()
     {
-        let model = BiasModel {
-            azimuth: az,
-            range: RangeBias::PerTransmitter,
-        };
+        let model = BiasModel::new(az, RangeBias::PerTransmitter);
         let sc = base.with_bias_model(model);
         let s = sweep(
             &format!("az:{name}"),
             &sc,
             &theta7,
-            |a| NoiseLevels {
-                azimuth_std: a,
-                bistatic_range_std: 30.0,
-            },
+            |a| (a, 30.0),
             &ml,
             runs,
             60_000_000 + 100_000_000 * i as u64,
@@ -663,7 +654,7 @@ One pass of LS start and CTLS without \
     let flat = detections::flat_model_table(runs, 10.0, 97_000_000, cfg.nudge);
     let _ = write!(
         md,
-        "## Beyond the paper — 3D detections\n\nThe paper's geometry in 3D (`DetectionScenario::paper_3d`: \
+        "## Beyond the paper — 3D detections\n\nThe paper's geometry in 3D (`Scenario::paper_3d`: \
          illuminators 15–540 m up, targets at 1.5–11 km), the paper's biases, σ_θ = σ_φ = 0.02 rad; \
          detections estimator, {runs} runs per cell.\n\n{combos}\nThe paper's steps in 3D (elevations):\n\n{steps}\nAgainst missed detections (σ_τ = 10 ns, a new \
          pattern per draw):\n\n{missing}\n![missing](detections_missing.svg)\n\nIgnoring the altitude (the same \

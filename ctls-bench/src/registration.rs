@@ -10,8 +10,7 @@ use rayon::prelude::*;
 
 use ctls_radar::ctls_core::SolverOptions;
 use ctls_radar::{
-    DetectionCovariance, DetectionOptions, DetectionScenario, DetectionState, Loss, RandomScenario,
-    ReferenceMode, Scenario, locate_detections, refine_detections,
+    Covariance, LocateOptions, Loss, RandomScenario, ReferenceMode, Scenario, State, locate, ml_refine,
 };
 
 use crate::BoxResult;
@@ -24,7 +23,7 @@ struct Pooled {
     bound: [f64; 3],
 }
 
-fn pooled(est: &DetectionState, truth: &DetectionState, c: &DetectionCovariance) -> Pooled {
+fn pooled(est: &State, truth: &State, c: &Covariance) -> Pooled {
     let np = truth.positions.len();
     let mut o = Pooled::default();
     for p in 0..np {
@@ -43,8 +42,8 @@ fn pooled(est: &DetectionState, truth: &DetectionState, c: &DetectionCovariance)
 }
 
 /// The 3D paper scene at range-sum noise `c·σ_τ`.
-fn scene(tau_ns: f64) -> DetectionScenario {
-    let mut s = DetectionScenario::paper_3d();
+fn scene(tau_ns: f64) -> Scenario {
+    let mut s = Scenario::paper_3d();
     for v in &mut s.range_std {
         *v = 3e8 * tau_ns * 1e-9;
     }
@@ -78,8 +77,8 @@ pub fn window_table(runs: usize, tau_ns: f64, seed: u64) -> String {
                 .into_par_iter()
                 .map(|r| {
                     let case = sc.observe(seed + 1000 * (10 * i as u64 + refs as u64) + r).ok()?;
-                    let est = locate_detections(&case, &DetectionOptions::default()).ok()?;
-                    let from_truth = refine_detections(&case, &truth, &SolverOptions::default())
+                    let est = locate(&case, &LocateOptions::default()).ok()?;
+                    let from_truth = ml_refine(&case, &truth, &SolverOptions::default())
                         .map_or(f64::INFINITY, |e| e.report.cost);
                     let at_minimum = est.report.cost <= from_truth + ctls_radar::MIRROR_COST_THRESHOLD;
                     (est.report.converged && at_minimum).then(|| pooled(&est.state, &truth, &crlb))
@@ -135,7 +134,7 @@ pub fn ghost_table(runs: usize, tau_ns: f64, seed: u64) -> String {
             ("Huber 1.5", Loss::Huber(1.5)),
             ("Cauchy 2.4", Loss::Cauchy(2.4)),
         ] {
-            let mut o = DetectionOptions::default();
+            let mut o = LocateOptions::default();
             o.loss = loss;
             let mut errors: Vec<f64> = (0..runs as u64)
                 .into_par_iter()
@@ -143,7 +142,7 @@ pub fn ghost_table(runs: usize, tau_ns: f64, seed: u64) -> String {
                     let Ok(case) = sc.observe(seed + 1000 * i as u64 + r) else {
                         return f64::INFINITY;
                     };
-                    locate_detections(&case, &o).map_or(f64::INFINITY, |est| {
+                    locate(&case, &o).map_or(f64::INFINITY, |est| {
                         est.state
                             .positions
                             .iter()
@@ -182,19 +181,15 @@ fn ratio_text(v: f64) -> String {
 
 /// Median wall times of `reps` solves of `case` under each of `options`,
 /// the solves alternating so that the machine's drift hits all alike (s).
-fn median_times(
-    case: &ctls_radar::Detections,
-    options: &[&DetectionOptions],
-    reps: usize,
-) -> BoxResult<Vec<f64>> {
+fn median_times(case: &ctls_radar::Case, options: &[&LocateOptions], reps: usize) -> BoxResult<Vec<f64>> {
     let mut t = vec![Vec::with_capacity(reps); options.len()];
     for o in options {
-        locate_detections(case, o)?;
+        locate(case, o)?;
     }
     for _ in 0..reps {
         for (k, o) in options.iter().enumerate() {
             let t0 = Instant::now();
-            let r = locate_detections(case, o);
+            let r = locate(case, o);
             std::hint::black_box(&r);
             t[k].push(t0.elapsed().as_secs_f64());
         }
@@ -220,13 +215,13 @@ pub fn speed_table(quick: bool) -> BoxResult<String> {
         },
         1,
     )?;
-    let one = DetectionScenario::from_scenario(&big).lifted_to_3d();
+    let one = big.clone().lifted_to_3d();
     let scans = if quick { 20 } else { 100 };
     let window = one.tracks(scans, 1.0, 7);
     let cases = [
         (
             "paper case, 1 scan × 8 targets, M = 10",
-            DetectionScenario::paper_3d(),
+            Scenario::paper_3d(),
             201,
         ),
         ("1 scan × 50 targets, M = 10", one, 51),
@@ -236,7 +231,7 @@ pub fn speed_table(quick: bool) -> BoxResult<String> {
             if quick { 5 } else { 9 },
         ),
     ];
-    let mut huber = DetectionOptions::default();
+    let mut huber = LocateOptions::default();
     huber.loss = Loss::Huber(1.5);
     let mut s = String::from(
         "| case | targets | plain: per solve | per (scan, target) | Huber: per solve | Huber / plain |\n|---|---|---|---|---|---|\n",
@@ -245,7 +240,7 @@ pub fn speed_table(quick: bool) -> BoxResult<String> {
     for (name, sc, reps) in cases {
         let case = sc.observe(3)?;
         let np = case.target_count() as f64;
-        let t = median_times(&case, &[&DetectionOptions::default(), &huber], reps)?;
+        let t = median_times(&case, &[&LocateOptions::default(), &huber], reps)?;
         let (plain, robust) = (t[0], t[1]);
         let per = plain / np;
         let base_per = *base.get_or_insert(per);

@@ -9,10 +9,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use ctls_core::LinearSolver;
-use ctls_radar::{
-    DetectionOptions, DetectionScenario, LocateOptions, RandomScenario, Scenario, json, locate,
-    locate_detections,
-};
+use ctls_radar::{LocateOptions, RandomScenario, Scenario, io as json, locate};
 use serde::{Deserialize, Serialize};
 
 use crate::BoxResult;
@@ -60,12 +57,12 @@ pub fn measure_one_3d(targets: usize, transmitters: usize) -> BoxResult<Measurem
         },
         1,
     )?;
-    let lifted = DetectionScenario::from_scenario(&scenario).lifted_to_3d();
+    let lifted = scenario.clone().lifted_to_3d();
     let case = lifted.observe(1)?;
-    let options = DetectionOptions::default();
+    let options = LocateOptions::default();
     let baseline_kb = status_kb("VmRSS:");
     let solve = || -> BoxResult<(usize, bool)> {
-        let est = locate_detections(&case, &options)?;
+        let est = locate(&case, &options)?;
         Ok((est.report.iterations, est.report.converged))
     };
     let (iterations, converged) = solve()?;
@@ -127,9 +124,14 @@ pub fn measure_one(
     let baseline_kb = status_kb("VmRSS:");
     let solve = || -> BoxResult<(usize, bool, usize)> {
         if with_json {
-            let (o, ids) = json::parse_case(&text)?;
+            let json::Parsed {
+                case: o,
+                ids,
+                presentation,
+                ..
+            } = json::parse(&text)?;
             let est = locate(&o, &options)?;
-            let out = serde_json::to_string(&json::result_json(&o, &ids, &est, "pipeline+ml"))?;
+            let out = serde_json::to_string(&json::result_json(&o, &ids, &est, &presentation, false))?;
             Ok((est.report.iterations, est.report.converged, out.len()))
         } else {
             let est = locate(&obs, &options)?;

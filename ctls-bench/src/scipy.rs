@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use ctls_radar::{RandomScenario, Scenario, json};
+use ctls_radar::{RandomScenario, Scenario, io as json};
 
 use crate::BoxResult;
 use crate::batch::{default_cli, median, write_cases};
@@ -44,11 +44,8 @@ pub const COUNTED_CASES: usize = 200;
 /// The stages counted, by the function that runs each (inclusive counts;
 /// the stages of the pipeline nest inside it).
 const STAGES: [(&str, &str); 9] = [
-    (
-        "reading the case (JSON to a case)",
-        "ctls_radar::json::parse_presented",
-    ),
-    ("the default estimator", "ctls_radar::estimate::locate::locate_in"),
+    ("reading the case (JSON to a case)", "ctls_radar::io::read::parse"),
+    ("the default estimator", "ctls_radar::estimate::plan::locate_in"),
     (
         "· the paper's pipeline",
         "ctls_radar::estimate::pipeline::PipelinePlan::run",
@@ -56,17 +53,14 @@ const STAGES: [(&str, &str); 9] = [
     ("· · LS start", "ctls_radar::estimate::start::LsStart::run"),
     ("· · CTLS Newton", "ctls_radar::estimate::ctls::CtlsStep::run"),
     ("· · dependent LS", "ctls_radar::estimate::dls::DependentLs::run"),
-    (
-        "· the ML refinement",
-        "ctls_radar::estimate::ml::MlRefinement::run",
-    ),
+    ("· the ML solves", "ctls_radar::estimate::ml::solve"),
     (
         "· · the covariance",
         "ctls_core::solver::system::NormalSystem>::into_covariance",
     ),
     (
         "the result's fields (estimate to JSON values)",
-        "ctls_radar::json::result_json",
+        "ctls_radar::io::write::result_json",
     ),
 ];
 

@@ -13,13 +13,11 @@ use ctls_core::{
     StructureMatrix, Termination, Weighting, Workspace,
 };
 use ctls_radar::command::{
-    self, CommandError, CommandErrorKind, Estimator, LocateResult, LocateSettings, Locator, LossKind,
-    ScenarioKind, SimulateAltitude, SimulateSettings,
+    self, CommandError, CommandErrorKind, LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude,
+    SimulateSettings,
 };
-use ctls_radar::{
-    AzimuthBias, BiasModel, DoaForm, Geometry, NoiseLevels, Observations, Point, RangeBias, Refinement,
-    TargetObservation, json, locate_in,
-};
+use ctls_radar::io::{self as json, ResultJson as LocateResult};
+use ctls_radar::{AngleBias, BiasModel, Case, DoaForm, Estimator, RangeBias, Refinement, locate_in};
 use numpy::ndarray::Array;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
@@ -658,56 +656,52 @@ fn locate_arrays<'py>(
             bistatic_range.shape()
         )));
     }
-    let model = BiasModel {
-        azimuth: match azimuth_bias {
-            "per_target" => AzimuthBias::PerTarget,
-            "common" => AzimuthBias::Common,
-            "none" => AzimuthBias::None,
-            other => {
-                return Err(invalid(format!(
-                    "azimuth_bias: expected per_target, common or none, got {other:?}"
-                )));
-            }
-        },
-        range: match range_bias {
-            "per_transmitter" => RangeBias::PerTransmitter,
-            "none" => RangeBias::None,
-            other => {
-                return Err(invalid(format!(
-                    "range_bias: expected per_transmitter or none, got {other:?}"
-                )));
-            }
-        },
+    let azimuth_model = match azimuth_bias {
+        "per_target" => AngleBias::PerTarget,
+        "common" => AngleBias::Common,
+        "none" => AngleBias::None,
+        other => {
+            return Err(invalid(format!(
+                "azimuth_bias: expected per_target, common or none, got {other:?}"
+            )));
+        }
     };
-    let geometry = Geometry {
-        receiver: Point::new(receiver[0], receiver[1]),
-        transmitters: tx.chunks_exact(2).map(|q| Point::new(q[0], q[1])).collect(),
+    let range_model = match range_bias {
+        "per_transmitter" => RangeBias::PerTransmitter,
+        "none" => RangeBias::None,
+        other => {
+            return Err(invalid(format!(
+                "range_bias: expected per_transmitter or none, got {other:?}"
+            )));
+        }
     };
-    let targets = az
-        .iter()
-        .zip(u.chunks_exact(m.max(1)))
-        .map(|(&azimuth, u)| TargetObservation {
-            azimuth,
-            bistatic_range: u.to_vec(),
-        })
-        .collect();
-    let noise = NoiseLevels {
-        azimuth_std,
-        bistatic_range_std: range_std,
-    };
+    let model = BiasModel::new(azimuth_model, range_model);
+    let receiver = [receiver[0], receiver[1]];
+    let tx: Vec<[f64; 2]> = tx.chunks_exact(2).map(|q| [q[0], q[1]]).collect();
+    let ranges: Vec<Vec<f64>> = u.chunks_exact(m.max(1)).map(<[f64]>::to_vec).collect();
     let outcome = py.detach(|| {
         catch_unwind(AssertUnwindSafe(|| -> Result<_, CommandError> {
-            let obs = Observations::new(geometry, targets, noise, model)?;
+            let obs = Case::planar(receiver, &tx, az, &ranges, (azimuth_std, range_std), model)?;
             let est = locate_in(&obs, locator.options(), &mut Workspace::new())?;
             let ids = vec![None; obs.target_count()];
-            Ok(json::result_json(&obs, &ids, &est, locator.estimator()))
+            Ok(json::result_json(
+                &obs,
+                &ids,
+                &est,
+                &json::Presentation::default(),
+                false,
+            ))
         }))
     });
     let result = match outcome {
         Ok(r) => r.map_err(py_error)?,
         Err(payload) => return Err(PyRuntimeError::new_err(panic_message(payload.as_ref()))),
     };
-    let positions: Vec<f64> = result.targets.iter().flat_map(|t| t.position).collect();
+    let positions: Vec<f64> = result
+        .targets
+        .iter()
+        .flat_map(|t| t.position.iter().copied())
+        .collect();
     let covariance: Vec<f64> = result
         .targets
         .iter()
@@ -731,9 +725,11 @@ fn locate_arrays<'py>(
             .collect::<Vec<_>>()
             .into_pyarray(py),
     )?;
-    out.set_item("range_bias", result.range_bias.into_pyarray(py))?;
+    // Every transmitter of a regular case has range sums: no nulls.
+    let present = |v: Vec<Option<f64>>| v.into_iter().map(|b| b.unwrap_or(0.0)).collect::<Vec<_>>();
+    out.set_item("range_bias", present(result.range_bias).into_pyarray(py))?;
     out.set_item("azimuth_bias_std", d.azimuth_bias_std.into_pyarray(py))?;
-    out.set_item("range_bias_std", d.range_bias_std.into_pyarray(py))?;
+    out.set_item("range_bias_std", present(d.range_bias_std).into_pyarray(py))?;
     out.set_item("converged", d.converged)?;
     out.set_item("iterations", d.iterations)?;
     out.set_item("cost", d.cost)?;

@@ -1,31 +1,34 @@
 //! Joint DOA/TDOA bias registration and passive localisation for a
-//! multistatic passive radar: one receiver, `M` illuminators of
-//! opportunity at known positions, `P` targets, each seen as an azimuth
-//! and `M` bistatic range sums, all corrupted by unknown biases and noise.
+//! multistatic passive radar: a receiver, `M` illuminators of opportunity
+//! at known positions, `P` targets, each seen as an azimuth (and in 3D an
+//! elevation) and `M` bistatic range sums, all corrupted by unknown biases
+//! and noise; measurements may be missing, weighted one by one, grouped in
+//! tracks, referenced to known positions, and written in a geodetic frame.
 //!
-//! The crate implements the seed paper (Zuo, Chen & Cai, *Single-observer
-//! DOA/TDOA registration and passive localization based on constrained
-//! total least squares*, JEIT 2019) on top of `ctls-core`, stage by stage —
-//! [`ls_start`], [`ctls_step`], [`dependent_ls`], the posterior iteration
-//! [`paper_pipeline`] — and around it what an engineer needs: bias models
-//! ([`BiasModel`]), a robust DOA equation ([`DoaForm`]), an exact-model ML
-//! refinement ([`ml_refine`]), the Cramér–Rao bound
-//! ([`cramer_rao_bound`]), identifiability checks — including the
-//! near-ambiguity rule, which refuses (or, under
-//! [`LocateOptions::allow_ambiguous`], flags) a target whose mirror image
-//! fits almost as well ([`mirror_images`]) — and a seeded simulator
-//! ([`Scenario`]). [`locate`] is the default estimator.
+//! One model serves every case ([`Case`], in 2D or 3D): the estimators are
+//! plans of stages run on it ([`locate`], chosen by [`Estimator`]). The
+//! seed paper (Zuo, Chen & Cai, *Single-observer DOA/TDOA registration and
+//! passive localization based on constrained total least squares*, JEIT
+//! 2019) is one plan, stage by stage — [`ls_start`], [`ctls_step`],
+//! [`dependent_ls`], the posterior iteration [`paper_pipeline`] — on a
+//! regular case ([`Case::is_regular`]); around it: bias models
+//! ([`BiasModel`]), a robust DOA equation ([`DoaForm`]), the exact-model
+//! ML solve ([`ml_refine`]), robust losses ([`Loss`]), the goodness-of-fit
+//! guard, the near-ambiguity rule (a target whose mirror image fits almost
+//! as well is refused, or under [`LocateOptions::allow_ambiguous`]
+//! flagged), the Cramér–Rao bound ([`cramer_rao_bound`]) and a seeded
+//! simulator ([`Scenario`]).
 //!
 //! # Example
 //!
 //! ```
-//! use ctls_radar::{Scenario, locate, LocateOptions};
+//! use ctls_radar::{LocateOptions, Scenario, locate};
 //!
 //! // One noisy draw of the paper's scenario (8 targets, 10 illuminators).
 //! let scenario = Scenario::paper();
-//! let observations = scenario.observe(42)?;
-//! let estimate = locate(&observations, &LocateOptions::default())?;
-//! assert!(estimate.report.converged);
+//! let case = scenario.observe(42)?;
+//! let estimate = locate(&case, &LocateOptions::default())?;
+//! assert!(estimate.report.converged && estimate.warnings.is_empty());
 //!
 //! let crlb = scenario.crlb()?;
 //! let cov = estimate.covariance.as_ref().expect("identifiable");
@@ -39,46 +42,36 @@
 //! # Ok::<(), ctls_radar::RadarError>(())
 //! ```
 
+mod case;
 pub mod command;
-mod covariance;
 mod crlb;
-mod detections;
 mod error;
 mod estimate;
 pub mod geodesy;
-mod geometry;
 mod identifiability;
-pub mod json;
+pub mod io;
 mod model;
+mod robust;
 mod simulate;
-mod state;
 
-pub use covariance::RadarCovariance;
-pub use crlb::{cramer_rao_bound, noise_free_observations, tdoa_only_bound};
-pub use detections::{
-    Altitude, AltitudeMode, AngleBias, DetectionBiases, DetectionCovariance, DetectionEstimate,
-    DetectionOptions, DetectionScenario, DetectionState, Detections, Dimension, Loss, Measured, MirrorChoice,
-    Point3, Reference, ReferenceMode, TargetDetections, TargetResiduals, detection_counts,
-    detection_residuals, detections_crlb, locate_detections, refine_detections,
+pub use case::{
+    Altitude, AngleBias, BiasModel, Case, Dimension, Measured, Point, RangeBias, Reference, Sighting, State,
+    Target, wrap_angle,
 };
+pub use crlb::cramer_rao_bound;
 pub use error::{RadarError, Result};
 pub use estimate::{
-    Ambiguity, CtlsEstimate, Estimate, EstimateReport, InitialGuess, LocateOptions, MIRROR_COST_THRESHOLD,
-    MirrorAxis, PipelineOptions, Refinement, Stage, StageReport, baselines, ctls_step, dependent_ls,
-    eliminate_range, exact_cost, initial_guess, locate, locate_in, ls_start, mirror_images, ml_refine,
-    paper_pipeline,
+    Ambiguity, Covariance, CtlsEstimate, Estimate, EstimateReport, Estimator, InitialGuess, LocateOptions,
+    MIRROR_COST_THRESHOLD, MISFIT_PROBABILITY, PipelineOptions, Refinement, SCREEN_GATE, Stage, StageReport,
+    baselines, chi_square_quantile, ctls_step, dependent_ls, eliminate_range, exact_cost, initial_guess,
+    locate, locate_in, ls_start, ml_refine, paper_pipeline,
 };
-pub use geometry::{
-    AzimuthBias, BiasModel, Geometry, NoiseLevels, Observations, Point, RangeBias, TargetObservation,
-    wrap_angle,
-};
-pub use identifiability::{
-    Checked, check as check_identifiable, exact_model_counts, pseudo_linear_counts, pseudo_linear_solvable,
-    transmitters_collinear_with_receiver,
-};
+pub use identifiability::{Counts, measurement_counts, transmitters_collinear_with_receiver};
 pub use model::DoaForm;
-pub use simulate::{PAPER_SCENARIO_JSON, RandomScenario, Scenario, standard_normal};
-pub use state::RadarState;
+pub use robust::{Loss, Residuals, residuals};
+pub use simulate::{
+    AltitudeMode, PAPER_SCENARIO_JSON, RandomScenario, ReferenceMode, Scenario, standard_normal,
+};
 
 /// The core solver this crate builds on.
 pub use ctls_core;

@@ -1,33 +1,86 @@
-//! Seeded simulation: the seed paper's scenario and random scenarios.
+//! Seeded simulation: the seed paper's scenario, random and near-line
+//! scenarios, and every kind of version-2 case built on them (3D,
+//! elevations, altitudes, missing detections, noise per illuminator,
+//! tracks, references, ghosts).
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Deserialize;
 
-use crate::covariance::RadarCovariance;
-use crate::crlb::{cramer_rao_bound, noise_free_observations};
+use crate::case::{
+    Altitude, AngleBias, BiasModel, Case, Dimension, Measured, Point, RangeBias, Reference, Sighting, State,
+    Target,
+};
+use crate::crlb::cramer_rao_bound;
 use crate::error::Result;
-use crate::geometry::{BiasModel, Geometry, NoiseLevels, Observations, Point, TargetObservation};
-use crate::state::RadarState;
+use crate::estimate::Covariance;
 
 /// The paper's scenario as shipped with the crate (`data/paper.json`): the
 /// project's canonical stand-in for the paper's lost Fig. 1 geometry.
 pub const PAPER_SCENARIO_JSON: &str = include_str!("../data/paper.json");
 
-/// A geometry, a truth and a noise level to draw measurements from.
+/// A standard normal draw.
+pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+/// How a simulated target's height is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AltitudeMode {
+    /// Not given (3D: `z` is an unknown measured only through the others).
+    Absent,
+    /// Known exactly.
+    Exact,
+    /// Measured with this standard deviation (m).
+    Measured(f64),
+}
+
+/// How a simulated reference target's position is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReferenceMode {
+    /// Known exactly.
+    Exact,
+    /// Reported with this σ per axis (m), the report drawn with the noise.
+    Prior(f64),
+}
+
+/// A truth, a measurement pattern and noise levels to draw
+/// [`Case`] cases from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
     /// A short name.
     pub name: String,
-    /// Receiver and transmitters.
-    pub geometry: Geometry,
-    /// True positions and the biases of `bias_model`.
-    pub truth: RadarState,
-    /// Noise levels (`bistatic_range_std = c·σ_τ`).
-    pub noise: NoiseLevels,
-    /// Which biases the measurements carry (and an estimator estimates).
-    pub bias_model: BiasModel,
+    /// 2D or 3D.
+    pub dimension: Dimension,
+    /// The receiver.
+    pub receiver: Point,
+    /// The transmitters.
+    pub transmitters: Vec<Point>,
+    /// True positions and biases (the biases of `biases`; others 0).
+    pub truth: State,
+    /// Which biases the measurements carry.
+    pub biases: BiasModel,
+    /// Azimuth noise σ (rad); `None`: no azimuths.
+    pub azimuth_std: Option<f64>,
+    /// Elevation noise σ (rad, 3D); `None`: no elevations.
+    pub elevation_std: Option<f64>,
+    /// How heights are given (3D).
+    pub altitude: AltitudeMode,
+    /// Range-sum noise σ per transmitter (m).
+    pub range_std: Vec<f64>,
+    /// `missing[p][m]`: target `p` not detected on illuminator `m`.
+    pub missing: Vec<Vec<bool>>,
+    /// Per target: its track, if any.
+    pub tracks: Vec<Option<String>>,
+    /// Per target: when it was seen (s), if given.
+    pub times: Vec<Option<f64>>,
+    /// Per target: whether it is a reference, and how its position is known.
+    pub references: Vec<Option<ReferenceMode>>,
+    /// Probability that a range sum present is a multipath ghost.
+    pub ghost_rate: f64,
+    /// A ghost's extra path (m): uniform in this interval.
+    pub ghost_extra: (f64, f64),
     /// The speed of light used to convert delays (m/s).
     pub speed_of_light: f64,
     /// The Monte Carlo runs the scenario is meant for.
@@ -67,10 +120,12 @@ pub struct RandomScenario {
     pub range_bias_max: f64,
     /// Azimuth biases are drawn uniformly in `[−max, max]` (rad).
     pub azimuth_bias_max: f64,
-    /// Noise levels.
-    pub noise: NoiseLevels,
+    /// Azimuth noise σ (rad).
+    pub azimuth_std: f64,
+    /// Range-sum noise σ (m).
+    pub range_std: f64,
     /// Bias model.
-    pub bias_model: BiasModel,
+    pub biases: BiasModel,
 }
 
 impl Default for RandomScenario {
@@ -83,21 +138,55 @@ impl Default for RandomScenario {
             area: 60_000.0,
             range_bias_max: 5_000.0,
             azimuth_bias_max: 0.04,
-            noise: NoiseLevels {
-                azimuth_std: 0.02,
-                bistatic_range_std: 0.03,
-            },
-            bias_model: BiasModel::PAPER,
+            azimuth_std: 0.02,
+            range_std: 0.03,
+            biases: BiasModel::PAPER,
         }
     }
 }
 
-/// A standard normal draw.
-pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
-    StandardNormal.sample(rng)
-}
+/// Heights of the paper's targets in the 3D scenario: 1.5–11 km, the
+/// span of the air traffic a passive radar sees.
+const TARGET_HEIGHTS: [f64; 8] = [3000.0, 8000.0, 5000.0, 11000.0, 1500.0, 9000.0, 6000.0, 2500.0];
+/// Heights of the illuminators' masts and hills (m).
+const TRANSMITTER_HEIGHTS: [f64; 10] = [120.0, 310.0, 45.0, 260.0, 80.0, 540.0, 15.0, 200.0, 390.0, 150.0];
 
 impl Scenario {
+    /// A 2D scenario of the seed paper's kind: every target seen by every
+    /// illuminator with an azimuth, one noise level per kind. `truth`
+    /// holds one azimuth bias per target (a common bias repeated) and one
+    /// range bias per transmitter.
+    pub fn planar(
+        name: String,
+        receiver: Point,
+        transmitters: Vec<Point>,
+        truth: State,
+        (azimuth_std, range_std): (f64, f64),
+        biases: BiasModel,
+    ) -> Self {
+        let (np, nm) = (truth.positions.len(), transmitters.len());
+        Self {
+            name,
+            dimension: Dimension::Two,
+            receiver,
+            transmitters,
+            truth,
+            biases,
+            azimuth_std: Some(azimuth_std),
+            elevation_std: None,
+            altitude: AltitudeMode::Absent,
+            range_std: vec![range_std; nm],
+            missing: vec![vec![false; nm]; np],
+            tracks: vec![None; np],
+            times: vec![None; np],
+            references: vec![None; np],
+            ghost_rate: 0.0,
+            ghost_extra: (300.0, 3000.0),
+            speed_of_light: 299_792_458.0,
+            monte_carlo_runs: 200,
+        }
+    }
+
     /// The seed paper's simulation (§4) on the project's canonical
     /// geometry: 10 transmitters, 8 targets, the paper's biases, σ_θ =
     /// 0.02 rad, σ_τ = 0.1 ns, c = 3·10⁸ m/s, 200 runs.
@@ -110,28 +199,30 @@ impl Scenario {
     }
 
     /// A scenario from a JSON file in the format of `data/paper.json`.
+    ///
+    /// # Errors
+    /// Text that is not such a file.
     pub fn from_json(text: &str) -> std::result::Result<Self, serde_json::Error> {
         let f: ScenarioFile = serde_json::from_str(text)?;
-        let pt = |a: &[f64; 2]| Point::new(a[0], a[1]);
-        Ok(Self {
-            name: f.name,
-            geometry: Geometry {
-                receiver: pt(&f.receiver),
-                transmitters: f.transmitters.iter().map(pt).collect(),
-            },
-            truth: RadarState {
-                positions: f.targets.iter().map(pt).collect(),
-                azimuth_bias: f.azimuth_bias,
-                range_bias: f.range_bias,
-            },
-            noise: NoiseLevels {
-                azimuth_std: f.noise.azimuth_std,
-                bistatic_range_std: f.speed_of_light * f.noise.tdoa_std,
-            },
-            bias_model: BiasModel::PAPER,
-            speed_of_light: f.speed_of_light,
-            monte_carlo_runs: f.monte_carlo_runs,
-        })
+        let pt = |a: &[f64; 2]| Point::new(a[0], a[1], 0.0);
+        let np = f.targets.len();
+        let truth = State {
+            positions: f.targets.iter().map(pt).collect(),
+            azimuth_bias: f.azimuth_bias,
+            elevation_bias: vec![0.0; np],
+            range_bias: f.range_bias.into_iter().map(Some).collect(),
+        };
+        let mut s = Self::planar(
+            f.name,
+            pt(&f.receiver),
+            f.transmitters.iter().map(pt).collect(),
+            truth,
+            (f.noise.azimuth_std, f.speed_of_light * f.noise.tdoa_std),
+            BiasModel::PAPER,
+        );
+        s.speed_of_light = f.speed_of_light;
+        s.monte_carlo_runs = f.monte_carlo_runs;
+        Ok(s)
     }
 
     /// The near-ambiguity scenario: six illuminators along the line through
@@ -150,33 +241,33 @@ impl Scenario {
             .enumerate()
             .map(|(m, &d)| {
                 let side = if m % 2 == 0 { offset } else { -offset };
-                Point::new(round(c * d - s * side), round(s * d + c * side))
+                Point::new(round(c * d - s * side), round(s * d + c * side), 0.0)
             })
             .collect();
-        Self {
-            name: format!("near_line({offset} m)"),
-            geometry: Geometry {
-                receiver: Point::zeros(),
-                transmitters,
-            },
-            truth: RadarState {
-                positions: vec![
-                    Point::new(-4_000.0, 15_000.0),
-                    Point::new(12_000.0, -9_000.0),
-                    Point::new(-20_000.0, -3_000.0),
-                    Point::new(21_000.0, 20_000.0),
-                ],
-                azimuth_bias: vec![0.04, 0.02, 0.03, 0.01],
-                range_bias: vec![3000.0, 1000.0, 5000.0, 3000.0, 4000.0, 2000.0],
-            },
-            noise: NoiseLevels {
-                azimuth_std: 0.02,
-                bistatic_range_std: 0.03,
-            },
-            bias_model: BiasModel::PAPER,
-            speed_of_light: 3e8,
-            monte_carlo_runs: 200,
-        }
+        let truth = State {
+            positions: vec![
+                Point::new(-4_000.0, 15_000.0, 0.0),
+                Point::new(12_000.0, -9_000.0, 0.0),
+                Point::new(-20_000.0, -3_000.0, 0.0),
+                Point::new(21_000.0, 20_000.0, 0.0),
+            ],
+            azimuth_bias: vec![0.04, 0.02, 0.03, 0.01],
+            elevation_bias: vec![0.0; 4],
+            range_bias: [3000.0, 1000.0, 5000.0, 3000.0, 4000.0, 2000.0]
+                .into_iter()
+                .map(Some)
+                .collect(),
+        };
+        let mut sc = Self::planar(
+            format!("near_line({offset} m)"),
+            Point::zeros(),
+            transmitters,
+            truth,
+            (0.02, 0.03),
+            BiasModel::PAPER,
+        );
+        sc.speed_of_light = 3e8;
+        sc
     }
 
     /// A random scenario, reproducible from `seed`. Targets are kept at
@@ -204,8 +295,9 @@ impl Scenario {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let half = 0.5 * config.area;
-        let draw =
-            |rng: &mut ChaCha8Rng| Point::new(rng.random_range(-half..half), rng.random_range(-half..half));
+        let draw = |rng: &mut ChaCha8Rng| {
+            Point::new(rng.random_range(-half..half), rng.random_range(-half..half), 0.0)
+        };
         let transmitters: Vec<Point> = (0..config.transmitters).map(|_| draw(&mut rng)).collect();
         let min_gap = 0.02 * config.area;
         let mut positions = Vec::with_capacity(config.targets);
@@ -228,92 +320,372 @@ impl Scenario {
             }
         }
         let np = config.targets;
-        let azimuth_bias = (0..config.bias_model.azimuth_bias_count(np))
+        let b = config.biases;
+        let azimuth_bias: Vec<f64> = (0..crate::model::frame::azimuth_bias_count(b.azimuth, np))
             .map(|_| rng.random_range(-config.azimuth_bias_max..=config.azimuth_bias_max))
             .collect();
-        let range_bias = (0..config.bias_model.range_bias_count(config.transmitters))
+        let range_bias: Vec<f64> = (0..crate::model::frame::range_bias_count(b.range, config.transmitters))
             .map(|_| rng.random_range(0.0..=config.range_bias_max))
             .collect();
-        Ok(Self {
-            name: format!("random-{seed}"),
-            geometry: Geometry {
-                receiver: Point::zeros(),
-                transmitters,
-            },
-            truth: RadarState {
-                positions,
-                azimuth_bias,
-                range_bias,
-            },
-            noise: config.noise,
-            bias_model: config.bias_model,
-            speed_of_light: 299_792_458.0,
-            monte_carlo_runs: 200,
-        })
+        let truth = State {
+            positions,
+            azimuth_bias: (0..np)
+                .map(|p| match azimuth_bias.len() {
+                    1 => azimuth_bias[0],
+                    _ => azimuth_bias.get(p).copied().unwrap_or(0.0),
+                })
+                .collect(),
+            elevation_bias: vec![0.0; np],
+            range_bias: (0..config.transmitters)
+                .map(|m| Some(range_bias.get(m).copied().unwrap_or(0.0)))
+                .collect(),
+        };
+        Ok(Self::planar(
+            format!("random-{seed}"),
+            Point::zeros(),
+            transmitters,
+            truth,
+            (config.azimuth_std, config.range_std),
+            b,
+        ))
     }
 
-    /// The same scenario under another bias model (the truth keeps the
-    /// biases that model has; a common azimuth bias is the mean of
-    /// per-target ones).
-    pub fn with_bias_model(&self, bias_model: BiasModel) -> Self {
-        Self {
-            truth: self.truth.restricted_to(bias_model),
-            bias_model,
-            ..self.clone()
-        }
+    /// The mirror image of `r` across the line (2D) or plane (3D) that
+    /// best fits the receiver and the transmitters: the image the
+    /// near-ambiguity rule tests.
+    pub fn mirror_image(&self, r: &Point) -> Point {
+        let (c, n) =
+            crate::model::sensors::sensors_plane_of(self.dimension, &self.receiver, &self.transmitters);
+        r - n * (2.0 * (r - c).dot(&n))
     }
 
-    /// The same scenario with other noise levels.
-    pub fn with_noise(&self, noise: NoiseLevels) -> Self {
-        Self {
-            noise,
-            ..self.clone()
-        }
+    /// The same scenario with every azimuth's σ and every range sum's σ
+    /// set to these (rad, m).
+    pub fn with_noise(&self, azimuth_std: f64, range_std: f64) -> Self {
+        let mut s = self.clone();
+        s.azimuth_std = s.azimuth_std.map(|_| azimuth_std);
+        s.range_std.iter_mut().for_each(|v| *v = range_std);
+        s
     }
 
-    /// The measurements without noise.
-    pub fn noise_free(&self) -> Result<Observations> {
-        noise_free_observations(&self.geometry, &self.truth, self.noise, self.bias_model)
-    }
-
-    /// One noisy draw, reproducible from `seed` (ChaCha8).
-    pub fn observe(&self, seed: u64) -> Result<Observations> {
-        self.observe_with(&mut ChaCha8Rng::seed_from_u64(seed))
-    }
-
-    /// One noisy draw from `rng`: `θ = atan2 + Δθ + σ_θ n`,
-    /// `u = ‖r − q‖ + ‖r − rx‖ + δ + σ_u n`.
-    pub fn observe_with<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Observations> {
-        let g = &self.geometry;
-        self.truth
-            .check("truth", self.truth.positions.len(), g.transmitter_count())?;
-        let targets = self
-            .truth
-            .positions
-            .iter()
-            .enumerate()
-            .map(|(p, r)| {
-                let azimuth = g.azimuth(r)
-                    + self.truth.azimuth_bias_of(p)
-                    + self.noise.azimuth_std * standard_normal(rng);
-                let bistatic_range = (0..g.transmitter_count())
-                    .map(|m| {
-                        g.bistatic_range(r, m)
-                            + self.truth.range_bias_of(m)
-                            + self.noise.bistatic_range_std * standard_normal(rng)
-                    })
-                    .collect();
-                TargetObservation {
-                    azimuth,
-                    bistatic_range,
-                }
+    /// A window of `scans` scans, `interval` s apart, of the scenario's
+    /// targets as tracks flying level at constant velocity (150–250 m/s,
+    /// headings drawn from `seed`), centred on their positions: target
+    /// `p`'s track is `track{p}`, its azimuth (and elevation) bias is its
+    /// track's, and the bias model becomes `per_track` for the angles that
+    /// had one per target. Scan-major order (every track of scan 0, then
+    /// scan 1, …).
+    pub fn tracks(&self, scans: usize, interval: f64, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let np = self.truth.positions.len();
+        let velocity: Vec<Point> = (0..np)
+            .map(|_| {
+                let speed = 150.0 + 100.0 * rng.random::<f64>();
+                let heading = std::f64::consts::TAU * rng.random::<f64>();
+                Point::new(speed * heading.cos(), speed * heading.sin(), 0.0)
             })
             .collect();
-        Observations::new(g.clone(), targets, self.noise, self.bias_model)
+        let mut out = self.clone();
+        let centre = 0.5 * (scans.max(1) - 1) as f64;
+        let each = |v: &[f64]| -> Vec<f64> { (0..scans).flat_map(|_| v.iter().copied()).collect() };
+        out.truth.positions = (0..scans)
+            .flat_map(|s| {
+                let t = (s as f64 - centre) * interval;
+                self.truth
+                    .positions
+                    .iter()
+                    .zip(&velocity)
+                    .map(move |(r, v)| r + v * t)
+            })
+            .collect();
+        out.truth.azimuth_bias = each(&self.truth.azimuth_bias);
+        out.truth.elevation_bias = each(&self.truth.elevation_bias);
+        out.missing = (0..scans).flat_map(|_| self.missing.iter().cloned()).collect();
+        out.tracks = (0..scans)
+            .flat_map(|_| (0..np).map(|p| Some(format!("track{p}"))))
+            .collect();
+        out.times = (0..scans)
+            .flat_map(|s| std::iter::repeat_n(Some(s as f64 * interval), np))
+            .collect();
+        out.references = (0..scans).flat_map(|_| self.references.iter().copied()).collect();
+        let track = |b: AngleBias| {
+            if b == AngleBias::PerTarget {
+                AngleBias::PerTrack
+            } else {
+                b
+            }
+        };
+        out.biases.azimuth = track(self.biases.azimuth);
+        out.biases.elevation = track(self.biases.elevation);
+        out
     }
 
-    /// The Cramér–Rao bound of the scenario under its bias model.
-    pub fn crlb(&self) -> Result<RadarCovariance> {
-        cramer_rao_bound(&self.geometry, &self.truth, self.noise, self.bias_model)
+    /// With the first `count` targets (of each scan) as references known
+    /// as `mode` says.
+    pub fn with_references(mut self, count: usize, mode: ReferenceMode) -> Self {
+        for (p, r) in self.references.iter_mut().enumerate() {
+            let index = match &self.tracks[p] {
+                Some(name) => name.trim_start_matches("track").parse().unwrap_or(usize::MAX),
+                None => p,
+            };
+            *r = (index < count).then_some(mode);
+        }
+        self
+    }
+
+    /// With each range sum present a ghost (true + an extra path drawn from
+    /// [`ghost_extra`](Self::ghost_extra)) with probability `rate`.
+    pub fn with_ghosts(mut self, rate: f64) -> Self {
+        self.ghost_rate = rate;
+        self
+    }
+
+    /// The paper's geometry in 3D: illuminators on masts and hills 15–540 m
+    /// up, targets at 1.5–11 km, elevations measured with σ = 0.02 rad
+    /// (as the azimuths), no altitude, no elevation bias.
+    pub fn paper_3d() -> Self {
+        Self::paper().lifted_to_3d()
+    }
+
+    /// The same scenario in 3D: illuminators 15–540 m up, targets at
+    /// 1.5–11 km (fixed patterns, cycled), elevations measured with the
+    /// azimuths' σ.
+    pub fn lifted_to_3d(self) -> Self {
+        let mut s = self;
+        s.dimension = Dimension::Three;
+        for (q, h) in s.transmitters.iter_mut().zip(TRANSMITTER_HEIGHTS.iter().cycle()) {
+            q.z = *h;
+        }
+        for (r, h) in s.truth.positions.iter_mut().zip(TARGET_HEIGHTS.iter().cycle()) {
+            r.z = *h;
+        }
+        s.elevation_std = s.azimuth_std;
+        s
+    }
+
+    /// The same scenario with every sensor on the ground plane `z = 0`
+    /// (as ground sites nearly are).
+    pub fn with_coplanar_sensors(mut self) -> Self {
+        self.receiver.z = 0.0;
+        for q in &mut self.transmitters {
+            q.z = 0.0;
+        }
+        self
+    }
+
+    /// With each range sum missing with probability `rate`, on a pattern
+    /// drawn once with a fixed seed (the same for every draw of noise).
+    pub fn with_missing_rate(self, rate: f64) -> Self {
+        self.with_missing_pattern(rate, 0x6d15_5106)
+    }
+
+    /// With a missing pattern drawn from `seed`.
+    pub fn with_missing_pattern(mut self, rate: f64, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for row in &mut self.missing {
+            for v in row.iter_mut() {
+                *v = rng.random::<f64>() < rate;
+            }
+        }
+        self
+    }
+
+    /// With these elevation and altitude measurements.
+    pub fn with_heights(mut self, elevation_std: Option<f64>, altitude: AltitudeMode) -> Self {
+        self.elevation_std = elevation_std;
+        self.altitude = altitude;
+        self
+    }
+
+    /// With illuminator `m`'s range-sum σ scaled by `spread^(2m/(M−1) − 1)`:
+    /// a geometric ramp from σ/spread to σ·spread (power and bandwidth
+    /// differ by illuminator).
+    pub fn with_noise_spread(mut self, spread: f64) -> Self {
+        let n = self.range_std.len();
+        for (m, s) in self.range_std.iter_mut().enumerate() {
+            let t = if n > 1 {
+                2.0 * m as f64 / (n - 1) as f64 - 1.0
+            } else {
+                0.0
+            };
+            *s *= spread.powf(t);
+        }
+        self
+    }
+
+    /// With these biases (the truth keeps its values; biases the model does
+    /// not have are zero in the measurements).
+    pub fn with_biases(mut self, biases: BiasModel) -> Self {
+        self.biases = biases;
+        self
+    }
+
+    /// The same scenario under another bias model with its truth made
+    /// that model's: a common azimuth bias is the mean of the per-target
+    /// ones, absent biases are zero (the seed paper's study of bias
+    /// models).
+    pub fn with_bias_model(&self, biases: BiasModel) -> Self {
+        let mut s = self.clone().with_biases(biases);
+        let angle = |v: &mut Vec<f64>, model: AngleBias| match model {
+            AngleBias::PerTarget | AngleBias::PerTrack => {}
+            AngleBias::Common => {
+                let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+                v.iter_mut().for_each(|b| *b = mean);
+            }
+            AngleBias::None => v.iter_mut().for_each(|b| *b = 0.0),
+        };
+        angle(&mut s.truth.azimuth_bias, biases.azimuth);
+        angle(&mut s.truth.elevation_bias, biases.elevation);
+        if biases.range == RangeBias::None {
+            s.truth.range_bias.iter_mut().for_each(|b| *b = Some(0.0));
+        }
+        s
+    }
+
+    /// The truth as the bias model sees it: absent biases zero, a common
+    /// bias the first target's.
+    pub fn effective_truth(&self) -> State {
+        let mut t = self.truth.clone();
+        let angle = |v: &mut Vec<f64>, model: AngleBias| match model {
+            AngleBias::PerTarget | AngleBias::PerTrack => {}
+            AngleBias::Common => {
+                let c = v.first().copied().unwrap_or(0.0);
+                v.iter_mut().for_each(|b| *b = c);
+            }
+            AngleBias::None => v.iter_mut().for_each(|b| *b = 0.0),
+        };
+        angle(&mut t.azimuth_bias, self.biases.azimuth);
+        angle(&mut t.elevation_bias, self.biases.elevation);
+        if self.azimuth_std.is_none() {
+            t.azimuth_bias.iter_mut().for_each(|b| *b = 0.0);
+        }
+        if self.elevation_std.is_none() || self.dimension == Dimension::Two {
+            t.elevation_bias.iter_mut().for_each(|b| *b = 0.0);
+        }
+        let nm = self.transmitters.len();
+        for m in 0..nm {
+            let seen = self.missing.iter().any(|row| !row[m]);
+            t.range_bias[m] = match (seen, self.biases.range) {
+                (false, _) => None,
+                (true, RangeBias::None) => Some(0.0),
+                (true, RangeBias::PerTransmitter) => t.range_bias[m].or(Some(0.0)),
+            };
+        }
+        t
+    }
+
+    /// One noisy case, seeded.
+    pub fn observe(&self, seed: u64) -> Result<Case> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let noise_free = self.noise_free()?;
+        let targets = noise_free
+            .targets()
+            .iter()
+            .map(|t| {
+                let mut t = t.clone();
+                let mut jitter = |m: &mut Measured| m.value += m.std * standard_normal(&mut rng);
+                // Each measurement's draw in a fixed order: angles,
+                // altitude, range sums, a reference's report, ghosts.
+                if let Some(a) = &mut t.sightings[0].azimuth {
+                    jitter(a);
+                }
+                if let Some(e) = &mut t.sightings[0].elevation {
+                    jitter(e);
+                    e.value = e
+                        .value
+                        .clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
+                }
+                if let Some(Altitude::Measured(a)) = &mut t.altitude {
+                    jitter(a);
+                }
+                for u in t.sightings[0].bistatic_range.iter_mut().flatten() {
+                    jitter(u);
+                }
+                if let Some(Reference {
+                    position,
+                    std: Some(s),
+                }) = &mut t.reference
+                {
+                    for k in 0..self.dimension.count() {
+                        position[k] += *s * standard_normal(&mut rng);
+                    }
+                }
+                if self.ghost_rate > 0.0 {
+                    let (lo, hi) = self.ghost_extra;
+                    for u in t.sightings[0].bistatic_range.iter_mut().flatten() {
+                        if rng.random::<f64>() < self.ghost_rate {
+                            u.value += lo + (hi - lo) * rng.random::<f64>();
+                        }
+                    }
+                }
+                t
+            })
+            .collect();
+        Case::new(
+            self.dimension,
+            vec![self.receiver],
+            self.transmitters.clone(),
+            targets,
+            self.biases,
+        )
+    }
+
+    /// The noise-free case (biases included).
+    pub fn noise_free(&self) -> Result<Case> {
+        let truth = self.effective_truth();
+        let is3 = self.dimension == Dimension::Three;
+        let targets = (0..truth.positions.len())
+            .map(|p| Target {
+                sightings: vec![Sighting {
+                    azimuth: self.azimuth_std.map(|s| Measured::new(0.0, s)),
+                    elevation: self.elevation_std.filter(|_| is3).map(|s| Measured::new(0.0, s)),
+                    bistatic_range: self
+                        .range_std
+                        .iter()
+                        .enumerate()
+                        .map(|(m, &s)| (!self.missing[p][m]).then(|| Measured::new(0.0, s)))
+                        .collect(),
+                }],
+                altitude: match self.altitude {
+                    _ if !is3 => None,
+                    AltitudeMode::Absent => None,
+                    AltitudeMode::Exact => Some(Altitude::Exact(0.0)),
+                    AltitudeMode::Measured(s) => Some(Altitude::Measured(Measured::new(0.0, s))),
+                },
+                track: self.tracks[p].clone(),
+                time: self.times[p],
+                reference: self.references[p].map(|mode| Reference {
+                    position: truth.positions[p],
+                    std: match mode {
+                        ReferenceMode::Exact => None,
+                        ReferenceMode::Prior(s) => Some(s),
+                    },
+                }),
+            })
+            .collect();
+        let pattern = Case::new(
+            self.dimension,
+            vec![self.receiver],
+            self.transmitters.clone(),
+            targets,
+            self.biases,
+        )?;
+        pattern.noise_free(&truth)
+    }
+
+    /// The Cramér–Rao bound of the scenario's pattern at its truth.
+    pub fn crlb(&self) -> Result<Covariance> {
+        cramer_rao_bound(&self.noise_free()?, &self.effective_truth())
+    }
+
+    /// The bound from the range sums alone (no azimuths, hence no azimuth
+    /// biases): under per-target azimuth biases the full bound's position
+    /// blocks equal these, each azimuth being spent on its own bias.
+    pub fn tdoa_only_crlb(&self) -> Result<Covariance> {
+        let case = self.noise_free()?.without_angles();
+        let mut truth = self.effective_truth();
+        truth.azimuth_bias.iter_mut().for_each(|b| *b = 0.0);
+        truth.elevation_bias.iter_mut().for_each(|b| *b = 0.0);
+        cramer_rao_bound(&case, &truth)
     }
 }

@@ -38,14 +38,14 @@ fn allowed_ambiguity_reports_both_images_and_a_covariance_that_spans_them() {
         let here = est.state.positions[p];
         let truth = scenario.truth.positions[p];
         // One of the two images is the truth (to the noise).
-        let nearer = (here - truth).norm().min((a.position - truth).norm());
+        let nearer = (here - truth).norm().min((a.alternative - truth).norm());
         assert!(
             nearer < 50.0,
             "target {p}: neither image is near the truth ({nearer} m)"
         );
         // The covariance holds at least the other image's share of the
         // spread, w·|d|² along d with w = 1/(1 + e^{Δ/2}).
-        let d = a.position - here;
+        let d = a.alternative - here;
         let w = 1.0 / (1.0 + (0.5 * a.cost_increase).exp());
         let along = (d.transpose() * cov.position(p) * d)[(0, 0)] / d.norm_squared();
         assert!(
@@ -129,7 +129,7 @@ fn cli(args: &[&str], stdin: &str) -> std::process::Output {
 fn the_command_line_refuses_or_flags_the_near_collinear_case() {
     let obs = Scenario::near_line(0.0).observe(7).expect("valid");
     let ids = vec![None; obs.target_count()];
-    let case = ctls_radar::json::case_json(&obs, &ids, ctls_radar::json::RangeForm::RangeSums);
+    let case = ctls_radar::io::case_json(&obs, &ids, ctls_radar::io::RangeForm::RangeSums);
     let text = serde_json::to_string(&case).expect("serialises");
     let refused = cli(&["locate", "-"], &text);
     assert_eq!(refused.status.code(), Some(2));
@@ -173,10 +173,10 @@ fn the_command_line_refuses_or_flags_the_near_collinear_case() {
     // A case that is not ambiguous is written as in version 1.
     let plain = Scenario::paper().observe(1).expect("valid");
     let ids = vec![None; plain.target_count()];
-    let plain_text = serde_json::to_string(&ctls_radar::json::case_json(
+    let plain_text = serde_json::to_string(&ctls_radar::io::case_json(
         &plain,
         &ids,
-        ctls_radar::json::RangeForm::RangeSums,
+        ctls_radar::io::RangeForm::RangeSums,
     ))
     .expect("serialises");
     let out = cli(&["locate", "--allow-ambiguous", "-"], &plain_text);
@@ -191,12 +191,10 @@ fn the_command_line_refuses_or_flags_the_near_collinear_case() {
 /// ambiguity then.
 #[test]
 fn azimuths_decide_when_their_bias_is_not_per_target() {
-    use ctls_radar::{AzimuthBias, BiasModel, RangeBias};
-    for azimuth in [AzimuthBias::None, AzimuthBias::Common] {
-        let scenario = Scenario::near_line(0.0).with_bias_model(BiasModel {
-            azimuth,
-            range: RangeBias::PerTransmitter,
-        });
+    use ctls_radar::{AngleBias, BiasModel, RangeBias};
+    for azimuth in [AngleBias::None, AngleBias::Common] {
+        let scenario =
+            Scenario::near_line(0.0).with_bias_model(BiasModel::new(azimuth, RangeBias::PerTransmitter));
         for seed in 1..=10 {
             let obs = scenario.observe(seed).expect("valid");
             let est = locate(&obs, &LocateOptions::default())

@@ -446,7 +446,10 @@ fn crlb_of_a_simulated_case_is_the_scenarios_bound() {
     }
     for (m, s) in res["range_bias_std"].as_array().expect("stds").iter().enumerate() {
         let s = s.as_f64().expect("std");
-        assert!((s / bound.range_bias_std(m) - 1.0).abs() < 1e-6, "range bias {m}");
+        assert!(
+            (s / bound.range_bias_std(m).expect("an unknown") - 1.0).abs() < 1e-6,
+            "range bias {m}"
+        );
     }
     // Without its truth the case has no bound.
     let plain = simulate(4, &[]);

@@ -5,8 +5,8 @@
 mod common;
 
 use common::{assert_invalid, numbers, ok_json, run, with};
-use ctls_radar::json::{RangeForm, detections_case_json};
-use ctls_radar::{AltitudeMode, DetectionScenario, Scenario};
+use ctls_radar::io::{RangeForm, case_json};
+use ctls_radar::{AltitudeMode, Scenario};
 use serde_json::Value;
 
 /// One target at (20 km, 20 km, 5 km), four transmitters on masts, noise
@@ -115,13 +115,12 @@ fn simulated_3d_cases_land_within_the_reported_covariance() {
 
 #[test]
 fn coplanar_sensors_without_elevation_give_the_above_plane_image_with_a_warning() {
-    let s = DetectionScenario::paper_3d()
+    let s = Scenario::paper_3d()
         .with_coplanar_sensors()
         .with_heights(None, AltitudeMode::Absent);
     let case = s.observe(11).expect("valid");
     let ids = vec![None; case.target_count()];
-    let text =
-        serde_json::to_string(&detections_case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
+    let text = serde_json::to_string(&case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
     let res = ok_json(&run(&["locate"], &text));
     let warnings = res["diagnostics"]["warnings"].as_array().expect("warnings");
     assert_eq!(warnings.len(), case.target_count(), "{warnings:?}");
@@ -151,12 +150,11 @@ fn near_collinear_transmitters_are_refused_or_flagged_on_the_general_path_too() 
     // The ambiguity scenario with one target's azimuth σ of its own: the
     // case takes the detections estimator.
     let sc = Scenario::near_line(0.0);
-    let mut s = DetectionScenario::from_scenario(&sc);
+    let mut s = sc.clone();
     s.range_std[0] *= 2.0;
     let case = s.observe(3).expect("valid");
     let ids = vec![None; case.target_count()];
-    let text =
-        serde_json::to_string(&detections_case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
+    let text = serde_json::to_string(&case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
     let out = run(&["locate"], &text);
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -171,11 +169,10 @@ fn near_collinear_transmitters_are_refused_or_flagged_on_the_general_path_too() 
         .count();
     assert!(flagged >= 1);
     // A few hundred metres off the line: solved, nothing flagged.
-    let mut s = DetectionScenario::from_scenario(&Scenario::near_line(300.0));
+    let mut s = Scenario::near_line(300.0).clone();
     s.range_std[0] *= 2.0;
     let case = s.observe(3).expect("valid");
-    let text =
-        serde_json::to_string(&detections_case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
+    let text = serde_json::to_string(&case_json(&case, &ids, RangeForm::RangeSums)).expect("writes");
     let res = ok_json(&run(&["locate"], &text));
     assert!(
         res["targets"]

@@ -7,21 +7,21 @@ mod common;
 
 use common::{assert_invalid, numbers, ok_json, run, with};
 use ctls_radar::geodesy::{Enu, Geodetic};
-use ctls_radar::json::{
-    AngleUnit, AzimuthZero, GeodeticFrame, Presentation, RangeForm, detections_case_json, present_case,
+use ctls_radar::io::{
+    AngleUnit, AzimuthZero, GeodeticFrame, Presentation, RangeForm, case_json, present_case,
 };
-use ctls_radar::{DetectionScenario, ReferenceMode};
+use ctls_radar::{ReferenceMode, Scenario};
 use serde_json::Value;
 
 /// A window of 3 scans of the 3D paper scene with one reference track, as
 /// JSON in the case's own (local, rad, counter-clockwise) conventions.
-fn window() -> (DetectionScenario, String) {
-    let s = DetectionScenario::paper_3d()
+fn window() -> (Scenario, String) {
+    let s = Scenario::paper_3d()
         .tracks(3, 10.0, 5)
         .with_references(1, ReferenceMode::Exact);
     let case = s.observe(11).expect("valid");
     let ids: Vec<Option<String>> = (0..case.target_count()).map(|p| Some(format!("t{p}"))).collect();
-    let text = serde_json::to_string(&detections_case_json(&case, &ids, RangeForm::RangeSums)).expect("json");
+    let text = serde_json::to_string(&case_json(&case, &ids, RangeForm::RangeSums)).expect("json");
     (s, text)
 }
 
@@ -139,9 +139,9 @@ fn a_compass_case_in_degrees_equals_its_radian_twin() {
 
 #[test]
 fn residuals_are_written_per_measurement_with_nulls_where_missing() {
-    let s = DetectionScenario::paper_3d().with_missing_rate(0.3);
+    let s = Scenario::paper_3d().with_missing_rate(0.3);
     let case = s.observe(3).expect("valid");
-    let text = serde_json::to_string(&detections_case_json(&case, &[], RangeForm::RangeSums)).expect("json");
+    let text = serde_json::to_string(&case_json(&case, &[], RangeForm::RangeSums)).expect("json");
     let out = ok_json(&run(&["locate", "--residuals"], &text));
     let mut sum = 0.0;
     let mut n = 0;

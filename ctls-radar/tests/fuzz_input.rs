@@ -9,11 +9,8 @@ use std::io::Write as _;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use ctls_radar::json::ParsedCase;
-use ctls_radar::{
-    AltitudeMode, DetectionOptions, DetectionScenario, LocateOptions, Scenario, json, locate,
-    locate_detections,
-};
+use ctls_radar::io as json;
+use ctls_radar::{AltitudeMode, LocateOptions, Scenario, locate};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 
@@ -32,14 +29,14 @@ fn proptest_config(cases: u32) -> proptest::test_runner::Config {
 fn seed_corpus() -> Vec<String> {
     let sc = Scenario::paper();
     let v2 = [
-        DetectionScenario::paper_3d().with_missing_rate(0.3),
-        DetectionScenario::paper_3d()
+        Scenario::paper_3d().with_missing_rate(0.3),
+        Scenario::paper_3d()
             .with_heights(None, AltitudeMode::Exact)
             .with_noise_spread(3.0),
-        DetectionScenario::paper_3d()
+        Scenario::paper_3d()
             .with_coplanar_sensors()
             .with_heights(None, AltitudeMode::Absent),
-        DetectionScenario::from_scenario(&sc).with_missing_rate(0.2),
+        Scenario::paper().with_missing_rate(0.2),
     ];
     let detections = v2.into_iter().enumerate().flat_map(|(k, s)| {
         let case = s.observe(k as u64 + 1).expect("valid");
@@ -48,7 +45,7 @@ fn seed_corpus() -> Vec<String> {
             json::RangeForm::RangeSums,
             json::RangeForm::Delays { speed_of_light: 3e8 },
         ]
-        .map(|form| serde_json::to_string(&json::detections_case_json(&case, &ids, form)).expect("json"))
+        .map(|form| serde_json::to_string(&json::case_json(&case, &ids, form)).expect("json"))
     });
     (1..=4u64)
         .flat_map(|seed| {
@@ -78,12 +75,17 @@ fn written_cases_read_back_bit_for_bit() {
         let ids: Vec<Option<String>> = (0..obs.target_count()).map(|_| None).collect();
         let text =
             serde_json::to_string(&json::case_json(&obs, &ids, json::RangeForm::RangeSums)).expect("json");
-        let (read, _) = json::parse_case(&text).expect("parses");
-        let bits = |o: &ctls_radar::Observations| -> Vec<u64> {
+        let read = json::parse(&text).expect("parses").case;
+        let bits = |o: &ctls_radar::Case| -> Vec<u64> {
             o.targets()
                 .iter()
-                .flat_map(|t| std::iter::once(t.azimuth).chain(t.bistatic_range.iter().copied()))
-                .map(f64::to_bits)
+                .flat_map(|t| {
+                    let s = t.sighting();
+                    s.azimuth
+                        .into_iter()
+                        .chain(s.bistatic_range.iter().flatten().copied())
+                })
+                .map(|m| m.value.to_bits())
                 .collect()
         };
         assert_eq!(bits(&read), bits(&obs), "seed {seed}");
@@ -201,24 +203,14 @@ fn check(bytes: &[u8]) -> Result<(), TestCaseError> {
         return Ok(());
     };
     let written = match json::parse(text) {
-        Ok((ParsedCase::Planar(obs), ids)) => {
+        Ok(parsed) => {
             PARSED.fetch_add(1, Ordering::Relaxed);
-            prop_assert_eq!(ids.len(), obs.target_count());
-            match locate(&obs, &LocateOptions::default()) {
+            let case = &parsed.case;
+            prop_assert_eq!(parsed.ids.len(), case.target_count());
+            match locate(case, &LocateOptions::default()) {
                 Ok(est) => {
-                    prop_assert!(est.state.is_finite(), "{text}");
-                    Some(serde_json::to_string(&json::result_json(&obs, &ids, &est, "fuzz")).expect("writes"))
-                }
-                Err(_) => None,
-            }
-        }
-        Ok((ParsedCase::Detections(case), ids)) => {
-            PARSED.fetch_add(1, Ordering::Relaxed);
-            prop_assert_eq!(ids.len(), case.target_count());
-            match locate_detections(&case, &DetectionOptions::default()) {
-                Ok(est) => {
-                    prop_assert!(est.state.check(&case).is_ok(), "{text}");
-                    let out = json::detections_result_json(&case, &ids, &est, "fuzz");
+                    prop_assert!(est.state.check(case).is_ok(), "{text}");
+                    let out = json::result_json(case, &parsed.ids, &est, &parsed.presentation, true);
                     Some(serde_json::to_string(&out).expect("writes"))
                 }
                 Err(_) => None,

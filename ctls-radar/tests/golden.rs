@@ -173,3 +173,88 @@ fn hard_and_large_cases_are_bit_identical() {
     ));
     check("hard.txt", &all);
 }
+
+/// Version-2 cases: 3D with and without elevations (ground sites, whose
+/// mirror images are warned about), missing and individually weighted
+/// range sums, a geodetic frame with compass degrees and residuals,
+/// tracks with references (2D priors, 3D exact altitudes), and ghosts
+/// under the robust losses.
+#[test]
+fn general_cases_are_bit_identical() {
+    /// A family: its name, `simulate` options, seeds and `locate` options.
+    type Set = (
+        &'static str,
+        &'static [&'static str],
+        std::ops::RangeInclusive<u64>,
+        &'static [&'static [&'static str]],
+    );
+    const SETS: &[Set] = &[
+        ("3d", &["--dim", "3"], 1..=20, &[&[]]),
+        (
+            "3d-ground",
+            &["--dim", "3", "--coplanar", "--no-elevation"],
+            1..=10,
+            &[&[], &["--allow-ambiguous"]],
+        ),
+        (
+            "missing",
+            &["--missing-rate", "0.2", "--noise-spread", "3"],
+            1..=20,
+            &[&[]],
+        ),
+        (
+            "geodetic",
+            &[
+                "--dim",
+                "3",
+                "--geodetic",
+                "52.2,21.0,110",
+                "--degrees",
+                "--compass",
+            ],
+            1..=10,
+            &[&["--residuals"]],
+        ),
+        (
+            "tracks",
+            &["--scans", "4", "--references", "2", "--reference-std", "20"],
+            1..=5,
+            &[&[]],
+        ),
+        (
+            "tracks-3d",
+            &[
+                "--dim",
+                "3",
+                "--altitude",
+                "exact",
+                "--scans",
+                "3",
+                "--references",
+                "1",
+            ],
+            1..=5,
+            &[&[]],
+        ),
+        (
+            "ghosts",
+            &["--ghost-rate", "0.05"],
+            1..=10,
+            &[&["--loss", "huber"], &["--loss", "cauchy", "--residuals"]],
+        ),
+    ];
+    let mut all = String::new();
+    for (name, scenario, seeds, options) in SETS {
+        let mut args = vec!["--scenario", "paper"];
+        args.extend_from_slice(scenario);
+        let input = simulate(&args, seeds.clone());
+        all.push_str(&hashes(&format!("{name}-input"), &input));
+        for (k, extra) in options.iter().enumerate() {
+            let mut args = vec!["locate", "--batch", "--jobs", "2"];
+            args.extend_from_slice(extra);
+            args.push("-");
+            all.push_str(&hashes(&format!("{name}-{k}"), &run(&args, Some(&input))));
+        }
+    }
+    check("general.txt", &all);
+}

@@ -7,11 +7,12 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use ctls_radar::command::{
-    Estimator, LocateResult, LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude,
-    SimulateSettings, crlb, one_line, simulate,
+    LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude, SimulateSettings, crlb, one_line,
+    simulate,
 };
 use ctls_radar::ctls_core::{Weighting, Workspace};
-use ctls_radar::{DoaForm, Refinement};
+use ctls_radar::io::ResultJson;
+use ctls_radar::{DoaForm, Estimator, Refinement};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -293,11 +294,7 @@ fn locate_settings(args: &LocateArgs) -> LocateSettings {
 }
 
 /// Solves one case; the error is the one-line message.
-fn solve(
-    text: &str,
-    locator: &Locator,
-    workspace: &mut Workspace,
-) -> Result<(LocateResult, Outcome), String> {
+fn solve(text: &str, locator: &Locator, workspace: &mut Workspace) -> Result<(ResultJson, Outcome), String> {
     let located = locator.locate(text, workspace).map_err(|e| e.to_string())?;
     let outcome = if located.converged {
         Outcome::Converged

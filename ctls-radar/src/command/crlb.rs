@@ -4,8 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::CommandError;
 use crate::geodesy::Geodetic;
-use crate::json::{self, ParsedCase};
-use crate::{AngleBias, DetectionState, Detections, Dimension, Point3, detections_crlb};
+use crate::{AngleBias, Dimension, Point, State, cramer_rao_bound, io};
 
 /// The bound of one case, in the case's frame and angle convention.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -57,15 +56,16 @@ struct WithTruth {
 /// `simulate --truth` writes: positions in the case's frame (`[lat, lon,
 /// h]` under a geodetic one), biases in its angle convention.
 pub fn crlb(text: &str) -> Result<CrlbJson, CommandError> {
-    let (case, ids, presentation) = json::parse_presented(text)?;
+    let io::Parsed {
+        case,
+        ids,
+        presentation,
+        ..
+    } = io::parse(text)?;
     let truth = serde_json::from_str::<WithTruth>(text)
         .map_err(|e| CommandError::invalid(format!("truth: {e}")))?
         .truth
         .ok_or_else(|| CommandError::invalid("truth: the bound needs the case's truth (simulate --truth)"))?;
-    let case = match case {
-        ParsedCase::Planar(obs) => Detections::from_observations(&obs),
-        ParsedCase::Detections(case) => case,
-    };
     let (np, nm) = (case.target_count(), case.transmitter_count());
     let d = case.dimension().count();
     let angles = presentation.angles;
@@ -81,8 +81,8 @@ pub fn crlb(text: &str) -> Result<CrlbJson, CommandError> {
             }
             Ok(match presentation.geodetic {
                 Some(g) => g.solve.from_geodetic(&Geodetic::new(r[0], r[1], r[2])),
-                None if d == 2 => Point3::new(r[0], r[1], 0.0),
-                None => Point3::new(r[0], r[1], r[2]),
+                None if d == 2 => Point::new(r[0], r[1], 0.0),
+                None => Point::new(r[0], r[1], r[2]),
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -94,7 +94,7 @@ pub fn crlb(text: &str) -> Result<CrlbJson, CommandError> {
             v.len()
         ))),
     };
-    let state = DetectionState {
+    let state = State {
         positions,
         azimuth_bias: per_target("azimuth_bias", truth.azimuth_bias, &|b| angles.azimuth_bias_in(b))?,
         elevation_bias: per_target("elevation_bias", truth.elevation_bias, &|b| {
@@ -107,7 +107,7 @@ pub fn crlb(text: &str) -> Result<CrlbJson, CommandError> {
             "truth: expected {np} positions and {nm} range biases"
         )));
     }
-    let bound = detections_crlb(&case, &state)?;
+    let bound = cramer_rao_bound(&case, &state)?;
     let rotate = presentation.geodetic.map(|g| g.solve.rotation_to(&g.output));
     let targets = (0..np)
         .map(|p| {

@@ -1,29 +1,11 @@
 //! `ctls-radar locate`: one case's text in, its result document out.
 
-use serde::Serialize;
-
 use super::CommandError;
 use crate::ctls_core::{Weighting, Workspace};
-use crate::json::{self, ParsedCase};
-use crate::{
-    DetectionOptions, Detections, Dimension, DoaForm, LocateOptions, Loss, PipelineOptions, Refinement,
-    locate_detections, locate_in,
-};
+use crate::io::{self, ResultJson};
+use crate::{DoaForm, Estimator, LocateOptions, Loss, PipelineOptions, Refinement, locate_in};
 
-/// Which estimator `locate` runs (`--estimator`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Estimator {
-    /// The paper's pipeline, then the exact-model ML refinement (with the
-    /// azimuth-ray fallback).
-    #[default]
-    Default,
-    /// The paper's pipeline only (posterior CTLS + dependent LS).
-    Pipeline,
-    /// The azimuth-ray start, then the ML refinement.
-    Ml,
-}
-
-/// The loss on the whitened residuals of the ML refinement (`--loss`).
+/// The loss on the whitened residuals of the ML solve (`--loss`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LossKind {
     /// e²: maximum likelihood under Gaussian noise.
@@ -51,7 +33,7 @@ pub struct LocateSettings {
     /// `--paper`: the paper as printed (overrides the three above and the
     /// estimator).
     pub paper: bool,
-    /// The azimuth-ray fallback when the pipeline fails (off under
+    /// The fallback start when the first start fails (off under
     /// `--no-fallback`).
     pub fallback: bool,
     /// `--allow-ambiguous`.
@@ -81,21 +63,11 @@ impl Default for LocateSettings {
     }
 }
 
-/// A result of either kind of case, as written.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(untagged)]
-pub enum LocateResult {
-    /// A version-1 case solved by the paper's pipeline.
-    Planar(json::ResultJson),
-    /// A case of version 2 (or one asked for residuals or a robust loss).
-    Detections(json::DetectionsResultJson),
-}
-
 /// One solved case.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Located {
     /// The document `locate` writes.
-    pub result: LocateResult,
+    pub result: ResultJson,
     /// `diagnostics.converged`: `false` makes the command line exit 1.
     pub converged: bool,
 }
@@ -104,9 +76,7 @@ pub struct Located {
 #[derive(Debug, Clone)]
 pub struct Locator {
     options: LocateOptions,
-    loss: Loss,
     residuals: bool,
-    estimator: &'static str,
 }
 
 impl Locator {
@@ -127,127 +97,63 @@ impl Locator {
             && !(k.is_finite() && k > 0.0)
         {
             return Err(CommandError::invalid(format!(
-                "--loss-scale: must be a positive number of σ, got {k}"
+                "--loss-scale: must be a positive number, got {k}"
             )));
         }
-        Ok(Self {
-            options: locate_options(settings),
-            loss,
-            residuals: settings.residuals,
-            estimator: match (settings.paper, settings.estimator) {
-                (true, _) => "paper",
-                (false, Estimator::Default) => "pipeline+ml",
-                (false, Estimator::Pipeline) => "pipeline",
-                (false, Estimator::Ml) => "ml",
+        let pipeline = if settings.paper {
+            PipelineOptions::paper()
+        } else {
+            PipelineOptions {
+                doa_form: settings.doa_form,
+                weighting: settings.weighting,
+                refinement: settings.refinement,
+                ..Default::default()
+            }
+        };
+        let options = LocateOptions {
+            estimator: if settings.paper {
+                Estimator::Pipeline
+            } else {
+                settings.estimator
             },
+            pipeline,
+            fallback: settings.fallback,
+            allow_ambiguous: settings.allow_ambiguous,
+            loss,
+            ..Default::default()
+        };
+        if options.estimator == Estimator::Pipeline && !loss.is_linear() {
+            return Err(CommandError::invalid(
+                "--loss: the paper's pipeline minimises the squared cost; a robust loss needs --estimator \
+                 default or ml",
+            ));
+        }
+        options.validate()?;
+        Ok(Self {
+            options,
+            residuals: settings.residuals,
         })
     }
 
-    /// The options of the planar estimator these settings select.
+    /// The options of the estimator these settings select.
     pub fn options(&self) -> &LocateOptions {
         &self.options
-    }
-
-    /// The estimator's name, as `diagnostics.estimator` writes it for a
-    /// planar case.
-    pub fn estimator(&self) -> &'static str {
-        self.estimator
     }
 
     /// Solves one case (`text` in the contract's input format); the
     /// solves of one thread may share `workspace`.
     pub fn locate(&self, text: &str, workspace: &mut Workspace) -> Result<Located, CommandError> {
-        let options = &self.options;
-        let (case, ids, presentation) = json::parse_presented(text)?;
-        // A robust loss and the residuals are the detections estimator's.
-        let case = match case {
-            ParsedCase::Planar(obs) if !self.loss.is_linear() || self.residuals => {
-                ParsedCase::Detections(Detections::from_observations(&obs))
-            }
-            other => other,
-        };
-        let result = match case {
-            ParsedCase::Planar(obs) => {
-                let est = locate_in(&obs, options, workspace)?;
-                LocateResult::Planar(json::result_json(&obs, &ids, &est, self.estimator))
-            }
-            ParsedCase::Detections(case) => {
-                if options.use_pipeline && !options.ml_refinement {
-                    return Err(CommandError::invalid(format!(
-                        "the paper's pipeline needs a 2D case with every azimuth and range sum present and one \
-                         noise level per kind; this case has {}: use --estimator default or ml",
-                        version_2_features(&case)
-                    )));
-                }
-                let o = DetectionOptions {
-                    solver: options.pipeline.solver.clone(),
-                    allow_ambiguous: options.allow_ambiguous,
-                    loss: self.loss,
-                    ..Default::default()
-                };
-                let est = locate_detections(&case, &o)?;
-                LocateResult::Detections(json::detections_result_json_in(
-                    &case,
-                    &ids,
-                    &est,
-                    "ml",
-                    &presentation,
-                    self.residuals,
-                ))
-            }
-        };
-        let converged = match &result {
-            LocateResult::Planar(r) => r.diagnostics.converged,
-            LocateResult::Detections(r) => r.diagnostics.converged,
-        };
+        let parsed = io::parse(text)?;
+        let mut est = locate_in(&parsed.case, &self.options, workspace)?;
+        est.warnings.splice(0..0, parsed.warnings.iter().cloned());
+        let result = io::result_json(
+            &parsed.case,
+            &parsed.ids,
+            &est,
+            &parsed.presentation,
+            self.residuals,
+        );
+        let converged = result.diagnostics.converged;
         Ok(Located { result, converged })
     }
-}
-
-fn locate_options(settings: &LocateSettings) -> LocateOptions {
-    let pipeline = if settings.paper {
-        PipelineOptions::paper()
-    } else {
-        PipelineOptions {
-            doa_form: settings.doa_form,
-            weighting: settings.weighting,
-            refinement: settings.refinement,
-            ..Default::default()
-        }
-    };
-    let (use_pipeline, ml_refinement) = match (settings.estimator, settings.paper) {
-        (_, true) | (Estimator::Pipeline, _) => (true, false),
-        (Estimator::Default, false) => (true, true),
-        (Estimator::Ml, false) => (false, true),
-    };
-    LocateOptions {
-        pipeline,
-        use_pipeline,
-        ml_refinement,
-        fallback: settings.fallback,
-        allow_ambiguous: settings.allow_ambiguous,
-        ..Default::default()
-    }
-}
-
-/// What a detections case has that the paper's pipeline cannot take.
-fn version_2_features(case: &Detections) -> String {
-    let mut v = Vec::new();
-    if case.dimension() == Dimension::Three {
-        v.push("3D positions");
-    }
-    let ts = case.targets();
-    if ts.iter().any(|t| t.azimuth.is_none()) {
-        v.push("targets without azimuth");
-    }
-    if ts.iter().any(|t| t.bistatic_range.iter().any(Option::is_none)) {
-        v.push("missing range sums");
-    }
-    if ts.iter().any(|t| t.elevation.is_some() || t.altitude.is_some()) {
-        v.push("elevations or altitudes");
-    }
-    if v.is_empty() {
-        v.push("per-measurement noise");
-    }
-    v.join(", ")
 }

@@ -23,5 +23,5 @@ mod simulate;
 
 pub use crlb::{CrlbJson, CrlbTargetJson, crlb};
 pub use error::{CommandError, CommandErrorKind, one_line};
-pub use locate::{Estimator, LocateResult, LocateSettings, Located, Locator, LossKind};
+pub use locate::{LocateSettings, Located, Locator, LossKind};
 pub use simulate::{ScenarioKind, SimulateAltitude, SimulateSettings, simulate};

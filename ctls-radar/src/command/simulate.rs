@@ -5,8 +5,8 @@ use serde::Serialize;
 
 use super::CommandError;
 use crate::geodesy::{Enu, Geodetic};
-use crate::json::{self, CaseJson};
-use crate::{AltitudeMode, DetectionScenario, NoiseLevels, RandomScenario, ReferenceMode, Scenario};
+use crate::io::{self, AngleUnit, AzimuthZero, CaseJson, Presentation};
+use crate::{AltitudeMode, RandomScenario, ReferenceMode, Scenario};
 
 /// Which scenario `simulate` draws from (`--scenario`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -119,33 +119,6 @@ impl Default for SimulateSettings {
     }
 }
 
-impl SimulateSettings {
-    /// Whether the case needs version 2 of the contract.
-    fn version_2(&self) -> bool {
-        self.dim != 2
-            || self.no_azimuth
-            || self.altitude != SimulateAltitude::None
-            || self.missing_rate > 0.0
-            || self.noise_spread.is_some()
-            || self.elevation_std.is_some()
-            || self.coplanar
-            || self.scans != 1
-            || self.references > 0
-            || self.reference_std.is_some()
-            || self.ghost_rate > 0.0
-            || self.geodetic.is_some()
-            || self.degrees
-            || self.compass
-    }
-}
-
-#[derive(Serialize)]
-struct TruthJson {
-    positions: Vec<[f64; 2]>,
-    azimuth_bias: Vec<f64>,
-    range_bias: Vec<f64>,
-}
-
 #[derive(Serialize)]
 struct SimulatedCase<T> {
     #[serde(flatten)]
@@ -155,10 +128,11 @@ struct SimulatedCase<T> {
 }
 
 #[derive(Serialize)]
-struct DetectionTruthJson {
+struct TruthJson {
     positions: Vec<Vec<f64>>,
     azimuth_bias: Vec<f64>,
-    elevation_bias: Vec<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    elevation_bias: Option<Vec<f64>>,
     range_bias: Vec<Option<f64>>,
 }
 
@@ -202,42 +176,17 @@ pub fn simulate(settings: &SimulateSettings) -> Result<String, CommandError> {
         }
     };
     let c = scenario.speed_of_light;
-    scenario = scenario.with_noise(NoiseLevels {
-        azimuth_std: azimuth_std.unwrap_or(scenario.noise.azimuth_std),
-        bistatic_range_std: tdoa_std.map_or(scenario.noise.bistatic_range_std, |t| c * t),
-    });
-    if args.version_2() {
-        return simulate_detections(args, &scenario);
-    }
-    let obs = scenario.observe(args.seed)?;
-    let ids: Vec<Option<String>> = (0..obs.target_count())
-        .map(|p| Some(format!("t{}", p + 1)))
-        .collect();
-    let case = SimulatedCase {
-        case: json::case_json(
-            &obs,
-            &ids,
-            if args.ranges {
-                json::RangeForm::RangeSums
-            } else {
-                json::RangeForm::Delays { speed_of_light: c }
-            },
-        ),
-        truth: args.truth.then(|| TruthJson {
-            positions: scenario.truth.positions.iter().map(|r| [r.x, r.y]).collect(),
-            azimuth_bias: (0..obs.target_count())
-                .map(|p| scenario.truth.azimuth_bias_of(p))
-                .collect(),
-            range_bias: scenario.truth.range_bias.clone(),
-        }),
-    };
-    written(&case)
+    let (a0, r0) = (
+        scenario.azimuth_std.unwrap_or(0.02),
+        scenario.range_std.first().copied().unwrap_or(0.03),
+    );
+    scenario = scenario.with_noise(azimuth_std.unwrap_or(a0), tdoa_std.map_or(r0, |t| c * t));
+    simulate_scenario(args, &scenario)
 }
 
-/// `simulate` for a case with version-2 features.
-fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<String, CommandError> {
+fn simulate_scenario(args: &SimulateSettings, scenario: &Scenario) -> Result<String, CommandError> {
     let invalid = CommandError::invalid;
-    let mut s = DetectionScenario::from_scenario(scenario);
+    let mut s = scenario.clone();
     match args.dim {
         2 => {
             if args.altitude != SimulateAltitude::None
@@ -308,12 +257,12 @@ fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<S
         return Err(invalid("--ghost-rate must lie in [0, 1)"));
     }
     s = s.with_ghosts(args.ghost_rate);
-    let mut presentation = json::Presentation::default();
+    let mut presentation = Presentation::default();
     if args.degrees {
-        presentation.angles.unit = json::AngleUnit::Deg;
+        presentation.angles.unit = AngleUnit::Deg;
     }
     if args.compass {
-        presentation.angles.azimuth = json::AzimuthZero::CwFromNorth;
+        presentation.angles.azimuth = AzimuthZero::CwFromNorth;
     }
     if let Some(g) = &args.geodetic {
         if args.dim != 3 {
@@ -329,7 +278,7 @@ fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<S
         s.transmitters.iter_mut().for_each(|q| *q -= shift);
         s.truth.positions.iter_mut().for_each(|r| *r -= shift);
         let enu = Enu::at(&origin);
-        presentation.geodetic = Some(json::GeodeticFrame {
+        presentation.geodetic = Some(io::GeodeticFrame {
             solve: enu,
             output: enu,
         });
@@ -339,9 +288,9 @@ fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<S
         .map(|p| Some(format!("t{}", p + 1)))
         .collect();
     let form = if args.ranges {
-        json::RangeForm::RangeSums
+        io::RangeForm::RangeSums
     } else {
-        json::RangeForm::Delays {
+        io::RangeForm::Delays {
             speed_of_light: scenario.speed_of_light,
         }
     };
@@ -349,8 +298,8 @@ fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<S
     let truth = s.effective_truth();
     let a = presentation.angles;
     let out = SimulatedCase {
-        case: json::present_case(json::detections_case_json(&case, &ids, form), &presentation)?,
-        truth: args.truth.then(|| DetectionTruthJson {
+        case: io::present_case(io::case_json(&case, &ids, form), &presentation)?,
+        truth: args.truth.then(|| TruthJson {
             positions: truth
                 .positions
                 .iter()
@@ -367,7 +316,8 @@ fn simulate_detections(args: &SimulateSettings, scenario: &Scenario) -> Result<S
                 .iter()
                 .map(|&b| a.azimuth_bias_out(b))
                 .collect(),
-            elevation_bias: truth.elevation_bias.iter().map(|&b| a.magnitude_out(b)).collect(),
+            elevation_bias: (dim == 3)
+                .then(|| truth.elevation_bias.iter().map(|&b| a.magnitude_out(b)).collect()),
             range_bias: truth.range_bias.clone(),
         }),
     };

@@ -1,31 +1,29 @@
 //! Baseline estimators the paper compares against (§4), rendered for this
 //! measurement model; `docs/baselines.md` says what each one is and why it
-//! is a fair rendering.
+//! is a fair rendering. Each takes a regular case ([`Case::is_regular`]).
 
-use ctls_core::{LinearWeights, SolverOptions, Weighting};
+use ctls_core::{LinearWeights, SolverOptions, Weighting, Workspace};
 
 use super::Estimate;
-use super::dls::dependent_ls;
-use super::locate::{LocateOptions, locate};
-use super::pipeline::{CoreStep, PipelineOptions, PipelinePlan, Successor};
-use super::start::{InitialGuess, initial_guess, iterated_ls, ls_start};
+use super::dls::DependentLs;
+use super::options::InitialGuess;
+use super::options::{LocateOptions, PipelineOptions};
+use super::pipeline::{CoreStep, PipelinePlan, Successor, pseudo_linear_counts};
+use super::plan::locate;
+use super::start::{LsStart, Rows, iterated_ls, planar_guess};
+use crate::case::{AngleBias, BiasModel, Case, RangeBias};
 use crate::error::{RadarError, Result};
-use crate::geometry::{AzimuthBias, BiasModel, Observations, RangeBias};
 use crate::identifiability;
 use crate::model::DoaForm;
+use crate::model::frame::Frame;
 
 /// Localisation that ignores the biases (the paper's "without correction"
 /// curve, after Noroozi & Sebt 2017): the default estimator run as if there
 /// were no azimuth or range biases. Its covariance is the one that model
 /// believes, not its real error.
-pub fn ignore_biases(obs: &Observations, options: &LocateOptions) -> Result<Estimate> {
-    let unbiased = obs.with_bias_model(BiasModel {
-        azimuth: AzimuthBias::None,
-        range: RangeBias::None,
-    });
-    let mut est = locate(&unbiased, options)?;
-    est.state = est.state.restricted_to(obs.bias_model());
-    Ok(est)
+pub fn ignore_biases(case: &Case, options: &LocateOptions) -> Result<Estimate> {
+    let unbiased = case.with_biases(BiasModel::new(AngleBias::None, RangeBias::None))?;
+    locate(&unbiased, options)
 }
 
 /// Two-step WLS in the manner of Wang & Ho (2013), adapted to this model.
@@ -41,18 +39,21 @@ pub fn ignore_biases(obs: &Observations, options: &LocateOptions) -> Result<Esti
 /// (eqs. 17–22) with stage 1's covariance. No CTLS, no posterior iteration:
 /// stage 1 treats the coefficient matrix as exact, which is what CTLS
 /// corrects.
-pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate> {
-    identifiability::check(obs)?;
-    require_pseudo_linear(obs)?;
+pub fn two_step_wls(case: &Case, max_reweights: usize) -> Result<Estimate> {
+    identifiability::check(case)?;
+    let frame = Frame::of(case)?;
+    require_pseudo_linear(&frame)?;
+    let ws = &mut Workspace::new();
     let weights = LinearWeights::Ctls(Weighting::MaximumLikelihood);
-    let guess = initial_guess(obs, InitialGuess::default());
-    let stage0 = ls_start(
-        obs,
-        DoaForm::Robust,
-        Weighting::MaximumLikelihood,
+    let guess = planar_guess(&frame, InitialGuess::default());
+    let stage0 = LsStart {
+        form: DoaForm::Robust,
+        weighting: Weighting::MaximumLikelihood,
         weights,
-        &guess,
-    )?;
+        linear_solver: ctls_core::LinearSolver::Auto,
+        rows: Rows::All,
+    }
+    .run(&frame, &guess, ws)?;
     let solver = {
         let mut o = SolverOptions::default();
         o.max_iterations = max_reweights.max(1);
@@ -60,8 +61,12 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
         o.gradient_tolerance = PipelineOptions::default().solver.gradient_tolerance;
         o
     };
-    let stage1 = iterated_ls(obs, stage0, weights, &solver, &mut ctls_core::Workspace::new())?;
-    dependent_ls(obs, &stage1)
+    let stage1 = iterated_ls(&frame, stage0, weights, &solver, ws)?;
+    let dls = DependentLs {
+        covariance: true,
+        linear_solver: ctls_core::LinearSolver::Auto,
+    };
+    Ok(dls.run(&frame, &stage1, ws)?.finish(case, true))
 }
 
 /// Dependent posterior iterative LS in the manner of Yi et al. (2016),
@@ -72,19 +77,20 @@ pub fn two_step_wls(obs: &Observations, max_reweights: usize) -> Result<Estimate
 /// minimises the weighted residuals with the weights held constant, so it
 /// misses the part of the CTLS gradient that comes from the noise in the
 /// coefficient matrix.
-pub fn dependent_posterior_ils(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
-    require_pseudo_linear(obs)?;
+pub fn dependent_posterior_ils(case: &Case, options: &PipelineOptions) -> Result<Estimate> {
     options.validate()?;
-    let checked = identifiability::check(obs)?;
-    PipelinePlan::new(&checked, options, CoreStep::IteratedLs, Successor::Nothing)?
-        .run(&checked, &mut ctls_core::Workspace::new())
+    identifiability::check(case)?;
+    let frame = Frame::of(case)?;
+    require_pseudo_linear(&frame)?;
+    let plan = PipelinePlan::new(&frame, options, CoreStep::IteratedLs, Successor::Nothing)?;
+    Ok(plan.run(case, &frame, &mut Workspace::new())?.finish(case, false))
 }
 
-fn require_pseudo_linear(obs: &Observations) -> Result<()> {
-    if identifiability::pseudo_linear_solvable(obs) {
+fn require_pseudo_linear(frame: &Frame) -> Result<()> {
+    let (measurements, unknowns) = pseudo_linear_counts(frame);
+    if measurements >= unknowns {
         Ok(())
     } else {
-        let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
         Err(RadarError::TooFewMeasurements {
             measurements,
             unknowns,

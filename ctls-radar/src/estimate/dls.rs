@@ -7,12 +7,12 @@ use ctls_core::{
 };
 
 use super::ctls::CtlsEstimate;
-use super::{Estimate, EstimateReport, Stage, StageReport, exact_cost};
-use crate::covariance::RadarCovariance;
+use super::planar::{PipelineEstimate, PlanarCovariance};
+use super::{Estimate, EstimateReport, Stage, StageReport};
+use crate::case::{AngleBias, Case, wrap_angle};
 use crate::error::{RadarError, Result};
-use crate::geometry::{AzimuthBias, Frame, Observations, Point, wrap_angle};
+use crate::model::frame::{Frame, PlanarState, PlanarUnknowns as Unknowns, Point2 as Point};
 use crate::model::pseudo_linear::PseudoLinear;
-use crate::state::{RadarState, Unknowns};
 
 /// One row of the dependent LS in information form: `ρ = cᵀX'[vars] − d`,
 /// weighted by the CTLS step's `sᵢ = 1/(wᵢbᵢ²)`; its noise has variance
@@ -298,14 +298,13 @@ fn misfit(frame: &Frame, p: usize, pos: Point, phi: f64, azimuth_bias: f64, rang
 /// Near an axis the map `x = ±√x'` is singular and the covariance of
 /// eq. 22 (its `1/(2x)`) explodes; [`eliminate_range`] has no such
 /// singularity.
-pub fn dependent_ls(obs: &Observations, ctls: &CtlsEstimate) -> Result<Estimate> {
+pub fn dependent_ls(case: &Case, ctls: &CtlsEstimate) -> Result<Estimate> {
+    let frame = Frame::of(case)?;
     let stage = DependentLs {
         covariance: true,
         linear_solver: ctls_core::LinearSolver::Auto,
     };
-    let mut est = stage.run(obs, ctls, &mut Workspace::new())?;
-    est.report.cost = exact_cost(obs, &est.state);
-    Ok(est)
+    Ok(stage.run(&frame, ctls, &mut Workspace::new())?.finish(case, true))
 }
 
 /// The dependent LS as a stage of a plan.
@@ -321,12 +320,11 @@ impl DependentLs {
     /// for the plan to evaluate once, at the end (0 here).
     pub(crate) fn run(
         &self,
-        obs: &Observations,
+        frame: &Frame,
         ctls: &CtlsEstimate,
         ws: &mut Workspace,
-    ) -> Result<Estimate> {
+    ) -> Result<PipelineEstimate> {
         let (covariance, linear_solver) = (self.covariance, self.linear_solver);
-        let frame = obs.frame();
         let aux = &ctls.unknowns;
         let exact = Unknowns {
             auxiliary_range: false,
@@ -339,7 +337,7 @@ impl DependentLs {
             x0[exact.x(p)] = ctls.x[aux.x(p)].powi(2);
             x0[exact.y(p)] = ctls.x[aux.y(p)].powi(2);
             if let (Some(i), Some(j)) = (exact.azimuth_bias(p), aux.azimuth_bias(p))
-                && aux.model.azimuth == AzimuthBias::PerTarget
+                && aux.model.azimuth == AngleBias::PerTarget
             {
                 x0[i] = ctls.x[j];
             }
@@ -407,20 +405,21 @@ impl DependentLs {
             scale[exact.x(p)] = 1.0 / (2.0 * away_from_zero(best.x, floor));
             scale[exact.y(p)] = 1.0 / (2.0 * away_from_zero(best.y, floor));
         }
-        let covariance = solution
-            .covariance
-            .map(|c| RadarCovariance::new(c, exact.clone(), Some(scale)));
+        let covariance = solution.covariance.map(|c| PlanarCovariance {
+            inner: c,
+            scale: Some(scale),
+            doa_rows: exact.doa_rows,
+        });
         let mut stages = ctls.stages.clone();
         stages.push(StageReport {
             stage: Stage::DependentLs,
             pass: 0,
             report: solution.report,
         });
-        Ok(Estimate {
+        Ok(PipelineEstimate {
             state,
             covariance,
             report: EstimateReport::from_stages(stages, true, 1, 0.0),
-            ambiguities: Vec::new(),
         })
     }
 }
@@ -429,8 +428,14 @@ impl DependentLs {
 /// by Newton from the CTLS estimate: the dependency imposed exactly, with
 /// the same weighting and DOA form as `ctls`, and no singularity on the
 /// axes.
-pub fn eliminate_range(obs: &Observations, ctls: &CtlsEstimate, options: &SolverOptions) -> Result<Estimate> {
-    EliminateRange { solver: options }.run(obs, ctls, &mut Workspace::new())
+///
+/// # Errors
+/// A case that is not regular, a solve that breaks down.
+pub fn eliminate_range(case: &Case, ctls: &CtlsEstimate, options: &SolverOptions) -> Result<Estimate> {
+    let frame = Frame::of(case)?;
+    Ok(EliminateRange { solver: options }
+        .run(&frame, ctls, &mut Workspace::new())?
+        .finish(case, true))
 }
 
 /// The range-eliminated CTLS as a stage of a plan.
@@ -442,16 +447,15 @@ pub(crate) struct EliminateRange<'a> {
 impl EliminateRange<'_> {
     pub(crate) fn run(
         &self,
-        obs: &Observations,
+        frame: &Frame,
         ctls: &CtlsEstimate,
         ws: &mut Workspace,
-    ) -> Result<Estimate> {
-        let frame = obs.frame();
+    ) -> Result<PipelineEstimate> {
         let exact = Unknowns {
             auxiliary_range: false,
             ..ctls.unknowns.clone()
         };
-        let x0 = exact.pack(&ctls.state, &frame.receiver);
+        let x0 = exact.pack(&ctls.planar, &frame.receiver);
         let model = PseudoLinear::new(frame, exact.clone(), ctls.form, &x0);
         let solver = ctls_core::CtlsSolver::new({
             let mut o = self.solver.clone();
@@ -469,20 +473,23 @@ impl EliminateRange<'_> {
                 stage: "the range-eliminated CTLS",
                 source,
             })?;
-        let state: RadarState = exact.unpack(&solution.x, &frame.receiver);
-        let covariance = solution.covariance.map(|c| RadarCovariance::new(c, exact, None));
+        let state: PlanarState = exact.unpack(&solution.x, &frame.receiver);
+        let doa_rows = exact.doa_rows;
+        let covariance = solution.covariance.map(|inner| PlanarCovariance {
+            inner,
+            scale: None,
+            doa_rows,
+        });
         let mut stages = ctls.stages.clone();
         stages.push(StageReport {
             stage: Stage::EliminateRange,
             pass: 0,
             report: solution.report,
         });
-        let cost = exact_cost(obs, &state);
-        Ok(Estimate {
+        Ok(PipelineEstimate {
             state,
             covariance,
-            report: EstimateReport::from_stages(stages, true, 1, cost),
-            ambiguities: Vec::new(),
+            report: EstimateReport::from_stages(stages, true, 1, 0.0),
         })
     }
 }
@@ -490,52 +497,51 @@ impl EliminateRange<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimate::{InitialGuess, initial_guess};
-    use crate::geometry::{BiasModel, RangeBias};
+    use crate::case::{BiasModel, RangeBias};
+    use crate::estimate::InitialGuess;
+    use crate::estimate::start::{LsStart, Rows, planar_guess};
     use crate::model::DoaForm;
+    use crate::model::frame::TargetRange;
     use crate::simulate::{RandomScenario, Scenario};
 
     /// The dependent LS states its rows a target at a time exactly as one
     /// at a time, for every bias model and with the azimuth rows left out.
     #[test]
     fn dependent_rows_by_block_match_single_rows() {
-        for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None] {
+        for azimuth in [AngleBias::PerTarget, AngleBias::Common, AngleBias::None] {
             for range in [RangeBias::PerTransmitter, RangeBias::None] {
                 for doa_rows in [true, false] {
-                    if !doa_rows && azimuth != AzimuthBias::PerTarget {
+                    if !doa_rows && azimuth != AngleBias::PerTarget {
                         continue;
                     }
-                    let model = BiasModel { azimuth, range };
+                    let model = BiasModel::new(azimuth, range);
                     let scenario = RandomScenario {
                         transmitters: 5,
                         targets: 4,
-                        bias_model: model,
+                        biases: model,
                         ..Default::default()
                     };
-                    let obs = Scenario::random(&scenario, 9)
+                    let case = Scenario::random(&scenario, 9)
                         .and_then(|s| s.observe(9))
                         .expect("valid");
-                    let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
-                    let rows = if doa_rows {
-                        crate::estimate::start::Rows::All
-                    } else {
-                        crate::estimate::start::Rows::WithoutAzimuth
-                    };
-                    let start = crate::estimate::start::LsStart {
+                    let frame = Frame::of(&case).expect("regular");
+                    let guess = planar_guess(&frame, InitialGuess::AzimuthRay);
+                    let rows = if doa_rows { Rows::All } else { Rows::WithoutAzimuth };
+                    let start = LsStart {
                         form: DoaForm::Robust,
                         weighting: Weighting::MaximumLikelihood,
                         weights: ctls_core::LinearWeights::Ctls(Weighting::MaximumLikelihood),
                         linear_solver: ctls_core::LinearSolver::Auto,
                         rows,
                     }
-                    .run(&obs, &guess, &mut Workspace::new())
+                    .run(&frame, &guess, &mut Workspace::new())
                     .expect("solvable");
                     let exact = if doa_rows {
-                        Unknowns::new(4, 5, model, crate::state::TargetRange::Norm)
+                        Unknowns::new(4, 5, model, TargetRange::Norm)
                     } else {
-                        Unknowns::without_azimuth_rows(4, 5, model, crate::state::TargetRange::Norm)
+                        Unknowns::without_azimuth_rows(4, 5, model, TargetRange::Norm)
                     };
-                    let rows = build_rows(obs.frame(), &start, &exact).expect("finite");
+                    let rows = build_rows(&frame, &start, &exact).expect("finite");
                     let x = vec![0.5; exact.len()];
                     let check = ctls_core::check_block_rows(&rows, &x).expect("valid statement");
                     assert!(

@@ -1,154 +1,29 @@
-//! The seed paper's whole algorithm (§3.3, steps 1–5): LS start, CTLS,
-//! dependent LS, and the posterior bias iteration.
+//! The seed paper's whole algorithm (§3.3, steps 1–5) on a regular case:
+//! LS start, CTLS, dependent LS, and the posterior bias iteration.
 
 use ctls_core::{LinearWeights, SolverOptions, Termination, Weighting, Workspace};
 
 use super::ctls::{CtlsEstimate, CtlsStep};
 use super::dls::{DependentLs, EliminateRange};
-use super::start::{InitialGuess, LsStart, Rows, initial_guess, iterated_ls};
+use super::options::{PipelineOptions, Refinement};
+pub(crate) use super::planar::PipelineEstimate;
+use super::start::{LsStart, Rows, iterated_ls, planar_guess};
 use super::{Estimate, EstimateReport, StageReport, exact_cost};
+use crate::case::{AngleBias, Case};
 use crate::error::{RadarError, Result};
-use crate::geometry::{AzimuthBias, Observations};
-use crate::identifiability::{self, Checked};
 use crate::model::DoaForm;
-use crate::state::RadarState;
+use crate::model::frame::{Frame, PlanarState};
 
-/// How the dependency `R_p = ‖r_p‖` is re-imposed after the CTLS step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
-pub enum Refinement {
-    /// The paper's dependent LS on squared coordinates with the four-way
-    /// sign choice (eqs. 17–22).
-    #[default]
-    DependentLs,
-    /// CTLS with `R_p` eliminated (no singularity on the axes).
-    EliminateRange,
-}
-
-/// Configuration of [`paper_pipeline`].
-///
-/// | field | default | paper |
-/// |---|---|---|
-/// | `doa_form` | `Robust` | `Tan` (eq. 6) |
-/// | `weighting` | `MaximumLikelihood` | `Frobenius` (eq. 10) |
-/// | `refinement` | `DependentLs` | `DependentLs` |
-/// | `initial_guess` | `AzimuthRay` | `Paper` (step 1) |
-/// | `ls_weights` | CTLS weights at the guess | `Unit` (step 2(1)) |
-/// | `newton_bias_tolerance` | none: the solver's own rules | `(ε₁ m, ε₂ rad)` (step 2(3)) |
-/// | `posterior_tolerance` | `(ε₃, ε₄) = (1e-3 m, 1e-7 rad)` | step 4(3) |
-/// | `max_posterior_iterations` | 20 | — |
-/// | `warm_start` | true: passes after the first start Newton from the previous pass | false: every pass from the LS start |
-/// | `skip_idempotent_passes` | true: one pass when a second provably repeats it (see the field) | — |
-/// | `solver` | core defaults with `gradient_tolerance = 1e-8` | — |
-#[derive(Debug, Clone, PartialEq)]
-#[non_exhaustive]
-pub struct PipelineOptions {
-    /// Form of the DOA equation.
-    pub doa_form: DoaForm,
-    /// Weighting of the CTLS cost (and hence of the dependent LS).
-    pub weighting: Weighting,
-    /// How `R_p = ‖r_p‖` is re-imposed.
-    pub refinement: Refinement,
-    /// The first guess of each pass.
-    pub initial_guess: InitialGuess,
-    /// Row weights of the LS start; `None` uses the CTLS weights of
-    /// `weighting` at the first guess.
-    pub ls_weights: Option<LinearWeights>,
-    /// `(ε₁, ε₂)`: also stop Newton when every range-bias increment is
-    /// below ε₁ (m) and every azimuth-bias increment below ε₂ (rad).
-    pub newton_bias_tolerance: Option<(f64, f64)>,
-    /// `(ε₃, ε₄)`: stop the posterior iteration when every range-bias
-    /// correction is below ε₃ (m) and every azimuth-bias correction below
-    /// ε₄ (rad).
-    pub posterior_tolerance: (f64, f64),
-    /// Limit on the posterior passes.
-    pub max_posterior_iterations: usize,
-    /// Start each pass after the first from the previous pass's CTLS
-    /// estimate (its biases zeroed, as the data now carry the correction)
-    /// instead of a new LS start. Same fixed point, fewer iterations.
-    pub warm_start: bool,
-    /// End the posterior iteration after a pass when the next would repeat
-    /// it: with the robust DOA form, the ML weighting, the CTLS core and a
-    /// warm start, every equation, weight and sign criterion sees the
-    /// measurements and the biases only through `u − δ` and `θ − Δθ`. The
-    /// whole pass is then equivariant under the bias correction of
-    /// eqs. 23–24: if its Newton solves stopped at a minimum (scaled
-    /// gradient below tolerance), that minimum seen from the corrected data
-    /// is the next pass's warm start and already its minimum, the dependent
-    /// LS returns the same positions, and the next corrections are rounding,
-    /// far below ε₃ and ε₄. A pass whose Newton solve stalled (step tolerance,
-    /// iteration limit) is followed by the next pass as usual, which carries
-    /// on from it. Off: the verifying pass always runs. The tan form and
-    /// the Frobenius weighting are not equivariant and always iterate.
-    pub skip_idempotent_passes: bool,
-    /// The Newton solver's options (its weighting is overridden by
-    /// `weighting`). With `covariance` off no stage computes one.
-    pub solver: SolverOptions,
-}
-
-impl Default for PipelineOptions {
-    fn default() -> Self {
-        Self {
-            doa_form: DoaForm::Robust,
-            weighting: Weighting::MaximumLikelihood,
-            refinement: Refinement::DependentLs,
-            initial_guess: InitialGuess::AzimuthRay,
-            ls_weights: None,
-            newton_bias_tolerance: None,
-            posterior_tolerance: (1e-3, 1e-7),
-            max_posterior_iterations: 20,
-            warm_start: true,
-            skip_idempotent_passes: true,
-            // 1e-8 instead of the core's 1e-10: the last Newton step then
-            // moves an estimate by ~1e-8 of its standard deviation, far
-            // below its noise, and a verification iteration per solve is
-            // saved.
-            solver: {
-                let mut solver = SolverOptions::default();
-                solver.gradient_tolerance = 1e-8;
-                solver
-            },
-        }
-    }
-}
-
-impl PipelineOptions {
-    /// The seed paper as printed: tan-form DOA, Frobenius weighting,
-    /// unweighted LS start.
-    pub fn paper() -> Self {
-        Self {
-            doa_form: DoaForm::Tan,
-            weighting: Weighting::Frobenius,
-            initial_guess: InitialGuess::Paper,
-            ls_weights: Some(LinearWeights::Unit),
-            warm_start: false,
-            ..Self::default()
-        }
-    }
-
-    pub(crate) fn validate(&self) -> Result<()> {
-        let (e3, e4) = self.posterior_tolerance;
-        if !(e3 >= 0.0 && e4 >= 0.0) {
-            return Err(crate::error::invalid(
-                "posterior_tolerance",
-                "must be non-negative",
-            ));
-        }
-        if let Some((e1, e2)) = self.newton_bias_tolerance
-            && !(e1 >= 0.0 && e2 >= 0.0)
-        {
-            return Err(crate::error::invalid(
-                "newton_bias_tolerance",
-                "must be non-negative",
-            ));
-        }
-        if self.max_posterior_iterations == 0 {
-            return Err(crate::error::invalid(
-                "max_posterior_iterations",
-                "must be at least 1",
-            ));
-        }
-        Ok(())
-    }
+/// The pseudo-linear system's counts: `P(M + 1)` equations for `3P +
+/// (#azimuth biases) + (#range biases)` unknowns (the auxiliary range adds
+/// one per target). Under the paper's bias model this is its condition
+/// `(M + 1)P ≥ 4P + M`.
+pub(crate) fn pseudo_linear_counts(frame: &Frame) -> (usize, usize) {
+    let (p, m) = (frame.targets(), frame.transmitters());
+    (
+        p * (m + 1),
+        3 * p + frame.azimuth_bias_count() + frame.range_bias_count(),
+    )
 }
 
 fn max_abs(v: &[f64]) -> f64 {
@@ -164,11 +39,16 @@ fn max_abs(v: &[f64]) -> f64 {
 /// The covariance is that of the last pass, whose biases are the residual
 /// corrections; to first order it is the covariance of the accumulated
 /// estimate.
-pub fn paper_pipeline(obs: &Observations, options: &PipelineOptions) -> Result<Estimate> {
+///
+/// # Errors
+/// A case that is not regular, or not identifiable; a stage that breaks
+/// down.
+pub fn paper_pipeline(case: &Case, options: &PipelineOptions) -> Result<Estimate> {
     options.validate()?;
-    let checked = identifiability::check(obs)?;
-    PipelinePlan::new(&checked, options, CoreStep::Ctls, Successor::Nothing)?
-        .run(&checked, &mut Workspace::new())
+    crate::identifiability::check(case)?;
+    let frame = Frame::of(case)?;
+    let plan = PipelinePlan::new(&frame, options, CoreStep::Ctls, Successor::Nothing)?;
+    Ok(plan.run(case, &frame, &mut Workspace::new())?.finish(case, false))
 }
 
 /// What solves the pseudo-linear system in each pass.
@@ -220,7 +100,7 @@ pub(crate) struct PipelinePlan {
 }
 
 impl PipelinePlan {
-    /// The plan for `obs` (whose bias model decides which rows the solves
+    /// The plan for `frame` (whose bias model decides which rows the solves
     /// need when the ML refinement follows). `options` must be valid.
     ///
     /// Before the ML refinement with no covariance wanted, per-target
@@ -229,22 +109,21 @@ impl PipelinePlan {
     /// biases are those of the full system (docs/radar.md §6), and the
     /// biases are recovered from the positions.
     pub(crate) fn new(
-        checked: &Checked<'_>,
+        frame: &Frame,
         options: &PipelineOptions,
         core: CoreStep,
         then: Successor,
     ) -> Result<Self> {
-        let obs = checked.observations();
-        if !checked.pseudo_linear_solvable() {
-            let (measurements, unknowns) = identifiability::pseudo_linear_counts(obs);
+        let (measurements, unknowns) = pseudo_linear_counts(frame);
+        if measurements < unknowns {
             return Err(RadarError::TooFewMeasurements {
                 measurements,
                 unknowns,
                 model: "pseudo-linear system of the CTLS step, (M + 1)P ≥ 3P + #biases",
             });
         }
-        let model = obs.bias_model();
-        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+        let model = frame.biases;
+        let (np, nm) = (frame.targets(), frame.transmitters());
         let weights = options
             .ls_weights
             .unwrap_or(LinearWeights::Ctls(options.weighting));
@@ -252,7 +131,7 @@ impl PipelinePlan {
         solver.weighting = options.weighting;
         let want_covariance = solver.covariance;
         let rows = if then == Successor::MlRefinement
-            && model.azimuth == AzimuthBias::PerTarget
+            && model.azimuth == AngleBias::PerTarget
             && core == CoreStep::Ctls
             && options.refinement == Refinement::DependentLs
             && !want_covariance
@@ -262,7 +141,7 @@ impl PipelinePlan {
             Rows::All
         };
         if let Some((e1, e2)) = options.newton_bias_tolerance {
-            let aux = rows.unknowns(obs);
+            let aux = rows.unknowns(frame);
             let mut tol = vec![f64::INFINITY; aux.len()];
             for p in 0..np {
                 if let Some(i) = aux.azimuth_bias(p) {
@@ -314,17 +193,15 @@ impl PipelinePlan {
         self.ls_start.weights
     }
 
-    /// Runs the plan on the observations it was made for.
-    pub(crate) fn run(&self, checked: &Checked<'_>, ws: &mut Workspace) -> Result<Estimate> {
-        let obs = checked.observations();
+    /// Runs the plan on the regular view `frame` of `case` it was made for.
+    pub(crate) fn run(&self, case: &Case, frame: &Frame, ws: &mut Workspace) -> Result<PipelineEstimate> {
         let options = &self.options;
-        let model = obs.bias_model();
-        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+        let nm = frame.transmitters();
         // The data corrected by the biases found so far (borrowed until a
         // pass is followed by another).
-        let mut current = std::borrow::Cow::Borrowed(obs);
-        let mut range_bias = vec![0.0; model.range_bias_count(nm)];
-        let mut azimuth_bias = vec![0.0; model.azimuth_bias_count(np)];
+        let mut current = std::borrow::Cow::Borrowed(frame);
+        let mut range_bias = vec![0.0; frame.range_bias_count()];
+        let mut azimuth_bias = vec![0.0; frame.azimuth_bias_count()];
         let mut stages: Vec<StageReport> = Vec::new();
         let mut converged = false;
         let mut passes = 0;
@@ -355,11 +232,10 @@ impl PipelinePlan {
                         prev.weighting,
                         x,
                         Vec::new(),
-                        Err(ctls_core::CovarianceError::NotRequested),
                     )
                 }
                 _ => {
-                    let guess = initial_guess(&current, options.initial_guess);
+                    let guess = planar_guess(&current, options.initial_guess);
                     self.ls_start.run(&current, &guess, ws)?
                 }
             };
@@ -403,7 +279,7 @@ impl PipelinePlan {
             let pass_failed = !est.report.converged || !est.state.is_finite();
             let stop = converged || pass_failed;
             if !stop {
-                current = std::borrow::Cow::Owned(current.corrected(dr, da)?);
+                current = std::borrow::Cow::Owned(current.corrected(dr, da));
             }
             last = Some(est);
             if stop {
@@ -413,13 +289,13 @@ impl PipelinePlan {
         }
         let last =
             last.ok_or_else(|| crate::error::invalid("max_posterior_iterations", "must be at least 1"))?;
-        let state = RadarState {
+        let state = PlanarState {
             positions: last.state.positions,
             azimuth_bias,
             range_bias,
         };
         let cost = if self.exact_cost {
-            exact_cost(obs, &state)
+            exact_cost(case, &state.to_state(nm))
         } else {
             0.0
         };
@@ -428,11 +304,10 @@ impl PipelinePlan {
                 reason: "the estimate puts a target on the receiver or on a transmitter".into(),
             });
         }
-        Ok(Estimate {
+        Ok(PipelineEstimate {
             state,
             covariance: last.covariance,
             report: EstimateReport::from_stages(stages, converged, passes, cost),
-            ambiguities: Vec::new(),
         })
     }
 }
@@ -440,7 +315,6 @@ impl PipelinePlan {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::NoiseLevels;
     use crate::simulate::Scenario;
 
     /// Without the azimuth rows (the pipeline before the ML refinement under
@@ -451,19 +325,18 @@ mod tests {
         let mut options = PipelineOptions::default();
         options.solver.covariance = false;
         for sigma in [0.03, 30.0, 300.0] {
-            let sc = Scenario::paper().with_noise(NoiseLevels {
-                azimuth_std: 0.02,
-                bistatic_range_std: sigma,
-            });
+            let sc = Scenario::paper().with_noise(0.02, sigma);
             let mut worst = 0.0f64;
             for seed in 1..=10 {
-                let obs = sc.observe(seed).expect("valid scenario");
-                let checked = identifiability::check(&obs).expect("identifiable");
+                let case = sc.observe(seed).expect("valid scenario");
+                let frame = Frame::of(&case).expect("regular");
                 let plan =
-                    |then| PipelinePlan::new(&checked, &options, CoreStep::Ctls, then).expect("solvable");
+                    |then| PipelinePlan::new(&frame, &options, CoreStep::Ctls, then).expect("solvable");
                 let ws = &mut Workspace::new();
-                let reduced = plan(Successor::MlRefinement).run(&checked, ws).expect("solvable");
-                let full = plan(Successor::Nothing).run(&checked, ws).expect("solvable");
+                let reduced = plan(Successor::MlRefinement)
+                    .run(&case, &frame, ws)
+                    .expect("solvable");
+                let full = plan(Successor::Nothing).run(&case, &frame, ws).expect("solvable");
                 assert!(reduced.report.converged && full.report.converged);
                 // Rows per target in the CTLS stage: M without, M + 1 with.
                 assert!(reduced.report.stages.len() <= full.report.stages.len());
@@ -490,8 +363,8 @@ mod tests {
                 {
                     // Recovered: the exact azimuth residual of the chosen
                     // position is zero.
-                    let r = reduced.state.positions[p] - obs.geometry().receiver;
-                    let residual = crate::geometry::wrap_angle(obs.frame().theta[p] - r.y.atan2(r.x) - a);
+                    let r = reduced.state.positions[p] - frame.receiver;
+                    let residual = crate::case::wrap_angle(frame.theta[p] - r.y.atan2(r.x) - a);
                     assert!(
                         residual.abs() <= 1e-12,
                         "σ_u {sigma} seed {seed} target {p}: {residual}"
@@ -506,7 +379,7 @@ mod tests {
                     // guards against a gross error (a wrong sign or target).
                     worst = worst.max((a - b).abs());
                     assert!(
-                        (a - b).abs() <= 0.25 * obs.noise().azimuth_std,
+                        (a - b).abs() <= 0.25 * frame.var_theta.sqrt(),
                         "σ_u {sigma} seed {seed} target {p}: {a} vs {b}"
                     );
                 }

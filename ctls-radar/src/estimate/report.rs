@@ -1,18 +1,16 @@
-//! What every estimator returns: the estimate, its covariance, and a report
-//! of the stages that produced it; and the exact-model cost they are
-//! judged by.
+//! What every estimator returns: the estimate, its covariance, a report
+//! of the stages that produced it, its warnings.
 
 use ctls_core::{CovarianceError, Report};
 
-use crate::covariance::RadarCovariance;
-use crate::geometry::Observations;
-use crate::model::exact::Exact;
-use crate::state::{RadarState, TargetRange, Unknowns};
+use super::Covariance;
+use crate::case::{Point, State};
 
 /// A stage of an estimator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Stage {
-    /// The plain LS start (the paper's step 2(1)).
+    /// The plain LS start (the paper's step 2(1)), or a pass of the
+    /// linear start.
     LsStart,
     /// CTLS by Newton on the pseudo-linear equations (step 2(2), eq. 14).
     Ctls,
@@ -21,7 +19,7 @@ pub enum Stage {
     /// CTLS with `R_p = ‖r_p‖` substituted (this project's alternative to
     /// the dependent LS).
     EliminateRange,
-    /// The exact-model ML refinement.
+    /// An exact-model ML solve.
     MaximumLikelihood,
     /// A baseline estimator's own iteration.
     Baseline,
@@ -43,18 +41,23 @@ pub struct StageReport {
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 pub struct EstimateReport {
-    /// Whether every stage met its stopping rule (and, for the pipeline,
-    /// the posterior iteration met ε₃, ε₄).
+    /// Whether the stages that produced the estimate met their stopping
+    /// rules (and, for the pipeline, the posterior iteration met ε₃, ε₄).
     pub converged: bool,
     /// Total solver iterations over all stages.
     pub iterations: usize,
-    /// Passes of the posterior bias iteration (1 for a single pass).
+    /// Passes of the posterior bias iteration (1 without the pipeline).
     pub passes: usize,
-    /// The exact-model cost `Σ (z − h(X̂))²/σ²` at the estimate: about
-    /// χ² with `P(M+1) − #unknowns` degrees of freedom when the model holds.
+    /// The exact-model cost `Σ (z − h(X̂))²/σ²` at the estimate (under a
+    /// robust loss, of the weighted rows): about χ² with
+    /// [`Estimate::degrees_of_freedom`] when the model holds.
     pub cost: f64,
     /// Every solver run, in order.
     pub stages: Vec<StageReport>,
+    /// The plan that ran, as `diagnostics.estimator` writes it
+    /// (`pipeline+ml`, `ml`, `pipeline` or `paper`; empty for a single
+    /// stage run on its own).
+    pub estimator: &'static str,
 }
 
 impl EstimateReport {
@@ -70,6 +73,7 @@ impl EstimateReport {
             passes,
             cost,
             stages,
+            estimator: "",
         }
     }
 }
@@ -78,43 +82,41 @@ impl EstimateReport {
 #[derive(Debug, Clone)]
 #[non_exhaustive]
 pub struct Estimate {
-    /// Positions (input frame) and biases.
-    pub state: RadarState,
-    /// The first-order covariance of the estimate.
-    pub covariance: Result<RadarCovariance, CovarianceError>,
+    /// Positions and biases.
+    pub state: State,
+    /// The first-order covariance (the inverse Fisher information at the
+    /// estimate after the ML solve); an ambiguous target's includes the
+    /// spread to its other image, and a misfit's is inflated by
+    /// `cost/dof`.
+    pub covariance: Result<Covariance, CovarianceError>,
     /// How it was obtained.
     pub report: EstimateReport,
-    /// Targets with a second image the data cannot rule out (only when
-    /// [`LocateOptions::allow_ambiguous`](super::LocateOptions) lets them
-    /// through; empty otherwise).
-    pub ambiguities: Vec<super::Ambiguity>,
+    /// Targets with a second image the data cannot rule out (under
+    /// [`LocateOptions::allow_ambiguous`](super::LocateOptions::allow_ambiguous), and in 3D always).
+    pub ambiguities: Vec<Ambiguity>,
+    /// What a user should know (an above-plane choice, a misfit, a
+    /// transmitter with no range sum), one sentence each.
+    pub warnings: Vec<String>,
+    /// `measurements − unknowns`: the χ² degrees of freedom of the cost.
+    pub degrees_of_freedom: usize,
 }
 
-/// The exact measurement model of `obs` and the parameter vector of
-/// `state` in it.
-pub(crate) fn exact_problem<'a>(obs: &'a Observations, state: &RadarState) -> (Exact<'a>, Vec<f64>) {
-    let frame = obs.frame();
-    let unknowns = Unknowns::new(
-        obs.target_count(),
-        obs.transmitter_count(),
-        obs.bias_model(),
-        TargetRange::Norm,
-    );
-    let x = unknowns.pack(&state.restricted_to(obs.bias_model()), &frame.receiver);
-    (Exact::new(frame, unknowns), x)
-}
+/// The 99.9 % point of χ² with one degree of freedom: a mirror image whose
+/// cost exceeds the estimate's by less than this cannot be rejected.
+pub const MIRROR_COST_THRESHOLD: f64 = 10.83;
 
-/// The exact-model cost of `state`, `Σ (z − h)²/σ²` (`∞` if it cannot be
-/// evaluated, e.g. a target on the receiver).
-pub fn exact_cost(obs: &Observations, state: &RadarState) -> f64 {
-    if state
-        .check("state", obs.target_count(), obs.transmitter_count())
-        .is_err()
-    {
-        return f64::INFINITY;
-    }
-    let (model, x) = exact_problem(obs, state);
-    ctls_core::CtlsSolver::new(ctls_core::SolverOptions::default())
-        .and_then(|s| s.cost_separable(&model, &x))
-        .unwrap_or(f64::INFINITY)
+/// A target whose second image fits almost as well.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct Ambiguity {
+    /// The target.
+    pub target: usize,
+    /// The other image (case frame, m).
+    pub alternative: Point,
+    /// The other image's cost less the reported one's, both solved on
+    /// every unknown (under a robust loss, of `Σ ρ`). In 3D the reported
+    /// image is the one above the sensors' plane even when the other fits
+    /// marginally better; this is then clamped at 0 and the warning gives
+    /// the signed value.
+    pub cost_increase: f64,
 }

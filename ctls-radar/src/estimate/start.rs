@@ -6,31 +6,13 @@ use ctls_core::{
 };
 
 use super::ctls::{CtlsEstimate, check_tan};
+use super::options::InitialGuess;
 use super::{Stage, StageReport};
+use crate::case::{Case, State};
 use crate::error::{RadarError, Result};
-use crate::geometry::{Observations, Point};
 use crate::model::DoaForm;
+use crate::model::frame::{Frame, PlanarState, PlanarUnknowns as Unknowns, Point2 as Point, TargetRange};
 use crate::model::pseudo_linear::PseudoLinear;
-use crate::state::{RadarState, TargetRange, Unknowns};
-
-/// How the first guess of positions and biases is formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
-pub enum InitialGuess {
-    /// The paper's step 1: every bias zero and each target on its measured
-    /// bearing at `R̂_p = (1/2M) Σ_m u_mp`.
-    Paper,
-    /// Each target on its measured bearing at the median, over
-    /// transmitters, of the range at which the bearing meets the bistatic
-    /// ellipse `‖r − q_m‖ + ‖r‖ = u_mp`; each range bias then the median
-    /// misfit over targets. It needs no pseudo-linear solve, so it stays
-    /// usable when that system is badly conditioned (transmitters nearly in
-    /// a line with the receiver). The default: from it the CTLS step
-    /// needs 4–7 Newton iterations whatever the number of targets, against
-    /// 7–57 from the paper's guess (measured on random scenarios of 8 to
-    /// 5000 targets).
-    #[default]
-    AzimuthRay,
-}
 
 fn median(v: &mut [f64]) -> Option<f64> {
     let n = v.len();
@@ -46,9 +28,18 @@ fn median(v: &mut [f64]) -> Option<f64> {
     })
 }
 
-/// The first guess of positions and biases (input frame).
-pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
-    let frame = obs.frame();
+/// The first guess of positions and biases of a regular case
+/// ([`Case::is_regular`]).
+///
+/// # Errors
+/// A case that is not regular.
+pub fn initial_guess(case: &Case, kind: InitialGuess) -> Result<State> {
+    let frame = Frame::of(case)?;
+    Ok(planar_guess(&frame, kind).to_state(frame.transmitters()))
+}
+
+/// [`initial_guess`] in the pipeline's terms.
+pub(crate) fn planar_guess(frame: &Frame, kind: InitialGuess) -> PlanarState {
     let (np, nm) = (frame.targets(), frame.transmitters());
     let mean_range = |p: usize| frame.u(p).iter().sum::<f64>() / (2 * nm) as f64;
     // A guess on the receiver makes the DOA rows (b ≈ −R) carry no noise:
@@ -75,20 +66,19 @@ pub fn initial_guess(obs: &Observations, kind: InitialGuess) -> RadarState {
         };
         rel.push(e * if t.is_finite() { t.max(floor) } else { floor });
     }
-    let model = obs.bias_model();
     let range_bias = match kind {
-        InitialGuess::AzimuthRay => (0..model.range_bias_count(nm))
+        InitialGuess::AzimuthRay => (0..frame.range_bias_count())
             .map(|m| {
                 buf.clear();
                 buf.extend((0..np).map(|p| frame.u(p)[m] - (rel[p] - frame.q[m]).norm() - rel[p].norm()));
                 median(&mut buf).unwrap_or(0.0)
             })
             .collect(),
-        InitialGuess::Paper => vec![0.0; model.range_bias_count(nm)],
+        InitialGuess::Paper => vec![0.0; frame.range_bias_count()],
     };
-    RadarState {
+    PlanarState {
         positions: rel.iter().map(|r| r + frame.receiver).collect(),
-        azimuth_bias: vec![0.0; model.azimuth_bias_count(np)],
+        azimuth_bias: vec![0.0; frame.azimuth_bias_count()],
         range_bias,
     }
 }
@@ -105,12 +95,12 @@ pub(crate) enum Rows {
 
 impl Rows {
     /// The unknowns of the pseudo-linear system (auxiliary ranges free).
-    pub(crate) fn unknowns(self, obs: &Observations) -> Unknowns {
-        let (np, nm) = (obs.target_count(), obs.transmitter_count());
+    pub(crate) fn unknowns(self, frame: &Frame) -> Unknowns {
+        let (np, nm) = (frame.targets(), frame.transmitters());
         match self {
-            Self::All => Unknowns::new(np, nm, obs.bias_model(), TargetRange::Auxiliary),
+            Self::All => Unknowns::new(np, nm, frame.biases, TargetRange::Auxiliary),
             Self::WithoutAzimuth => {
-                Unknowns::without_azimuth_rows(np, nm, obs.bias_model(), TargetRange::Auxiliary)
+                Unknowns::without_azimuth_rows(np, nm, frame.biases, TargetRange::Auxiliary)
             }
         }
     }
@@ -129,39 +119,33 @@ pub(crate) struct LsStart {
 
 impl LsStart {
     /// The start from `guess` (`R_p = ‖r_p‖` there).
-    pub(crate) fn run(
-        &self,
-        obs: &Observations,
-        guess: &RadarState,
-        ws: &mut Workspace,
-    ) -> Result<CtlsEstimate> {
-        let unknowns = self.rows.unknowns(obs);
-        let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &obs.geometry().receiver);
-        let at = CtlsEstimate::new(
-            obs,
-            unknowns,
-            self.form,
-            self.weighting,
-            x0,
-            Vec::new(),
-            Err(ctls_core::CovarianceError::NotRequested),
-        );
-        weighted_ls_step(obs, self.weights, self.linear_solver, &at, ws)
+    pub(crate) fn run(&self, frame: &Frame, guess: &PlanarState, ws: &mut Workspace) -> Result<CtlsEstimate> {
+        let unknowns = self.rows.unknowns(frame);
+        let x0 = unknowns.pack(&guess.restricted_to(unknowns.model), &frame.receiver);
+        let at = CtlsEstimate::new(frame, unknowns, self.form, self.weighting, x0, Vec::new());
+        weighted_ls_step(frame, self.weights, self.linear_solver, &at, ws)
     }
 }
 
-/// The plain LS start: the pseudo-linear equations with their coefficients
-/// evaluated at `guess` (`R_p = ‖r_p‖` there), solved by least squares —
-/// one Gauss–Newton step from `guess`. The paper's step 2(1) solves it
-/// unweighted (`LinearWeights::Unit`), which mixes rows in m² with rows in
-/// m; the default here weights each row by its CTLS weight at `guess`.
+/// The plain LS start of a regular case: the pseudo-linear equations with
+/// their coefficients evaluated at `guess` (`R_p = ‖r_p‖` there), solved
+/// by least squares — one Gauss–Newton step from `guess`. The paper's
+/// step 2(1) solves it unweighted (`LinearWeights::Unit`), which mixes rows
+/// in m² with rows in m; the default here weights each row by its CTLS
+/// weight at `guess`.
+///
+/// # Errors
+/// A case that is not regular, a guess that does not fit it, a solve
+/// that breaks down.
 pub fn ls_start(
-    obs: &Observations,
+    case: &Case,
     form: DoaForm,
     weighting: Weighting,
     weights: LinearWeights,
-    guess: &RadarState,
+    guess: &State,
 ) -> Result<CtlsEstimate> {
+    guess.check(case)?;
+    let frame = Frame::of(case)?;
     LsStart {
         form,
         weighting,
@@ -169,21 +153,24 @@ pub fn ls_start(
         linear_solver: LinearSolver::Auto,
         rows: Rows::All,
     }
-    .run(obs, guess, &mut Workspace::new())
+    .run(
+        &frame,
+        &PlanarState::of(guess, case.biases()),
+        &mut Workspace::new(),
+    )
 }
 
 /// One weighted LS solve of the pseudo-linear equations linearised at
 /// `at` (its auxiliary ranges included), with weights frozen there.
 pub(crate) fn weighted_ls_step(
-    obs: &Observations,
+    frame: &Frame,
     weights: LinearWeights,
     linear_solver: LinearSolver,
     at: &CtlsEstimate,
     ws: &mut Workspace,
 ) -> Result<CtlsEstimate> {
     let (form, weighting) = (at.form, at.weighting);
-    check_tan(obs, form)?;
-    let frame = obs.frame();
+    check_tan(frame, form)?;
     let unknowns = at.unknowns.clone();
     let x0 = &at.x;
     let model = PseudoLinear::new(frame, unknowns.clone(), form, x0);
@@ -208,13 +195,7 @@ pub(crate) fn weighted_ls_step(
         report: solution.report,
     });
     Ok(CtlsEstimate::new(
-        obs,
-        unknowns,
-        form,
-        weighting,
-        solution.x,
-        stages,
-        Err(ctls_core::CovarianceError::NotRequested),
+        frame, unknowns, form, weighting, solution.x, stages,
     ))
 }
 
@@ -227,7 +208,7 @@ pub(crate) fn weighted_ls_step(
 /// step rule (which alone is reachable when the noise is so small that
 /// rounding in `x` is many standard deviations).
 pub(crate) fn iterated_ls(
-    obs: &Observations,
+    frame: &Frame,
     start: CtlsEstimate,
     weights: LinearWeights,
     solver: &SolverOptions,
@@ -235,14 +216,14 @@ pub(crate) fn iterated_ls(
 ) -> Result<CtlsEstimate> {
     // The same budget as the Newton solves it stands in for.
     let max_iterations = solver.max_iterations.max(1);
-    let initial_cost = pseudo_linear_cost(obs, &start);
+    let initial_cost = pseudo_linear_cost(frame, &start);
     let mut current = start;
     let mut termination = Termination::MaxIterations;
     let mut iterations = 0;
     for _ in 0..max_iterations {
         iterations += 1;
-        let d = scaling(obs, &current, weights)?;
-        let mut next = weighted_ls_step(obs, weights, solver.linear_solver, &current, ws)?;
+        let d = scaling(frame, &current, weights)?;
+        let mut next = weighted_ls_step(frame, weights, solver.linear_solver, &current, ws)?;
         let scaled_steps = || {
             next.x
                 .iter()
@@ -259,7 +240,7 @@ pub(crate) fn iterated_ls(
             .map(|(x, d)| (d * x).powi(2))
             .sum::<f64>()
             .sqrt();
-        let f = pseudo_linear_cost(obs, &next);
+        let f = pseudo_linear_cost(frame, &next);
         next.stages.truncate(current.stages.len());
         current = next;
         if step <= solver.gradient_tolerance * (1.0 + f.sqrt())
@@ -276,7 +257,7 @@ pub(crate) fn iterated_ls(
             termination,
             iterations,
             initial_cost,
-            pseudo_linear_cost(obs, &current),
+            pseudo_linear_cost(frame, &current),
         ),
     });
     Ok(current)
@@ -284,12 +265,12 @@ pub(crate) fn iterated_ls(
 
 /// The Newton solver's scaling of the unknowns for the weighted LS at `at`:
 /// `dⱼ = √(2 Σᵢ (∂rᵢ/∂xⱼ)² / vᵢ)`, `vᵢ` the rows' frozen variances.
-fn scaling(obs: &Observations, at: &CtlsEstimate, weights: LinearWeights) -> Result<Vec<f64>> {
+fn scaling(frame: &Frame, at: &CtlsEstimate, weights: LinearWeights) -> Result<Vec<f64>> {
     let stage = |source| RadarError::Stage {
         stage: "the iterated LS",
         source,
     };
-    let model = PseudoLinear::new(obs.frame(), at.unknowns.clone(), at.form, &at.x);
+    let model = PseudoLinear::new(frame, at.unknowns.clone(), at.form, &at.x);
     let linear = Linearized::new(&model, &at.x, weights).map_err(stage)?;
     let mut d2 = vec![0.0; at.x.len()];
     ctls_core::for_each_row(&linear, &at.x, ctls_core::Order::Gradient, |i, row| {
@@ -304,8 +285,7 @@ fn scaling(obs: &Observations, at: &CtlsEstimate, weights: LinearWeights) -> Res
 
 /// The CTLS cost of the pseudo-linear equations at `est` (`∞` if it cannot
 /// be evaluated).
-fn pseudo_linear_cost(obs: &Observations, est: &CtlsEstimate) -> f64 {
-    let frame = obs.frame();
+fn pseudo_linear_cost(frame: &Frame, est: &CtlsEstimate) -> f64 {
     let model = crate::model::pseudo_linear::PseudoLinear::new(frame, est.unknowns.clone(), est.form, &est.x);
     ctls_core::CtlsSolver::new({
         let mut o = SolverOptions::default();

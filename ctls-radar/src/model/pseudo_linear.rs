@@ -24,8 +24,8 @@
 
 use ctls_core::{BlockProblem, HessianEntry, ParameterLayout, Row, RowWriter, SeparableProblem};
 
-use crate::geometry::{Frame, Point, norm2};
-use crate::state::Unknowns;
+use super::frame::{Frame, PlanarUnknowns as Unknowns, Point2 as Point};
+use crate::case::norm2;
 
 /// Which form of the DOA equation the pseudo-linear model uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]

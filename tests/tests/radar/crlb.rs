@@ -4,40 +4,60 @@
 //! the position bound.
 
 use ctls_core::faer::{Mat, Side};
-use ctls_radar::{
-    AzimuthBias, BiasModel, RadarState, RandomScenario, RangeBias, Scenario, cramer_rao_bound,
-    noise_free_observations, tdoa_only_bound, wrap_angle,
-};
+use ctls_radar::{AngleBias, BiasModel, RandomScenario, RangeBias, Scenario, State, wrap_angle};
 use proptest::prelude::*;
 
-/// The parameter vector `[x₁, y₁, …, azimuth biases, range biases]`.
-fn to_vec(s: &RadarState) -> Vec<f64> {
+/// The parameter vector `[x₁, y₁, …, azimuth biases, range biases]` of
+/// a planar state under `model` (a common bias once).
+fn to_vec(s: &State, model: BiasModel) -> Vec<f64> {
     let mut v: Vec<f64> = s.positions.iter().flat_map(|p| [p.x, p.y]).collect();
-    v.extend(&s.azimuth_bias);
-    v.extend(&s.range_bias);
+    match model.azimuth {
+        AngleBias::Common => v.push(s.azimuth_bias[0]),
+        AngleBias::None => {}
+        _ => v.extend(&s.azimuth_bias),
+    }
+    if model.range != RangeBias::None {
+        v.extend(s.range_bias.iter().map(|b| b.unwrap_or(0.0)));
+    }
     v
 }
 
-fn from_vec(v: &[f64], like: &RadarState) -> RadarState {
+fn from_vec(v: &[f64], like: &State, model: BiasModel) -> State {
     let np = like.positions.len();
-    let na = like.azimuth_bias.len();
-    RadarState {
+    let na = match model.azimuth {
+        AngleBias::Common => 1,
+        AngleBias::None => 0,
+        _ => np,
+    };
+    let bias = |p: usize| match na {
+        0 => 0.0,
+        1 => v[2 * np],
+        _ => v[2 * np + p],
+    };
+    State {
         positions: (0..np)
-            .map(|p| ctls_radar::Point::new(v[2 * p], v[2 * p + 1]))
+            .map(|p| ctls_radar::Point::new(v[2 * p], v[2 * p + 1], 0.0))
             .collect(),
-        azimuth_bias: v[2 * np..2 * np + na].to_vec(),
-        range_bias: v[2 * np + na..].to_vec(),
+        azimuth_bias: (0..np).map(bias).collect(),
+        elevation_bias: vec![0.0; np],
+        range_bias: (0..like.range_bias.len())
+            .map(|m| Some(v.get(2 * np + na + m).copied().unwrap_or(0.0)))
+            .collect(),
     }
 }
 
 /// Whitened measurements `[θ_p/σ_θ, u_mp/σ_u, …]` of a state.
-fn measurements(sc: &Scenario, s: &RadarState) -> Vec<f64> {
-    let obs = noise_free_observations(&sc.geometry, s, sc.noise, sc.bias_model).expect("valid");
-    obs.targets()
+fn measurements(sc: &Scenario, s: &State) -> Vec<f64> {
+    let case = sc.noise_free().expect("valid").noise_free(s).expect("valid");
+    case.targets()
         .iter()
         .flat_map(|t| {
-            std::iter::once(t.azimuth / sc.noise.azimuth_std)
-                .chain(t.bistatic_range.iter().map(|u| u / sc.noise.bistatic_range_std))
+            let s = t.sighting();
+            s.azimuth
+                .iter()
+                .chain(s.bistatic_range.iter().flatten())
+                .map(|m| m.value / m.std)
+                .collect::<Vec<_>>()
         })
         .collect()
 }
@@ -45,7 +65,8 @@ fn measurements(sc: &Scenario, s: &RadarState) -> Vec<f64> {
 /// Position blocks of the inverse of a Fisher matrix JᵀJ built from
 /// central differences of the forward model alone.
 fn fd_bound(sc: &Scenario) -> Vec<[f64; 4]> {
-    let x = to_vec(&sc.truth);
+    let model = sc.biases;
+    let x = to_vec(&sc.truth, model);
     let l = x.len();
     let n = measurements(sc, &sc.truth).len();
     let mut jac = Mat::<f64>::zeros(n, l);
@@ -55,15 +76,16 @@ fn fd_bound(sc: &Scenario) -> Vec<[f64; 4]> {
         xp[j] += h;
         xm[j] -= h;
         let (fp, fm) = (
-            measurements(sc, &from_vec(&xp, &sc.truth)),
-            measurements(sc, &from_vec(&xm, &sc.truth)),
+            measurements(sc, &from_vec(&xp, &sc.truth, model)),
+            measurements(sc, &from_vec(&xm, &sc.truth, model)),
         );
         let np = sc.truth.positions.len();
-        let mp = sc.geometry.transmitters.len() + 1;
+        let mp = sc.transmitters.len() + 1;
+        let sigma = sc.azimuth_std.expect("azimuths");
         for i in 0..n {
             let d = if i % mp == 0 && i / mp < np {
                 // Azimuths: difference on the circle.
-                wrap_angle((fp[i] - fm[i]) * sc.noise.azimuth_std) / sc.noise.azimuth_std
+                wrap_angle((fp[i] - fm[i]) * sigma) / sigma
             } else {
                 fp[i] - fm[i]
             };
@@ -91,17 +113,11 @@ fn crlb_matches_a_finite_difference_fisher_matrix() {
     let mut worst = 0.0f64;
     for model in [
         BiasModel::PAPER,
-        BiasModel {
-            azimuth: AzimuthBias::Common,
-            range: RangeBias::PerTransmitter,
-        },
-        BiasModel {
-            azimuth: AzimuthBias::None,
-            range: RangeBias::None,
-        },
+        BiasModel::new(AngleBias::Common, RangeBias::PerTransmitter),
+        BiasModel::new(AngleBias::None, RangeBias::None),
     ] {
         let sc = Scenario::paper().with_bias_model(model);
-        let crlb = cramer_rao_bound(&sc.geometry, &sc.truth, sc.noise, model).expect("identifiable");
+        let crlb = sc.crlb().expect("identifiable");
         for (p, fd) in fd_bound(&sc).iter().enumerate() {
             let a = crlb.position(p);
             let scale = a.trace();
@@ -127,32 +143,23 @@ fn crlb_matches_a_finite_difference_fisher_matrix() {
 
 #[test]
 fn azimuth_helps_only_without_per_target_biases() {
-    let rms =
-        |c: &ctls_radar::RadarCovariance| ((0..8).map(|p| c.position(p).trace()).sum::<f64>() / 8.0).sqrt();
+    let rms = |c: &ctls_radar::Covariance| ((0..8).map(|p| c.position(p).trace()).sum::<f64>() / 8.0).sqrt();
     // At the paper's noise the azimuth (0.02 rad ≈ 500 m at 25 km) is worth
     // nothing beside range sums good to 3 cm; at a balanced noise
     // (σ_u = 30 m, σ_θ = 1 mrad ≈ 25 m) it is worth a lot — unless each
     // target has its own azimuth bias.
-    let balanced = ctls_radar::NoiseLevels {
-        azimuth_std: 1e-3,
-        bistatic_range_std: 30.0,
-    };
     for (label, sc) in [
         ("paper noise", Scenario::paper()),
-        ("balanced noise", Scenario::paper().with_noise(balanced)),
+        ("balanced noise", Scenario::paper().with_noise(1e-3, 30.0)),
     ] {
-        let tdoa = tdoa_only_bound(&sc.geometry, &sc.truth, sc.noise, RangeBias::PerTransmitter)
-            .expect("identifiable");
+        let tdoa = sc.tdoa_only_crlb().expect("identifiable");
         let mut rows = Vec::new();
-        for az in [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None] {
-            let model = BiasModel {
-                azimuth: az,
-                range: RangeBias::PerTransmitter,
-            };
+        for az in [AngleBias::PerTarget, AngleBias::Common, AngleBias::None] {
+            let model = BiasModel::new(az, RangeBias::PerTransmitter);
             let s = sc.with_bias_model(model);
-            let c = cramer_rao_bound(&s.geometry, &s.truth, s.noise, model).expect("identifiable");
+            let c = s.crlb().expect("identifiable");
             rows.push(rms(&c) / rms(&tdoa));
-            if az == AzimuthBias::PerTarget {
+            if az == AngleBias::PerTarget {
                 for p in 0..8 {
                     let (a, b) = (c.position(p), tdoa.position(p));
                     assert!((a - b).norm() <= 1e-8 * b.norm(), "target {p}");
@@ -181,13 +188,10 @@ proptest! {
     fn per_target_azimuth_bias_cancels_azimuth_information(seed in any::<u64>(), m in 3usize..9, p in 2usize..7,
                                                             range_free in any::<bool>()) {
         let range = if range_free { RangeBias::PerTransmitter } else { RangeBias::None };
-        let model = BiasModel { azimuth: AzimuthBias::PerTarget, range };
-        let sc = Scenario::random(&RandomScenario { transmitters: m, targets: p, bias_model: model,
+        let model = BiasModel::new(AngleBias::PerTarget, range);
+        let sc = Scenario::random(&RandomScenario { transmitters: m, targets: p, biases: model,
                                                     ..Default::default() }, seed).expect("valid configuration");
-        let (Ok(full), Ok(tdoa)) = (
-            cramer_rao_bound(&sc.geometry, &sc.truth, sc.noise, model),
-            tdoa_only_bound(&sc.geometry, &sc.truth, sc.noise, range),
-        ) else {
+        let (Ok(full), Ok(tdoa)) = (sc.crlb(), sc.tdoa_only_crlb()) else {
             // Too few transmitters for the range biases: both are refused.
             return Ok(());
         };

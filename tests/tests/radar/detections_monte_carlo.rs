@@ -12,7 +12,7 @@
 //! most 1.1 % and 2.2 %: ±5 % and ±10 % are then ≥ 4.5 standard
 //! deviations, so a failure means a defect, not bad luck.
 
-use ctls_radar::{AltitudeMode, DetectionOptions, DetectionScenario, locate_detections};
+use ctls_radar::{AltitudeMode, LocateOptions, Scenario, locate};
 
 const RUNS: u64 = 4000;
 
@@ -23,7 +23,7 @@ struct Outcome {
     covariance_ratio: f64,
 }
 
-fn run(s: &DetectionScenario, first_seed: u64) -> Outcome {
+fn run(s: &Scenario, first_seed: u64) -> Outcome {
     let crlb = s.crlb().expect("identifiable");
     let truth = s.effective_truth();
     let np = truth.positions.len();
@@ -32,7 +32,7 @@ fn run(s: &DetectionScenario, first_seed: u64) -> Outcome {
     let mut errors = vec![Vec::new(); np];
     for seed in first_seed..first_seed + RUNS {
         let case = s.observe(seed).expect("valid");
-        let est = locate_detections(&case, &DetectionOptions::default()).expect("solvable");
+        let est = locate(&case, &LocateOptions::default()).expect("solvable");
         assert!(est.report.converged, "seed {seed}");
         let cov = est.covariance.as_ref().expect("identifiable");
         for p in 0..np {
@@ -57,7 +57,7 @@ fn run(s: &DetectionScenario, first_seed: u64) -> Outcome {
     }
 }
 
-fn check(name: &str, s: &DetectionScenario) {
+fn check(name: &str, s: &Scenario) {
     let o = run(s, 1);
     eprintln!(
         "{name}: RMSE/√CRLB {:.4}, reported/MC covariance {:.4}",
@@ -77,18 +77,18 @@ fn check(name: &str, s: &DetectionScenario) {
 
 #[test]
 fn three_dimensional_scene_with_elevations_meets_the_bound() {
-    check("3D, elevation", &DetectionScenario::paper_3d());
+    check("3D, elevation", &Scenario::paper_3d());
 }
 
 #[test]
 fn three_dimensional_scene_with_exact_altitudes_meets_the_bound() {
-    let s = DetectionScenario::paper_3d().with_heights(None, AltitudeMode::Exact);
+    let s = Scenario::paper_3d().with_heights(None, AltitudeMode::Exact);
     check("3D, exact altitude", &s);
 }
 
 #[test]
 fn three_dimensional_scene_with_missing_range_sums_meets_the_bound() {
-    let s = DetectionScenario::paper_3d().with_missing_rate(0.3);
+    let s = Scenario::paper_3d().with_missing_rate(0.3);
     let missing: usize = s.missing.iter().flatten().filter(|&&m| m).count();
     let total = s.missing.iter().map(Vec::len).sum::<usize>();
     // The fixed pattern has 30 % ± a few of its 80 entries missing.

@@ -4,10 +4,9 @@
 
 use ctls_core::Weighting;
 use ctls_radar::{
-    AzimuthBias, BiasModel, CtlsEstimate, DoaForm, Estimate, Geometry, InitialGuess, LocateOptions,
-    NoiseLevels, Observations, PipelineOptions, Point, RadarError, RadarState, RandomScenario, RangeBias,
-    Refinement, Scenario, TargetObservation, cramer_rao_bound, exact_cost, initial_guess, locate, ml_refine,
-    paper_pipeline,
+    AngleBias, BiasModel, Case, CtlsEstimate, DoaForm, Estimate, InitialGuess, LocateOptions,
+    PipelineOptions, Point, RadarError, RandomScenario, RangeBias, Refinement, Scenario, State,
+    cramer_rao_bound, exact_cost, initial_guess, locate, ml_refine, paper_pipeline,
 };
 use proptest::prelude::*;
 
@@ -21,7 +20,7 @@ fn coordinate() -> impl Strategy<Value = f64> {
 }
 
 fn point() -> impl Strategy<Value = Point> {
-    (coordinate(), coordinate()).prop_map(|(x, y)| Point::new(x, y))
+    (coordinate(), coordinate()).prop_map(|(x, y)| Point::new(x, y, 0.0))
 }
 
 #[derive(Debug, Clone)]
@@ -36,13 +35,13 @@ enum Layout {
 fn bias_model() -> impl Strategy<Value = BiasModel> {
     (
         prop_oneof![
-            Just(AzimuthBias::PerTarget),
-            Just(AzimuthBias::Common),
-            Just(AzimuthBias::None)
+            Just(AngleBias::PerTarget),
+            Just(AngleBias::Common),
+            Just(AngleBias::None)
         ],
         prop_oneof![Just(RangeBias::PerTransmitter), Just(RangeBias::None)],
     )
-        .prop_map(|(azimuth, range)| BiasModel { azimuth, range })
+        .prop_map(|(azimuth, range)| BiasModel::new(azimuth, range))
 }
 
 prop_compose! {
@@ -52,38 +51,41 @@ prop_compose! {
               noise_exp in (-9.0f64..3.0, -4.0f64..4.0), junk in any::<bool>(), junk_values in proptest::collection::vec(
                   prop_oneof![-1e6f64..1e6, Just(0.0), Just(-5.0), Just(1e15)], 30),
               model in bias_model(), az_bias in -0.1f64..0.1, rg_bias in -3000.0f64..3000.0)
-        -> (Observations, RadarState)
+        -> (Case, State)
     {
         let transmitters: Vec<Point> = match layout {
             Layout::Random => tx[..m].to_vec(),
             Layout::Collinear => (0..m).map(|i| rx + (tx[0] - rx) * (0.3 + i as f64)).collect(),
             Layout::Stacked => (0..m).map(|i| if i == 0 { rx } else { tx[0] }).collect(),
         };
-        let geometry = Geometry { receiver: rx, transmitters };
-        let truth = RadarState {
+        let np = p;
+        let truth = State {
             positions: targets[..p].to_vec(),
-            azimuth_bias: vec![az_bias; p],
-            range_bias: vec![rg_bias; m],
-        }
-        .restricted_to(model);
-        let noise = NoiseLevels { azimuth_std: 10f64.powf(noise_exp.0 / 3.0), bistatic_range_std: 10f64.powf(noise_exp.1) };
-        let obs: Vec<TargetObservation> = (0..p)
+            azimuth_bias: vec![if model.azimuth == AngleBias::None { 0.0 } else { az_bias }; np],
+            elevation_bias: vec![0.0; np],
+            range_bias: vec![Some(if model.range == RangeBias::None { 0.0 } else { rg_bias }); m],
+        };
+        let noise = (10f64.powf(noise_exp.0 / 3.0), 10f64.powf(noise_exp.1));
+        let planar = |v: &Point| [v.x, v.y];
+        let bistatic = |r: &Point, q: &Point| (r - q).norm() + (r - rx).norm();
+        let (azimuths, ranges): (Vec<f64>, Vec<Vec<f64>>) = (0..p)
             .map(|i| {
                 let r = truth.positions[i];
                 if junk {
-                    TargetObservation {
-                        azimuth: junk_values[i * 6],
-                        bistatic_range: (0..m).map(|j| junk_values[i * 6 + j + 1]).collect(),
-                    }
+                    (junk_values[i * 6], (0..m).map(|j| junk_values[i * 6 + j + 1]).collect())
                 } else {
-                    TargetObservation {
-                        azimuth: geometry.azimuth(&r) + truth.azimuth_bias_of(i),
-                        bistatic_range: (0..m).map(|j| geometry.bistatic_range(&r, j) + truth.range_bias_of(j)).collect(),
-                    }
+                    let d = r - rx;
+                    (
+                        d.y.atan2(d.x) + truth.azimuth_bias[i],
+                        (0..m).map(|j| bistatic(&r, &transmitters[j]) + truth.range_bias_of(j)).collect(),
+                    )
                 }
             })
-            .collect();
-        (Observations::new(geometry, obs, noise, model).expect("finite, positive input is valid"), truth)
+            .unzip();
+        let tx: Vec<[f64; 2]> = transmitters.iter().map(planar).collect();
+        let case = Case::planar(planar(&rx), &tx, &azimuths, &ranges, noise, model)
+            .expect("finite, positive input is valid");
+        (case, truth)
     }
 }
 
@@ -122,12 +124,12 @@ proptest! {
                 assert_finite(&est);
             }
         }
-        let guess = initial_guess(&obs, InitialGuess::AzimuthRay);
+        let guess = initial_guess(&obs, InitialGuess::AzimuthRay).expect("a regular case");
         prop_assert!(guess.is_finite());
         if let Ok(est) = ml_refine(&obs, &guess, &Default::default()) {
             prop_assert!(est.state.is_finite());
         }
-        if let Ok(c) = cramer_rao_bound(obs.geometry(), &truth, obs.noise(), obs.bias_model()) {
+        if let Ok(c) = cramer_rao_bound(&obs, &truth) {
             for p in 0..truth.positions.len() {
                 prop_assert!(c.position(p).iter().all(|v| !v.is_nan()));
             }
@@ -137,80 +139,33 @@ proptest! {
 
 #[test]
 fn invalid_inputs_are_typed_errors_naming_the_field() {
-    let g = Geometry {
-        receiver: Point::zeros(),
-        transmitters: vec![Point::new(1e4, 0.0); 3],
+    let tx = [[1e4, 0.0]; 3];
+    let noise = (0.01, 1.0);
+    let case = |tx: &[[f64; 2]], az: Vec<f64>, u: Vec<Vec<f64>>, noise: (f64, f64)| {
+        Case::planar([0.0, 0.0], tx, &az, &u, noise, BiasModel::PAPER)
     };
-    let t = |az: f64, u: Vec<f64>| TargetObservation {
-        azimuth: az,
-        bistatic_range: u,
-    };
-    let noise = NoiseLevels {
-        azimuth_std: 0.01,
-        bistatic_range_std: 1.0,
-    };
-    let cases: Vec<(Result<Observations, ctls_radar::RadarError>, &str)> = vec![
+    let cases: Vec<(Result<Case, ctls_radar::RadarError>, &str)> = vec![
         (
-            Observations::new(
-                g.clone(),
-                vec![t(f64::NAN, vec![1.0; 3])],
-                noise,
-                BiasModel::PAPER,
-            ),
+            case(&tx, vec![f64::NAN], vec![vec![1.0; 3]], noise),
             "targets[0].azimuth",
         ),
         (
-            Observations::new(g.clone(), vec![t(0.1, vec![1.0; 2])], noise, BiasModel::PAPER),
+            case(&tx, vec![0.1], vec![vec![1.0; 2]], noise),
             "targets[0].bistatic_range",
         ),
         (
-            Observations::new(
-                g.clone(),
-                vec![t(0.1, vec![1.0, f64::INFINITY, 1.0])],
-                noise,
-                BiasModel::PAPER,
-            ),
+            case(&tx, vec![0.1], vec![vec![1.0, f64::INFINITY, 1.0]], noise),
             "targets[0].bistatic_range[1]",
         ),
+        (case(&tx, vec![], vec![], noise), "targets"),
+        (case(&[], vec![0.1], vec![vec![]], noise), "transmitters"),
         (
-            Observations::new(g.clone(), vec![], noise, BiasModel::PAPER),
-            "targets",
+            case(&tx, vec![0.1], vec![vec![1.0; 3]], (0.0, 1.0)),
+            "targets[0].azimuth_std",
         ),
         (
-            Observations::new(
-                Geometry {
-                    transmitters: vec![],
-                    ..g.clone()
-                },
-                vec![t(0.1, vec![])],
-                noise,
-                BiasModel::PAPER,
-            ),
-            "transmitters",
-        ),
-        (
-            Observations::new(
-                g.clone(),
-                vec![t(0.1, vec![1.0; 3])],
-                NoiseLevels {
-                    azimuth_std: 0.0,
-                    ..noise
-                },
-                BiasModel::PAPER,
-            ),
-            "noise.azimuth_std",
-        ),
-        (
-            Observations::new(
-                g.clone(),
-                vec![t(0.1, vec![1.0; 3])],
-                NoiseLevels {
-                    bistatic_range_std: -1.0,
-                    ..noise
-                },
-                BiasModel::PAPER,
-            ),
-            "noise.bistatic_range_std",
+            case(&tx, vec![0.1], vec![vec![1.0; 3]], (0.01, -1.0)),
+            "targets[0].bistatic_range_std[0]",
         ),
     ];
     for (r, field) in cases {
@@ -227,8 +182,8 @@ fn identifiability_is_checked_before_solving() {
     // per-target azimuth biases, mirror images across it are
     // indistinguishable.
     let mut line = sc.clone();
-    for (i, q) in line.geometry.transmitters.iter_mut().enumerate() {
-        *q = Point::new(-25_000.0 + 5_000.0 * i as f64 + 100.0, 0.0);
+    for (i, q) in line.transmitters.iter_mut().enumerate() {
+        *q = Point::new(-25_000.0 + 5_000.0 * i as f64 + 100.0, 0.0, 0.0);
     }
     let obs = line.noise_free().expect("valid");
     assert!(matches!(
@@ -236,10 +191,7 @@ fn identifiability_is_checked_before_solving() {
         Err(RadarError::DegenerateGeometry { .. })
     ));
     // Without azimuth bias the azimuths break the mirror symmetry: solvable.
-    let none = BiasModel {
-        azimuth: AzimuthBias::None,
-        range: RangeBias::PerTransmitter,
-    };
+    let none = BiasModel::new(AngleBias::None, RangeBias::PerTransmitter);
     let line_none = line.with_bias_model(none);
     let obs = line_none.noise_free().expect("valid");
     let est = locate(&obs, &LocateOptions::default()).expect("solvable");
@@ -249,8 +201,10 @@ fn identifiability_is_checked_before_solving() {
     // Too few measurements: 2 transmitters, per-transmitter and per-target
     // biases — 3P measurements for 3P + 2 unknowns.
     let mut few = sc.clone();
-    few.geometry.transmitters.truncate(2);
+    few.transmitters.truncate(2);
     few.truth.range_bias.truncate(2);
+    few.range_std.truncate(2);
+    few.missing.iter_mut().for_each(|m| m.truncate(2));
     let obs = few.noise_free().expect("valid");
     assert!(matches!(
         locate(&obs, &LocateOptions::default()),
@@ -267,20 +221,30 @@ fn what_the_exact_model_can_solve_is_solved() {
     // does not.
     let sc = Scenario::paper();
     let mut small = sc.clone();
-    small.geometry.transmitters.truncate(3);
+    small.transmitters.truncate(3);
     small.truth.range_bias.truncate(3);
+    small.range_std.truncate(3);
     small.truth.positions.truncate(3);
     small.truth.azimuth_bias.truncate(3);
+    small.truth.elevation_bias.truncate(3);
+    small.missing.truncate(3);
+    small.missing.iter_mut().for_each(|m| m.truncate(3));
+    small.tracks.truncate(3);
+    small.times.truncate(3);
+    small.references.truncate(3);
     let obs = small.noise_free().expect("valid");
-    assert!(!ctls_radar::pseudo_linear_solvable(&obs));
+    // The pseudo-linear system's rule, (M + 1)P ≥ 3P + #biases, refuses it.
+    let m = obs.transmitter_count();
+    let p = obs.target_count();
+    assert!((m + 1) * p < 3 * p + p + m);
     let est = locate(&obs, &LocateOptions::default()).expect("solvable by the exact model");
     for (a, b) in est.state.positions.iter().zip(&small.truth.positions) {
         assert!((a - b).norm() < 1e-6 * b.norm(), "{a} vs {b}");
     }
     // A transmitter next to the receiver and two illuminators at one site.
     let mut odd = sc.clone();
-    odd.geometry.transmitters[0] = Point::new(3.0, -2.0);
-    odd.geometry.transmitters[1] = odd.geometry.transmitters[2];
+    odd.transmitters[0] = Point::new(3.0, -2.0, 0.0);
+    odd.transmitters[1] = odd.transmitters[2];
     let obs = odd.noise_free().expect("valid");
     let est = locate(&obs, &LocateOptions::default()).expect("solvable");
     for (a, b) in est.state.positions.iter().zip(&odd.truth.positions) {
@@ -296,9 +260,9 @@ fn nearly_collinear_transmitters_are_still_solved() {
     // almost exact. The azimuth-ray start and the exact model still find
     // the truth from noise-free data.
     let mut sc = Scenario::paper();
-    for (i, q) in sc.geometry.transmitters.iter_mut().enumerate() {
+    for (i, q) in sc.transmitters.iter_mut().enumerate() {
         let t = -25_000.0 + 5_300.0 * i as f64;
-        *q = Point::new(t, 0.3 * t + if i % 2 == 0 { 150.0 } else { -120.0 });
+        *q = Point::new(t, 0.3 * t + if i % 2 == 0 { 150.0 } else { -120.0 }, 0.0);
     }
     let obs = sc.noise_free().expect("valid");
     assert!(!ctls_radar::transmitters_collinear_with_receiver(&obs));
@@ -316,19 +280,21 @@ fn nearly_collinear_transmitters_are_still_solved() {
 
 /// A state of any length: positions, azimuth and range biases of random
 /// counts and values (finite or not).
-fn any_state() -> impl Strategy<Value = RadarState> {
+fn any_state() -> impl Strategy<Value = State> {
     let value = prop_oneof![8 => -1e4f64..1e4, 1 => Just(f64::NAN), 1 => Just(f64::INFINITY)];
     (
         prop::collection::vec(
-            (value.clone(), value.clone()).prop_map(|(x, y)| Point::new(x, y)),
+            (value.clone(), value.clone()).prop_map(|(x, y)| Point::new(x, y, 0.0)),
             0..12,
         ),
         prop::collection::vec(value.clone(), 0..12),
-        prop::collection::vec(value, 0..14),
+        prop::collection::vec(value.clone(), 0..12),
+        prop::collection::vec(value.prop_map(Some), 0..14),
     )
-        .prop_map(|(positions, azimuth_bias, range_bias)| RadarState {
+        .prop_map(|(positions, azimuth_bias, elevation_bias, range_bias)| State {
             positions,
             azimuth_bias,
+            elevation_bias,
             range_bias,
         })
 }
@@ -342,8 +308,9 @@ proptest! {
     #[test]
     fn states_of_any_shape_are_checked((obs, _truth) in case(), state in any_state()) {
         let fits = state.positions.len() == obs.target_count()
-            && (state.azimuth_bias.len() <= 1 || state.azimuth_bias.len() == obs.target_count())
-            && (state.range_bias.is_empty() || state.range_bias.len() == obs.transmitter_count())
+            && state.azimuth_bias.len() == obs.target_count()
+            && state.elevation_bias.len() == obs.target_count()
+            && state.range_bias.len() == obs.transmitter_count()
             && state.is_finite();
         let refined = ml_refine(&obs, &state, &Default::default());
         prop_assert!(fits || matches!(refined, Err(RadarError::InvalidInput { .. })), "{refined:?}");
@@ -355,10 +322,7 @@ proptest! {
         let cost = exact_cost(&obs, &state);
         prop_assert!(fits || cost == f64::INFINITY);
         prop_assert!(!cost.is_nan());
-        let corrected = obs.corrected(&state.range_bias, &state.azimuth_bias);
-        let lengths_fit = (state.azimuth_bias.len() <= 1 || state.azimuth_bias.len() == obs.target_count())
-            && (state.range_bias.is_empty() || state.range_bias.len() == obs.transmitter_count());
-        prop_assert_eq!(corrected.is_ok(), lengths_fit);
+        prop_assert_eq!(state.check(&obs).is_ok(), fits);
     }
 
     /// Random scenarios: an invalid configuration is a typed error; a valid

@@ -4,7 +4,7 @@
 //! of the estimates.
 
 use ctls_radar::{
-    Estimate, LocateOptions, PipelineOptions, RadarCovariance, Scenario, Stage, locate, paper_pipeline,
+    Covariance, Estimate, LocateOptions, PipelineOptions, Scenario, Stage, locate, paper_pipeline,
 };
 use nalgebra::Matrix2;
 
@@ -61,14 +61,14 @@ impl Tally {
             let d = e - t;
             s += d.norm_squared();
             self.err[p].push([d.x, d.y]);
-            self.cov[p] += cov.position(p) / RUNS as f64;
+            self.cov[p] += cov.position(p).fixed_view::<2, 2>(0, 0) / RUNS as f64;
         }
         self.sq.push(s);
         self.costs.push(cost);
     }
 
     /// RMSE/√CRLB and its standard error over runs.
-    fn ratio(&self, crlb: &RadarCovariance, p: usize) -> (f64, f64) {
+    fn ratio(&self, crlb: &Covariance, p: usize) -> (f64, f64) {
         let bound: f64 = (0..p).map(|i| crlb.position(i).trace()).sum();
         let n = self.sq.len() as f64;
         let mean = self.sq.iter().sum::<f64>() / n;

@@ -4,15 +4,15 @@
 
 use ctls_core::Weighting;
 use ctls_radar::{
-    AzimuthBias, BiasModel, DoaForm, Geometry, LocateOptions, NoiseLevels, PipelineOptions, Point,
-    RadarError, RadarState, RangeBias, Refinement, Scenario, locate, ml_refine, paper_pipeline,
+    AngleBias, BiasModel, DoaForm, LocateOptions, PipelineOptions, Point, RadarError, RangeBias, Refinement,
+    Scenario, State, locate, ml_refine, paper_pipeline,
 };
 
 fn all_models() -> Vec<BiasModel> {
     let mut v = Vec::new();
-    for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common, AzimuthBias::None] {
+    for azimuth in [AngleBias::PerTarget, AngleBias::Common, AngleBias::None] {
         for range in [RangeBias::PerTransmitter, RangeBias::None] {
-            v.push(BiasModel { azimuth, range });
+            v.push(BiasModel::new(azimuth, range));
         }
     }
     v
@@ -21,7 +21,7 @@ fn all_models() -> Vec<BiasModel> {
 /// Eight targets: four quadrants, and exactly on the four half-axes (the
 /// receiver sits away from the origin, so "exactly" is relative to it).
 fn scenario(with_poles: bool) -> Scenario {
-    let rx = Point::new(1500.0, -700.0);
+    let rx = Point::new(1500.0, -700.0, 0.0);
     let rel = [
         (21_000.0, 14_000.0),
         (-17_500.0, 12_500.0),
@@ -42,31 +42,35 @@ fn scenario(with_poles: bool) -> Scenario {
         (-29_145.7, -16_166.0),
         (25_300.0, 4_100.0),
     ];
-    Scenario {
-        name: "quadrants".into(),
-        geometry: Geometry {
-            receiver: rx,
-            transmitters: tx.iter().map(|&(x, y)| Point::new(x, y) + rx).collect(),
-        },
-        truth: RadarState {
-            positions: rel[..n].iter().map(|&(x, y)| Point::new(x, y) + rx).collect(),
-            azimuth_bias: [0.04, -0.03, 0.02, 0.025, -0.01, 0.015, 0.03, -0.02][..n].to_vec(),
-            range_bias: vec![3000.0, 1000.0, 5000.0, -2000.0, 4000.0, 500.0, 2500.0],
-        },
-        noise: NoiseLevels {
-            azimuth_std: 0.02,
-            bistatic_range_std: 0.03,
-        },
-        bias_model: BiasModel::PAPER,
-        speed_of_light: 3e8,
-        monte_carlo_runs: 1,
-    }
+    let truth = State {
+        positions: rel[..n]
+            .iter()
+            .map(|&(x, y)| Point::new(x, y, 0.0) + rx)
+            .collect(),
+        azimuth_bias: [0.04, -0.03, 0.02, 0.025, -0.01, 0.015, 0.03, -0.02][..n].to_vec(),
+        elevation_bias: vec![0.0; n],
+        range_bias: [3000.0, 1000.0, 5000.0, -2000.0, 4000.0, 500.0, 2500.0]
+            .into_iter()
+            .map(Some)
+            .collect(),
+    };
+    let mut sc = Scenario::planar(
+        "quadrants".into(),
+        rx,
+        tx.iter().map(|&(x, y)| Point::new(x, y, 0.0) + rx).collect(),
+        truth,
+        (0.02, 0.03),
+        BiasModel::PAPER,
+    );
+    sc.speed_of_light = 3e8;
+    sc.monte_carlo_runs = 1;
+    sc
 }
 
 /// Largest position error relative to the target's range, and largest
 /// bias errors (range-bias error relative to the largest range sum).
-fn errors(sc: &Scenario, est: &RadarState) -> (f64, f64, f64) {
-    let rx = sc.geometry.receiver;
+fn errors(sc: &Scenario, est: &State) -> (f64, f64, f64) {
+    let rx = sc.receiver;
     let pos = est
         .positions
         .iter()
@@ -74,14 +78,14 @@ fn errors(sc: &Scenario, est: &RadarState) -> (f64, f64, f64) {
         .map(|(e, t)| (e - t).norm() / (t - rx).norm())
         .fold(0.0, f64::max);
     let az = (0..sc.truth.positions.len())
-        .map(|p| (est.azimuth_bias_of(p) - sc.truth.azimuth_bias_of(p)).abs())
+        .map(|p| (est.azimuth_bias[p] - sc.effective_truth().azimuth_bias[p]).abs())
         .fold(0.0, f64::max);
     let scale = 1e5;
     let rg = est
         .range_bias
         .iter()
-        .zip(&sc.truth.range_bias)
-        .map(|(a, b)| (a - b).abs() / scale)
+        .zip(&sc.effective_truth().range_bias)
+        .map(|(a, b)| (a.unwrap_or(0.0) - b.unwrap_or(0.0)).abs() / scale)
         .fold(0.0, f64::max);
     (pos, az, rg)
 }
@@ -174,10 +178,7 @@ fn tan_form_refuses_targets_due_north_or_south() {
     };
     // Without azimuth bias the measured azimuths of targets 6 and 7 are
     // exactly ±π/2: the tan form cannot even be written down.
-    let model = BiasModel {
-        azimuth: AzimuthBias::None,
-        range: RangeBias::PerTransmitter,
-    };
+    let model = BiasModel::new(AngleBias::None, RangeBias::PerTransmitter);
     let obs = scenario(true).with_bias_model(model).noise_free().expect("valid");
     match paper_pipeline(&obs, &options) {
         Err(RadarError::TanSingularity { target, .. }) => assert_eq!(target, 6),
@@ -204,13 +205,16 @@ fn azimuths_on_any_branch_give_the_same_answer() {
     let base = locate(&obs, &LocateOptions::default()).expect("solvable");
     let mut shifted_targets = obs.targets().to_vec();
     for (p, t) in shifted_targets.iter_mut().enumerate() {
-        t.azimuth += std::f64::consts::TAU * (p as f64 - 3.0);
+        if let Some(a) = &mut t.sightings[0].azimuth {
+            a.value += std::f64::consts::TAU * (p as f64 - 3.0);
+        }
     }
-    let shifted = ctls_radar::Observations::new(
-        obs.geometry().clone(),
+    let shifted = ctls_radar::Case::new(
+        obs.dimension(),
+        obs.receivers().to_vec(),
+        obs.transmitters().to_vec(),
         shifted_targets,
-        obs.noise(),
-        obs.bias_model(),
+        obs.biases(),
     )
     .expect("valid");
     let est = locate(&shifted, &LocateOptions::default()).expect("solvable");

@@ -11,10 +11,7 @@
 //! a defect rather than bad luck. The ghost test's bounds are far from
 //! what was measured (runs off: Huber 17 %, Cauchy 0.3 %, plain 98 %).
 
-use ctls_radar::{
-    DetectionCovariance, DetectionOptions, DetectionScenario, DetectionState, Loss, ReferenceMode,
-    locate_detections,
-};
+use ctls_radar::{Covariance, LocateOptions, Loss, ReferenceMode, Scenario, State, locate};
 
 const RUNS: u64 = 1200;
 
@@ -27,7 +24,7 @@ struct Ratios {
     azimuth_biases: f64,
 }
 
-fn squares(est: &DetectionState, truth: &DetectionState) -> [f64; 3] {
+fn squares(est: &State, truth: &State) -> [f64; 3] {
     let pos = est
         .positions
         .iter()
@@ -49,7 +46,7 @@ fn squares(est: &DetectionState, truth: &DetectionState) -> [f64; 3] {
     [pos, range, az]
 }
 
-fn bound(c: &DetectionCovariance, truth: &DetectionState) -> [f64; 3] {
+fn bound(c: &Covariance, truth: &State) -> [f64; 3] {
     let np = truth.positions.len();
     [
         (0..np).map(|p| c.position(p).trace()).sum(),
@@ -61,14 +58,14 @@ fn bound(c: &DetectionCovariance, truth: &DetectionState) -> [f64; 3] {
     ]
 }
 
-fn run(s: &DetectionScenario, options: &DetectionOptions, bound_of: &DetectionScenario) -> Ratios {
+fn run(s: &Scenario, options: &LocateOptions, bound_of: &Scenario) -> Ratios {
     run_seeds(s, options, bound_of, 1..=RUNS)
 }
 
 fn run_seeds(
-    s: &DetectionScenario,
-    options: &DetectionOptions,
-    bound_of: &DetectionScenario,
+    s: &Scenario,
+    options: &LocateOptions,
+    bound_of: &Scenario,
     seeds: std::ops::RangeInclusive<u64>,
 ) -> Ratios {
     let crlb = bound_of.crlb().expect("identifiable");
@@ -78,7 +75,7 @@ fn run_seeds(
     let n = seeds.clone().count() as f64;
     for seed in seeds {
         let case = s.observe(seed).expect("valid");
-        let est = locate_detections(&case, options).expect("solvable");
+        let est = locate(&case, options).expect("solvable");
         assert!(est.report.converged, "seed {seed}");
         for (a, e) in sq.iter_mut().zip(squares(&est.state, &truth)) {
             *a += e;
@@ -92,8 +89,8 @@ fn run_seeds(
     }
 }
 
-fn check(name: &str, s: &DetectionScenario) {
-    let r = run(s, &DetectionOptions::default(), s);
+fn check(name: &str, s: &Scenario) {
+    let r = run(s, &LocateOptions::default(), s);
     eprintln!("{name}: {r:?}");
     for (what, v) in [
         ("positions", r.positions),
@@ -106,27 +103,24 @@ fn check(name: &str, s: &DetectionScenario) {
 
 #[test]
 fn a_window_of_five_scans_of_tracks_meets_the_bound() {
-    check(
-        "5 scans × 8 tracks",
-        &DetectionScenario::paper_3d().tracks(5, 10.0, 3),
-    );
+    check("5 scans × 8 tracks", &Scenario::paper_3d().tracks(5, 10.0, 3));
 }
 
 #[test]
 fn exact_references_meet_the_bound() {
-    let s = DetectionScenario::paper_3d().with_references(2, ReferenceMode::Exact);
+    let s = Scenario::paper_3d().with_references(2, ReferenceMode::Exact);
     check("2 exact references", &s);
 }
 
 #[test]
 fn reported_references_meet_the_bound() {
-    let s = DetectionScenario::paper_3d().with_references(3, ReferenceMode::Prior(30.0));
+    let s = Scenario::paper_3d().with_references(3, ReferenceMode::Prior(30.0));
     check("3 references, σ 30 m", &s);
 }
 
 #[test]
 fn a_window_with_a_reference_track_meets_the_bound() {
-    let s = DetectionScenario::paper_3d()
+    let s = Scenario::paper_3d()
         .tracks(5, 10.0, 3)
         .with_references(1, ReferenceMode::Exact);
     check("5 scans, 1 exact reference track", &s);
@@ -134,19 +128,14 @@ fn a_window_with_a_reference_track_meets_the_bound() {
 
 /// Runs of a ghost scenario whose pooled position error exceeds 100× the
 /// ghost-free bound, and the RMSE ratio over all runs.
-fn ghost_runs(
-    s: &DetectionScenario,
-    options: &DetectionOptions,
-    clean: &DetectionScenario,
-    runs: u64,
-) -> (u64, f64) {
+fn ghost_runs(s: &Scenario, options: &LocateOptions, clean: &Scenario, runs: u64) -> (u64, f64) {
     let crlb = clean.crlb().expect("identifiable");
     let truth = clean.effective_truth();
     let bound = self::bound(&crlb, &truth)[0];
     let (mut bad, mut sq) = (0, 0.0);
     for seed in 1..=runs {
         let case = s.observe(seed).expect("valid");
-        let est = locate_detections(&case, options).expect("solvable");
+        let est = locate(&case, options).expect("solvable");
         let e = squares(&est.state, &truth)[0];
         bad += u64::from(e > 100.0 * bound);
         sq += e;
@@ -156,10 +145,10 @@ fn ghost_runs(
 
 #[test]
 fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
-    let clean = DetectionScenario::paper_3d();
+    let clean = Scenario::paper_3d();
     let ghosts = clean.clone().with_ghosts(0.05);
     for loss in [Loss::Huber(1.5), Loss::Cauchy(2.4)] {
-        let mut o = DetectionOptions::default();
+        let mut o = LocateOptions::default();
         o.loss = loss;
         // Without ghosts the robust loss is the plain one.
         let r = run(&clean, &o, &clean);
@@ -171,7 +160,7 @@ fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
         // RMSE (the shortfall docs/radar.md §10 states).
         let runs = 300;
         let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
-        let (plain_bad, plain_ratio) = ghost_runs(&ghosts, &DetectionOptions::default(), &clean, runs);
+        let (plain_bad, plain_ratio) = ghost_runs(&ghosts, &LocateOptions::default(), &clean, runs);
         eprintln!(
             "{loss:?}, 5 % ghosts: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.1}; plain {plain_bad}/{runs}, {plain_ratio:.1}"
         );
@@ -196,25 +185,25 @@ fn robust_losses_meet_the_bound_without_ghosts_and_resist_them() {
 #[ignore = "measures the block spread the tolerances rest on"]
 fn block_spread() {
     let scenarios = [
-        ("5 scans", DetectionScenario::paper_3d().tracks(5, 10.0, 3)),
+        ("5 scans", Scenario::paper_3d().tracks(5, 10.0, 3)),
         (
             "2 exact",
-            DetectionScenario::paper_3d().with_references(2, ReferenceMode::Exact),
+            Scenario::paper_3d().with_references(2, ReferenceMode::Exact),
         ),
         (
             "3 prior",
-            DetectionScenario::paper_3d().with_references(3, ReferenceMode::Prior(30.0)),
+            Scenario::paper_3d().with_references(3, ReferenceMode::Prior(30.0)),
         ),
         (
             "5 scans + ref",
-            DetectionScenario::paper_3d()
+            Scenario::paper_3d()
                 .tracks(5, 10.0, 3)
                 .with_references(1, ReferenceMode::Exact),
         ),
     ];
     for (name, s) in &scenarios {
         let blocks: Vec<Ratios> = (0..8)
-            .map(|b| run_seeds(s, &DetectionOptions::default(), s, 150 * b + 1..=150 * (b + 1)))
+            .map(|b| run_seeds(s, &LocateOptions::default(), s, 150 * b + 1..=150 * (b + 1)))
             .collect();
         let sd = |f: &dyn Fn(&Ratios) -> f64| {
             let v: Vec<f64> = blocks.iter().map(f).collect();
@@ -239,13 +228,13 @@ fn block_spread() {
 #[test]
 fn cauchy_loss_meets_the_ghost_free_bound_with_five_percent_ghosts_at_10_ns() {
     // σ_τ = 10 ns (3 m): ghosts of 300–3000 m are 10²–10³ σ.
-    let mut clean = DetectionScenario::paper_3d();
+    let mut clean = Scenario::paper_3d();
     clean.range_std.iter_mut().for_each(|s| *s = 3.0);
     let ghosts = clean.clone().with_ghosts(0.05);
     let runs = 300;
     let mut out = Vec::new();
     for loss in [Loss::Linear, Loss::Huber(1.5), Loss::Cauchy(2.4)] {
-        let mut o = DetectionOptions::default();
+        let mut o = LocateOptions::default();
         o.loss = loss;
         let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);
         eprintln!("10 ns, 5 % ghosts, {loss:?}: {bad}/{runs} runs off, RMSE/√CRLB {ratio:.3}");
@@ -268,9 +257,9 @@ fn cauchy_loss_meets_the_bound_with_ghosts_in_the_planar_paper_case() {
     // ended kilometres off, at a minimum of the robust cost in another
     // basin. 200 draws × 8 targets: the ghost-free RMSE/√CRLB spreads by
     // about 3 % at this size, so 1.2 leaves room for what the ghosts cost.
-    let clean = ctls_radar::DetectionScenario::from_scenario(&ctls_radar::Scenario::paper());
+    let clean = ctls_radar::Scenario::paper();
     let ghosts = clean.clone().with_ghosts(0.05);
-    let mut o = DetectionOptions::default();
+    let mut o = LocateOptions::default();
     o.loss = Loss::Cauchy(2.4);
     let runs = 200;
     let (bad, ratio) = ghost_runs(&ghosts, &o, &clean, runs);

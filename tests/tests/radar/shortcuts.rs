@@ -3,8 +3,7 @@
 //! and the last CTLS iterations that the ML refinement redoes.
 
 use ctls_radar::{
-    AzimuthBias, BiasModel, LocateOptions, NoiseLevels, PipelineOptions, RangeBias, Scenario, Stage, locate,
-    paper_pipeline,
+    AngleBias, BiasModel, LocateOptions, PipelineOptions, RangeBias, Scenario, Stage, locate, paper_pipeline,
 };
 
 /// The largest distance between the two estimates' positions, in standard
@@ -23,22 +22,16 @@ fn largest_move(estimate: &ctls_radar::Estimate, reference: &ctls_radar::Estimat
 
 /// The paper's scenario with range-sum noise `sigma` (m).
 fn paper_at(sigma: f64) -> Scenario {
-    Scenario::paper().with_noise(NoiseLevels {
-        azimuth_std: 0.02,
-        bistatic_range_std: sigma,
-    })
+    Scenario::paper().with_noise(0.02, sigma)
 }
 
 /// Paper noise and 10⁴ times it (σ_u = 300 m), every bias model with
 /// biases to estimate.
-fn cases() -> Vec<ctls_radar::Observations> {
+fn cases() -> Vec<ctls_radar::Case> {
     let mut out = Vec::new();
     for sigma in [0.03, 300.0] {
-        for azimuth in [AzimuthBias::PerTarget, AzimuthBias::Common] {
-            let sc = paper_at(sigma).with_bias_model(BiasModel {
-                azimuth,
-                range: RangeBias::PerTransmitter,
-            });
+        for azimuth in [AngleBias::PerTarget, AngleBias::Common] {
+            let sc = paper_at(sigma).with_bias_model(BiasModel::new(azimuth, RangeBias::PerTransmitter));
             out.extend((1..=10).map(|seed| sc.observe(seed).expect("valid scenario")));
         }
     }
@@ -83,6 +76,7 @@ fn verifying_pass_returns_rounding_corrections() {
             assert!((a - b).norm() <= 1e-9 * b.norm(), "case {k}: {a} vs {b}");
         }
         for (a, b) in short.state.range_bias.iter().zip(&full.state.range_bias) {
+            let (a, b) = (a.unwrap_or(0.0), b.unwrap_or(0.0));
             assert!((a - b).abs() <= 1e-8, "case {k}: range bias {a} vs {b}");
         }
         for (a, b) in short.state.azimuth_bias.iter().zip(&full.state.azimuth_bias) {
@@ -226,10 +220,8 @@ fn handoff_on_many_targets_keeps_the_estimate() {
     for (sigma, seed) in [(0.03, 1), (300.0, 3)] {
         let config = ctls_radar::RandomScenario {
             targets: 1000,
-            noise: NoiseLevels {
-                azimuth_std: 0.02,
-                bistatic_range_std: sigma,
-            },
+            azimuth_std: 0.02,
+            range_std: sigma,
             ..Default::default()
         };
         let obs = Scenario::random(&config, seed)

@@ -20,8 +20,7 @@
 //! not the sandwich estimate of Huber's asymptotics (which for the inliers
 //! is the same, and which the study checks against the Monte Carlo spread).
 
-use super::{Altitude, DetectionState, Detections};
-use crate::geometry::wrap_angle;
+use crate::case::{Altitude, Case, State, wrap_angle};
 
 /// The loss on the whitened residuals in the ML refinement.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -77,7 +76,7 @@ impl Loss {
 /// One target's whitened residuals `(measured − modelled)/σ` at an
 /// estimate; `None` where the measurement is not present.
 #[derive(Debug, Clone, PartialEq)]
-pub struct TargetResiduals {
+pub struct Residuals {
     /// The azimuth's (0 when it is spent on a bias of its own).
     pub azimuth: Option<f64>,
     /// The elevation's.
@@ -89,33 +88,31 @@ pub struct TargetResiduals {
 }
 
 /// Every target's whitened residuals at `state`.
-pub fn detection_residuals(case: &Detections, state: &DetectionState) -> Vec<TargetResiduals> {
+pub fn residuals(case: &Case, state: &State) -> Vec<Residuals> {
     case.targets()
         .iter()
         .enumerate()
         .map(|(p, t)| {
             let r = state.positions[p];
             let (az, el) = case.angles_of(&r);
-            TargetResiduals {
-                azimuth: t
+            let s = t.sighting();
+            Residuals {
+                azimuth: s
                     .azimuth
                     .map(|a| wrap_angle(a.value - az - state.azimuth_bias[p]) / a.std),
-                elevation: t
+                elevation: s
                     .elevation
                     .map(|e| wrap_angle(e.value - el - state.elevation_bias[p]) / e.std),
                 altitude: match t.altitude {
                     Some(Altitude::Measured(a)) => Some((a.value - case.height_of(&r)) / a.std),
                     _ => None,
                 },
-                bistatic_range: t
+                bistatic_range: s
                     .bistatic_range
                     .iter()
                     .enumerate()
                     .map(|(m, u)| {
-                        u.map(|u| {
-                            (u.value - case.bistatic_range(&r, m) - state.range_bias[m].unwrap_or(0.0))
-                                / u.std
-                        })
+                        u.map(|u| (u.value - case.bistatic_range(&r, m) - state.range_bias_of(m)) / u.std)
                     })
                     .collect(),
             }

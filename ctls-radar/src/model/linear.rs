@@ -1,6 +1,7 @@
-//! The pseudo-linear equations of a [`Detections`](super::Detections)
-//! case — the seed paper's eqs. 5–7 in 2D or 3D, on the rows present —
-//! solved as a weighted linear LS: the start of the detections estimator.
+//! The pseudo-linear equations of a case — the seed paper's eqs. 5–7 in
+//! 2D or 3D, on the rows present, angle biases held — solved as a
+//! weighted linear LS in passes: the start of a case the paper's pipeline
+//! cannot take.
 //!
 //! Receiver at the origin, target `r`, `R = ‖r‖` an unknown of its own,
 //! transmitter `q_m`, `d_m = ‖q_m‖`. Squaring `‖r − q_m‖ = u − δ_m − R`
@@ -30,9 +31,10 @@ use ctls_core::{
 };
 use nalgebra::Vector3;
 
-use super::model::{DetectionModel, Kind, median};
-use super::robust::Loss;
-use crate::geometry::RangeBias;
+use super::exact::{Exact, median};
+use super::unknowns::Kind;
+use crate::case::RangeBias;
+use crate::robust::Loss;
 
 /// One row of the system: target, kind, measured value, its noise σ.
 #[derive(Debug, Clone, Copy)]
@@ -46,11 +48,11 @@ struct Equation {
 }
 
 /// The linearised system of one pass.
-pub(super) struct System<'a> {
-    model: &'a DetectionModel<'a>,
-    pub(super) layout: ParameterLayout,
+pub(crate) struct System<'a> {
+    model: &'a Exact<'a>,
+    pub(crate) layout: ParameterLayout,
     /// Per target: the first index of `[x, y, (z), R]`.
-    pub(super) block_start: Vec<usize>,
+    pub(crate) block_start: Vec<usize>,
     /// Per target: its height where the system holds it — known exactly,
     /// or free but measured by no row of its own (no elevation, no
     /// altitude): then the range sums alone would fix it, which they do
@@ -62,7 +64,7 @@ pub(super) struct System<'a> {
     /// previous pass's horizontal position.
     z_plane: Vec<Option<f64>>,
     /// Per transmitter: the index of `δ_m`, if it is an unknown.
-    pub(super) delta: Vec<Option<usize>>,
+    pub(crate) delta: Vec<Option<usize>>,
     equations: Vec<Equation>,
     /// The linearisation point: `δ⁰_m` and, per target, `R⁰` and `R⁰_h`.
     delta0: Vec<f64>,
@@ -79,7 +81,7 @@ pub(super) struct System<'a> {
 }
 
 impl System<'_> {
-    pub(super) fn free_z(&self, p: usize) -> bool {
+    pub(crate) fn free_z(&self, p: usize) -> bool {
         self.z_held[p].is_none()
     }
 
@@ -109,7 +111,7 @@ impl System<'_> {
         self.model.bias_of(p, kind).map_or(0.0, |i| self.held[i])
     }
 
-    pub(super) fn range_index(&self, p: usize) -> usize {
+    pub(crate) fn range_index(&self, p: usize) -> usize {
         self.block_start[p] + if self.free_z(p) { 3 } else { 2 }
     }
 
@@ -247,7 +249,7 @@ impl SeparableProblem for System<'_> {
 /// `2(u − R − δ_m)`, azimuth `cos θ′ x + sin θ′ y`, elevation `−R cos φ′`)
 /// — for Newton on the CTLS cost `Σ f²/(b²σ²)`: the paper's step 2 (eq. 14)
 /// in 2D or 3D on the rows present, angle biases held.
-pub(super) struct Ctls<'a>(pub(super) System<'a>);
+pub(crate) struct Ctls<'a>(pub(crate) System<'a>);
 
 impl SeparableProblem for Ctls<'_> {
     fn layout(&self) -> &ParameterLayout {
@@ -415,7 +417,7 @@ const ROBUST_PASSES: usize = 4;
 /// scaled by their MAD (never below the noise): from a start the outliers
 /// dragged, the good rows' residuals are large too, and only the worst
 /// rows should lose weight at first.
-pub(crate) fn robust_weights(model: &DetectionModel<'_>, x: &[f64], loss: Loss) -> Vec<f64> {
+pub(crate) fn robust_weights(model: &Exact<'_>, x: &[f64], loss: Loss) -> Vec<f64> {
     let e = model.whitened(x);
     let mut abs: Vec<f64> = e.iter().map(|v| v.abs()).collect();
     let scale = (1.4826 * median(&mut abs).unwrap_or(0.0)).max(1.0);
@@ -428,7 +430,7 @@ pub(crate) fn robust_weights(model: &DetectionModel<'_>, x: &[f64], loss: Loss) 
 /// block-coordinate start).
 /// The system of the first pass, linearised at `first` with `δ⁰ = 0`;
 /// `None` when it has fewer rows than unknowns.
-pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) -> Option<System<'a>> {
+pub(crate) fn system<'a>(model: &'a Exact<'a>, first: &[Vector3<f64>]) -> Option<System<'a>> {
     let case = model.case();
     let u = &model.unknowns;
     let np = u.targets();
@@ -513,7 +515,7 @@ pub(super) fn system<'a>(model: &'a DetectionModel<'a>, first: &[Vector3<f64>]) 
 }
 
 pub(crate) fn linear_start(
-    model: &DetectionModel<'_>,
+    model: &Exact<'_>,
     first: &[Vector3<f64>],
     ctls: bool,
     loss: Loss,
