@@ -33,7 +33,7 @@ def median_time(f, rounds):
 
 
 def batch_rows(cli, cases, rounds, workdir):
-    dicts = [radar.simulate("paper", seed=s) for s in range(cases)]
+    dicts = [radar.simulate(scenario="paper", seed=s) for s in range(cases)]
     path = os.path.join(workdir, "cases.jsonl")
     with open(path, "w") as f:
         for c in dicts:
@@ -61,7 +61,7 @@ def batch_rows(cli, cases, rounds, workdir):
 
 
 def arrays_row(bench, targets, rounds, workdir):
-    case = radar.simulate("random", seed=3, transmitters=10, targets=targets, ranges=True)
+    case = radar.simulate(scenario="random", seed=3, transmitters=10, targets=targets, ranges=True)
     path = os.path.join(workdir, "large.json")
     with open(path, "w") as f:
         json.dump(case, f)

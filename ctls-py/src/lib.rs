@@ -13,11 +13,10 @@ use ctls_core::{
     StructureMatrix, Termination, Weighting, Workspace,
 };
 use ctls_radar::command::{
-    self, CommandError, CommandErrorKind, LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude,
-    SimulateSettings,
+    self, CommandError, CommandErrorKind, LocateSettings, Locator, SimulateSettings, Word,
 };
 use ctls_radar::io::{self as json, ResultJson as LocateResult};
-use ctls_radar::{AngleBias, BiasModel, Case, DoaForm, Estimator, RangeBias, Refinement, locate_in};
+use ctls_radar::{AngleBias, BiasModel, Case, RangeBias, locate_in};
 use numpy::ndarray::Array;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
@@ -58,64 +57,26 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
     format!("internal error (please report): {what}")
 }
 
-fn locate_settings(
-    estimator: &str,
-    doa_form: &str,
-    weighting: &str,
-    refinement: &str,
-    paper: bool,
-    fallback: bool,
-    allow_ambiguous: bool,
-    loss: &str,
-    loss_scale: Option<f64>,
-    residuals: bool,
-) -> PyResult<LocateSettings> {
-    let choice = |field: &str, got: &str, allowed: &[&str]| {
-        invalid(format!(
-            "{field}: expected one of {}, got {got:?}",
-            allowed.join(", ")
-        ))
+/// Keyword options (a dict, or none) read into the settings type that
+/// declares them for every surface: unknown names and bad values get the
+/// command line's sentences, naming the keyword.
+fn settings<T: serde::de::DeserializeOwned + Default>(options: Option<&Bound<'_, PyDict>>) -> PyResult<T> {
+    let Some(options) = options.filter(|o| !o.is_empty()) else {
+        return Ok(T::default());
     };
-    let mut s = LocateSettings::default();
-    s.estimator = match estimator {
-        "default" => Estimator::Default,
-        "pipeline" => Estimator::Pipeline,
-        "ml" => Estimator::Ml,
-        other => return Err(choice("estimator", other, &["default", "pipeline", "ml"])),
-    };
-    s.doa_form = match doa_form {
-        "robust" => DoaForm::Robust,
-        "tan" => DoaForm::Tan,
-        other => return Err(choice("doa_form", other, &["robust", "tan"])),
-    };
-    s.weighting = parse_weighting(weighting)?;
-    s.refinement = match refinement {
-        "dependent-ls" | "dependent_ls" => Refinement::DependentLs,
-        "eliminate-range" | "eliminate_range" => Refinement::EliminateRange,
-        other => return Err(choice("refinement", other, &["dependent-ls", "eliminate-range"])),
-    };
-    s.paper = paper;
-    s.fallback = fallback;
-    s.allow_ambiguous = allow_ambiguous;
-    s.loss = match loss {
-        "linear" => LossKind::Linear,
-        "huber" => LossKind::Huber,
-        "cauchy" => LossKind::Cauchy,
-        other => return Err(choice("loss", other, &["linear", "huber", "cauchy"])),
-    };
-    s.loss_scale = loss_scale;
-    s.residuals = residuals;
-    Ok(s)
-}
-
-fn parse_weighting(weighting: &str) -> PyResult<Weighting> {
-    match weighting {
-        "ml" => Ok(Weighting::MaximumLikelihood),
-        "frobenius" => Ok(Weighting::Frobenius),
-        other => Err(invalid(format!(
-            "weighting: expected one of ml, frobenius, got {other:?}"
-        ))),
-    }
+    let text = case_text(options.as_any()).map_err(invalid)?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner().to_string();
+        if let Some(rest) = inner.strip_prefix("unknown field") {
+            invalid(format!("unknown option{rest}"))
+        } else if path == "." || path.is_empty() {
+            invalid(inner)
+        } else {
+            invalid(format!("{path}: {inner}"))
+        }
+    })
 }
 
 fn locator(settings: &LocateSettings) -> PyResult<Locator> {
@@ -168,34 +129,13 @@ fn to_python_with<'py, T: serde::Serialize>(
 /// locate(case, ...) -> dict: one case (a dict or its JSON text) in, the
 /// result document out.
 #[pyfunction]
-#[pyo3(signature = (case, estimator="default", doa_form="robust", weighting="ml", refinement="dependent-ls",
-    paper=false, fallback=true, allow_ambiguous=false, loss="linear", loss_scale=None, residuals=false))]
+#[pyo3(signature = (case, **options))]
 fn locate<'py>(
     py: Python<'py>,
     case: &Bound<'py, PyAny>,
-    estimator: &str,
-    doa_form: &str,
-    weighting: &str,
-    refinement: &str,
-    paper: bool,
-    fallback: bool,
-    allow_ambiguous: bool,
-    loss: &str,
-    loss_scale: Option<f64>,
-    residuals: bool,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let settings = locate_settings(
-        estimator,
-        doa_form,
-        weighting,
-        refinement,
-        paper,
-        fallback,
-        allow_ambiguous,
-        loss,
-        loss_scale,
-        residuals,
-    )?;
+    let settings: LocateSettings = settings(options)?;
     let locator = locator(&settings)?;
     let text = case_text(case).map_err(invalid)?;
     let result = py
@@ -207,36 +147,14 @@ fn locate<'py>(
 /// locate_batch(cases, jobs, ...) -> list[dict]: many cases in parallel,
 /// in input order, an `{"error": ...}` document in place of a bad one.
 #[pyfunction]
-#[pyo3(signature = (cases, jobs=None, estimator="default", doa_form="robust", weighting="ml",
-    refinement="dependent-ls", paper=false, fallback=true, allow_ambiguous=false, loss="linear",
-    loss_scale=None, residuals=false))]
+#[pyo3(signature = (cases, jobs=None, **options))]
 fn locate_batch<'py>(
     py: Python<'py>,
     cases: &Bound<'py, PyAny>,
     jobs: Option<usize>,
-    estimator: &str,
-    doa_form: &str,
-    weighting: &str,
-    refinement: &str,
-    paper: bool,
-    fallback: bool,
-    allow_ambiguous: bool,
-    loss: &str,
-    loss_scale: Option<f64>,
-    residuals: bool,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let settings = locate_settings(
-        estimator,
-        doa_form,
-        weighting,
-        refinement,
-        paper,
-        fallback,
-        allow_ambiguous,
-        loss,
-        loss_scale,
-        residuals,
-    )?;
+    let settings: LocateSettings = settings(options)?;
     let locator = locator(&settings)?;
     let pool = match jobs {
         Some(0) => return Err(invalid("jobs: must be at least 1")),
@@ -490,83 +408,30 @@ fn write_seq<'py>(
     Ok(())
 }
 
-/// simulate(...) -> str: what `ctls-radar simulate` writes.
+/// simulate(**options) -> str: what `ctls-radar simulate` writes.
 #[pyfunction]
-#[pyo3(signature = (scenario="paper", seed=0, truth=false, azimuth_std=None, tdoa_std=None, transmitters=10,
-    targets=8, ranges=false, dim=2, elevation_std=None, no_elevation=false, no_azimuth=false, altitude="none",
-    altitude_std=30.0, missing_rate=0.0, noise_spread=None, coplanar=false, scans=1, interval=10.0,
-    references=0, reference_std=None, ghost_rate=0.0, geodetic=None, degrees=false, compass=false))]
-fn simulate(
-    scenario: &str,
-    seed: u64,
-    truth: bool,
-    azimuth_std: Option<f64>,
-    tdoa_std: Option<f64>,
-    transmitters: usize,
-    targets: usize,
-    ranges: bool,
-    dim: u8,
-    elevation_std: Option<f64>,
-    no_elevation: bool,
-    no_azimuth: bool,
-    altitude: &str,
-    altitude_std: f64,
-    missing_rate: f64,
-    noise_spread: Option<f64>,
-    coplanar: bool,
-    scans: usize,
-    interval: f64,
-    references: usize,
-    reference_std: Option<f64>,
-    ghost_rate: f64,
-    geodetic: Option<Vec<f64>>,
-    degrees: bool,
-    compass: bool,
-) -> PyResult<String> {
-    let mut s = SimulateSettings::default();
-    s.scenario = match scenario {
-        "paper" => ScenarioKind::Paper,
-        "random" => ScenarioKind::Random,
-        other => {
-            return Err(invalid(format!(
-                "scenario: expected paper or random, got {other:?}"
-            )));
-        }
-    };
-    s.altitude = match altitude {
-        "none" => SimulateAltitude::None,
-        "exact" => SimulateAltitude::Exact,
-        "measured" => SimulateAltitude::Measured,
-        other => {
-            return Err(invalid(format!(
-                "altitude: expected none, exact or measured, got {other:?}"
-            )));
-        }
-    };
-    s.seed = seed;
-    s.truth = truth;
-    s.azimuth_std = azimuth_std;
-    s.tdoa_std = tdoa_std;
-    s.transmitters = transmitters;
-    s.targets = targets;
-    s.ranges = ranges;
-    s.dim = dim;
-    s.elevation_std = elevation_std;
-    s.no_elevation = no_elevation;
-    s.no_azimuth = no_azimuth;
-    s.altitude_std = altitude_std;
-    s.missing_rate = missing_rate;
-    s.noise_spread = noise_spread;
-    s.coplanar = coplanar;
-    s.scans = scans;
-    s.interval = interval;
-    s.references = references;
-    s.reference_std = reference_std;
-    s.ghost_rate = ghost_rate;
-    s.geodetic = geodetic;
-    s.degrees = degrees;
-    s.compass = compass;
+#[pyo3(signature = (**options))]
+fn simulate(options: Option<&Bound<'_, PyDict>>) -> PyResult<String> {
+    let s: SimulateSettings = settings(options)?;
     command::simulate(&s).map_err(py_error)
+}
+
+/// option_defaults() -> dict: every option of `locate` and `simulate`
+/// with its default, from the one declaration the command line reads.
+#[pyfunction]
+fn option_defaults<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    #[derive(serde::Serialize)]
+    struct Defaults {
+        locate: LocateSettings,
+        simulate: SimulateSettings,
+    }
+    to_python(
+        py,
+        &Defaults {
+            locate: LocateSettings::default(),
+            simulate: SimulateSettings::default(),
+        },
+    )
 }
 
 /// crlb(case) -> dict: the bound of a case with its `truth`.
@@ -605,8 +470,7 @@ fn slice2<'a>(
 /// JSON; the numbers are those `locate` writes for the same case.
 #[pyfunction]
 #[pyo3(signature = (receiver, transmitters, azimuth, bistatic_range, azimuth_std, range_std,
-    azimuth_bias="per_target", range_bias="per_transmitter", estimator="default", doa_form="robust",
-    weighting="ml", refinement="dependent-ls", paper=false, fallback=true, allow_ambiguous=false))]
+    azimuth_bias="per_target", range_bias="per_transmitter", **options))]
 fn locate_arrays<'py>(
     py: Python<'py>,
     receiver: PyReadonlyArray1<'py, f64>,
@@ -617,26 +481,9 @@ fn locate_arrays<'py>(
     range_std: f64,
     azimuth_bias: &str,
     range_bias: &str,
-    estimator: &str,
-    doa_form: &str,
-    weighting: &str,
-    refinement: &str,
-    paper: bool,
-    fallback: bool,
-    allow_ambiguous: bool,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let settings = locate_settings(
-        estimator,
-        doa_form,
-        weighting,
-        refinement,
-        paper,
-        fallback,
-        allow_ambiguous,
-        "linear",
-        None,
-        false,
-    )?;
+    let settings: LocateSettings = settings(options)?;
     let locator = locator(&settings)?;
     let receiver = slice("receiver", &receiver)?;
     if receiver.len() != 2 {
@@ -834,7 +681,7 @@ fn structured_options(
     covariance: bool,
 ) -> PyResult<SolverOptions> {
     let mut options = SolverOptions::default();
-    options.weighting = parse_weighting(weighting)?;
+    options.weighting = Weighting::from_word(weighting).map_err(|e| invalid(format!("weighting: {e}")))?;
     options.storage = match storage {
         "auto" => Storage::Auto,
         "dense" => Storage::Dense,
@@ -1031,6 +878,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(locate_batch, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(crlb, m)?)?;
+    m.add_function(wrap_pyfunction!(option_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(locate_arrays, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(solve_blocks, m)?)?;

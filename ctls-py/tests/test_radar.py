@@ -58,7 +58,7 @@ def test_options_are_the_command_lines(cli, flags, options):
 
 def test_simulate_writes_what_the_command_line_writes(cli):
     for args, options in [
-        (["--scenario", "paper", "--seed", "0"], dict()),
+        (["--scenario", "paper", "--seed", "0"], dict(seed=0)),
         (["--scenario", "paper", "--seed", "3", "--truth"], dict(seed=3, truth=True)),
         (["--scenario", "random", "--seed", "4", "--targets", "3", "--ranges"],
          dict(scenario="random", seed=4, targets=3, ranges=True)),
@@ -161,18 +161,39 @@ def test_not_identifiable_is_a_value_error():
 
 def test_bad_options_raise():
     case = radar.simulate(seed=14)
-    with pytest.raises(ValueError, match="estimator: expected one of default, pipeline, ml"):
+    with pytest.raises(ValueError, match="^estimator: 'fast' is not one of default, pipeline, ml$"):
         radar.locate(case, estimator="fast")
+    with pytest.raises(ValueError, match="^unknown option `estimater`, expected one of `estimator`"):
+        radar.locate(case, estimater="ml")
     with pytest.raises(ValueError, match="loss_scale: needs --loss huber or cauchy"):
         radar.locate(case, loss_scale=2.0)
     with pytest.raises(ValueError, match="jobs: must be at least 1"):
         radar.locate_batch([case], jobs=0)
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match="^unknown option `colour`"):
         radar.simulate(colour="red")
     with pytest.raises(ValueError, match="--ghost-rate must lie in"):
         radar.simulate(ghost_rate=2.0)
     with pytest.raises(ValueError, match=r"^noise\.azimuth_std: must be a finite number, got NaN$"):
         radar.locate({**case, "noise": {"azimuth_std": float("nan"), "tdoa_std": 1e-10}})
+
+
+def test_every_option_is_accepted_with_the_command_lines_default(cli):
+    # The options and defaults come from the declaration the command line
+    # reads: each one passed at its default changes nothing, and no
+    # option at all is the command line's no option.
+    defaults = radar.option_defaults()
+    assert set(defaults) == {"locate", "simulate"}
+    code, out, err = cli(["simulate"], "")
+    assert code == 0, err
+    plain_case = radar.simulate()
+    assert plain_case == json.loads(out)
+    for name, value in defaults["simulate"].items():
+        assert radar.simulate(**{name: value}) == plain_case, name
+    case = radar.simulate(seed=3)
+    plain = radar.locate(case)
+    for name, value in defaults["locate"].items():
+        assert radar.locate(case, **{name: value}) == plain, name
+    assert radar.locate_batch([case], **defaults["locate"]) == [plain]
 
 
 def test_batch_equals_the_command_lines_batch(cli):

@@ -124,7 +124,7 @@ def test_bad_arguments_name_the_argument():
         ctls.solve(h + 1j, z, f)
     with pytest.raises(ValueError, match=r"Q: expected shape \(15, 15\)"):
         ctls.solve(h, z, f, Q=np.eye(3))
-    with pytest.raises(ValueError, match="weighting: expected one of ml, frobenius"):
+    with pytest.raises(ValueError, match="weighting: 'l1' is not one of ml, frobenius"):
         ctls.solve(h, z, f, weighting="l1")
     with pytest.raises(ValueError, match="storage: expected one of auto"):
         ctls.solve(h, z, f, storage="gpu")

@@ -374,7 +374,7 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
         ),
         (
             with(GOOD, r#""receiver""#, r#""angles": {"units": "deg"}, "receiver""#),
-            "angles.units: unknown field `units`",
+            "angles.units: unknown field; did you mean \"unit\"?",
         ),
         (
             with(GOOD, r#""receiver""#, r#""angles": {"unit": "deg"}, "receiver""#).replacen(
@@ -398,7 +398,14 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
             vec!["locate", "--loss", "huber", "--loss-scale=-1"],
             "--loss-scale: must be a positive",
         ),
-        (vec!["locate", "--loss", "tukey"], "invalid value 'tukey'"),
+        (
+            vec!["locate", "--loss", "tukey"],
+            "error: --loss: 'tukey' is not one of linear, huber, cauchy\n",
+        ),
+        (
+            vec!["locate", "--loss", "huber", "--loss-scale", "-1"],
+            "error: --loss-scale: must be a positive number, got -1\n",
+        ),
         (
             vec!["simulate", "--scenario", "paper", "--scans", "0"],
             "--scans must be at least 1",
@@ -440,5 +447,47 @@ fn registration_bad_inputs_exit_2_with_one_line_naming_the_field() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert!(stderr.contains(expected), "{args:?}: {stderr}");
+        // One line, and nothing on standard output.
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(out.stdout.is_empty(), "{args:?}");
     }
+}
+
+#[test]
+fn an_unknown_field_is_named_with_the_key_it_resembles_and_left_out() {
+    // `angels` for `angles` (the case in radians either way) and a
+    // misspelt per-target σ: each named, and the case solved without them
+    // exactly as without the keys.
+    let misspelt = with(GOOD, r#""receiver""#, r#""angels": {"unit": "deg"}, "receiver""#).replacen(
+        r#""id": "t1","#,
+        r#""id": "t1", "azimuth_sd": 0.01,"#,
+        1,
+    );
+    let out = ok_json(&run(&["locate"], &misspelt));
+    let clean = ok_json(&run(&["locate"], GOOD));
+    let warnings = out["diagnostics"]["warnings"].as_array().expect("warnings");
+    let text: Vec<&str> = warnings.iter().filter_map(Value::as_str).collect();
+    assert!(
+        text.contains(&"angels: unknown field; did you mean \"angles\"?"),
+        "{text:?}"
+    );
+    assert!(
+        text.contains(&"targets[0].azimuth_sd: unknown field; did you mean \"azimuth_std\"?"),
+        "{text:?}"
+    );
+    assert_eq!(out["targets"], clean["targets"]);
+    // A batch warns on the line that has the key, and only there.
+    let batch = format!("{}\n{}\n", GOOD.replace('\n', " "), misspelt.replace('\n', " "));
+    let out = run(&["locate", "--batch"], &batch);
+    let lines: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a result line"))
+        .collect();
+    let has = |v: &Value| {
+        v["diagnostics"]["warnings"].as_array().is_some_and(|w| {
+            w.iter()
+                .any(|s| s.as_str().is_some_and(|s| s.starts_with("angels:")))
+        })
+    };
+    assert_eq!((has(&lines[0]), has(&lines[1])), (false, true));
 }

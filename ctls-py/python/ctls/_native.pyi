@@ -13,6 +13,7 @@ __all__ = [
     "locate",
     "locate_arrays",
     "locate_batch",
+    "option_defaults",
     "selection",
     "shift",
     "simulate",
@@ -25,65 +26,17 @@ __version__: str
 class NotIdentifiable(ValueError):
     """The case is valid but does not determine its answer."""
 
-def locate(
-    case: Any,
-    estimator: str = ...,
-    doa_form: str = ...,
-    weighting: str = ...,
-    refinement: str = ...,
-    paper: bool = ...,
-    fallback: bool = ...,
-    allow_ambiguous: bool = ...,
-    loss: str = ...,
-    loss_scale: Optional[float] = ...,
-    residuals: bool = ...,
-) -> Dict[str, Any]:
+def locate(case: Any, **options: Any) -> Dict[str, Any]:
     """One case (a dict, str or bytes) solved to its result dict."""
 
-def locate_batch(
-    cases: Sequence[Any],
-    jobs: Optional[int] = ...,
-    estimator: str = ...,
-    doa_form: str = ...,
-    weighting: str = ...,
-    refinement: str = ...,
-    paper: bool = ...,
-    fallback: bool = ...,
-    allow_ambiguous: bool = ...,
-    loss: str = ...,
-    loss_scale: Optional[float] = ...,
-    residuals: bool = ...,
-) -> List[Dict[str, Any]]:
+def locate_batch(cases: Sequence[Any], jobs: Optional[int] = ..., **options: Any) -> List[Dict[str, Any]]:
     """Many cases in parallel, in input order; {"error": ...} for a bad one."""
 
-def simulate(
-    scenario: str = ...,
-    seed: int = ...,
-    truth: bool = ...,
-    azimuth_std: Optional[float] = ...,
-    tdoa_std: Optional[float] = ...,
-    transmitters: int = ...,
-    targets: int = ...,
-    ranges: bool = ...,
-    dim: int = ...,
-    elevation_std: Optional[float] = ...,
-    no_elevation: bool = ...,
-    no_azimuth: bool = ...,
-    altitude: str = ...,
-    altitude_std: float = ...,
-    missing_rate: float = ...,
-    noise_spread: Optional[float] = ...,
-    coplanar: bool = ...,
-    scans: int = ...,
-    interval: float = ...,
-    references: int = ...,
-    reference_std: Optional[float] = ...,
-    ghost_rate: float = ...,
-    geodetic: Optional[List[float]] = ...,
-    degrees: bool = ...,
-    compass: bool = ...,
-) -> str:
+def simulate(**options: Any) -> str:
     """The JSON text `ctls-radar simulate` writes."""
+
+def option_defaults() -> Dict[str, Dict[str, Any]]:
+    """Every option of locate and simulate with its default."""
 
 def crlb(case: Any) -> Dict[str, Any]:
     """The Cramér–Rao bound of a case with its truth."""
@@ -97,13 +50,7 @@ def locate_arrays(
     range_std: float,
     azimuth_bias: str = ...,
     range_bias: str = ...,
-    estimator: str = ...,
-    doa_form: str = ...,
-    weighting: str = ...,
-    refinement: str = ...,
-    paper: bool = ...,
-    fallback: bool = ...,
-    allow_ambiguous: bool = ...,
+    **options: Any,
 ) -> Dict[str, Any]:
     """A planar case from C-contiguous float64 arrays."""
 

@@ -23,68 +23,38 @@ Case = Union[Mapping[str, Any], str, bytes]
 scalars allowed in it), or its JSON text."""
 
 
-def locate(
-    case: Case,
-    *,
-    estimator: str = "default",
-    doa_form: str = "robust",
-    weighting: str = "ml",
-    refinement: str = "dependent-ls",
-    paper: bool = False,
-    fallback: bool = True,
-    allow_ambiguous: bool = False,
-    loss: str = "linear",
-    loss_scale: Optional[float] = None,
-    residuals: bool = False,
-) -> Dict[str, Any]:
+def option_defaults() -> Dict[str, Dict[str, Any]]:
+    """Every keyword option of :func:`locate` and :func:`simulate` with its
+    default: ``{"locate": {...}, "simulate": {...}}``. They are the command
+    line's options (``--loss-scale`` is ``loss_scale``), read from the one
+    declaration the command line also reads."""
+    return _native.option_defaults()
+
+
+def locate(case: Case, **options: Any) -> Dict[str, Any]:
     """Estimates one case's positions and biases (``ctls-radar locate``).
 
     ``case`` is a dict in the command line's input format (or its JSON
-    text). The options are the command line's: ``estimator`` is
-    ``"default"`` (the paper's pipeline then the exact-model ML
-    refinement), ``"pipeline"`` or ``"ml"``; ``doa_form`` ``"robust"`` or
-    ``"tan"``; ``weighting`` ``"ml"`` or ``"frobenius"``; ``refinement``
-    ``"dependent-ls"`` or ``"eliminate-range"``; ``paper`` the paper as
-    printed; ``fallback`` the azimuth-ray restart; ``allow_ambiguous``
-    answers for a target with a near mirror image; ``loss`` ``"linear"``,
-    ``"huber"`` or ``"cauchy"`` with ``loss_scale`` in sigma;
-    ``residuals`` adds the whitened residuals.
+    text). The options are the command line's, with underscores (see
+    :func:`option_defaults`): ``estimator`` is ``"default"`` (the paper's
+    pipeline then the exact-model ML refinement), ``"pipeline"`` or
+    ``"ml"``; ``doa_form`` ``"robust"`` or ``"tan"``; ``weighting``
+    ``"ml"`` or ``"frobenius"``; ``refinement`` ``"dependent-ls"`` or
+    ``"eliminate-range"``; ``paper`` the paper as printed; ``fallback``
+    the azimuth-ray restart; ``allow_ambiguous`` answers for a target with
+    a near mirror image; ``loss`` ``"linear"``, ``"huber"`` or
+    ``"cauchy"`` with ``loss_scale`` in sigma; ``residuals`` adds the
+    whitened residuals. An unknown option or value is a ``ValueError``.
 
     Returns the result dict. ``result["diagnostics"]["converged"]`` false
     is a result, not an exception. Raises ``ValueError`` (the command
     line's message) for an invalid case and :class:`ctls.NotIdentifiable`
     for one that does not determine its answer.
     """
-    return _native.locate(
-        case,
-        estimator=estimator,
-        doa_form=doa_form,
-        weighting=weighting,
-        refinement=refinement,
-        paper=paper,
-        fallback=fallback,
-        allow_ambiguous=allow_ambiguous,
-        loss=loss,
-        loss_scale=loss_scale,
-        residuals=residuals,
-    )
+    return _native.locate(case, **options)
 
 
-def locate_batch(
-    cases: Sequence[Case],
-    jobs: Optional[int] = None,
-    *,
-    estimator: str = "default",
-    doa_form: str = "robust",
-    weighting: str = "ml",
-    refinement: str = "dependent-ls",
-    paper: bool = False,
-    fallback: bool = True,
-    allow_ambiguous: bool = False,
-    loss: str = "linear",
-    loss_scale: Optional[float] = None,
-    residuals: bool = False,
-) -> List[Dict[str, Any]]:
+def locate_batch(cases: Sequence[Case], jobs: Optional[int] = None, **options: Any) -> List[Dict[str, Any]]:
     """Solves many cases in parallel (``ctls-radar locate --batch``).
 
     The cases are solved on ``jobs`` threads (default: all cores; each
@@ -99,43 +69,31 @@ def locate_batch(
     paused = gc.isenabled()
     gc.disable()
     try:
-        return _native.locate_batch(
-            cases,
-            jobs,
-            estimator=estimator,
-            doa_form=doa_form,
-            weighting=weighting,
-            refinement=refinement,
-            paper=paper,
-            fallback=fallback,
-            allow_ambiguous=allow_ambiguous,
-            loss=loss,
-            loss_scale=loss_scale,
-            residuals=residuals,
-        )
+        return _native.locate_batch(cases, jobs, **options)
     finally:
         if paused:
             gc.enable()
 
 
-def simulate(scenario: str = "paper", seed: int = 0, truth: bool = False, **options: Any) -> Dict[str, Any]:
+def simulate(**options: Any) -> Dict[str, Any]:
     """One seeded noisy case of a scenario, as ``ctls-radar simulate``
     writes it (a valid :func:`locate` input).
 
-    ``scenario`` is ``"paper"`` (the paper's section 4) or ``"random"``;
-    ``truth`` adds the ``truth`` field :func:`crlb` reads. The other
-    options are the command line's, with underscores: ``azimuth_std``
-    (rad), ``tdoa_std`` (s), ``transmitters``, ``targets``, ``ranges``,
-    ``dim`` (2 or 3), ``elevation_std``, ``no_elevation``, ``no_azimuth``,
-    ``altitude`` (``"none"``, ``"exact"``, ``"measured"``),
-    ``altitude_std``, ``missing_rate``, ``noise_spread``, ``coplanar``,
-    ``scans``, ``interval``, ``references``, ``reference_std``,
-    ``ghost_rate``, ``geodetic`` ((lat, lon, h) of the receiver),
-    ``degrees``, ``compass``.
+    The options are the command line's, with underscores (see
+    :func:`option_defaults`): ``scenario`` (``"paper"``, the paper's
+    section 4, or ``"random"``), ``seed``, ``truth`` (adds the ``truth``
+    field :func:`crlb` reads), ``azimuth_std`` (rad), ``tdoa_std`` (s),
+    ``transmitters``, ``targets``, ``ranges``, ``dim`` (2 or 3),
+    ``elevation_std``, ``no_elevation``, ``no_azimuth``, ``altitude``
+    (``"none"``, ``"exact"``, ``"measured"``), ``altitude_std``,
+    ``missing_rate``, ``noise_spread``, ``coplanar``, ``scans``,
+    ``interval``, ``references``, ``reference_std``, ``ghost_rate``,
+    ``geodetic`` ((lat, lon, h) of the receiver), ``degrees``,
+    ``compass``.
     """
-    if "geodetic" in options and options["geodetic"] is not None:
+    if options.get("geodetic") is not None:
         options["geodetic"] = [float(v) for v in options["geodetic"]]
-    return json.loads(_native.simulate(scenario, seed, truth, **options))
+    return json.loads(_native.simulate(**options))
 
 
 def crlb(case_with_truth: Case) -> Dict[str, Any]:
@@ -159,13 +117,7 @@ def locate_arrays(
     range_std: float,
     azimuth_bias: str = "per_target",
     range_bias: str = "per_transmitter",
-    estimator: str = "default",
-    doa_form: str = "robust",
-    weighting: str = "ml",
-    refinement: str = "dependent-ls",
-    paper: bool = False,
-    fallback: bool = True,
-    allow_ambiguous: bool = False,
+    **options: Any,
 ) -> Dict[str, Any]:
     """A planar case from arrays, solved without JSON: for large P.
 
@@ -196,13 +148,7 @@ def locate_arrays(
         float(range_std),
         azimuth_bias=azimuth_bias,
         range_bias=range_bias,
-        estimator=estimator,
-        doa_form=doa_form,
-        weighting=weighting,
-        refinement=refinement,
-        paper=paper,
-        fallback=fallback,
-        allow_ambiguous=allow_ambiguous,
+        **options,
     )
 
 

@@ -5,14 +5,10 @@ use std::io::{BufRead, Read, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
-use ctls_radar::command::{
-    LocateSettings, Locator, LossKind, ScenarioKind, SimulateAltitude, SimulateSettings, crlb, one_line,
-    simulate,
-};
-use ctls_radar::ctls_core::{Weighting, Workspace};
+use clap::{Args, Parser, Subcommand};
+use ctls_radar::command::{LocateSettings, Locator, SimulateSettings, crlb, one_line, simulate};
+use ctls_radar::ctls_core::Workspace;
 use ctls_radar::io::ResultJson;
-use ctls_radar::{DoaForm, Estimator, Refinement};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -53,42 +49,6 @@ struct CrlbArgs {
     pretty: bool,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum EstimatorArg {
-    /// The paper's pipeline, then the exact-model ML refinement (with the
-    /// azimuth-ray fallback).
-    Default,
-    /// The paper's pipeline only (posterior CTLS + dependent LS).
-    Pipeline,
-    /// The azimuth-ray start, then the ML refinement (no pseudo-linear
-    /// stage).
-    Ml,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum DoaFormArg {
-    /// sin(θ − Δθ)x − cos(θ − Δθ)y = 0: no singularity.
-    Robust,
-    /// The paper's eq. 6: singular at azimuth ±π/2.
-    Tan,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum WeightingArg {
-    /// W = Q, the noise covariance (maximum likelihood).
-    Ml,
-    /// The paper's Frobenius weighting W = G⁻¹.
-    Frobenius,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum RefinementArg {
-    /// The paper's dependent LS with the sign choice.
-    DependentLs,
-    /// CTLS with R = ‖r‖ substituted.
-    EliminateRange,
-}
-
 #[derive(Args)]
 struct LocateArgs {
     /// The case (JSON), or `-` / nothing for standard input; with
@@ -97,30 +57,6 @@ struct LocateArgs {
     /// Solve every line of a JSON Lines file independently.
     #[arg(long)]
     batch: bool,
-    /// Which estimator.
-    #[arg(long, value_enum, default_value = "default")]
-    estimator: EstimatorArg,
-    /// Form of the DOA equation in the pipeline.
-    #[arg(long, value_enum, default_value = "robust")]
-    doa_form: DoaFormArg,
-    /// Weighting of the pipeline's CTLS cost.
-    #[arg(long, value_enum, default_value = "ml")]
-    weighting: WeightingArg,
-    /// How the pipeline re-imposes R = ‖r‖.
-    #[arg(long, value_enum, default_value = "dependent-ls")]
-    refinement: RefinementArg,
-    /// The paper as printed: tan form, Frobenius weighting, unweighted LS
-    /// start, no ML refinement (overrides the three options above).
-    #[arg(long)]
-    paper: bool,
-    /// Do not fall back to the azimuth-ray start when the pipeline fails.
-    #[arg(long)]
-    no_fallback: bool,
-    /// Answer for a target whose mirror image fits almost as well (the
-    /// better image, `ambiguous` and `alternative` in the output) instead
-    /// of exit 2.
-    #[arg(long)]
-    allow_ambiguous: bool,
     /// Worker threads for `--batch` (default: all cores; each case is
     /// solved on one thread).
     #[arg(long)]
@@ -128,129 +64,14 @@ struct LocateArgs {
     /// Indent the output (single case only).
     #[arg(long)]
     pretty: bool,
-    /// Loss on the whitened residuals in the ML refinement (robust ones
-    /// for multipath ghosts).
-    #[arg(long, value_enum, default_value = "linear")]
-    loss: LossArg,
-    /// Scale of a robust loss, in σ (default 1.5 for Huber, 2.4 for
-    /// Cauchy).
-    #[arg(long)]
-    loss_scale: Option<f64>,
-    /// Add each target's whitened residuals to the output.
-    #[arg(long)]
-    residuals: bool,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum LossArg {
-    /// e²: maximum likelihood under Gaussian noise.
-    Linear,
-    /// Huber's loss.
-    Huber,
-    /// Cauchy's loss.
-    Cauchy,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ScenarioArg {
-    /// The paper's §4 scenario (`ctls-radar/data/paper.json`).
-    Paper,
-    /// A random scenario with the paper's settings and the given sizes.
-    Random,
+    #[command(flatten)]
+    settings: LocateSettings,
 }
 
 #[derive(Args)]
 struct SimulateArgs {
-    /// Which scenario.
-    #[arg(long, value_enum)]
-    scenario: ScenarioArg,
-    /// Seed of the noise (and, for `random`, of the geometry).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Azimuth noise standard deviation (rad).
-    #[arg(long)]
-    azimuth_std: Option<f64>,
-    /// Delay noise standard deviation (s).
-    #[arg(long)]
-    tdoa_std: Option<f64>,
-    /// Transmitters of a random scenario.
-    #[arg(long, default_value_t = 10)]
-    transmitters: usize,
-    /// Targets of a random scenario.
-    #[arg(long, default_value_t = 8)]
-    targets: usize,
-    /// Write range sums (`bistatic_range`) instead of delays (`tdoa`).
-    #[arg(long)]
-    ranges: bool,
-    /// Also write the truth (an extra `truth` field `locate` ignores).
-    #[arg(long)]
-    truth: bool,
-    /// Dimension of the case: 3 puts the illuminators on masts (15–540 m)
-    /// and the targets at 1.5–11 km, with elevations.
-    #[arg(long, default_value_t = 2)]
-    dim: u8,
-    /// Elevation noise σ in 3D (rad; default the azimuth's).
-    #[arg(long)]
-    elevation_std: Option<f64>,
-    /// No elevations in 3D.
-    #[arg(long)]
-    no_elevation: bool,
-    /// No azimuths.
-    #[arg(long)]
-    no_azimuth: bool,
-    /// Heights in 3D: not given, known exactly, or measured with
-    /// `--altitude-std`.
-    #[arg(long, value_enum, default_value = "none")]
-    altitude: AltitudeArg,
-    /// σ of a measured altitude (m).
-    #[arg(long, default_value_t = 30.0)]
-    altitude_std: f64,
-    /// Probability that a range sum is missing (pattern drawn from the seed).
-    #[arg(long, default_value_t = 0.0)]
-    missing_rate: f64,
-    /// Range-sum σ differs by illuminator, from σ/K to σ·K.
-    #[arg(long)]
-    noise_spread: Option<f64>,
-    /// In 3D, every sensor on the ground plane z = 0.
-    #[arg(long)]
-    coplanar: bool,
-    /// Scans of the targets as tracks flying level at constant velocity
-    /// (angle biases then per track).
-    #[arg(long, default_value_t = 1)]
-    scans: usize,
-    /// Time between scans (s).
-    #[arg(long, default_value_t = 10.0)]
-    interval: f64,
-    /// The first K targets (tracks) are references of known position.
-    #[arg(long, default_value_t = 0)]
-    references: usize,
-    /// σ of a reference's reported position (m; default exact).
-    #[arg(long)]
-    reference_std: Option<f64>,
-    /// Probability that a range sum is a multipath ghost (300–3000 m of
-    /// extra path).
-    #[arg(long, default_value_t = 0.0)]
-    ghost_rate: f64,
-    /// Write positions as [lat, lon, h] on WGS84, the receiver at
-    /// `LAT,LON,H` (3D only).
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
-    geodetic: Option<Vec<f64>>,
-    /// Write angles in degrees.
-    #[arg(long)]
-    degrees: bool,
-    /// Write azimuths clockwise from north.
-    #[arg(long)]
-    compass: bool,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum AltitudeArg {
-    /// Not given.
-    None,
-    /// Known exactly.
-    Exact,
-    /// Measured with `--altitude-std`.
-    Measured,
+    #[command(flatten)]
+    settings: SimulateSettings,
 }
 
 /// Outcome of one case, ordered by severity (the exit code).
@@ -259,38 +80,6 @@ enum Outcome {
     Converged = 0,
     NotConverged = 1,
     Invalid = 2,
-}
-
-fn locate_settings(args: &LocateArgs) -> LocateSettings {
-    let mut s = LocateSettings::default();
-    s.estimator = match args.estimator {
-        EstimatorArg::Default => Estimator::Default,
-        EstimatorArg::Pipeline => Estimator::Pipeline,
-        EstimatorArg::Ml => Estimator::Ml,
-    };
-    s.doa_form = match args.doa_form {
-        DoaFormArg::Robust => DoaForm::Robust,
-        DoaFormArg::Tan => DoaForm::Tan,
-    };
-    s.weighting = match args.weighting {
-        WeightingArg::Ml => Weighting::MaximumLikelihood,
-        WeightingArg::Frobenius => Weighting::Frobenius,
-    };
-    s.refinement = match args.refinement {
-        RefinementArg::DependentLs => Refinement::DependentLs,
-        RefinementArg::EliminateRange => Refinement::EliminateRange,
-    };
-    s.paper = args.paper;
-    s.fallback = !args.no_fallback;
-    s.allow_ambiguous = args.allow_ambiguous;
-    s.loss = match args.loss {
-        LossArg::Linear => LossKind::Linear,
-        LossArg::Huber => LossKind::Huber,
-        LossArg::Cauchy => LossKind::Cauchy,
-    };
-    s.loss_scale = args.loss_scale;
-    s.residuals = args.residuals;
-    s
 }
 
 /// Solves one case; the error is the one-line message.
@@ -320,7 +109,7 @@ fn read_input(file: Option<&PathBuf>) -> Result<String, String> {
 }
 
 fn run_locate(args: &LocateArgs) -> Outcome {
-    let locator = match Locator::new(&locate_settings(args)) {
+    let locator = match Locator::new(&args.settings) {
         Ok(l) => l,
         Err(e) => {
             eprintln!("error: {e}");
@@ -522,45 +311,8 @@ fn error_line(msg: &str) -> String {
         .unwrap_or_else(|_| "{\"error\":\"unprintable error\"}".into())
 }
 
-fn simulate_settings(args: &SimulateArgs) -> SimulateSettings {
-    let mut s = SimulateSettings::default();
-    s.scenario = match args.scenario {
-        ScenarioArg::Paper => ScenarioKind::Paper,
-        ScenarioArg::Random => ScenarioKind::Random,
-    };
-    s.seed = args.seed;
-    s.azimuth_std = args.azimuth_std;
-    s.tdoa_std = args.tdoa_std;
-    s.transmitters = args.transmitters;
-    s.targets = args.targets;
-    s.ranges = args.ranges;
-    s.truth = args.truth;
-    s.dim = args.dim;
-    s.elevation_std = args.elevation_std;
-    s.no_elevation = args.no_elevation;
-    s.no_azimuth = args.no_azimuth;
-    s.altitude = match args.altitude {
-        AltitudeArg::None => SimulateAltitude::None,
-        AltitudeArg::Exact => SimulateAltitude::Exact,
-        AltitudeArg::Measured => SimulateAltitude::Measured,
-    };
-    s.altitude_std = args.altitude_std;
-    s.missing_rate = args.missing_rate;
-    s.noise_spread = args.noise_spread;
-    s.coplanar = args.coplanar;
-    s.scans = args.scans;
-    s.interval = args.interval;
-    s.references = args.references;
-    s.reference_std = args.reference_std;
-    s.ghost_rate = args.ghost_rate;
-    s.geodetic = args.geodetic.clone();
-    s.degrees = args.degrees;
-    s.compass = args.compass;
-    s
-}
-
 fn run_simulate(args: &SimulateArgs) -> Result<(), String> {
-    let text = simulate(&simulate_settings(args)).map_err(|e| e.to_string())?;
+    let text = simulate(&args.settings).map_err(|e| e.to_string())?;
     write_stdout(&text)
 }
 
@@ -585,13 +337,57 @@ fn exit_2_on_error(r: Result<(), String>) -> ExitCode {
     }
 }
 
+/// A bad option in one line, like a bad field: `--loss: 'l1' is not one
+/// of linear, huber, cauchy`.
+fn usage_error(e: &clap::Error) -> String {
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    let context = |k| e.get(k);
+    // `--loss <LOSS>` names the option as `--loss`.
+    let option = match context(ContextKind::InvalidArg) {
+        Some(ContextValue::String(s)) => s.split_whitespace().next().unwrap_or(s).to_string(),
+        _ => String::new(),
+    };
+    let value = match context(ContextKind::InvalidValue) {
+        Some(ContextValue::String(s)) => s.clone(),
+        _ => String::new(),
+    };
+    match e.kind() {
+        ErrorKind::InvalidValue => match context(ContextKind::ValidValue) {
+            Some(ContextValue::Strings(valid)) if !value.is_empty() => {
+                format!("{option}: '{value}' is not one of {}", valid.join(", "))
+            }
+            _ if value.is_empty() => format!("{option}: needs a value"),
+            _ => format!("{option}: invalid value '{value}'"),
+        },
+        ErrorKind::ValueValidation => match std::error::Error::source(e).map(|w| w.to_string()) {
+            Some(why) if why.contains(&value) => format!("{option}: {why}"),
+            Some(why) => format!("{option}: {why} (got '{value}')"),
+            None => format!("{option}: invalid value '{value}'"),
+        },
+        _ => {
+            // clap's first line, without its `error: ` and its tips.
+            let text = e.render().to_string();
+            let first = text.lines().next().unwrap_or("invalid command line");
+            let first = first.strip_prefix("error: ").unwrap_or(first).to_string();
+            match context(ContextKind::SuggestedArg) {
+                Some(ContextValue::String(s)) => format!("{first}; did you mean '{s}'?"),
+                _ => first,
+            }
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
+        Err(e) if e.use_stderr() => {
+            eprintln!("error: {}", usage_error(&e));
+            return ExitCode::from(2);
+        }
         Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
+            // --help and --version.
             let _ = e.print();
-            return ExitCode::from(code);
+            return ExitCode::SUCCESS;
         }
     };
     match &cli.command {

@@ -1,6 +1,9 @@
 //! `ctls-radar locate`: one case's text in, its result document out.
 
+use serde::{Deserialize, Serialize};
+
 use super::CommandError;
+use super::words::{self, Word};
 use crate::ctls_core::{Weighting, Workspace};
 use crate::io::{self, ResultJson};
 use crate::{DoaForm, Estimator, LocateOptions, Loss, PipelineOptions, Refinement, locate_in};
@@ -17,49 +20,88 @@ pub enum LossKind {
     Cauchy,
 }
 
-/// Everything `locate` can be told besides the case: the command line's
-/// options, one field each.
-#[derive(Debug, Clone, PartialEq)]
+/// Everything `locate` can be told besides the case, declared once: the
+/// command line's options (`--loss-scale`), the JSON settings and the
+/// Python keywords (`loss_scale`) are these fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
+#[serde(default, deny_unknown_fields)]
 #[non_exhaustive]
 pub struct LocateSettings {
-    /// `--estimator`.
+    /// Which estimator: `default` (the paper's pipeline, then the
+    /// exact-model ML refinement, with the azimuth-ray fallback),
+    /// `pipeline` (the paper's pipeline only) or `ml` (the azimuth-ray
+    /// start, then the ML refinement).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<Estimator>(),
+        default_value = LocateSettings::DEFAULT.estimator.word()))]
     pub estimator: Estimator,
-    /// `--doa-form`.
+    /// Form of the DOA equation in the pipeline: `robust` (sin/cos, no
+    /// singularity) or `tan` (the paper's eq. 6, singular at ±π/2).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<DoaForm>(),
+        default_value = LocateSettings::DEFAULT.doa_form.word()))]
     pub doa_form: DoaForm,
-    /// `--weighting` of the pipeline's CTLS cost.
+    /// Weighting of the pipeline's CTLS cost: `ml` (W = Q, maximum
+    /// likelihood) or `frobenius` (the paper's W = G⁻¹).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<Weighting>(),
+        default_value = LocateSettings::DEFAULT.weighting.word()))]
     pub weighting: Weighting,
-    /// `--refinement`: how the pipeline re-imposes `R = ‖r‖`.
+    /// How the pipeline re-imposes R = ‖r‖: `dependent-ls` (the paper's
+    /// dependent LS with the sign choice) or `eliminate-range`.
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<Refinement>(),
+        default_value = LocateSettings::DEFAULT.refinement.word()))]
     pub refinement: Refinement,
-    /// `--paper`: the paper as printed (overrides the three above and the
+    /// The paper as printed: tan form, Frobenius weighting, unweighted LS
+    /// start, no ML refinement (overrides the three options above and the
     /// estimator).
+    #[cfg_attr(feature = "cli", arg(long))]
     pub paper: bool,
-    /// The fallback start when the first start fails (off under
-    /// `--no-fallback`).
+    /// Fall back to the azimuth-ray start when the pipeline fails
+    /// (`--no-fallback` turns it off).
+    #[cfg_attr(feature = "cli", arg(long = "no-fallback", action = clap::ArgAction::SetFalse))]
     pub fallback: bool,
-    /// `--allow-ambiguous`.
+    /// Answer for a target whose mirror image fits almost as well (the
+    /// better image, `ambiguous` and `alternative` in the output) instead
+    /// of exit 2.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub allow_ambiguous: bool,
-    /// `--loss`.
+    /// Loss on the whitened residuals in the ML refinement: `linear`,
+    /// `huber` or `cauchy` (robust ones for multipath ghosts).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<LossKind>(),
+        default_value = LocateSettings::DEFAULT.loss.word()))]
     pub loss: LossKind,
-    /// `--loss-scale`, in σ (a robust loss's default when `None`).
+    /// Scale of a robust loss, in σ (default 1.5 for Huber, 2.4 for
+    /// Cauchy).
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::positive, allow_negative_numbers = true))]
     pub loss_scale: Option<f64>,
-    /// `--residuals`.
+    /// Add each target's whitened residuals to the output.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub residuals: bool,
+}
+
+impl LocateSettings {
+    /// The defaults, which every surface shares.
+    pub const DEFAULT: Self = Self {
+        estimator: Estimator::Default,
+        doa_form: DoaForm::Robust,
+        weighting: Weighting::MaximumLikelihood,
+        refinement: Refinement::DependentLs,
+        paper: false,
+        fallback: true,
+        allow_ambiguous: false,
+        loss: LossKind::Linear,
+        loss_scale: None,
+        residuals: false,
+    };
 }
 
 impl Default for LocateSettings {
     fn default() -> Self {
-        Self {
-            estimator: Estimator::Default,
-            doa_form: DoaForm::Robust,
-            weighting: Weighting::MaximumLikelihood,
-            refinement: Refinement::DependentLs,
-            paper: false,
-            fallback: true,
-            allow_ambiguous: false,
-            loss: LossKind::Linear,
-            loss_scale: None,
-            residuals: false,
-        }
+        Self::DEFAULT
     }
 }
 

@@ -20,8 +20,10 @@ mod crlb;
 mod error;
 mod locate;
 mod simulate;
+mod words;
 
 pub use crlb::{CrlbJson, CrlbTargetJson, crlb};
 pub use error::{CommandError, CommandErrorKind, one_line};
 pub use locate::{LocateSettings, Located, Locator, LossKind};
 pub use simulate::{ScenarioKind, SimulateAltitude, SimulateSettings, simulate};
+pub use words::Word;

@@ -1,9 +1,10 @@
 //! `ctls-radar simulate`: one seeded noisy case of a scenario, as the
 //! JSON text `locate` reads.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::CommandError;
+use super::words::{self, Word};
 use crate::geodesy::{Enu, Geodetic};
 use crate::io::{self, AngleUnit, AzimuthZero, CaseJson, Presentation};
 use crate::{AltitudeMode, RandomScenario, ReferenceMode, Scenario};
@@ -30,92 +31,140 @@ pub enum SimulateAltitude {
     Measured,
 }
 
-/// Everything `simulate` can be told: the command line's options, one
-/// field each (see `ctls-radar simulate --help`).
-#[derive(Debug, Clone, PartialEq)]
+/// Everything `simulate` can be told, declared once: the command line's
+/// options, the JSON settings and the Python keywords are these fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
+#[serde(default, deny_unknown_fields)]
 #[non_exhaustive]
 pub struct SimulateSettings {
-    /// `--scenario`.
+    /// Which scenario: `paper` (the paper's §4 scenario,
+    /// `ctls-radar/data/paper.json`) or `random` (the paper's settings
+    /// with the given sizes).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<ScenarioKind>(),
+        default_value = SimulateSettings::DEFAULT.scenario.word()))]
     pub scenario: ScenarioKind,
-    /// `--seed`: of the noise (and, for `random`, of the geometry).
+    /// Seed of the noise (and, for `random`, of the geometry).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.seed))]
     pub seed: u64,
-    /// `--azimuth-std` (rad; the scenario's when `None`).
+    /// Azimuth noise standard deviation (rad; the scenario's by default).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true))]
     pub azimuth_std: Option<f64>,
-    /// `--tdoa-std` (s; the scenario's when `None`).
+    /// Delay noise standard deviation (s; the scenario's by default).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true))]
     pub tdoa_std: Option<f64>,
-    /// `--transmitters` of a random scenario.
+    /// Transmitters of a random scenario.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.transmitters))]
     pub transmitters: usize,
-    /// `--targets` of a random scenario.
+    /// Targets of a random scenario.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.targets))]
     pub targets: usize,
-    /// `--ranges`: range sums instead of delays.
+    /// Write range sums (`bistatic_range`) instead of delays (`tdoa`).
+    #[cfg_attr(feature = "cli", arg(long))]
     pub ranges: bool,
-    /// `--truth`: also write the truth.
+    /// Also write the truth (an extra `truth` field `locate` ignores).
+    #[cfg_attr(feature = "cli", arg(long))]
     pub truth: bool,
-    /// `--dim`: 2 or 3.
+    /// Dimension of the case: 3 puts the illuminators on masts (15–540 m)
+    /// and the targets at 1.5–11 km, with elevations.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.dim))]
     pub dim: u8,
-    /// `--elevation-std` in 3D (rad; the azimuth's when `None`).
+    /// Elevation noise σ in 3D (rad; default the azimuth's).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true))]
     pub elevation_std: Option<f64>,
-    /// `--no-elevation`.
+    /// No elevations in 3D.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub no_elevation: bool,
-    /// `--no-azimuth`.
+    /// No azimuths.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub no_azimuth: bool,
-    /// `--altitude`.
+    /// Heights in 3D: `none` (not given), `exact` (known exactly) or
+    /// `measured` (with `altitude_std`).
+    #[serde(with = "words")]
+    #[cfg_attr(feature = "cli", arg(long, value_parser = words::parser::<SimulateAltitude>(),
+        default_value = SimulateSettings::DEFAULT.altitude.word()))]
     pub altitude: SimulateAltitude,
-    /// `--altitude-std` (m).
+    /// σ of a measured altitude (m).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true,
+        default_value_t = SimulateSettings::DEFAULT.altitude_std))]
     pub altitude_std: f64,
-    /// `--missing-rate`.
+    /// Probability that a range sum is missing (pattern drawn from the
+    /// seed).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true,
+        default_value_t = SimulateSettings::DEFAULT.missing_rate))]
     pub missing_rate: f64,
-    /// `--noise-spread`.
+    /// Range-sum σ differs by illuminator, from σ/K to σ·K.
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true))]
     pub noise_spread: Option<f64>,
-    /// `--coplanar`.
+    /// In 3D, every sensor on the ground plane z = 0.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub coplanar: bool,
-    /// `--scans`.
+    /// Scans of the targets as tracks flying level at constant velocity
+    /// (angle biases then per track).
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.scans))]
     pub scans: usize,
-    /// `--interval` (s).
+    /// Time between scans (s).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true,
+        default_value_t = SimulateSettings::DEFAULT.interval))]
     pub interval: f64,
-    /// `--references`.
+    /// The first K targets (tracks) are references of known position.
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = SimulateSettings::DEFAULT.references))]
     pub references: usize,
-    /// `--reference-std` (m; exact references when `None`).
+    /// σ of a reference's reported position (m; default exact).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true))]
     pub reference_std: Option<f64>,
-    /// `--ghost-rate`.
+    /// Probability that a range sum is a multipath ghost (300–3000 m of
+    /// extra path).
+    #[cfg_attr(feature = "cli", arg(long, allow_negative_numbers = true,
+        default_value_t = SimulateSettings::DEFAULT.ghost_rate))]
     pub ghost_rate: f64,
-    /// `--geodetic LAT,LON,H`: the receiver's WGS84 position.
+    /// Write positions as [lat, lon, h] on WGS84, the receiver at
+    /// `LAT,LON,H` (3D only).
+    #[cfg_attr(feature = "cli", arg(long, value_delimiter = ',', allow_hyphen_values = true))]
     pub geodetic: Option<Vec<f64>>,
-    /// `--degrees`.
+    /// Write angles in degrees.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub degrees: bool,
-    /// `--compass`.
+    /// Write azimuths clockwise from north.
+    #[cfg_attr(feature = "cli", arg(long))]
     pub compass: bool,
+}
+
+impl SimulateSettings {
+    /// The defaults, which every surface shares.
+    pub const DEFAULT: Self = Self {
+        scenario: ScenarioKind::Paper,
+        seed: 1,
+        azimuth_std: None,
+        tdoa_std: None,
+        transmitters: 10,
+        targets: 8,
+        ranges: false,
+        truth: false,
+        dim: 2,
+        elevation_std: None,
+        no_elevation: false,
+        no_azimuth: false,
+        altitude: SimulateAltitude::None,
+        altitude_std: 30.0,
+        missing_rate: 0.0,
+        noise_spread: None,
+        coplanar: false,
+        scans: 1,
+        interval: 10.0,
+        references: 0,
+        reference_std: None,
+        ghost_rate: 0.0,
+        geodetic: None,
+        degrees: false,
+        compass: false,
+    };
 }
 
 impl Default for SimulateSettings {
     fn default() -> Self {
-        Self {
-            scenario: ScenarioKind::Paper,
-            seed: 1,
-            azimuth_std: None,
-            tdoa_std: None,
-            transmitters: 10,
-            targets: 8,
-            ranges: false,
-            truth: false,
-            dim: 2,
-            elevation_std: None,
-            no_elevation: false,
-            no_azimuth: false,
-            altitude: SimulateAltitude::None,
-            altitude_std: 30.0,
-            missing_rate: 0.0,
-            noise_spread: None,
-            coplanar: false,
-            scans: 1,
-            interval: 10.0,
-            references: 0,
-            reference_std: None,
-            ghost_rate: 0.0,
-            geodetic: None,
-            degrees: false,
-            compass: false,
-        }
+        Self::DEFAULT
     }
 }
 

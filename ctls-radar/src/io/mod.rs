@@ -20,6 +20,7 @@
 //! # Ok::<(), ctls_radar::RadarError>(())
 //! ```
 
+mod known;
 mod read;
 mod schema;
 mod write;

@@ -2,6 +2,7 @@
 //! presentation (angle unit and zero, geodetic frame) its result is
 //! written in.
 
+use super::known::check_keys;
 use super::schema::{AnglesJson, CaseJson, FrameJson, NoiseJson, ObjectOnly, RawCase, SPEED_OF_LIGHT};
 use crate::case::{
     Altitude, AngleBias, BiasModel, Case, Dimension, Measured, Point, Reference, Sighting, Target,
@@ -53,20 +54,39 @@ pub struct Parsed {
 /// # Errors
 /// Malformed JSON, a missing or invalid field.
 pub fn parse(text: &str) -> Result<Parsed> {
-    // Valid input takes the fast parser; only a failure is parsed again,
-    // by serde_json with path tracking, to name the field. Both round
-    // every number correctly, so they read the same case.
-    let raw = match sonic_rs::from_str::<ObjectOnly<RawCase>>(text) {
-        Ok(raw) => raw,
-        Err(_) => parse_with_path(text)?,
+    // Valid input with known keys only takes the fast parser; anything
+    // else is parsed again by serde_json, its unknown keys named and
+    // dropped, and the rest read with path tracking to name a bad field.
+    // Both parsers round every number correctly: they read the same case.
+    let (raw, warnings) = match sonic_rs::from_str::<ObjectOnly<RawCase>>(text) {
+        Ok(raw) => (raw, Vec::new()),
+        Err(_) => parse_slowly(text)?,
     };
     let (case, ids, presentation) = into_case(raw.0.into_case_json())?;
     Ok(Parsed {
         case,
         ids,
         presentation,
-        warnings: Vec::new(),
+        warnings,
     })
+}
+
+fn parse_slowly(text: &str) -> Result<(ObjectOnly<RawCase>, Vec<String>)> {
+    let Ok(mut value) = serde_json::from_str::<serde_json::Value>(text) else {
+        // Malformed JSON: the path-tracking parse says where.
+        return parse_with_path(text).map(|raw| (raw, Vec::new()));
+    };
+    let warnings = check_keys(&mut value)?;
+    let raw = serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." || path.is_empty() {
+            "input".to_string()
+        } else {
+            path
+        };
+        invalid(field, e.into_inner().to_string())
+    })?;
+    Ok((raw, warnings))
 }
 
 /// Validates a case document.

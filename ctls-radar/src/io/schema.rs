@@ -144,6 +144,7 @@ impl AnglesJson {
 
 /// One target's measurements, as read; `null` marks one not made.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TargetJson {
     /// Echoed back.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -248,6 +249,7 @@ fn optional_values<'de, D: serde::Deserializer<'de>>(
 /// Noise levels, as read: each required only where some measurement has
 /// no standard deviation of its own.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NoiseJson {
     /// Azimuth noise (rad).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -265,6 +267,7 @@ pub struct NoiseJson {
 
 /// The bias model's words.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BiasModelJson {
     /// `per_target`, `per_track`, `common` or `none`.
     #[serde(default)]
@@ -377,7 +380,9 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for ObjectOnly<T> {
 }
 
 /// The case as parsed, before the checks that need more than its syntax.
+/// Unknown keys fail it, and the slow path names them (`known.rs`).
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub(crate) struct RawCase {
     #[serde(default)]
     receiver: Option<Seq<f64, 2>>,
@@ -392,6 +397,10 @@ pub(crate) struct RawCase {
     frame: Option<FrameJson>,
     #[serde(default)]
     angles: Option<ObjectOnly<AnglesJson>>,
+    /// `simulate --truth`'s, for `crlb`.
+    #[serde(default)]
+    #[allow(dead_code)]
+    truth: Option<serde::de::IgnoredAny>,
 }
 
 impl RawCase {
