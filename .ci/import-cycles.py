@@ -5,7 +5,14 @@ Every path a file names through `crate::`, `super::` or `self::` (in `use`
 items and inline) is resolved to the file that defines the item, following
 `pub use` re-exports (so `crate::Breakdown`, re-exported by lib.rs, counts
 as a use of error.rs). A strongly connected component of more than one file
-is a cycle. Usage: .ci/import-cycles.py CRATE_SRC_DIR...
+is a cycle. So is one among sibling modules (test modules aside), a folder module standing for
+all its files: `solver/arrowhead/structure.rs` using `solver/system.rs`
+while `system.rs` uses `arrowhead/mod.rs` is a cycle of `arrowhead` and
+`system`. Usage: .ci/import-cycles.py [--known SRC:MOD,MOD,...] SRC...
+
+`--known` names one module-level cycle that is reported but tolerated,
+exactly as it stands (one that grows or changes fails): a debt with its
+issue, not an exemption.
 """
 
 import re
@@ -25,7 +32,7 @@ def strip_comments(text):
 def split_inline_modules(text):
     """The text without its inline `mod name { … }` blocks, and the blocks."""
     inner, out, pos = [], [], 0
-    for mt in re.finditer(r"\bmod\s+[a-z_][a-z0-9_]*\s*\{", text):
+    for mt in re.finditer(r"\bmod\s+([a-z_][a-z0-9_]*)\s*\{", text):
         if mt.start() < pos:
             continue
         depth, k = 0, mt.end() - 1
@@ -36,7 +43,7 @@ def split_inline_modules(text):
                 break
             k += 1
         out.append(text[pos : mt.start()])
-        inner.append(text[mt.end() : k])
+        inner.append((mt.group(1), text[mt.end() : k]))
         pos = k + 1
     out.append(text[pos:])
     return "".join(out), inner
@@ -128,13 +135,18 @@ class Crate:
             return cur
         return cur
 
-    def graph(self):
+    def graph(self, tests=True):
+        """File edges; without `tests`, those of test modules (a `tests`
+        file or inline `mod tests`) left out: a test may use any layer."""
         edges = {m: set() for m in self.files}
         for m, f in self.files.items():
+            if not tests and m and m[-1] == "tests":
+                continue
             # An inline module (`mod tests { … }`) is scanned as a child of
             # the file's module: its `super` is the file.
             outer, inner = split_inline_modules(strip_comments(f.read_text()))
-            for text, module in [(outer, m)] + [(t, m + ("<inline>",)) for t in inner]:
+            inner = [(n, t) for n, t in inner if tests or n != "tests"]
+            for text, module in [(outer, m)] + [(t, m + ("<inline>",)) for _, t in inner]:
                 self.scan(m, module, text, edges)
         return edges
 
@@ -192,11 +204,33 @@ def sccs(edges):
     return out
 
 
+def sibling_edges(edges):
+    """File edges lifted to the level where the two files' modules part:
+    `a::x::y -> a::z` becomes `a::x -> a::z`. A module using its own
+    ancestor or descendant is inside one folder and lifts to nothing."""
+    out = {}
+    for a, targets in edges.items():
+        for b in targets:
+            k = 0
+            while k < min(len(a), len(b)) and a[k] == b[k]:
+                k += 1
+            if k == len(a) or k == len(b):
+                continue
+            out.setdefault(a[: k + 1], set()).add(b[: k + 1])
+            out.setdefault(b[: k + 1], set())
+    return out
+
+
 def main():
     bad = False
-    for src in sys.argv[1:]:
+    args, known = sys.argv[1:], set()
+    while args and args[0] == "--known":
+        src, mods = args[1].split(":", 1)
+        known.add((src.rstrip("/"), tuple(sorted(mods.split(",")))))
+        args = args[2:]
+    for src in args:
         crate = Crate(src)
-        edges = crate.graph()
+        edges = crate.graph(tests=False)
         # The crate root declares every module and re-exports their items:
         # it is the crate's table of contents, not a layer of it.
         for m in edges:
@@ -207,6 +241,16 @@ def main():
             bad = True
             names = sorted(str(crate.files[m].relative_to(crate.src)) for m in c)
             print(f"{src}: import cycle among {', '.join(names)}")
+        lifted = sibling_edges(edges)
+        folder_cycles = [c for c in sccs(lifted) if len(c) > 1 and any(len(m) > 0 for m in c)]
+        for c in folder_cycles:
+            names = sorted("::".join(m) for m in c)
+            if (src.rstrip("/"), tuple(names)) in known:
+                print(f"{src}: known import cycle among the modules {', '.join(names)} (tolerated)")
+                continue
+            bad = True
+            print(f"{src}: import cycle among the modules {', '.join(names)}")
+        cycles += [c for c in folder_cycles if (src.rstrip("/"), tuple(sorted("::".join(m) for m in c))) not in known]
         if not cycles:
             print(f"{src}: {len(crate.files)} files, no import cycle")
     sys.exit(1 if bad else 0)

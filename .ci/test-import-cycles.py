@@ -59,6 +59,26 @@ CASES = {
         },
         True,
     ),
+    # Each file one way, the folders both ways: a.rs -> m/b.rs while
+    # m/c.rs -> a.rs is a cycle of the modules `a` and `m`.
+    "two folders through different files": (
+        {
+            "lib.rs": "mod a;\nmod m;\n",
+            "a.rs": "use crate::m::b::B;\npub struct A;\n",
+            "m/mod.rs": "pub mod b;\npub mod c;\n",
+            "m/b.rs": "pub struct B;\n",
+            "m/c.rs": "use crate::a::A;\npub struct C;\n",
+        },
+        True,
+    ),
+    "a test module may use any layer": (
+        {
+            "lib.rs": "mod a;\nmod b;\n",
+            "a.rs": "use crate::b::B;\npub struct A;\n",
+            "b.rs": "pub struct B;\n#[cfg(test)]\nmod tests {\n    use crate::a::A;\n}\n",
+        },
+        False,
+    ),
     "one direction only": (
         {
             "lib.rs": "mod a;\nmod b;\n",

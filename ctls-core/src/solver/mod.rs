@@ -55,6 +55,7 @@ pub(crate) mod objective;
 pub(crate) mod options;
 pub(crate) mod sparse;
 pub(crate) mod system;
+pub(crate) mod workspace;
 
 use crate::coupled::CoupledBlockProblem;
 use crate::covariance::{Covariance, CovarianceError};
@@ -65,7 +66,6 @@ use crate::problem::CtlsProblem;
 use crate::rows::SeparableRows;
 use crate::separable::{SeparableProblem, validate_rows};
 use arrowhead::ArrowheadSystem;
-pub use arrowhead::Workspace;
 use assembly::RowTarget;
 use coupled::CoupledObjective;
 use objective::{DenseObjective, Objective, SeparableObjective};
@@ -73,6 +73,7 @@ pub(crate) use objective::{Use, dense_objective};
 pub use options::{Curvature, LinearSolver, Report, Solution, SolverOptions, Storage, Termination};
 use sparse::SparseObjective;
 use system::{DenseSystem, NormalSystem};
+pub use workspace::Workspace;
 
 /// The CTLS solver: a configuration, applied to problems.
 ///

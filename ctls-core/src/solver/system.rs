@@ -6,7 +6,7 @@ use faer::{Mat, MatMut, Par};
 
 use crate::covariance::{Covariance, CovarianceError};
 use crate::layout::ParameterLayout;
-use crate::solver::arrowhead::Workspace;
+use crate::solver::workspace::Workspace;
 
 /// The linear algebra behind one Newton iteration: a symmetric `L × L`
 /// matrix `A` (a Hessian, a Gauss–Newton matrix or an information matrix)

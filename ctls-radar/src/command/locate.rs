@@ -20,6 +20,14 @@ pub enum LossKind {
     Cauchy,
 }
 
+impl Word for LossKind {
+    const WORDS: &'static [(&'static str, Self)] = &[
+        ("linear", Self::Linear),
+        ("huber", Self::Huber),
+        ("cauchy", Self::Cauchy),
+    ];
+}
+
 /// Everything `locate` can be told besides the case, declared once: the
 /// command line's options (`--loss-scale`), the JSON settings and the
 /// Python keywords (`loss_scale`) are these fields.

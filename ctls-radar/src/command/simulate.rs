@@ -31,6 +31,18 @@ pub enum SimulateAltitude {
     Measured,
 }
 
+impl Word for ScenarioKind {
+    const WORDS: &'static [(&'static str, Self)] = &[("paper", Self::Paper), ("random", Self::Random)];
+}
+
+impl Word for SimulateAltitude {
+    const WORDS: &'static [(&'static str, Self)] = &[
+        ("none", Self::None),
+        ("exact", Self::Exact),
+        ("measured", Self::Measured),
+    ];
+}
+
 /// Everything `simulate` can be told, declared once: the command line's
 /// options, the JSON settings and the Python keywords are these fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

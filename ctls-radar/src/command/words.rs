@@ -6,8 +6,6 @@
 use crate::ctls_core::Weighting;
 use crate::{DoaForm, Estimator, Refinement};
 
-use super::{LossKind, ScenarioKind, SimulateAltitude};
-
 /// A choice written as one word.
 pub trait Word: Sized + Copy + PartialEq + 'static {
     /// Each word and its value; the first word of a value is how it is
@@ -66,26 +64,6 @@ impl Word for Refinement {
         ("eliminate-range", Self::EliminateRange),
         ("dependent_ls", Self::DependentLs),
         ("eliminate_range", Self::EliminateRange),
-    ];
-}
-
-impl Word for LossKind {
-    const WORDS: &'static [(&'static str, Self)] = &[
-        ("linear", Self::Linear),
-        ("huber", Self::Huber),
-        ("cauchy", Self::Cauchy),
-    ];
-}
-
-impl Word for ScenarioKind {
-    const WORDS: &'static [(&'static str, Self)] = &[("paper", Self::Paper), ("random", Self::Random)];
-}
-
-impl Word for SimulateAltitude {
-    const WORDS: &'static [(&'static str, Self)] = &[
-        ("none", Self::None),
-        ("exact", Self::Exact),
-        ("measured", Self::Measured),
     ];
 }
 

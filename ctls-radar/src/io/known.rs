@@ -228,6 +228,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::schema::{
+        AnglesJson, AzimuthWord, BiasModelJson, CaseJson, FrameJson, NoiseJson, TargetJson,
+    };
 
     fn warnings_of(text: &str) -> Result<Vec<String>> {
         let mut v: Value = serde_json::from_str(text).expect("test JSON");
@@ -284,7 +287,7 @@ mod tests {
     #[test]
     fn a_written_case_has_only_known_keys() {
         // Every field the writer can emit, all present.
-        let t = crate::io::TargetJson {
+        let t = TargetJson {
             id: Some("a".into()),
             azimuth: Some(1.0),
             elevation: Some(0.1),
@@ -301,25 +304,25 @@ mod tests {
             known_position: Some(vec![0.0, 0.0, 0.0]),
             known_position_std: Some(1.0),
         };
-        let case = crate::io::CaseJson {
+        let case = CaseJson {
             receiver: Some(vec![0.0, 0.0, 0.0]),
             transmitters: vec![vec![1.0, 0.0, 0.0]],
             targets: vec![t],
-            noise: crate::io::NoiseJson {
+            noise: NoiseJson {
                 azimuth_std: Some(1.0),
                 elevation_std: Some(1.0),
                 bistatic_range_std: Some(1.0),
                 tdoa_std: Some(1.0),
             },
-            bias_model: crate::io::BiasModelJson {
-                elevation: Some(crate::io::AzimuthWord::Common),
+            bias_model: BiasModelJson {
+                elevation: Some(AzimuthWord::Common),
                 ..Default::default()
             },
             speed_of_light: Some(3e8),
-            frame: Some(crate::io::FrameJson::Geodetic {
+            frame: Some(FrameJson::Geodetic {
                 origin: Some(vec![0.0, 0.0, 0.0]),
             }),
-            angles: Some(crate::io::AnglesJson::default()),
+            angles: Some(AnglesJson::default()),
         };
         let mut v = serde_json::to_value(&case).expect("serialisable");
         assert_eq!(check_keys(&mut v).expect("known keys"), Vec::<String>::new());

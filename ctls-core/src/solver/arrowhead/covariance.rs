@@ -2,9 +2,9 @@
 
 use super::ArrowheadSystem;
 use super::kernels::{backward, block_inverse_parts, dot, forward};
-use super::structure::SHARED;
 use crate::covariance::{Covariance, CovarianceError, FactoredCovariance};
 use crate::solver::system::NormalSystem;
+use crate::solver::workspace::SHARED;
 
 impl ArrowheadSystem {
     /// The covariance `A⁻¹` (or the sandwich `A⁻¹ M A⁻¹`) with its

@@ -18,7 +18,6 @@
 mod covariance;
 mod factor;
 mod kernels;
-mod structure;
 
 use std::sync::Arc;
 
@@ -27,9 +26,9 @@ use faer::Mat;
 use crate::covariance::{Covariance, CovarianceError};
 use crate::layout::ParameterLayout;
 use crate::solver::system::{BlockParts, BlockPlace, NormalSystem};
+use crate::solver::workspace::Workspace;
+use crate::solver::workspace::{SHARED, Storage, Structure};
 use kernels::block_mul;
-pub use structure::Workspace;
-use structure::{SHARED, Storage, Structure};
 
 /// A block-arrowhead symmetric system over a [`ParameterLayout`].
 #[derive(Debug, Clone)]
