@@ -237,6 +237,18 @@ fn positive_std(field: impl FnOnce() -> String, v: f64) -> Result<()> {
 }
 
 impl Case {
+    /// The same case with target `p` held at `at`: an exact reference
+    /// there, its measurements kept (the fit of every other unknown with
+    /// that target at one of its images).
+    pub(crate) fn with_target_held(&self, p: usize, at: Point) -> Self {
+        let mut held = self.clone();
+        held.targets[p].reference = Some(Reference {
+            position: at,
+            std: None,
+        });
+        held
+    }
+
     /// Checks and stores a case. Positions are in the case's frame (`z =
     /// 0` in 2D). Errors name the offending field as the JSON contract
     /// does (`targets[1].bistatic_range[3]`).

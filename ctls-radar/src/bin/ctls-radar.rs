@@ -9,8 +9,7 @@ use clap::{Args, Parser, Subcommand};
 use ctls_radar::command::{LocateSettings, Locator, SimulateSettings, crlb, one_line, simulate};
 use ctls_radar::ctls_core::Workspace;
 use ctls_radar::io::ResultJson;
-use rayon::prelude::*;
-use serde::Serialize;
+use ctls_radar::io::batch::{self, Outcome};
 
 // The estimators allocate many small, short-lived vectors; mimalloc serves
 // them faster than the system allocator (about 4 % of a paper case).
@@ -72,14 +71,6 @@ struct LocateArgs {
 struct SimulateArgs {
     #[command(flatten)]
     settings: SimulateSettings,
-}
-
-/// Outcome of one case, ordered by severity (the exit code).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-enum Outcome {
-    Converged = 0,
-    NotConverged = 1,
-    Invalid = 2,
 }
 
 /// Solves one case; the error is the one-line message.
@@ -148,42 +139,8 @@ fn run_locate(args: &LocateArgs) -> Outcome {
     }
 }
 
-/// Lines solved between two writes: enough to keep every core busy, few
-/// enough that memory stays small and is reused (a batch held whole costs
-/// its size in fresh pages, a tenth of the run in the kernel).
-const BATCH_CHUNK: usize = 256;
-
-/// One line of a batch: its input, its result line, and the outcome.
-#[derive(Debug)]
-struct BatchSlot {
-    input: Vec<u8>,
-    output: Vec<u8>,
-    outcome: Result<Outcome, String>,
-}
-
-impl Default for BatchSlot {
-    fn default() -> Self {
-        Self {
-            input: Vec::new(),
-            output: Vec::new(),
-            outcome: Ok(Outcome::Converged),
-        }
-    }
-}
-
-/// One JSON Lines input line: `Err` for a blank line or invalid UTF-8, so
-/// that it still gets its output line.
-fn batch_line(raw: &[u8]) -> Result<&str, String> {
-    let line = std::str::from_utf8(raw).map_err(|e| format!("input: the line is not UTF-8 ({e})"))?;
-    if line.trim().is_empty() {
-        Err("empty line".to_string())
-    } else {
-        Ok(line)
-    }
-}
-
 fn run_batch(args: &LocateArgs, locator: &Locator) -> Outcome {
-    let mut input: Box<dyn BufRead> = match args.file.as_ref() {
+    let input: Box<dyn BufRead> = match args.file.as_ref() {
         Some(p) if p.as_os_str() != "-" => match std::fs::File::open(p) {
             Ok(f) => Box::new(std::io::BufReader::new(f)),
             Err(e) => {
@@ -205,91 +162,20 @@ fn run_batch(args: &LocateArgs, locator: &Locator) -> Outcome {
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    let mut worst = Outcome::Converged;
-    let mut line_no = 0usize;
-    // Each slot keeps its input line and its result line from chunk to
-    // chunk: after the first chunk, reading and writing allocate nothing.
-    let mut slots: Vec<BatchSlot> = (0..BATCH_CHUNK).map(|_| BatchSlot::default()).collect();
-    loop {
-        let mut filled = 0;
-        while filled < BATCH_CHUNK {
-            let raw = &mut slots[filled].input;
-            raw.clear();
-            match input.read_until(b'\n', raw) {
-                Ok(0) => break,
-                Ok(_) => {
-                    for end in [b'\n', b'\r'] {
-                        if raw.last() == Some(&end) {
-                            raw.pop();
-                        }
-                    }
-                    filled += 1;
-                }
-                Err(e) => {
-                    eprintln!("error: cannot read the input: {e}");
-                    return Outcome::Invalid;
-                }
-            }
+    let solved = batch::run(input, &mut out, pool.as_ref(), |line, workspace, output| {
+        let (res, outcome) = solve(line, locator, workspace).map_err(|e| one_line(&e))?;
+        if let Err(e) = serde_json::to_writer(&mut *output, &res) {
+            output.clear();
+            output.extend_from_slice(batch::error_line(&format!("cannot write the result: {e}")).as_bytes());
         }
-        if filled == 0 {
-            break;
+        Ok(outcome)
+    });
+    match solved {
+        Ok(worst) => worst,
+        Err(e) => {
+            eprintln!("error: cannot read the input or write the output: {e}");
+            Outcome::Invalid
         }
-        // Each worker also writes its result line: serialising afterwards on
-        // one thread would leave the other cores idle for a tenth of the run.
-        let mut work = || {
-            // One workspace per worker: the solves of its cases share it.
-            slots[..filled]
-                .par_iter_mut()
-                .for_each_init(Workspace::new, |workspace, slot| {
-                    slot.output.clear();
-                    let output = &mut slot.output;
-                    slot.outcome = batch_line(&slot.input)
-                        .and_then(|line| solve(line, locator, workspace))
-                        .map(|(res, outcome)| {
-                            if let Err(e) = serde_json::to_writer(&mut *output, &res) {
-                                output.clear();
-                                output.extend_from_slice(
-                                    error_line(&format!("cannot write the result: {e}")).as_bytes(),
-                                );
-                            }
-                            outcome
-                        });
-                })
-        };
-        match &pool {
-            Some(pool) => pool.install(work),
-            None => work(),
-        }
-        for slot in &mut slots[..filled] {
-            line_no += 1;
-            match std::mem::replace(&mut slot.outcome, Ok(Outcome::Converged)) {
-                Ok(outcome) => worst = worst.max(outcome),
-                Err(e) => {
-                    worst = Outcome::Invalid;
-                    let e = one_line(&e);
-                    eprintln!("line {line_no}: {e}");
-                    slot.output.clear();
-                    slot.output.extend_from_slice(error_line(&e).as_bytes());
-                }
-            }
-            if let Err(e) = out.write_all(&slot.output).and_then(|()| out.write_all(b"\n")) {
-                return write_failure(&e, worst);
-            }
-        }
-    }
-    if let Err(e) = out.flush() {
-        return write_failure(&e, worst);
-    }
-    worst
-}
-
-/// A reader that closed the pipe early is not an error of ours.
-fn write_failure(e: &std::io::Error, outcome: Outcome) -> Outcome {
-    if e.kind() == std::io::ErrorKind::BrokenPipe {
-        outcome
-    } else {
-        eprintln!("error: cannot write the output: {e}");
-        Outcome::Invalid
     }
 }
 
@@ -300,15 +186,6 @@ fn write_stdout(s: &str) -> Result<(), String> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         Err(e) => Err(e.to_string()),
     }
-}
-
-fn error_line(msg: &str) -> String {
-    #[derive(Serialize)]
-    struct ErrorLine<'a> {
-        error: &'a str,
-    }
-    serde_json::to_string(&ErrorLine { error: msg })
-        .unwrap_or_else(|_| "{\"error\":\"unprintable error\"}".into())
 }
 
 fn run_simulate(args: &SimulateArgs) -> Result<(), String> {

@@ -94,7 +94,8 @@ pub(crate) fn parser<T: Word + Send + Sync>() -> impl clap::builder::TypedValueP
         .map(|w| T::from_word(&w).unwrap_or(T::WORDS[0].1))
 }
 
-/// A positive finite number (`--loss-scale`, `loss_scale`).
+/// A positive finite number (`--loss-scale`).
+#[cfg(feature = "cli")]
 pub(crate) fn positive(text: &str) -> Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),

@@ -246,13 +246,18 @@ pub(super) fn settle_mirrors(
         let mut best: [Option<(Vector3<f64>, f64)>; 2] = [None, None];
         let bare_limit = here + BARE_REFLECTION_GATE;
         for (start, mirror) in starts {
-            let near = if loss.is_linear() {
-                model
-                    .target_cost_below(p, &start, &solution.x, bare_limit)
-                    .is_some()
-            } else {
-                target_cost(p, &start, &solution.x) < bare_limit
-            };
+            // A measured ray is a guess of the range along it, which may
+            // miss by kilometres where the valley it starts in is deep:
+            // it is always fitted; an image or sign flip of the estimate
+            // is screened first.
+            let near = !mirror
+                || if loss.is_linear() {
+                    model
+                        .target_cost_below(p, &start, &solution.x, bare_limit)
+                        .is_some()
+                } else {
+                    target_cost(p, &start, &solution.x) < bare_limit
+                };
             if !near {
                 continue;
             }
@@ -278,10 +283,9 @@ pub(super) fn settle_mirrors(
             });
             let Some(alt) = refit else {
                 // The re-fit slid back to the estimate: the image is no
-                // minimum of the full cost, but the target's measurements
-                // alone do not rule it out when its held fit is within
-                // the threshold (an upper bound of the fit with the rest
-                // free).
+                // minimum of the full cost with the target free, but its
+                // own held fit (the rest at the estimate), an upper bound
+                // of the full held re-fit below, screens it in.
                 if held_cost - here < threshold {
                     findings.push(MirrorFinding {
                         target: p,
@@ -321,8 +325,53 @@ pub(super) fn settle_mirrors(
             break;
         }
     }
+    // Each finding's increase is what its image costs with every other
+    // unknown re-fitted and the target held there; a whole-configuration
+    // image moved several targets at once, which is not this target's
+    // own. An image that costs more than the threshold so held is none.
+    if loss.is_linear() {
+        let base = solution.cost;
+        let x = solution.x.clone();
+        findings.retain_mut(
+            |f| match held_refit(model, f.target, f.alternative, &x, solver, ws) {
+                Some(c) => {
+                    f.cost_increase = c - base;
+                    f.cost_increase < threshold
+                }
+                None => true,
+            },
+        );
+    }
     findings.sort_by_key(|f| f.target);
     Ok(findings)
+}
+
+/// The cost of every unknown re-fitted with target `p` held at `at`
+/// (relative to the receiver; `x` the estimate, the start of the other unknowns); `None` when that
+/// solve fails.
+fn held_refit(
+    model: &Exact<'_>,
+    p: usize,
+    at: Vector3<f64>,
+    x: &[f64],
+    solver: &ctls_core::SolverOptions,
+    ws: &mut Workspace,
+) -> Option<f64> {
+    let case = model.case();
+    let rx = *case.receiver();
+    let mut state = model.unknowns.unpack(x, &rx);
+    let mut at = at + rx;
+    if case.dimension() == Dimension::Two {
+        at.z = 0.0;
+    }
+    state.positions[p] = at;
+    let held_case = case.with_target_held(p, at);
+    let held = Exact::new(&held_case);
+    let start = held.unknowns.pack(&state, &rx);
+    solve(&held, &start, solver, ws)
+        .ok()
+        .filter(|fit| fit.report.termination.converged())
+        .map(|fit| fit.cost)
 }
 
 /// What the findings mean for the answer: in 2D an error (unless

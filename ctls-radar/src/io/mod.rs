@@ -1,6 +1,7 @@
 //! The JSON contract of the `ctls-radar` command line (`docs/cli.md`): a
 //! case in ([`parse`]), its result out ([`result_json`]), and the case
-//! documents `simulate` writes ([`case_json`]).
+//! documents `simulate` writes ([`case_json`]); with the `cli` feature,
+//! the batch driver ([`batch`]).
 //!
 //! ```
 //! use ctls_radar::{LocateOptions, io, locate};
@@ -20,16 +21,20 @@
 //! # Ok::<(), ctls_radar::RadarError>(())
 //! ```
 
+#[cfg(feature = "cli")]
+pub mod batch;
 mod known;
 mod read;
 mod schema;
+mod validate;
 mod write;
 
-pub use read::{GeodeticFrame, Parsed, Presentation, case_from_json, parse};
+pub use read::{Parsed, case_from_json, parse};
 pub use schema::{
     AngleUnit, AnglesJson, AzimuthWord, AzimuthZero, BiasModelJson, CaseJson, FrameJson, NoiseJson,
     RangeWord, SPEED_OF_LIGHT, TargetJson,
 };
+pub use validate::{GeodeticFrame, Presentation};
 pub use write::{
     AlternativeJson, DiagnosticsJson, RangeForm, ResidualsJson, ResultJson, TargetResultJson, case_json,
     present_case, result_json,

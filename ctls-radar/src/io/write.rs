@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::read::Presentation;
 use super::schema::{AnglesJson, CaseJson, FrameJson, NoiseJson, TargetJson};
+use super::validate::Presentation;
 use crate::case::{Altitude, AngleBias, Case, Dimension, Point};
 use crate::error::{Result, invalid};
 use crate::estimate::Estimate;

@@ -8,5 +8,6 @@ mod detections_monte_carlo;
 mod fuzz;
 mod monte_carlo;
 mod noise_free;
+mod off_line;
 mod registration_monte_carlo;
 mod shortcuts;
