@@ -1,18 +1,14 @@
-//! The case parser on arbitrary bytes: a case of either kind or a typed
-//! error.
+//! The case parser on arbitrary bytes: a case with one id per target, or
+//! a typed error.
 #![no_main]
 
-use ctls_radar::json::{self, ParsedCase};
+use ctls_radar::io;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(text) = std::str::from_utf8(data)
-        && let Ok((case, ids)) = json::parse(text)
+        && let Ok(parsed) = io::parse(text)
     {
-        let targets = match &case {
-            ParsedCase::Planar(obs) => obs.target_count(),
-            ParsedCase::Detections(d) => d.target_count(),
-        };
-        assert_eq!(ids.len(), targets);
+        assert_eq!(parsed.ids.len(), parsed.case.target_count());
     }
 });
