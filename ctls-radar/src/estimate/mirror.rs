@@ -104,11 +104,6 @@ pub(super) fn settle_mirrors(
     let above = |x: &[f64], p: usize| reflect(&u.position(p, x), &rx, plane).1 >= 0.0;
     let loss = options.loss;
     let solver = &options.pipeline.solver;
-    let total = |x: &[f64]| {
-        (0..u.targets())
-            .map(|p| model.target_cost(p, &u.position(p, x), x))
-            .sum::<f64>()
-    };
     let target_cost = |p: usize, r: &Vector3<f64>, x: &[f64]| {
         if loss.is_linear() {
             model.target_cost(p, r, x)
@@ -158,7 +153,21 @@ pub(super) fn settle_mirrors(
     update_biases(model, &mut xm);
     // A candidate whose solve cannot start (a target on a sensor) is no
     // alternative.
-    let whole = if total(&xm) - total(&solution.x) < REFLECTION_GATE {
+    // Each target's cost at the estimate, kept for the targets' own test
+    // below while the estimate stands; the reflected sum stops as soon as
+    // it passes the gate.
+    let mut heres: Vec<f64> = (0..u.targets())
+        .map(|p| model.target_cost(p, &u.position(p, &solution.x), &solution.x))
+        .collect();
+    let limit = heres.iter().sum::<f64>() + REFLECTION_GATE;
+    let mut reflected = 0.0;
+    let within = (0..u.targets()).all(|p| {
+        model
+            .target_cost_below(p, &u.position(p, &xm), &xm, limit - reflected)
+            .inspect(|c| reflected += c)
+            .is_some()
+    });
+    let whole = if within && reflected < limit {
         solve(model, &xm, solver, ws).ok()
     } else {
         None
@@ -188,6 +197,7 @@ pub(super) fn settle_mirrors(
             };
             // `alt` is the configuration not reported.
             let alt = if keep_other {
+                heres.clear();
                 std::mem::replace(solution, other)
             } else {
                 other
@@ -212,7 +222,12 @@ pub(super) fn settle_mirrors(
             continue;
         }
         let r = u.position(p, &solution.x);
-        let here = target_cost(p, &r, &solution.x);
+        // The cost kept above, while the estimate is the one it was
+        // taken at (and the loss is the one it was taken under).
+        let here = match heres.get(p) {
+            Some(&h) if loss.is_linear() => h,
+            _ => target_cost(p, &r, &solution.x),
+        };
         let (reflected, _) = reflect(&r, &rx, plane);
         let mut starts = vec![(reflected, true)];
         let flips: &[[f64; 3]] = if three {
@@ -311,6 +326,7 @@ pub(super) fn settle_mirrors(
                 };
             let (alternative, cost_increase) = if swap {
                 let r = u.position(p, &solution.x);
+                heres.clear();
                 *solution = alt;
                 (r, -d)
             } else {

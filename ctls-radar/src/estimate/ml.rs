@@ -86,19 +86,35 @@ pub(super) fn candidates(model: &Exact<'_>, p: usize) -> Vec<Vector3<f64>> {
 pub(super) fn update_biases(model: &Exact<'_>, x: &mut [f64]) {
     let u = &model.unknowns;
     let n = u.len();
-    let mut misfits: Vec<Vec<f64>> = vec![Vec::new(); n];
-    let shared = u.layout().shared_start();
+    // The misfits of each bias, one slice of one buffer per unknown (in
+    // target order, as they are met).
+    let mut start = vec![0usize; n + 1];
+    for p in 0..u.targets() {
+        for s in model.target_rows(p) {
+            if let Some(i) = model.bias_of(p, s.kind) {
+                start[i + 1] += 1;
+            }
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut misfits = vec![0.0; start[n]];
+    let mut next = start.clone();
     for p in 0..u.targets() {
         let r = u.position(p, x);
         let big_r = r.norm();
         for s in model.target_rows(p) {
             if let Some(i) = model.bias_of(p, s.kind) {
                 // The residual at zero bias is the misfit the bias explains.
-                misfits[i].push(model.residual(s, &r, big_r, 0.0));
+                misfits[next[i]] = model.residual(s, &r, big_r, 0.0);
+                next[i] += 1;
             }
         }
     }
-    for (i, v) in misfits.iter_mut().enumerate() {
+    let shared = u.layout().shared_start();
+    for i in 0..n {
+        let v = &mut misfits[start[i]..start[i + 1]];
         if i < shared && v.len() == 1 {
             x[i] = v[0];
         } else if let Some(m) = median(v) {

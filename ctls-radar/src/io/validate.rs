@@ -269,12 +269,11 @@ fn bias_model_rule(case: &CaseJson, dim: Dimension) -> Result<BiasModel> {
 /// the case's, and no σ without the angle.
 fn angle_rule(
     p: usize,
-    name: &str,
+    (name, std_name): (&str, &str),
     value: Option<f64>,
     own: Option<f64>,
     global: Option<f64>,
 ) -> Result<Option<Measured>> {
-    let std_name = format!("{name}_std");
     match (value, own) {
         (None, Some(_)) => Err(invalid(
             format!("targets[{p}].{std_name}"),
@@ -411,8 +410,20 @@ fn reference_rule(p: usize, t: &TargetJson, cx: &Context<'_>) -> Result<Option<R
 
 /// The rules of one target.
 fn target_rule(p: usize, mut t: TargetJson, cx: &Context<'_>) -> Result<(Target, Option<String>)> {
-    let azimuth = angle_rule(p, "azimuth", t.azimuth, t.azimuth_std, cx.levels.azimuth)?;
-    let elevation = angle_rule(p, "elevation", t.elevation, t.elevation_std, cx.levels.elevation)?;
+    let azimuth = angle_rule(
+        p,
+        ("azimuth", "azimuth_std"),
+        t.azimuth,
+        t.azimuth_std,
+        cx.levels.azimuth,
+    )?;
+    let elevation = angle_rule(
+        p,
+        ("elevation", "elevation_std"),
+        t.elevation,
+        t.elevation_std,
+        cx.levels.elevation,
+    )?;
     let altitude = altitude_rule(p, &t)?;
     let bistatic_range = range_rule(p, &mut t, cx)?;
     let reference = reference_rule(p, &t, cx)?;
