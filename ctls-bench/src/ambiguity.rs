@@ -17,6 +17,9 @@ use crate::montecarlo::Nudge;
 pub struct Counts {
     /// Draws refused as ambiguous.
     pub flagged: usize,
+    /// Draws refused because a target's position is not bounded by its
+    /// measurements (a fit far beyond every sensor).
+    pub unbounded: usize,
     /// Draws answered.
     pub answered: usize,
     /// Answered targets nearer to the truth's mirror image than to the
@@ -34,6 +37,7 @@ pub struct Counts {
 /// One draw's outcome.
 enum Draw {
     Flagged,
+    Unbounded,
     Error,
     /// Targets on the wrong image, and the mean ‖error‖²/trace(CRLB).
     Answered(usize, Option<f64>),
@@ -68,6 +72,7 @@ pub fn count(scenario: &Scenario, runs: usize, base_seed: u64, nudge: Nudge) -> 
                     Draw::Answered(wrong, ratio)
                 }
                 Err(RadarError::Ambiguous { .. }) => Draw::Flagged,
+                Err(RadarError::Unbounded { .. }) => Draw::Unbounded,
                 Err(_) => Draw::Error,
             }
         })
@@ -77,6 +82,7 @@ pub fn count(scenario: &Scenario, runs: usize, base_seed: u64, nudge: Nudge) -> 
     for d in &draws {
         match d {
             Draw::Flagged => c.flagged += 1,
+            Draw::Unbounded => c.unbounded += 1,
             Draw::Error => c.errors += 1,
             Draw::Answered(wrong, ratio) => {
                 c.answered += 1;
@@ -138,11 +144,15 @@ fn offset_row(s: &mut String, tau: &str, offset: f64, c: &Counts) {
 /// The paper's scenario at each σ_τ of `tau_ns` (the draws of Fig. 5,
 /// seeds `base_seed + 10⁶·i + r`): draws refused as ambiguous.
 pub fn paper_table(base: &Scenario, tau_ns: &[f64], runs: usize, base_seed: u64, nudge: Nudge) -> String {
-    let mut s = String::from("| σ_τ (ns) | refused as ambiguous |\n|---|---|\n");
+    let mut s = String::from("| σ_τ (ns) | refused as ambiguous | refused as not bounded |\n|---|---|---|\n");
     for (i, &t) in tau_ns.iter().enumerate() {
         let scenario = base.with_noise(base.azimuth_std.unwrap_or(0.0), base.speed_of_light * t * 1e-9);
         let c = count(&scenario, runs, base_seed + 1_000_000 * i as u64, nudge);
-        let _ = writeln!(s, "| {t:.0e} | {} of {runs} |", c.flagged);
+        let _ = writeln!(
+            s,
+            "| {t:.0e} | {} of {runs} | {} of {runs} |",
+            c.flagged, c.unbounded
+        );
     }
     s
 }

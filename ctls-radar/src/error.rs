@@ -57,6 +57,23 @@ pub enum RadarError {
         /// The line's direction (rad).
         axis_bearing: f64,
     },
+    /// A re-fit of a target from another start ran out far beyond every
+    /// sensor and still fits within
+    /// [`MIRROR_COST_THRESHOLD`](crate::MIRROR_COST_THRESHOLD): the
+    /// measurements do not bound its position.
+    #[error(
+        "not identifiable: targets[{target}]: its measurements do not bound its position: a fit {:.0} km \
+         from the receiver is within a cost increase of {cost_increase:.3} (< 10.83)",
+        distance / 1e3
+    )]
+    Unbounded {
+        /// The target index.
+        target: usize,
+        /// How far from the receiver the other fit is (m).
+        distance: f64,
+        /// Its cost less the estimate's.
+        cost_increase: f64,
+    },
     /// The paper's tan-form DOA equation is singular for this target.
     #[error(
         "the tan-form DOA equation is singular for target {target} (azimuth {azimuth:.6} rad is within \

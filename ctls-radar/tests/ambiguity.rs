@@ -211,3 +211,21 @@ fn azimuths_decide_when_their_bias_is_not_per_target() {
         }
     }
 }
+
+/// Range sums to 30 km on the paper's scenario (σ_τ = 0.1 ms): a re-fit
+/// from a target's reflection runs out millions of kilometres and still
+/// fits. That is no mirror image but a position the measurements do not
+/// bound, and the refusal says so.
+#[test]
+fn a_target_the_measurements_do_not_bound_is_refused_as_such() {
+    let case = cli(&["simulate", "--seed", "1", "--tdoa-std", "1e-4"], "");
+    assert_eq!(case.status.code(), Some(0));
+    let out = cli(&["locate"], &String::from_utf8_lossy(&case.stdout));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.starts_with("error: not identifiable: targets[0]: its measurements do not bound its position"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("mirror image"), "{stderr}");
+}

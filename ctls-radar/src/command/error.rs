@@ -47,7 +47,8 @@ impl From<RadarError> for CommandError {
         let kind = match e {
             RadarError::TooFewMeasurements { .. }
             | RadarError::DegenerateGeometry { .. }
-            | RadarError::Ambiguous { .. } => CommandErrorKind::NotIdentifiable,
+            | RadarError::Ambiguous { .. }
+            | RadarError::Unbounded { .. } => CommandErrorKind::NotIdentifiable,
             _ => CommandErrorKind::InvalidInput,
         };
         Self {

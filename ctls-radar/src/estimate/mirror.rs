@@ -66,6 +66,11 @@ const BARE_REFLECTION_GATE: f64 = 1e6;
 /// off-line test this was at most a few tens, far below the gate.
 pub const SCREEN_GATE: f64 = 1e3;
 
+/// An other image further from the receiver than this many times the
+/// farthest transmitter is no image: the fit ran along a direction the
+/// measurements do not bound.
+const UNBOUNDED: f64 = 100.0;
+
 /// A whole reflected configuration, its biases re-fitted in closed form,
 /// further than this above the estimate is not solved again.
 const REFLECTION_GATE: f64 = 1e3;
@@ -456,6 +461,20 @@ pub(super) fn findings_to_outcome(
             ambiguities.push(ambiguity);
             widen.push(p);
         } else {
+            // A re-fit that ran out far beyond every sensor found no image:
+            // the measurements do not bound the target.
+            let scene = case
+                .transmitters()
+                .iter()
+                .map(|q| (q - rx).norm())
+                .fold(1.0, f64::max);
+            if (alt - rx).norm() > UNBOUNDED * scene {
+                return Err(RadarError::Unbounded {
+                    target: p,
+                    distance: (alt - rx).norm(),
+                    cost_increase: increase,
+                });
+            }
             let bearing = plane.1.y.atan2(plane.1.x) - std::f64::consts::FRAC_PI_2;
             return Err(RadarError::Ambiguous {
                 target: p,
