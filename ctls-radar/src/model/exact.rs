@@ -131,7 +131,9 @@ impl<'a> Exact<'a> {
     fn build(case: &'a Case, keep_spent: bool) -> Self {
         let unknowns = Unknowns::new(case, keep_spent);
         let rx = *case.receiver();
-        let mut rows = Vec::new();
+        // At most two angles, an altitude, M range sums and three priors
+        // a target: one allocation.
+        let mut rows = Vec::with_capacity(case.target_count() * (case.transmitter_count() + 6));
         let mut block_rows = Vec::with_capacity(case.target_count() + 1);
         for (p, t) in case.targets().iter().enumerate() {
             block_rows.push(rows.len());
