@@ -445,27 +445,15 @@ pub(super) fn start_as_estimate(
         stage: "the start's covariance",
         source,
     };
-    let u = &model.unknowns;
-    let rx = *model.case().receiver();
     let solver = ctls_core::CtlsSolver::new(options.pipeline.solver.clone()).map_err(stage)?;
     let cost = solver.cost_separable(model, x).map_err(stage)?;
     let inner = solver.covariance_separable(model, x).map_err(|e| match e {
         CtlsError::Covariance(c) => c,
         _ => CovarianceError::Singular,
     });
-    let mut state = u.unpack(x, &rx);
-    let recovered = recover_spent_biases(model, &mut state);
-    let covariance = covariance_of(&inner, u, x).map(|c| c.with_recovered(recovered));
     let mut report = EstimateReport::from_stages(stages, true, 1, cost);
     report.converged = report.stages.iter().all(|s| s.report.termination.converged());
-    Ok(Estimate {
-        state,
-        covariance,
-        report,
-        ambiguities: Vec::new(),
-        warnings: Vec::new(),
-        degrees_of_freedom: model.degrees_of_freedom(),
-    })
+    Ok(estimate_at(model, x, &inner, report))
 }
 
 /// Newton on the exact model's negative log-likelihood `Σ (z − h(X))²/σ²`
@@ -497,11 +485,6 @@ pub fn ml_refine(case: &Case, start: &State, options: &SolverOptions) -> Result<
 
 /// The estimate of a solve of `model` (its stages before it in `stages`).
 pub(crate) fn solution_estimate(model: &Exact<'_>, solution: Fit, mut stages: Vec<StageReport>) -> Estimate {
-    let u = &model.unknowns;
-    let rx = *model.case().receiver();
-    let mut state = u.unpack(&solution.x, &rx);
-    let recovered = recover_spent_biases(model, &mut state);
-    let covariance = covariance_of(&solution.covariance, u, &solution.x).map(|c| c.with_recovered(recovered));
     if stages.is_empty() {
         stages.push(StageReport {
             stage: Stage::MaximumLikelihood,
@@ -511,6 +494,22 @@ pub(crate) fn solution_estimate(model: &Exact<'_>, solution: Fit, mut stages: Ve
     }
     let mut report = EstimateReport::from_stages(stages, true, 1, solution.cost);
     report.converged = solution.report.termination.converged();
+    estimate_at(model, &solution.x, &solution.covariance, report)
+}
+
+/// The estimate at `x` of `model`: its state with the spent angles'
+/// biases recovered, the covariance (`inner`, the solver's) with their
+/// variances, and `report`.
+fn estimate_at(
+    model: &Exact<'_>,
+    x: &[f64],
+    inner: &std::result::Result<ctls_core::Covariance, CovarianceError>,
+    report: EstimateReport,
+) -> Estimate {
+    let u = &model.unknowns;
+    let mut state = u.unpack(x, model.case().receiver());
+    let recovered = recover_spent_biases(model, &mut state);
+    let covariance = covariance_of(inner, u, x).map(|c| c.with_recovered(recovered));
     Estimate {
         state,
         covariance,
